@@ -1,0 +1,85 @@
+"""Benchmark: object-space dynamics and closed-chain forward dynamics of the default cell.
+
+Prints the time per call and its ratio to the bare Pinocchio calls each function makes,
+timed in the same run (the "Pinocchio-call floor"). Target (issue 2): forward_dynamics
+given q within 3x its floor.
+
+Run: ``python benchmarks/bench_cell.py`` (or ``make bench``).
+"""
+
+from __future__ import annotations
+
+import timeit
+
+import numpy as np
+import pinocchio as pin
+
+from qbss_pin import CooperativeCell
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def best_time(fn, number: int = 5000, repeat: int = 7) -> float:
+    """Best-of-``repeat`` mean time per call [s]."""
+    fn()
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+
+
+def main() -> dict[str, float]:
+    cell = CooperativeCell.default()
+    model, data = cell.model, cell.data
+    f1, f2 = cell.ee_frame_ids
+    x = np.array([-0.2768, 1.60, 0.05])
+    xd = np.array([0.3, -0.2, 0.4])
+    q = cell.ik(x)
+    qd = cell.joint_velocities(x, xd, q)
+    tau = cell.holding_torques(x, q)
+    zeros = np.zeros(6)
+
+    def floor_forward_dynamics() -> None:
+        pin.computeJointJacobians(model, data, q)
+        pin.getFrameJacobian(model, data, f1, LWA)
+        pin.getFrameJacobian(model, data, f2, LWA)
+        pin.forwardKinematics(model, data, q, qd, zeros)
+        pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector
+        pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector
+        pin.crba(model, data, q)
+        pin.nonLinearEffects(model, data, q, qd)
+
+    def floor_object_space_dynamics() -> None:
+        pin.computeJointJacobians(model, data, q)
+        pin.getFrameJacobian(model, data, f1, LWA)
+        pin.getFrameJacobian(model, data, f2, LWA)
+        pin.crba(model, data, q)
+        pin.computeCoriolisMatrix(model, data, q, qd)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)
+        pin.getFrameJacobianTimeVariation(model, data, f1, LWA)
+        pin.getFrameJacobianTimeVariation(model, data, f2, LWA)
+
+    results = {
+        "forward_dynamics_us": best_time(lambda: cell.forward_dynamics(x, xd, tau, q=q)) * 1e6,
+        "forward_dynamics_floor_us": best_time(floor_forward_dynamics) * 1e6,
+        "object_space_dynamics_us": best_time(lambda: cell.object_space_dynamics(x, xd, q))
+        * 1e6,
+        "object_space_dynamics_floor_us": best_time(floor_object_space_dynamics) * 1e6,
+        "ik_us": best_time(lambda: cell.ik(x)) * 1e6,
+    }
+    fd_ratio = results["forward_dynamics_us"] / results["forward_dynamics_floor_us"]
+    osd_ratio = results["object_space_dynamics_us"] / results["object_space_dynamics_floor_us"]
+    print("cell benchmark (default cell, motors on, one state, best of 7)")
+    print(
+        f"  forward_dynamics (given q) : {results['forward_dynamics_us']:7.2f} us/call, "
+        f"floor {results['forward_dynamics_floor_us']:6.2f} us, ratio {fd_ratio:4.2f}x "
+        f"(target <= 3x: {'met' if fd_ratio <= 3 else 'NOT met'})"
+    )
+    print(
+        f"  object_space_dynamics      : {results['object_space_dynamics_us']:7.2f} us/call, "
+        f"floor {results['object_space_dynamics_floor_us']:6.2f} us, ratio {osd_ratio:4.2f}x"
+    )
+    print(f"  ik (both arms, closed form): {results['ik_us']:7.2f} us/call")
+    return results
+
+
+if __name__ == "__main__":
+    main()

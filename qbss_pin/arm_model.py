@@ -1,0 +1,181 @@
+"""One planar 3R arm loaded from URDF: validation, planar geometry, inverse kinematics.
+
+The arm's dynamics are always taken from Pinocchio (the cell appends both arms into one
+model); this module extracts the planar chain of joint placements so that the inverse
+kinematics of an end-effector pose can be solved in closed form on the chosen elbow branch.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from . import planar
+from .errors import ModelError, UnreachablePoseError
+
+Pose2 = tuple[float, float, float]
+
+#: Tolerance on out-of-plane components of joint placements (rotation about z only).
+_PLANAR_TOL = 1e-9
+
+
+class PlanarArm:
+    """A planar serial arm with three revolute z-axis joints, read from a URDF file.
+
+    Args:
+        urdf_path: Path of the URDF file.
+        base_pose: Planar pose ``(x, y, yaw)`` of the URDF root in the world [m, m, rad].
+        ee_frame: Name of the end-effector frame in the URDF.
+        elbow: Elbow branch of the inverse kinematics: ``+1`` or ``-1``, the sign of the
+            sine of the elbow angle (for an arm whose links lie along their x axes, the
+            sign of ``q_2``).
+        gravity: Magnitude of gravity along world ``-y`` [m/s^2].
+
+    Attributes:
+        model: The Pinocchio model of the arm in its own URDF frame, gravity along ``-y``
+            rotated into that frame (the base pose is applied when the cell appends it).
+        ee_frame_id: Index of the end-effector frame in :attr:`model`.
+        chain: The planar placements ``(P1, P2, P3, P_ee)``: joint 1 in the world (base
+            pose applied), joint 2 in link 1, joint 3 in link 2, end effector in link 3.
+
+    Raises:
+        ModelError: The file is missing or unreadable, or the model is not a serial chain of
+            three revolute joints about z, or the end-effector frame does not exist.
+    """
+
+    def __init__(
+        self,
+        urdf_path: str | Path,
+        base_pose: Pose2 = (0.0, 0.0, 0.0),
+        ee_frame: str = "end_effector",
+        elbow: int = 1,
+        gravity: float = 9.81,
+    ) -> None:
+        path = Path(urdf_path)
+        if not path.is_file():
+            raise ModelError(f"URDF file not found: {path}")
+        if elbow not in (1, -1):
+            raise ModelError(f"elbow = {elbow!r} is invalid: use +1 or -1")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"cannot read URDF {path}: {exc}") from exc
+        _check_serial_planar_3r(model, path)
+        if not model.existFrame(ee_frame):
+            frames = ", ".join(f.name for f in model.frames)
+            raise ModelError(
+                f"{path}: end-effector frame {ee_frame!r} not found; frames: {frames}"
+            )
+        self.urdf_path = path
+        self.base_pose: Pose2 = tuple(float(v) for v in base_pose)  # type: ignore[assignment]
+        self.ee_frame = ee_frame
+        self.elbow = elbow
+        self.ee_frame_id = model.getFrameId(ee_frame)
+        if model.frames[self.ee_frame_id].parentJoint != 3:
+            raise ModelError(
+                f"{path}: end-effector frame {ee_frame!r} is not attached to the third joint"
+            )
+        yaw = self.base_pose[2]
+        model.gravity.linear = np.array([-gravity * math.sin(yaw), -gravity * math.cos(yaw), 0.0])
+        self.model = model
+        placements = [_planar_placement(model.jointPlacements[k], path) for k in (1, 2, 3)]
+        placements[0] = planar.compose(self.base_pose, placements[0])
+        ee = _planar_placement(model.frames[self.ee_frame_id].placement, path)
+        self.chain: tuple[Pose2, Pose2, Pose2, Pose2] = (*placements, ee)  # type: ignore[assignment]
+        p2, p3 = self.chain[1], self.chain[2]
+        self._a2 = math.hypot(p2[0], p2[1])  # joint 2 -> joint 3 distance is |t3|
+        self._a3 = math.hypot(p3[0], p3[1])
+        self._alpha2 = math.atan2(p2[1], p2[0])
+        self._alpha3 = math.atan2(p3[1], p3[0])
+        self._ee_inverse = planar.inverse(ee)
+
+    @property
+    def reach(self) -> tuple[float, float]:
+        """Inner and outer radius of the annulus reachable by joint 3 around joint 1 [m]."""
+        return abs(self._a2 - self._a3), self._a2 + self._a3
+
+    def ik(self, ee_pose: Pose2, arm_label: int = 1) -> NDArray[np.float64]:
+        """Joint angles that put the end effector at ``ee_pose``, on this arm's elbow branch.
+
+        Closed form: the pose of link 3 follows from ``ee_pose`` and the fixed end-effector
+        placement; the distance from joint 1 to joint 3 then fixes the elbow angle, its
+        direction the first angle, and the orientation the third.
+
+        Args:
+            ee_pose: End-effector pose ``(x, y, phi)`` in the world [m, m, rad].
+            arm_label: Arm number used in error messages (1 or 2).
+
+        Returns:
+            ``q`` (3,) [rad], each wrapped to ``(-pi, pi]``.
+
+        Raises:
+            UnreachablePoseError: The wrist point lies outside the reachable annulus; the
+                message says by how much.
+        """
+        f3 = planar.compose(ee_pose, self._ee_inverse)  # pose of link 3 (after joint 3)
+        p1 = self.chain[0]
+        dx, dy = f3[0] - p1[0], f3[1] - p1[1]
+        d2 = dx * dx + dy * dy
+        a2, a3 = self._a2, self._a3
+        cos_beta = (d2 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+        if not -1.0 <= cos_beta <= 1.0:
+            inner, outer = self.reach
+            d = math.sqrt(d2)
+            shortfall = d - outer if d > outer else inner - d
+            raise UnreachablePoseError(
+                f"arm {arm_label}: end-effector pose ({ee_pose[0]:.6g}, {ee_pose[1]:.6g}, "
+                f"{ee_pose[2]:.6g}) is unreachable: its wrist is {d:.6g} m from joint 1, "
+                f"outside the reachable range [{inner:.6g}, {outer:.6g}] m by "
+                f"{shortfall:.3g} m",
+                arm=arm_label,
+                shortfall=shortfall,
+            )
+        beta = self.elbow * math.acos(cos_beta)
+        # beta is the angle between the link-1 direction of t2 and the rotated t3.
+        theta2 = self.chain[1][2]
+        q2 = beta - theta2 - self._alpha3 + self._alpha2
+        # u: joint 1 -> joint 3 vector in the frame after joint 1.
+        ux = self.chain[1][0] + math.cos(theta2 + q2) * self.chain[2][0] - math.sin(
+            theta2 + q2
+        ) * self.chain[2][1]
+        uy = self.chain[1][1] + math.sin(theta2 + q2) * self.chain[2][0] + math.cos(
+            theta2 + q2
+        ) * self.chain[2][1]
+        angle1 = math.atan2(dy, dx) - math.atan2(uy, ux)  # theta1 + q1
+        q1 = angle1 - p1[2]
+        q3 = f3[2] - angle1 - (theta2 + q2) - self.chain[2][2]
+        return np.array([planar.wrap_angle(q1), planar.wrap_angle(q2), planar.wrap_angle(q3)])
+
+
+def _check_serial_planar_3r(model: pin.Model, path: Path) -> None:
+    """Raise ModelError unless ``model`` is a serial chain of three revolute z joints."""
+    if model.njoints - 1 != 3 or model.nq != 3 or model.nv != 3:
+        kinds = ", ".join(j.shortname() for j in list(model.joints)[1:]) or "none"
+        raise ModelError(
+            f"{path}: expected exactly three actuated revolute joints, found "
+            f"{model.njoints - 1} joint(s) ({kinds}) with nq = {model.nq}, nv = {model.nv}"
+        )
+    for k in (1, 2, 3):
+        kind = model.joints[k].shortname()
+        if kind != "JointModelRZ":
+            raise ModelError(
+                f"{path}: joint {model.names[k]!r} is {kind}; every joint must be revolute "
+                "about the z axis (the plane normal), i.e. JointModelRZ"
+            )
+        if model.parents[k] != k - 1:
+            raise ModelError(f"{path}: joints do not form a serial chain (joint {model.names[k]!r})")
+
+
+def _planar_placement(placement: pin.SE3, path: Path) -> Pose2:
+    """Return the planar pose of an SE3 placement that is a rotation about z."""
+    rot = placement.rotation
+    if abs(rot[2, 2] - 1.0) > _PLANAR_TOL:
+        raise ModelError(
+            f"{path}: a joint or frame placement tilts the z axis (R_zz = {rot[2, 2]:.6g}); "
+            "the arm must move in the xy plane"
+        )
+    return planar.pose_of_se3(rot, placement.translation)

@@ -1,0 +1,139 @@
+"""The ``qbss-pin`` command line.
+
+Exit status: 0 on success, 2 on bad input (any :class:`~qbss_pin.errors.QbssPinError`
+raised before or while running), 1 on an unexpected error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .atomic_io import write_text_atomic
+from .errors import QbssPinError
+
+#: Initial object pose of the paper study: x_d(0) of the lemniscate (85) + (0.05, -0.05, 0).
+PAPER_INITIAL_POSE = (0.5 * np.cos(4.0) + 0.05, 1.65 - 0.05, 0.0)
+
+
+def _cell_report(x_o: Sequence[float]) -> dict[str, object]:
+    """Object-space quantities of the default cell at pose ``x_o``, as plain data."""
+    from .cooperative_cell import CooperativeCell
+
+    cell = CooperativeCell.default()
+    x = np.asarray(x_o, dtype=float)
+    q = cell.ik(x)
+    M_c, C_c, G_c = cell.object_space_dynamics(x, np.zeros(3), q)
+    tau = cell.holding_torques(x, q)
+    return {
+        "object_pose_m_m_rad": x.tolist(),
+        "joint_angles_rad": q.tolist(),
+        "closure_residual": cell.closure_residual(q, x),
+        "jacobian_condition_numbers": cell.jacobian_condition_numbers(q).tolist(),
+        "M_c": M_c.tolist(),
+        "C_c_at_rest": C_c.tolist(),
+        "G_c_N_N_Nm": G_c.tolist(),
+        "holding_torques_Nm": tau.tolist(),
+        "holding_currents_A": [
+            t / m.joint_torque_per_ampere for t, m in zip(tau, cell.motors or (), strict=False)
+        ],
+    }
+
+
+def _print_cell_report(report: dict[str, object]) -> None:
+    np.set_printoptions(precision=5, suppress=True)
+    print("Default cooperative cell at the initial pose of the paper study")
+    print(f"  x_o   = {np.array(report['object_pose_m_m_rad'])}  [m, m, rad]")
+    print(f"  q     = {np.array(report['joint_angles_rad'])}  [rad]")
+    print(f"  loop-closure residual = {report['closure_residual']:.2e}")
+    print(f"  cond(J_1), cond(J_2)  = {np.array(report['jacobian_condition_numbers'])}")
+    print("  M_c [kg, kg m, kg m^2] =")
+    print("   ", str(np.array(report["M_c"])).replace("\n", "\n    "))
+    print(f"  G_c   = {np.array(report['G_c_N_N_Nm'])}  [N, N, N m]")
+    print(f"  holding torques  = {np.array(report['holding_torques_Nm'])}  [N m]")
+    print(f"  holding currents = {np.array(report['holding_currents_A'])}  [A]")
+
+
+def _cmd_cell(args: argparse.Namespace) -> int:
+    report = _cell_report(args.pose)
+    _print_cell_report(report)
+    if args.out:
+        path = write_text_atomic(Path(args.out), json.dumps(report, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_basis(args: argparse.Namespace) -> int:
+    from .basis_plot import plot_basis
+
+    path = plot_basis(args.output, N=args.N, p=args.p, qs=args.q)
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .basis_plot import plot_basis
+
+    out = Path(args.out)
+    report = _cell_report(PAPER_INITIAL_POSE)
+    _print_cell_report(report)
+    path = write_text_atomic(out / "cell_dynamics.json", json.dumps(report, indent=2) + "\n")
+    print(f"wrote {path}")
+    print(f"wrote {plot_basis(out / 'qbss_basis.png')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``qbss-pin`` (all sub-commands)."""
+    parser = argparse.ArgumentParser(
+        prog="qbss-pin",
+        description="Cooperative planar manipulators with q-BSS adaptive control (Pinocchio).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser(
+        "demo", help="build the default cell, print its dynamics, plot the q-BSS basis"
+    )
+    demo.add_argument("--out", default="out", help="output folder (default: out)")
+    demo.set_defaults(func=_cmd_demo)
+
+    cell = sub.add_parser("cell", help="print the default cell's object-space dynamics at a pose")
+    cell.add_argument(
+        "--pose",
+        nargs=3,
+        type=float,
+        default=PAPER_INITIAL_POSE,
+        metavar=("X", "Y", "PHI"),
+        help="object pose [m m rad] (default: the paper study's initial pose)",
+    )
+    cell.add_argument("--out", help="also write the numbers to this JSON file")
+    cell.set_defaults(func=_cmd_cell)
+
+    basis = sub.add_parser("basis", help="plot the q-BSS basis functions and their derivatives")
+    basis.add_argument("-o", "--output", default="out/qbss_basis.png", help="image file")
+    basis.add_argument("--N", type=int, default=10, help="N (default 10)")
+    basis.add_argument("--p", type=int, default=0, help="p (default 0)")
+    basis.add_argument(
+        "--q", type=float, nargs="+", default=[0.9, 1.0], help="q values (default 0.9 1)"
+    )
+    basis.set_defaults(func=_cmd_basis)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``qbss-pin`` with ``argv`` (default: the process arguments); return the status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except QbssPinError as exc:
+        print(f"qbss-pin: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

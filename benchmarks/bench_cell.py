@@ -41,8 +41,8 @@ def main() -> dict[str, float]:
         pin.getFrameJacobian(model, data, f1, LWA)
         pin.getFrameJacobian(model, data, f2, LWA)
         pin.forwardKinematics(model, data, q, qd, zeros)
-        pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector
-        pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector
+        _ = pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector
+        _ = pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector
         pin.crba(model, data, q)
         pin.nonLinearEffects(model, data, q, qd)
 
@@ -60,8 +60,7 @@ def main() -> dict[str, float]:
     results = {
         "forward_dynamics_us": best_time(lambda: cell.forward_dynamics(x, xd, tau, q=q)) * 1e6,
         "forward_dynamics_floor_us": best_time(floor_forward_dynamics) * 1e6,
-        "object_space_dynamics_us": best_time(lambda: cell.object_space_dynamics(x, xd, q))
-        * 1e6,
+        "object_space_dynamics_us": best_time(lambda: cell.object_space_dynamics(x, xd, q)) * 1e6,
         "object_space_dynamics_floor_us": best_time(floor_object_space_dynamics) * 1e6,
         "ik_us": best_time(lambda: cell.ik(x)) * 1e6,
     }

@@ -67,9 +67,7 @@ class PlanarArm:
         _check_serial_planar_3r(model, path)
         if not model.existFrame(ee_frame):
             frames = ", ".join(f.name for f in model.frames)
-            raise ModelError(
-                f"{path}: end-effector frame {ee_frame!r} not found; frames: {frames}"
-            )
+            raise ModelError(f"{path}: end-effector frame {ee_frame!r} not found; frames: {frames}")
         self.urdf_path = path
         self.base_pose: Pose2 = tuple(float(v) for v in base_pose)  # type: ignore[assignment]
         self.ee_frame = ee_frame
@@ -92,6 +90,24 @@ class PlanarArm:
         self._alpha2 = math.atan2(p2[1], p2[0])
         self._alpha3 = math.atan2(p3[1], p3[0])
         self._ee_inverse = planar.inverse(ee)
+
+    def ik_parameters(self, grasp_offset: tuple[float, float], grasp_angle: float) -> list[float]:
+        """This arm's row of the compiled IK table (see ``closed_chain_kernel.IK_FIELDS``)."""
+        p1, t2, t3, _ = self.chain
+        return [
+            *p1,
+            *t2,
+            *t3,
+            *self._ee_inverse,
+            self._a2,
+            self._a3,
+            self._alpha2,
+            self._alpha3,
+            float(self.elbow),
+            float(grasp_offset[0]),
+            float(grasp_offset[1]),
+            float(grasp_angle),
+        ]
 
     @property
     def reach(self) -> tuple[float, float]:
@@ -139,12 +155,16 @@ class PlanarArm:
         theta2 = self.chain[1][2]
         q2 = beta - theta2 - self._alpha3 + self._alpha2
         # u: joint 1 -> joint 3 vector in the frame after joint 1.
-        ux = self.chain[1][0] + math.cos(theta2 + q2) * self.chain[2][0] - math.sin(
-            theta2 + q2
-        ) * self.chain[2][1]
-        uy = self.chain[1][1] + math.sin(theta2 + q2) * self.chain[2][0] + math.cos(
-            theta2 + q2
-        ) * self.chain[2][1]
+        ux = (
+            self.chain[1][0]
+            + math.cos(theta2 + q2) * self.chain[2][0]
+            - math.sin(theta2 + q2) * self.chain[2][1]
+        )
+        uy = (
+            self.chain[1][1]
+            + math.sin(theta2 + q2) * self.chain[2][0]
+            + math.cos(theta2 + q2) * self.chain[2][1]
+        )
         angle1 = math.atan2(dy, dx) - math.atan2(uy, ux)  # theta1 + q1
         q1 = angle1 - p1[2]
         q3 = f3[2] - angle1 - (theta2 + q2) - self.chain[2][2]
@@ -167,7 +187,9 @@ def _check_serial_planar_3r(model: pin.Model, path: Path) -> None:
                 "about the z axis (the plane normal), i.e. JointModelRZ"
             )
         if model.parents[k] != k - 1:
-            raise ModelError(f"{path}: joints do not form a serial chain (joint {model.names[k]!r})")
+            raise ModelError(
+                f"{path}: joints do not form a serial chain (joint {model.names[k]!r})"
+            )
 
 
 def _planar_placement(placement: pin.SE3, path: Path) -> Pose2:

@@ -124,16 +124,21 @@ def closed_chain_acceleration(
     ``F = J_e^-T (b - Mbar qdd)``.
 
     Args:
-        J_inv, A, qd: From :func:`closed_chain_velocity`.
+        J_inv: Inverse planar Jacobian blocks (2, 3, 3), from :func:`closed_chain_velocity`.
+        A: Blocks of ``J_e^-1 J_o`` (2, 3, 3), from :func:`closed_chain_velocity`.
+        qd: Joint rates (6,) [rad/s], from :func:`closed_chain_velocity`.
         M: 6x6 joint-space inertia from ``crba`` (block diagonal).
         h: Nonlinear effects ``C qd + G`` (6,) [N m].
-        bias1, bias2: Spatial vectors (6,) of the end-effector classical accelerations at
-            ``qdd = 0``, world-aligned (linear first).
+        bias1: Spatial vector (6,) of end effector 1's classical acceleration at
+            ``qdd = 0``, world-aligned, linear part first [m/s^2, rad/s^2].
+        bias2: Same for end effector 2.
         rho: (2, 2) grasp points relative to the object origin [m].
         omega: Object angular rate [rad/s].
         tau: Joint torques minus disturbance torques (6,) [N m].
-        M_o: Object inertia (3x3); G_o: object gravity wrench (3,).
-        J_r, B_r: Reflected rotor inertia and damping per joint (6,).
+        M_o: Object inertia (3x3) [kg, kg m^2].
+        G_o: Object gravity wrench (3,) [N, N, N m].
+        J_r: Reflected rotor inertia per joint (6,) [kg m^2].
+        B_r: Reflected rotor damping per joint (6,) [N m s/rad].
 
     Returns:
         ``(xdd_o, F)``: (3,) [m/s^2, m/s^2, rad/s^2] and (6,) [N, N, N m].
@@ -187,7 +192,9 @@ def closed_chain_acceleration(
     for i in range(2):
         qdd = np.empty(3)
         for r in range(3):
-            qdd[r] = qdd0[3 * i + r] + A[i, r, 0] * xdd[0] + A[i, r, 1] * xdd[1] + A[i, r, 2] * xdd[2]
+            qdd[r] = (
+                qdd0[3 * i + r] + A[i, r, 0] * xdd[0] + A[i, r, 1] * xdd[1] + A[i, r, 2] * xdd[2]
+            )
         z = np.empty(3)
         for r in range(3):
             s = b[3 * i + r]
@@ -197,3 +204,115 @@ def closed_chain_acceleration(
         for r in range(3):  # F_i = J_i^-T z
             F[3 * i + r] = J_inv[i, 0, r] * z[0] + J_inv[i, 1, r] * z[1] + J_inv[i, 2, r] * z[2]
     return xdd, F
+
+
+#: Layout of one row of the IK parameter table built by :func:`ik_parameters`.
+IK_FIELDS = (
+    "p1x",
+    "p1y",
+    "p1th",
+    "t2x",
+    "t2y",
+    "t2th",
+    "t3x",
+    "t3y",
+    "t3th",
+    "eix",
+    "eiy",
+    "eith",
+    "a2",
+    "a3",
+    "alpha2",
+    "alpha3",
+    "elbow",
+    "rx",
+    "ry",
+    "psi",
+)
+
+
+@njit(cache=True)
+def _wrap(angle: float) -> float:  # pragma: no cover - compiled
+    wrapped = angle - 2.0 * np.pi * np.floor((angle + np.pi) / (2.0 * np.pi))
+    return np.pi if wrapped <= -np.pi else wrapped
+
+
+@njit(cache=True)
+def closed_chain_ik(
+    x_o: np.ndarray, table: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Closed-form inverse kinematics of both arms for object pose ``x_o``.
+
+    The same algorithm as :meth:`qbss_pin.arm_model.PlanarArm.ik` (which is the readable
+    reference and produces the error messages), compiled for the simulation hot path.
+
+    Args:
+        x_o: Object pose (3,) [m, m, rad].
+        table: (2, 20) per-arm parameters in the order of :data:`IK_FIELDS`.
+
+    Returns:
+        ``(q, cos_beta)``: joint angles (6,) [rad] wrapped to ``(-pi, pi]``, and the cosine of
+        each elbow angle (2,); ``|cos_beta| > 1`` means the arm cannot reach (``q`` invalid).
+    """
+    q = np.zeros(6)
+    cos_betas = np.empty(2)
+    c, s = np.cos(x_o[2]), np.sin(x_o[2])
+    for i in range(2):
+        p = table[i]
+        # grasp pose of end effector i
+        gx = x_o[0] + c * p[17] - s * p[18]
+        gy = x_o[1] + s * p[17] + c * p[18]
+        gth = x_o[2] + p[19]
+        # link-3 frame = grasp pose * ee_inverse
+        cg, sg = np.cos(gth), np.sin(gth)
+        fx = gx + cg * p[9] - sg * p[10]
+        fy = gy + sg * p[9] + cg * p[10]
+        fth = gth + p[11]
+        dx, dy = fx - p[0], fy - p[1]
+        a2, a3 = p[12], p[13]
+        cos_beta = (dx * dx + dy * dy - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+        cos_betas[i] = cos_beta
+        if cos_beta < -1.0 or cos_beta > 1.0:
+            continue
+        beta = p[16] * np.arccos(cos_beta)
+        theta2 = p[5]
+        q2 = beta - theta2 - p[15] + p[14]
+        c2, s2 = np.cos(theta2 + q2), np.sin(theta2 + q2)
+        ux = p[3] + c2 * p[6] - s2 * p[7]
+        uy = p[4] + s2 * p[6] + c2 * p[7]
+        angle1 = np.arctan2(dy, dx) - np.arctan2(uy, ux)
+        q[3 * i] = _wrap(angle1 - p[2])
+        q[3 * i + 1] = _wrap(q2)
+        q[3 * i + 2] = _wrap(fth - angle1 - (theta2 + q2) - p[8])
+    return q, cos_betas
+
+
+@njit(cache=True)
+def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` for grasp points ``rho`` (2, 2) [m], ``F`` (6,)."""
+    # J_o^T J_o = [[2, 0, -sum rho_y], [0, 2, sum rho_x], [-sum rho_y, sum rho_x, 2 + sum |rho|^2]]
+    G = np.zeros((3, 3))
+    y = np.zeros(3)
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        fx, fy, mz = F[3 * i], F[3 * i + 1], F[3 * i + 2]
+        G[0, 0] += 1.0
+        G[1, 1] += 1.0
+        G[0, 2] -= ry
+        G[1, 2] += rx
+        G[2, 2] += 1.0 + rx * rx + ry * ry
+        y[0] += fx
+        y[1] += fy
+        y[2] += -ry * fx + rx * fy + mz
+    G[2, 0] = G[0, 2]
+    G[2, 1] = G[1, 2]
+    G_inv = np.empty((3, 3))
+    _inv3(G, G_inv)
+    s = G_inv @ y  # the object-moving part, as an object wrench distributed by pinv(J_o^T)
+    out = F.copy()
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        out[3 * i] -= s[0] - ry * s[2]
+        out[3 * i + 1] -= s[1] + rx * s[2]
+        out[3 * i + 2] -= s[2]
+    return out

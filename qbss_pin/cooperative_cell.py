@@ -41,7 +41,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import planar
 from .arm_model import PlanarArm, Pose2
-from .closed_chain_kernel import closed_chain_acceleration, closed_chain_velocity
+from .closed_chain_kernel import (
+    closed_chain_acceleration,
+    closed_chain_ik,
+    closed_chain_velocity,
+)
 from .errors import ParameterError, SingularConfigurationError
 from .motor import DCMotor
 from .resources import urdf_path
@@ -138,9 +142,17 @@ class CooperativeCell:
             self.reflected_damping = np.array([m.reflected_damping for m in self.motors])
         self.model, self.ee_frame_ids = _append_arms(self.arms, self.gravity)
         self.data = self.model.createData()
+        self._ik_table = np.array(
+            [
+                arm.ik_parameters(self.grasp_offsets[i], self.grasp_angles[i])
+                for i, arm in enumerate(self.arms)
+            ]
+        )
         self.M_o: Array = rigid_object.mass_matrix()
         self.G_o: Array = rigid_object.gravity_vector(self.gravity)
-        self._J_r = np.stack([np.diag(self.reflected_inertia[:3]), np.diag(self.reflected_inertia[3:])])
+        self._J_r = np.stack(
+            [np.diag(self.reflected_inertia[:3]), np.diag(self.reflected_inertia[3:])]
+        )
         self._zeros6 = np.zeros(6)
 
     # ------------------------------------------------------------------ construction
@@ -187,10 +199,13 @@ class CooperativeCell:
             UnreachablePoseError: An arm cannot reach its grasp pose (the error names the arm
                 and by how much the pose is out of reach).
         """
-        poses = self.grasp_poses(x_o)
-        return np.concatenate(
-            [arm.ik(tuple(poses[i]), arm_label=i + 1) for i, arm in enumerate(self.arms)]
-        )
+        x = _pose(x_o)
+        q, cos_beta = closed_chain_ik(x, self._ik_table)
+        if abs(cos_beta[0]) > 1.0 or abs(cos_beta[1]) > 1.0:
+            poses = self.grasp_poses(x)
+            for i, arm in enumerate(self.arms):  # the reference solver raises the error
+                arm.ik(tuple(poses[i]), arm_label=i + 1)
+        return q
 
     def end_effector_poses(self, q: ArrayLike) -> Array:
         """Forward kinematics of both arms: (2, 3) end-effector poses [m, m, rad]."""
@@ -222,7 +237,9 @@ class CooperativeCell:
         ee = self.end_effector_poses(q)
         target = self.grasp_poses(x_o)
         position = np.linalg.norm(ee[:, :2] - target[:, :2], axis=1).max()
-        angle = max(abs(planar.wrap_angle(a - b)) for a, b in zip(ee[:, 2], target[:, 2], strict=True))
+        angle = max(
+            abs(planar.wrap_angle(a - b)) for a, b in zip(ee[:, 2], target[:, 2], strict=True)
+        )
         return float(max(position, angle))
 
     def jacobian_ee_in_world(self, q: ArrayLike) -> Array:
@@ -249,7 +266,9 @@ class CooperativeCell:
         q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
         pin.computeJointJacobiansTimeVariation(self.model, self.data, q, qd)
         blocks = [
-            pin.getFrameJacobianTimeVariation(self.model, self.data, fid, _LWA)[_ROWS][:, 3 * i : 3 * i + 3]
+            pin.getFrameJacobianTimeVariation(self.model, self.data, fid, _LWA)[_ROWS][
+                :, 3 * i : 3 * i + 3
+            ]
             for i, fid in enumerate(self.ee_frame_ids)
         ]
         return _block_diag(np.stack(blocks))
@@ -281,7 +300,9 @@ class CooperativeCell:
         """Internal force ``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` (6,) [N, N, N m]."""
         return self.internal_force_projector(x_o) @ np.asarray(F, dtype=float)
 
-    def joint_velocities(self, x_o: ArrayLike, xd_o: ArrayLike, q: ArrayLike | None = None) -> Array:
+    def joint_velocities(
+        self, x_o: ArrayLike, xd_o: ArrayLike, q: ArrayLike | None = None
+    ) -> Array:
         """Joint rates ``qd = J_e^-1 J_o xd_o`` (6,) [rad/s] that keep the grasps closed."""
         q = self.ik(x_o) if q is None else np.asarray(q, dtype=float)
         return self._kinematics(q, _pose(x_o)[2], np.asarray(xd_o, dtype=float)).qd
@@ -353,26 +374,58 @@ class CooperativeCell:
             SingularConfigurationError: An arm Jacobian is singular at ``q``.
         """
         x = _pose(x_o)
-        xd = np.asarray(xd_o, dtype=float)
         q = self.ik(x) if q is None else np.asarray(q, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        if tau_d is not None:
+            tau = tau - np.asarray(tau_d, dtype=float)
+        xdd, F, _ = self.closed_chain_dynamics(x, np.asarray(xd_o, dtype=float), tau, q)
+        return xdd, F
+
+    def closed_chain_dynamics(
+        self, x_o: Array, xd_o: Array, tau_net: Array, q: Array
+    ) -> tuple[Array, Array, Array]:
+        """Hot-path form of :meth:`forward_dynamics` (no argument checks).
+
+        Args:
+            x_o: Object pose (3,) [m, m, rad], float64.
+            xd_o: Object twist (3,) [m/s, m/s, rad/s], float64.
+            tau_net: Actuator torques minus disturbance torques (6,) [N m], float64.
+            q: Joint angles (6,) consistent with ``x_o`` [rad], float64.
+
+        Returns:
+            ``(xdd_o, F, qd)``: object acceleration (3,), grasp wrenches on the object (6,)
+            and joint rates (6,) [rad/s].
+        """
         model, data = self.model, self.data
-        kin = self._kinematics(q, x[2], xd)
+        kin = self._kinematics(q, x_o[2], xd_o)
         pin.forwardKinematics(model, data, q, kin.qd, self._zeros6)
         f1, f2 = self.ee_frame_ids
         bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, kin.qd)  # C qd + G
-        tau = np.asarray(tau, dtype=float)
-        if tau_d is not None:
-            tau = tau - np.asarray(tau_d, dtype=float)
-        return closed_chain_acceleration(
-            kin.J_inv, kin.A, kin.qd, M, h, bias1, bias2, kin.rho, float(xd[2]), tau,
-            self.M_o, self.G_o, self.reflected_inertia, self.reflected_damping,
+        xdd, F = closed_chain_acceleration(
+            kin.J_inv,
+            kin.A,
+            kin.qd,
+            M,
+            h,
+            bias1,
+            bias2,
+            kin.rho,
+            float(xd_o[2]),
+            tau_net,
+            self.M_o,
+            self.G_o,
+            self.reflected_inertia,
+            self.reflected_damping,
         )
+        return xdd, F, kin.qd
 
     # ------------------------------------------------------------------ energy and statics
-    def mechanical_energy(self, x_o: ArrayLike, xd_o: ArrayLike, q: ArrayLike | None = None) -> float:
+    def mechanical_energy(
+        self, x_o: ArrayLike, xd_o: ArrayLike, q: ArrayLike | None = None
+    ) -> float:
         """Kinetic plus gravitational potential energy of arms, rotors and object [J]."""
         xd = np.asarray(xd_o, dtype=float)
         M_c = self.object_space_dynamics(x_o, xd, q).M_c
@@ -484,7 +537,7 @@ def _expand_motors(motors: DCMotor | Sequence[DCMotor] | None) -> tuple[DCMotor,
 
 
 def _prefixed(model: pin.Model, prefix: str) -> pin.Model:
-    """Copy of ``model`` with every joint and frame name prefixed (appendModel needs unique names)."""
+    """Copy of ``model`` with joint and frame names prefixed (appendModel needs unique names)."""
     model = model.copy()
     for k in range(1, model.njoints):
         model.names[k] = prefix + model.names[k]

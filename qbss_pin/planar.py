@@ -27,7 +27,9 @@ def rotation(phi: float) -> NDArray[np.float64]:
     return np.array([[c, -s], [s, c]])
 
 
-def compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+def compose(
+    a: tuple[float, float, float], b: tuple[float, float, float]
+) -> tuple[float, float, float]:
     """Compose two planar poses ``a * b`` (``b`` expressed in the frame of ``a``)."""
     ca, sa = math.cos(a[2]), math.sin(a[2])
     return (a[0] + ca * b[0] - sa * b[1], a[1] + sa * b[0] + ca * b[1], a[2] + b[2])
@@ -39,7 +41,9 @@ def inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
     return (-(ca * a[0] + sa * a[1]), sa * a[0] - ca * a[1], -a[2])
 
 
-def pose_of_se3(rotation_matrix: NDArray[np.float64], translation: NDArray[np.float64]) -> tuple[float, float, float]:
+def pose_of_se3(
+    rotation_matrix: NDArray[np.float64], translation: NDArray[np.float64]
+) -> tuple[float, float, float]:
     """Return the planar pose ``(x, y, phi)`` of a placement whose rotation is about z."""
     return (
         float(translation[0]),

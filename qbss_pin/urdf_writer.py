@@ -190,9 +190,7 @@ def default_files() -> dict[str, str]:
         "arm_right.urdf": planar_arm_urdf(
             "arm_right", DEFAULT_LENGTHS, DEFAULT_MASSES, colour=(0.1, 0.6, 0.35, 1.0)
         ),
-        "object_box.urdf": box_object_urdf(
-            "object_box", DEFAULT_OBJECT_SIZE, DEFAULT_OBJECT_MASS
-        ),
+        "object_box.urdf": box_object_urdf("object_box", DEFAULT_OBJECT_SIZE, DEFAULT_OBJECT_MASS),
     }
 
 

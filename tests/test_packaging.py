@@ -1,4 +1,4 @@
-"""The wheel ships the URDF files: a non-editable install, outside the repository, loads the cell."""
+"""The wheel ships the URDFs: a non-editable install, outside the repository, loads the cell."""
 
 from __future__ import annotations
 
@@ -27,16 +27,35 @@ def installed_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
             shutil.copy2(source, src / name)
     dist = root / "dist"
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-         "-w", str(dist), str(src)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(dist),
+            str(src),
+        ],
         check=True,
     )
     wheels = list(dist.glob("qbss_pin-*.whl"))
     assert len(wheels) == 1, wheels
     site = root / "site"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site),
-         str(wheels[0])],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--target",
+            str(site),
+            str(wheels[0]),
+        ],
         check=True,
     )
     return site
@@ -61,7 +80,11 @@ def test_installed_package_loads_default_cell_outside_repo(
     )
     env = {**os.environ, "PYTHONPATH": str(installed_wheel)}
     out = subprocess.run(
-        [sys.executable, "-c", code], cwd=tmp_path, env=env, check=True, capture_output=True,
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=env,
+        check=True,
+        capture_output=True,
         text=True,
     ).stdout.splitlines()
     assert Path(out[0]).resolve().is_relative_to(installed_wheel.resolve())

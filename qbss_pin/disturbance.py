@@ -1,0 +1,53 @@
+"""Joint disturbance torques ``tau_d(t)`` acting on both arms.
+
+A disturbance is any callable ``t -> tau_d`` returning the six joint torques [N m]
+(arm-major) that enter the arm equations as ``M qdd + C qd + G + tau_d = tau - J^T F``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ParameterError
+
+
+@dataclass(frozen=True)
+class PaperDisturbance:
+    """The paper's disturbance (84), the same on every arm, optionally scaled.
+
+    ``tau_d,i(t) = scale * [0.4 cos 2t, 0.1 sin t + cos 2t, 0.2 sin t]`` [N m], ``i = 1, 2``.
+
+    Attributes:
+        scale: Multiplier (dimensionless, finite); 0 switches the disturbance off.
+    """
+
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Validate the scale."""
+        if isinstance(self.scale, bool) or not (
+            isinstance(self.scale, (int, float)) and math.isfinite(self.scale)
+        ):
+            raise ParameterError(
+                f"PaperDisturbance.scale = {self.scale!r}: expected a finite number"
+            )
+
+    def __call__(self, t: float) -> NDArray[np.float64]:
+        """Joint disturbance torques (6,) [N m] at time ``t`` [s]."""
+        s, c2 = math.sin(t), math.cos(2.0 * t)
+        a = self.scale
+        d1, d2, d3 = a * 0.4 * c2, a * (0.1 * s + c2), a * 0.2 * s
+        return np.array([d1, d2, d3, d1, d2, d3])
+
+
+@dataclass(frozen=True)
+class NoDisturbance:
+    """Zero disturbance."""
+
+    def __call__(self, t: float) -> NDArray[np.float64]:
+        """Zero torques (6,) [N m]."""
+        return np.zeros(6)

@@ -1,0 +1,38 @@
+"""The compiled kernels against the readable reference code they replace in the hot path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qbss_pin import CooperativeCell
+from qbss_pin.closed_chain_kernel import internal_force
+
+RNG = np.random.default_rng(7)
+POSES = [
+    np.array([RNG.uniform(-0.5, 0.5), RNG.uniform(1.45, 1.85), RNG.uniform(-0.3, 0.3)])
+    for _ in range(100)
+]
+
+
+@pytest.fixture(scope="module")
+def cell() -> CooperativeCell:
+    return CooperativeCell.default()
+
+
+def test_compiled_ik_equals_reference_solver(cell: CooperativeCell) -> None:
+    for x in POSES:
+        poses = cell.grasp_poses(x)
+        reference = np.concatenate(
+            [arm.ik(tuple(poses[i]), arm_label=i + 1) for i, arm in enumerate(cell.arms)]
+        )
+        np.testing.assert_allclose(cell.ik(x), reference, rtol=0, atol=1e-12)
+
+
+def test_compiled_internal_force_equals_projector(cell: CooperativeCell) -> None:
+    for x in POSES[:30]:
+        F = RNG.normal(scale=10.0, size=6)
+        rho = cell._rho(x[2])
+        np.testing.assert_allclose(
+            internal_force(rho, F), cell.internal_force_projector(x) @ F, rtol=0, atol=1e-12
+        )

@@ -112,10 +112,7 @@ def closed_chain_acceleration(
     rho: np.ndarray,
     omega: float,
     tau: np.ndarray,
-    M_o: np.ndarray,
-    G_o: np.ndarray,
-    J_r: np.ndarray,
-    B_r: np.ndarray,
+    constants: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Object acceleration and grasp wrenches of the closed chain.
 
@@ -135,14 +132,17 @@ def closed_chain_acceleration(
         rho: (2, 2) grasp points relative to the object origin [m].
         omega: Object angular rate [rad/s].
         tau: Joint torques minus disturbance torques (6,) [N m].
-        M_o: Object inertia (3x3) [kg, kg m^2].
-        G_o: Object gravity wrench (3,) [N, N, N m].
-        J_r: Reflected rotor inertia per joint (6,) [kg m^2].
-        B_r: Reflected rotor damping per joint (6,) [N m s/rad].
+        constants: The cell's constants (24,): object inertia ``M_o`` (3x3, row-major)
+            [kg, kg m^2], object gravity wrench ``G_o`` (3,) [N, N, N m], reflected rotor
+            inertia ``J_r`` (6,) [kg m^2] and damping ``B_r`` (6,) [N m s/rad] per joint.
 
     Returns:
         ``(xdd_o, F)``: (3,) [m/s^2, m/s^2, rad/s^2] and (6,) [N, N, N m].
     """
+    M_o = constants[0:9].reshape(3, 3)
+    G_o = constants[9:12]
+    J_r = constants[12:18]
+    B_r = constants[18:24]
     w2 = omega * omega
     b = np.empty(6)
     qdd0 = np.empty(6)

@@ -71,6 +71,22 @@ class ObjectSpaceDynamics(NamedTuple):
     G_c: Array
 
 
+class ChainDynamics(NamedTuple):
+    """Result of :meth:`CooperativeCell.closed_chain_dynamics`.
+
+    Attributes:
+        xdd_o: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
+        F: Grasp wrenches the end effectors apply on the object (6,) [N, N, N m].
+        qd: Joint rates (6,) [rad/s].
+        rho: Grasp points relative to the object origin, world-aligned (2, 2) [m].
+    """
+
+    xdd_o: Array
+    F: Array
+    qd: Array
+    rho: Array
+
+
 class _Kinematics(NamedTuple):
     """Velocity-level quantities of the closed chain at one state (internal)."""
 
@@ -154,6 +170,10 @@ class CooperativeCell:
             [np.diag(self.reflected_inertia[:3]), np.diag(self.reflected_inertia[3:])]
         )
         self._zeros6 = np.zeros(6)
+        # constants of the compiled acceleration kernel: M_o (9), G_o (3), J_r (6), B_r (6)
+        self._constants = np.concatenate(
+            [self.M_o.ravel(), self.G_o, self.reflected_inertia, self.reflected_damping]
+        )
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -378,12 +398,12 @@ class CooperativeCell:
         tau = np.asarray(tau, dtype=float)
         if tau_d is not None:
             tau = tau - np.asarray(tau_d, dtype=float)
-        xdd, F, _ = self.closed_chain_dynamics(x, np.asarray(xd_o, dtype=float), tau, q)
-        return xdd, F
+        chain = self.closed_chain_dynamics(x, np.asarray(xd_o, dtype=float), tau, q)
+        return chain.xdd_o, chain.F
 
     def closed_chain_dynamics(
         self, x_o: Array, xd_o: Array, tau_net: Array, q: Array
-    ) -> tuple[Array, Array, Array]:
+    ) -> ChainDynamics:
         """Hot-path form of :meth:`forward_dynamics` (no argument checks).
 
         Args:
@@ -393,8 +413,7 @@ class CooperativeCell:
             q: Joint angles (6,) consistent with ``x_o`` [rad], float64.
 
         Returns:
-            ``(xdd_o, F, qd)``: object acceleration (3,), grasp wrenches on the object (6,)
-            and joint rates (6,) [rad/s].
+            Object acceleration, grasp wrenches on the object, joint rates and grasp points.
         """
         model, data = self.model, self.data
         kin = self._kinematics(q, x_o[2], xd_o)
@@ -405,22 +424,10 @@ class CooperativeCell:
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, kin.qd)  # C qd + G
         xdd, F = closed_chain_acceleration(
-            kin.J_inv,
-            kin.A,
-            kin.qd,
-            M,
-            h,
-            bias1,
-            bias2,
-            kin.rho,
-            float(xd_o[2]),
-            tau_net,
-            self.M_o,
-            self.G_o,
-            self.reflected_inertia,
-            self.reflected_damping,
-        )
-        return xdd, F, kin.qd
+            kin.J_inv, kin.A, kin.qd, M, h, bias1, bias2, kin.rho, float(xd_o[2]), tau_net,
+            self._constants,
+        )  # fmt: skip
+        return ChainDynamics(xdd, F, kin.qd, kin.rho)
 
     # ------------------------------------------------------------------ energy and statics
     def mechanical_energy(

@@ -50,3 +50,54 @@ class SingularConfigurationError(QbssPinError):
         super().__init__(message)
         self.arm = arm
         self.condition_number = condition_number
+
+
+class SimulationError(QbssPinError):
+    """A simulation stopped before its final time.
+
+    The message says what went wrong and when. Attributes:
+
+    Attributes:
+        time: Simulated time at which the failure was detected [s].
+        quantity: The quantity that failed (e.g. ``"currents"``, ``"object twist"``).
+        result: The partial :class:`~qbss_pin.result.SimulationResult` up to the failure
+            (saveable), or ``None`` if nothing was recorded.
+    """
+
+    kind = "simulation"
+
+    def __init__(self, message: str, time: float, quantity: str, result: object = None) -> None:
+        super().__init__(message)
+        self.time = time
+        self.quantity = quantity
+        self.result = result
+
+
+class NonFiniteStateError(SimulationError):
+    """A state or a derivative became NaN or infinite."""
+
+    kind = "non-finite"
+
+
+class DivergenceError(SimulationError):
+    """A state left the bounds of :class:`~qbss_pin.simulation.DivergenceLimits`."""
+
+    kind = "divergence"
+
+
+class LoopClosureError(SimulationError):
+    """The closed chain could not be kept closed (pose unreachable or closure residual lost)."""
+
+    kind = "loop-closure"
+
+
+class SingularityError(SimulationError):
+    """An arm came too close to a singular configuration."""
+
+    kind = "singularity"
+
+
+class IntegrationError(SimulationError):
+    """The ODE solver gave up (step size underflow, too many failed steps)."""
+
+    kind = "integration"

@@ -75,3 +75,26 @@ class DCMotor:
     def joint_back_emf_constant(self) -> float:
         """Back-EMF per joint rate, ``K_b / r`` [V s/rad]."""
         return self.back_emf_constant / self.gear_ratio
+
+    def current_rate(self, current: float, voltage: float, joint_rate: float) -> float:
+        """Armature current rate ``dI/dt = (v - R I - (K_b / r) qd) / L`` [A/s].
+
+        Args:
+            current: Armature current ``I`` [A].
+            voltage: Applied voltage ``v`` [V].
+            joint_rate: Joint rate ``qd`` [rad/s].
+        """
+        return (
+            voltage - self.resistance * current - self.joint_back_emf_constant * joint_rate
+        ) / self.inductance
+
+    def blocked_rotor_current(self, voltage: float, t: float) -> float:
+        """Current [A] after a voltage step at ``t = 0`` with the rotor held still.
+
+        ``I(t) = (v / R) (1 - exp(-R t / L))`` (analytic first-order response).
+
+        Args:
+            voltage: Step voltage ``v`` [V].
+            t: Time since the step [s].
+        """
+        return voltage / self.resistance * -math.expm1(-self.resistance * t / self.inductance)

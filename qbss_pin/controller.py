@@ -1,0 +1,60 @@
+"""The controller interface of the simulation engine.
+
+A controller reads :class:`~qbss_pin.plant.Measurements` (never the plant's dynamics), may
+carry its own states ``z`` (observer states, adaptive weights, integrators), and returns the
+six motor voltages. The engine integrates ``z`` together with the plant in continuous time,
+or updates it once per sample (forward Euler on ``dz/dt``, what a digital controller runs) in
+sampled-data mode.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .plant import Measurements
+
+Array = NDArray[np.float64]
+
+
+class Controller(abc.ABC):
+    """Base class of every controller.
+
+    Attributes:
+        name: Short name used in results and reports.
+        n_states: Number of controller states.
+    """
+
+    name: str = "controller"
+    n_states: int = 0
+
+    def initial_state(self, meas: Measurements) -> Array:
+        """Controller state at the start of a run, given the first measurements."""
+        return np.zeros(self.n_states)
+
+    @abc.abstractmethod
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages and state derivative.
+
+        Args:
+            t: Time [s].
+            z: Controller state (n_states,).
+            meas: Sensor readings at ``t``.
+
+        Returns:
+            ``(v, dz_dt)``: commanded voltages (6,) [V] and ``dz/dt`` (n_states,).
+        """
+
+    def reference(self, t: float) -> tuple[Array, Array, Array] | None:
+        """Desired object pose, twist and acceleration at ``t``, if the controller tracks one."""
+        return None
+
+    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
+        """Internal signals to record at output times (e.g. ``sigma_hat``), by name."""
+        return {}
+
+    def sampled_data_warnings(self, rate: float) -> list[str]:
+        """Known reasons why this controller's gains may be unstable at ``rate`` [Hz]."""
+        return []

@@ -1,0 +1,615 @@
+"""The simulation engine: plant + controller in continuous time or as a sampled-data loop.
+
+Continuous time (the paper's setting): the controller sits inside the ODE right-hand side and
+its states are integrated with the plant's. The internal-force loop makes the system stiff
+(eigenvalues near -5e5 1/s with ``K_I = 100``, DESIGN section 9), so the default solver is
+SciPy's implicit BDF, fed a structured Jacobian: finite differences over the 12 plant states
+(each a full right-hand side), and over the controller states only through the controller
+(the plant depends on them only through the voltages, and ``dI/dt = (v - R I - K_e qd) / L``
+is linear in ``v``), or the controller's own analytic Jacobian when it has one.
+
+Sampled data (what a real robot runs): the controller runs at a fixed rate with a zero-order
+hold on the voltages; its states advance by forward Euler once per sample; the plant is
+integrated between samples by fixed-step RK4 with steps of at most ``substep`` (the plant
+alone has eigenvalues of a few hundred 1/s, well inside RK4's stability region). Before the
+run, the one-sample map of the whole loop is linearised at the initial state; a spectral
+radius above 1 means the gains are unstable at this rate, and the run says so up front.
+
+Either way the run is stepped by hand, so that a failure (NaN, divergence, loss of loop
+closure, singular arm) stops it with a specific :class:`~qbss_pin.errors.SimulationError`
+that says what and when, and carries the partial :class:`~qbss_pin.result.SimulationResult`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import integrate
+
+from .controller import Controller
+from .errors import (
+    DivergenceError,
+    IntegrationError,
+    LoopClosureError,
+    NonFiniteStateError,
+    ParameterError,
+    QbssPinError,
+    SimulationError,
+    SingularConfigurationError,
+    SingularityError,
+    UnreachablePoseError,
+)
+from .plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant
+from .result import ARRAY_FIELDS, SimulationResult, package_versions
+
+Array = NDArray[np.float64]
+
+_METHODS = ("BDF", "Radau", "LSODA", "RK45", "DOP853")
+
+
+class SampledDataWarning(UserWarning):
+    """The sampled-data loop is predicted to be unstable at the chosen rate."""
+
+
+@dataclass(frozen=True)
+class DivergenceLimits:
+    """Bounds beyond which a run is declared diverged.
+
+    Attributes:
+        max_object_speed: Largest object speed [m/s].
+        max_angular_rate: Largest object angular rate [rad/s].
+        max_current: Largest armature current [A].
+        max_condition_number: Largest arm-Jacobian condition number (singularity guard).
+        max_closure_residual: Largest loop-closure residual [m or rad].
+        max_controller_state: Largest absolute controller state.
+    """
+
+    max_object_speed: float = 20.0
+    max_angular_rate: float = 50.0
+    max_current: float = 1000.0
+    max_condition_number: float = 1e4
+    max_closure_residual: float = 1e-9
+    max_controller_state: float = 1e9
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """How to run a simulation.
+
+    Attributes:
+        t_final: Horizon [s], > 0.
+        mode: ``"continuous"`` or ``"sampled"``.
+        rate: Controller rate [Hz] (sampled mode only, required there).
+        method: SciPy solver for continuous mode (``BDF`` default; ``Radau``, ``LSODA``, or
+            the explicit ``RK45``/``DOP853`` for non-stiff loops).
+        rtol: Relative tolerance (continuous mode).
+        atol: Absolute tolerance (continuous mode).
+        max_step: Largest solver step [s] (continuous mode).
+        substep: Largest RK4 plant step between samples [s] (sampled mode).
+        output_rate: Recording rate [Hz]; in sampled mode every k-th sample is recorded with
+            k the nearest integer to ``rate / output_rate`` (at least 1).
+        structured_jacobian: Give the implicit solvers the structured Jacobian (else SciPy
+            estimates it by finite differences over every state).
+        progress: Show a progress bar: ``None`` = only on a terminal and only for runs that
+            last more than two seconds.
+        limits: Divergence bounds.
+    """
+
+    t_final: float = 20.0
+    mode: str = "continuous"
+    rate: float | None = None
+    method: str = "BDF"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_step: float = 0.01
+    substep: float = 2.5e-4
+    output_rate: float = 200.0
+    structured_jacobian: bool = True
+    progress: bool | None = None
+    limits: DivergenceLimits = field(default_factory=DivergenceLimits)
+
+    def __post_init__(self) -> None:
+        """Validate the options (one place)."""
+
+        def positive(name: str) -> None:
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (math.isfinite(value) and value > 0)
+            ):
+                raise ParameterError(
+                    f"SimulationOptions.{name} = {value!r}: must be finite and > 0"
+                )
+
+        for name in ("t_final", "rtol", "atol", "max_step", "substep", "output_rate"):
+            positive(name)
+        if self.mode not in ("continuous", "sampled"):
+            raise ParameterError(
+                f"SimulationOptions.mode = {self.mode!r}: valid modes are 'continuous', 'sampled'"
+            )
+        if self.mode == "sampled":
+            if self.rate is None:
+                raise ParameterError(
+                    "SimulationOptions.rate is missing: sampled-data mode needs the controller "
+                    "rate in Hz (e.g. rate=1000)"
+                )
+            positive("rate")
+        if self.method not in _METHODS:
+            raise ParameterError(
+                f"SimulationOptions.method = {self.method!r}: valid methods are "
+                f"{', '.join(_METHODS)}"
+            )
+
+
+class _Loop:
+    """Plant + controller as one ODE, with recording and failure checks (internal)."""
+
+    def __init__(self, plant: CooperativePlant, controller: Controller, options: SimulationOptions):
+        self.plant = plant
+        self.controller = controller
+        self.options = options
+        self.nz = controller.n_states
+        self.n = N_STATES + self.nz
+        self.last_failure: tuple[float, QbssPinError] | None = None
+        self.n_rhs = 0
+        self.n_jac = 0
+        self.records: list[dict[str, Any]] = []
+        self.signal_names: list[str] | None = None
+
+    # ------------------------------------------------------------------ one evaluation
+    def evaluate(self, t: float, y: Array, z: Array):
+        """Mechanics, measurements, commanded and applied voltages at (t, y, z)."""
+        mech = self.plant.mechanics(t, y)
+        meas = self.plant.measure(t, y, mech)
+        v_cmd, dz = self.controller.evaluate(t, z, meas)
+        return mech, meas, v_cmd, self.plant.saturate(v_cmd), dz
+
+    def rhs(self, t: float, Y: Array) -> Array:
+        """ODE right-hand side of plant + controller; NaN where the plant cannot be evaluated."""
+        self.n_rhs += 1
+        y, z = Y[:N_STATES], Y[N_STATES:]
+        try:
+            mech, _, _, v, dz = self.evaluate(t, y, z)
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            self.last_failure = (t, exc)
+            return np.full(self.n, np.nan)
+        out = np.empty(self.n)
+        out[POSE] = y[TWIST]
+        out[TWIST] = mech.xdd_o
+        out[CURRENT] = self.plant.current_derivative(y, mech.qd, v)
+        out[N_STATES:] = dz
+        return out
+
+    def jacobian(self, t: float, Y: Array) -> Array:
+        """Structured Jacobian of :meth:`rhs` (see the module docstring)."""
+        self.n_jac += 1
+        n, nz = self.n, self.nz
+        f0 = self.rhs(t, Y)
+        J = np.zeros((n, n))
+        eps = math.sqrt(np.finfo(float).eps)
+        for k in range(N_STATES):
+            h = eps * max(abs(Y[k]), 1e-3)
+            Yk = Y.copy()
+            Yk[k] += h
+            J[:, k] = (self.rhs(t, Yk) - f0) / h
+        if nz:
+            y, z = Y[:N_STATES], Y[N_STATES:]
+            try:
+                mech = self.plant.mechanics(t, y)
+            except (UnreachablePoseError, SingularConfigurationError):
+                return J
+            meas = self.plant.measure(t, y, mech)
+            v0_cmd, dz0 = self.controller.evaluate(t, z, meas)
+            limit = self.plant.voltage_limit
+            active = np.ones(6) if limit is None else (np.abs(v0_cmd) < limit).astype(float)
+            gain = active / self.plant.inductance  # d(dI/dt)/dv
+            for k in range(nz):
+                h = eps * max(abs(z[k]), 1e-3)
+                zk = z.copy()
+                zk[k] += h
+                vk, dzk = self.controller.evaluate(t, zk, meas)
+                J[CURRENT, N_STATES + k] = gain * (vk - v0_cmd) / h
+                J[N_STATES:, N_STATES + k] = (dzk - dz0) / h
+        return J
+
+    # ------------------------------------------------------------------ recording
+    def record(self, t: float, Y: Array) -> None:
+        """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
+        y, z = Y[:N_STATES], Y[N_STATES:]
+        self.check_state(t, Y)
+        try:
+            mech, meas, v_cmd, v, _ = self.evaluate(t, y, z)
+        except UnreachablePoseError as exc:
+            raise LoopClosureError(
+                f"loop closure lost at t = {t:.6g} s: {exc}", t, f"arm {exc.arm} reach"
+            ) from exc
+        except SingularConfigurationError as exc:
+            raise SingularityError(
+                f"arm {exc.arm} reached a singular configuration at t = {t:.6g} s: {exc}",
+                t,
+                f"arm {exc.arm} Jacobian",
+            ) from exc
+        cell = self.plant.cell
+        cond = cell.jacobian_condition_numbers(mech.q)
+        limits = self.options.limits
+        if np.max(cond) > limits.max_condition_number:
+            arm = int(np.argmax(cond)) + 1
+            raise SingularityError(
+                f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
+                f"condition number {np.max(cond):.3g} exceeds {limits.max_condition_number:.3g}",
+                t,
+                f"arm {arm} Jacobian",
+            )
+        closure = cell.closure_residual(mech.q, y[POSE])
+        if not closure <= limits.max_closure_residual:
+            raise LoopClosureError(
+                f"loop-closure residual {closure:.3g} exceeds {limits.max_closure_residual:.3g} "
+                f"at t = {t:.6g} s",
+                t,
+                "closure residual",
+            )
+        reference = self.controller.reference(t)
+        signals = self.controller.signals(t, z, meas)
+        if self.signal_names is None:
+            self.signal_names = list(signals)
+        from .closed_chain_kernel import internal_force
+
+        nan3 = np.full(3, np.nan)
+        self.records.append(
+            {
+                "t": t,
+                "x_o": y[POSE].copy(),
+                "xd_o": y[TWIST].copy(),
+                "x_d": reference[0] if reference else nan3,
+                "xd_d": reference[1] if reference else nan3,
+                "xdd_d": reference[2] if reference else nan3,
+                "q": mech.q.copy(),
+                "qd": mech.qd.copy(),
+                "currents": y[CURRENT].copy(),
+                "voltages": np.asarray(v, dtype=float).copy(),
+                "voltage_commands": np.asarray(v_cmd, dtype=float).copy(),
+                "tau": mech.tau.copy(),
+                "tau_d": mech.tau_d.copy(),
+                "F": mech.F.copy(),
+                "F_I": internal_force(mech.rho, mech.F),
+                "closure_residual": closure,
+                "controller_states": z.copy(),
+                "signals": {
+                    k: np.atleast_1d(np.asarray(s, dtype=float)).copy() for k, s in signals.items()
+                },
+            }
+        )
+
+    def check_state(self, t: float, Y: Array) -> None:
+        """Raise if the state is non-finite or outside the divergence limits."""
+        y, z = Y[:N_STATES], Y[N_STATES:]
+        names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
+        if not np.all(np.isfinite(Y)):
+            for name, sl in names:
+                if not np.all(np.isfinite(y[sl])):
+                    raise NonFiniteStateError(
+                        f"the {name} became non-finite at t = {t:.6g} s", t, name
+                    )
+            raise NonFiniteStateError(
+                f"the controller state became non-finite at t = {t:.6g} s", t, "controller state"
+            )
+        limits = self.options.limits
+        speed = math.hypot(y[3], y[4])
+        checks = (
+            (speed, limits.max_object_speed, "object speed", "m/s"),
+            (abs(y[5]), limits.max_angular_rate, "object angular rate", "rad/s"),
+            (float(np.max(np.abs(y[CURRENT]))), limits.max_current, "currents", "A"),
+            (
+                float(np.max(np.abs(z))) if len(z) else 0.0,
+                limits.max_controller_state,
+                "controller state",
+                "",
+            ),
+        )
+        for value, bound, name, unit in checks:
+            if value > bound:
+                raise DivergenceError(
+                    f"diverged at t = {t:.6g} s: {name} reached {value:.4g} {unit}, beyond the "
+                    f"limit {bound:.4g} {unit}".replace("  ", " "),
+                    t,
+                    name,
+                )
+
+    def result(self, metadata: dict[str, Any]) -> SimulationResult:
+        """Assemble the recorded samples into a :class:`SimulationResult`."""
+        rec = self.records
+        n = len(rec)
+        arrays: dict[str, Array] = {"t": np.array([r["t"] for r in rec], dtype=float)}
+        for name, shape in ARRAY_FIELDS.items():
+            arrays[name] = (
+                np.array([r[name] for r in rec], dtype=float) if n else np.zeros((0, *shape))
+            )
+        if n:
+            arrays["q"] = np.unwrap(arrays["q"], axis=0)
+        states = np.array([r["controller_states"] for r in rec]) if n else np.zeros((0, self.nz))
+        signals = {
+            name: np.array([r["signals"][name] for r in rec]) for name in (self.signal_names or [])
+        }
+        return SimulationResult(
+            **arrays,
+            controller_states=states.reshape(n, self.nz),
+            signals=signals,
+            metadata=metadata,
+        )
+
+
+def simulate(
+    plant: CooperativePlant,
+    controller: Controller,
+    y0: Array,
+    options: SimulationOptions | None = None,
+    metadata: dict[str, Any] | None = None,
+) -> SimulationResult:
+    """Run ``plant`` under ``controller`` from the plant state ``y0``.
+
+    Args:
+        plant: The electrically driven cell.
+        controller: The controller (its initial state comes from the first measurements).
+        y0: Initial plant state (12,) (see :meth:`CooperativePlant.initial_state`).
+        options: How to run (continuous by default).
+        metadata: Extra JSON-serialisable metadata stored with the result (e.g. the scenario).
+
+    Returns:
+        The recorded run (``metadata["status"] == "completed"``).
+
+    Raises:
+        SimulationError: A specific subclass (non-finite state, divergence, loop closure,
+            singularity, integrator failure) whose ``.result`` is the partial run, saveable,
+            with ``metadata["status"] == "failed"`` and ``metadata["failure"]``.
+    """
+    options = options or SimulationOptions()
+    y0 = np.asarray(y0, dtype=float)
+    if y0.shape != (N_STATES,):
+        raise ParameterError(f"y0 must be the plant state of shape ({N_STATES},), got {y0.shape}")
+    loop = _Loop(plant, controller, options)
+    mech0 = plant.mechanics(0.0, y0)
+    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, mech0)), dtype=float)
+    if z0.shape != (loop.nz,):
+        raise ParameterError(
+            f"controller {controller.name!r} returned an initial state of shape {z0.shape}, "
+            f"expected ({loop.nz},)"
+        )
+    Y0 = np.concatenate([y0, z0])
+    meta: dict[str, Any] = {
+        "controller": controller.name,
+        "mode": options.mode,
+        "options": _options_dict(options),
+        "versions": package_versions(),
+        "warnings": [],
+        **(metadata or {}),
+    }
+    if options.mode == "sampled":
+        assert options.rate is not None
+        for message in sampled_data_warnings(plant, controller, Y0, options):
+            meta["warnings"].append(message)
+            warnings.warn(message, SampledDataWarning, stacklevel=2)
+    start = _time.perf_counter()
+    progress = _Progress(options)
+    try:
+        if options.mode == "continuous":
+            _run_continuous(loop, Y0, options, progress)
+        else:
+            _run_sampled(loop, Y0, options, progress)
+    except SimulationError as exc:
+        progress.close()
+        meta.update(_finish(loop, start, "failed"))
+        meta["failure"] = {
+            "kind": exc.kind,
+            "message": str(exc),
+            "time_s": exc.time,
+            "quantity": exc.quantity,
+        }
+        exc.result = loop.result(meta)
+        raise
+    progress.close()
+    meta.update(_finish(loop, start, "completed"))
+    return loop.result(meta)
+
+
+def _finish(loop: _Loop, start: float, status: str) -> dict[str, Any]:
+    return {
+        "status": status,
+        "wall_time_s": _time.perf_counter() - start,
+        "rhs_evaluations": loop.n_rhs,
+        "jacobian_evaluations": loop.n_jac,
+    }
+
+
+def _options_dict(options: SimulationOptions) -> dict[str, Any]:
+    return asdict(options)
+
+
+def _run_continuous(
+    loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress
+) -> None:
+    t_final = options.t_final
+    grid = np.linspace(0.0, t_final, round(t_final * options.output_rate) + 1)
+    solver_class = getattr(integrate, options.method)
+    kwargs: dict[str, Any] = {
+        "rtol": options.rtol,
+        "atol": options.atol,
+        "max_step": options.max_step,
+    }
+    if options.method in ("BDF", "Radau", "LSODA") and options.structured_jacobian:
+        kwargs["jac"] = loop.jacobian
+    solver = solver_class(loop.rhs, 0.0, Y0, t_final, **kwargs)
+    loop.record(0.0, Y0)
+    next_index = 1
+    while solver.status == "running":
+        message = solver.step()
+        if solver.status == "failed":
+            _raise_solver_failure(loop, solver.t, message)
+        loop.check_state(solver.t, solver.y)
+        if next_index < len(grid) and grid[next_index] <= solver.t:
+            dense = solver.dense_output()
+            while next_index < len(grid) and grid[next_index] <= solver.t:
+                t_rec = grid[next_index]
+                Y_rec = solver.y if t_rec == solver.t else dense(t_rec)
+                loop.record(float(t_rec), Y_rec)
+                next_index += 1
+        progress.update(solver.t)
+
+
+def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
+    """Raise the specific error behind a solver failure (the plant's, else the solver's)."""
+    if loop.last_failure is not None:
+        t_fail, exc = loop.last_failure
+        if isinstance(exc, UnreachablePoseError):
+            raise LoopClosureError(
+                f"loop closure lost near t = {t_fail:.6g} s: {exc}", t_fail, f"arm {exc.arm} reach"
+            )
+        raise SingularityError(
+            f"singular configuration near t = {t_fail:.6g} s: {exc}", t_fail, "arm Jacobian"
+        )
+    raise IntegrationError(
+        f"the {loop.options.method} solver failed at t = {t:.6g} s: {message}", t, "solver"
+    )
+
+
+def _rk4_plant(
+    plant: CooperativePlant, t: float, y: Array, v: Array, h: float, steps: int
+) -> Array:
+    """Integrate the plant with voltages ``v`` held, ``steps`` RK4 steps of ``h`` [s]."""
+    f = plant.derivatives
+    for _ in range(steps):
+        k1 = f(t, y, v)[0]
+        k2 = f(t + 0.5 * h, y + 0.5 * h * k1, v)[0]
+        k3 = f(t + 0.5 * h, y + 0.5 * h * k2, v)[0]
+        k4 = f(t + h, y + h * k3, v)[0]
+        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        t += h
+    return y
+
+
+def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
+    """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
+    y, z = Y[:N_STATES], Y[N_STATES:]
+    _, _, _, v, dz = loop.evaluate(t, y, z)
+    y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps)
+    return np.concatenate([y_next, z + period * dz])
+
+
+def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress) -> None:
+    assert options.rate is not None
+    period = 1.0 / options.rate
+    substeps = max(1, math.ceil(period / options.substep - 1e-9))
+    n_samples = math.floor(options.t_final * options.rate + 1e-9)
+    every = max(1, round(options.rate / options.output_rate))
+    Y = Y0
+    for k in range(n_samples + 1):
+        t = k * period
+        if k % every == 0 or k == n_samples:
+            loop.record(t, Y)
+        else:
+            loop.check_state(t, Y)
+        if k == n_samples:
+            break
+        try:
+            Y = _sample_map(loop, t, Y, period, substeps)
+        except UnreachablePoseError as exc:
+            raise LoopClosureError(
+                f"loop closure lost between t = {t:.6g} s and {t + period:.6g} s: {exc}",
+                t,
+                f"arm {exc.arm} reach",
+            ) from exc
+        except SingularConfigurationError as exc:
+            raise SingularityError(
+                f"singular configuration between t = {t:.6g} s and {t + period:.6g} s: {exc}",
+                t,
+                f"arm {exc.arm} Jacobian",
+            ) from exc
+        progress.update(t + period)
+    # samples already include t_final when it is a multiple of the period
+
+
+def sampled_loop_spectral_radius(
+    plant: CooperativePlant,
+    controller: Controller,
+    Y0: Array,
+    rate: float,
+    substep: float = 2.5e-4,
+    t: float = 0.0,
+) -> float:
+    """Spectral radius of the linearised one-sample map of the sampled-data loop at ``Y0``.
+
+    Finite differences over every state of plant + controller of one controller period
+    (zero-order-hold voltages, RK4 plant, forward-Euler controller). Above 1 the loop is
+    unstable at ``rate`` [Hz] (frozen-time test at this state).
+    """
+    loop = _Loop(plant, controller, SimulationOptions(mode="sampled", rate=rate, substep=substep))
+    period = 1.0 / rate
+    substeps = max(1, math.ceil(period / substep - 1e-9))
+    base = _sample_map(loop, t, Y0, period, substeps)
+    n = len(Y0)
+    Phi = np.empty((n, n))
+    for k in range(n):
+        h = 1e-7 * max(abs(Y0[k]), 1e-2)
+        Yk = Y0.copy()
+        Yk[k] += h
+        Phi[:, k] = (_sample_map(loop, t, Yk, period, substeps) - base) / h
+    return float(np.max(np.abs(np.linalg.eigvals(Phi))))
+
+
+def sampled_data_warnings(
+    plant: CooperativePlant, controller: Controller, Y0: Array, options: SimulationOptions
+) -> list[str]:
+    """Plain-language warnings when the sampled-data loop is predicted unstable."""
+    assert options.rate is not None
+    messages = list(controller.sampled_data_warnings(options.rate))
+    radius = sampled_loop_spectral_radius(plant, controller, Y0, options.rate, options.substep)
+    if radius > 1.0 + 1e-6:
+        messages.append(
+            f"the sampled-data loop at {options.rate:g} Hz is unstable with these gains: its "
+            f"one-sample map linearised at the initial state has spectral radius {radius:.4g} "
+            f"> 1 (the internal-force gain K_I or the adaptation gain is too large for this "
+            f"rate; lower them or raise the rate)"
+        )
+    return messages
+
+
+class _Progress:
+    """A progress bar on stderr (only on a terminal, only for runs longer than 2 s)."""
+
+    def __init__(self, options: SimulationOptions) -> None:
+        enabled = options.progress
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=options.t_final,
+                unit="s",
+                unit_scale=False,
+                desc="simulating",
+                delay=2.0,
+                leave=False,
+                bar_format=(
+                    "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
+                    "[{elapsed}<{remaining}]"
+                ),
+            )
+        self.last = 0.0
+
+    def update(self, t: float) -> None:
+        if self.bar is not None and t - self.last >= 0.01 * self.bar.total:
+            self.bar.update(t - self.last)
+            self.last = t
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -316,3 +316,152 @@ def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no 
         out[3 * i + 1] -= s[1] + rx * s[2]
         out[3 * i + 2] -= s[2]
     return out
+
+
+@njit(cache=True)
+def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``(J_o^T J_o)^-1`` (3x3) for grasp points ``rho`` (2, 2) [m]."""
+    G = np.zeros((3, 3))
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        G[0, 0] += 1.0
+        G[1, 1] += 1.0
+        G[0, 2] -= ry
+        G[1, 2] += rx
+        G[2, 2] += 1.0 + rx * rx + ry * ry
+    G[2, 0] = G[0, 2]
+    G[2, 1] = G[1, 2]
+    G_inv = np.empty((3, 3))
+    _inv3(G, G_inv)
+    return G_inv
+
+
+@njit(cache=True)
+def task_space_voltages(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    phi: float,
+    grasp_offsets: np.ndarray,
+    u: np.ndarray,
+    F_Ic: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """The voltage map (17): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u``.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1.
+        J2_full: Same for end effector 2.
+        phi: Object orientation [rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        u: Task-space control input (3,) (the paper's ``u``).
+        F_Ic: Internal-force command (6,) of (18).
+
+    Returns:
+        Voltages (6,) [V] (the paper maps ``u`` and ``F_Ic`` to voltages directly).
+    """
+    c, s = np.cos(phi), np.sin(phi)
+    rho = np.empty((2, 2))
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    w = _grasp_gram_inverse(rho) @ u  # (J_o^T J_o)^-1 u
+    v = np.empty(6)
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        # F_i = J_oi w + F_Ic,i with J_oi = [[1, 0, -ry], [0, 1, rx], [0, 0, 1]]
+        f0 = w[0] - ry * w[2] + F_Ic[3 * i]
+        f1 = w[1] + rx * w[2] + F_Ic[3 * i + 1]
+        f5 = w[2] + F_Ic[3 * i + 2]
+        J = J1_full if i == 0 else J2_full
+        for j in range(3):
+            col = 3 * i + j
+            v[col] = J[0, col] * f0 + J[1, col] * f1 + J[5, col] * f5
+    return v
+
+
+@njit(cache=True)
+def condition_numbers(J: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3)."""
+    out = np.empty(2)
+    for i in range(2):
+        sv = np.linalg.svd(J[i])[1]
+        out[i] = sv[0] / sv[2] if sv[2] > 0.0 else np.inf
+    return out
+
+
+@njit(cache=True)
+def plant_state_rate(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    xd: np.ndarray,
+    currents: np.ndarray,
+    voltages: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Derivative (12,) of the plant state ``[x_o, xd_o, I]`` under held voltages.
+
+    The mechanics of :func:`closed_chain_acceleration` with the motor torque ``K_t I`` and
+    the armature circuits ``L dI/dt = v - R I - K_e qd``, fused for the sampled-data hot path.
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity`.
+        A: From :func:`closed_chain_velocity`.
+        qd: From :func:`closed_chain_velocity` [rad/s].
+        M: Joint-space inertia from ``crba``.
+        h: Nonlinear effects ``C qd + G`` [N m].
+        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
+        bias2: Same for end effector 2.
+        rho: Grasp points (2, 2) [m].
+        xd: Object twist (3,).
+        currents: Armature currents (6,) [A].
+        voltages: Applied voltages (6,) [V].
+        tau_d: Disturbance torques (6,) [N m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+    """
+    tau = np.empty(6)
+    for k in range(6):
+        tau[k] = motors[0, k] * currents[k] - tau_d[k]
+    xdd, _ = closed_chain_acceleration(J_inv, A, qd, M, h, bias1, bias2, rho, xd[2], tau, constants)
+    out = np.empty(12)
+    for k in range(3):
+        out[k] = xd[k]
+        out[3 + k] = xdd[k]
+    for k in range(6):
+        out[6 + k] = (voltages[k] - motors[1, k] * currents[k] - motors[3, k] * qd[k]) / motors[
+            2, k
+        ]
+    return out
+
+
+@njit(cache=True)
+def task_space_voltages_from_jacobians(
+    J: np.ndarray, phi: float, grasp_offsets: np.ndarray, u: np.ndarray, F_Ic: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """The voltage map (17) from planar Jacobian blocks ``J`` (2, 3, 3).
+
+    ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` (6,) [V], with the grasp matrix at object
+    orientation ``phi`` [rad] and grasp offsets ``r_i`` (2, 2) [m].
+    """
+    c, s = np.cos(phi), np.sin(phi)
+    rho = np.empty((2, 2))
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    w = _grasp_gram_inverse(rho) @ u
+    v = np.empty(6)
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        f0 = w[0] - ry * w[2] + F_Ic[3 * i]
+        f1 = w[1] + rx * w[2] + F_Ic[3 * i + 1]
+        f5 = w[2] + F_Ic[3 * i + 2]
+        for j in range(3):
+            v[3 * i + j] = J[i, 0, j] * f0 + J[i, 1, j] * f1 + J[i, 2, j] * f5
+    return v

@@ -45,6 +45,9 @@ from .closed_chain_kernel import (
     closed_chain_acceleration,
     closed_chain_ik,
     closed_chain_velocity,
+    condition_numbers,
+    task_space_voltages,
+    task_space_voltages_from_jacobians,
 )
 from .errors import ParameterError, SingularConfigurationError
 from .motor import DCMotor
@@ -79,12 +82,14 @@ class ChainDynamics(NamedTuple):
         F: Grasp wrenches the end effectors apply on the object (6,) [N, N, N m].
         qd: Joint rates (6,) [rad/s].
         rho: Grasp points relative to the object origin, world-aligned (2, 2) [m].
+        J: Planar end-effector Jacobian blocks ``J_1, J_2`` (2, 3, 3).
     """
 
     xdd_o: Array
     F: Array
     qd: Array
     rho: Array
+    J: Array
 
 
 class _Kinematics(NamedTuple):
@@ -254,13 +259,20 @@ class CooperativeCell:
         Returns:
             ``max_i max(|p_ei - p_gi|, |wrap(phi_ei - phi_gi)|)`` in [m] and [rad].
         """
-        ee = self.end_effector_poses(q)
-        target = self.grasp_poses(x_o)
-        position = np.linalg.norm(ee[:, :2] - target[:, :2], axis=1).max()
-        angle = max(
-            abs(planar.wrap_angle(a - b)) for a, b in zip(ee[:, 2], target[:, 2], strict=True)
-        )
-        return float(max(position, angle))
+        model, data = self.model, self.data
+        pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+        x, y, phi = (float(v) for v in np.asarray(x_o, dtype=float))
+        c, s = math.cos(phi), math.sin(phi)
+        worst = 0.0
+        for i, fid in enumerate(self.ee_frame_ids):
+            oMf = data.oMf[fid]
+            p, R = oMf.translation, oMf.rotation
+            rx, ry = self.grasp_offsets[i]
+            dx = p[0] - (x + c * rx - s * ry)
+            dy = p[1] - (y + s * rx + c * ry)
+            angle = math.atan2(R[1, 0], R[0, 0]) - phi - self.grasp_angles[i]
+            worst = max(worst, math.hypot(dx, dy), abs(planar.wrap_angle(angle)))
+        return worst
 
     def jacobian_ee_in_world(self, q: ArrayLike) -> Array:
         """``J_e(q)``: 6x6 block-diagonal planar end-effector Jacobians (world-aligned).
@@ -415,19 +427,26 @@ class CooperativeCell:
         Returns:
             Object acceleration, grasp wrenches on the object, joint rates and grasp points.
         """
+        # Inlined _kinematics: this is the simulation hot path.
         model, data = self.model, self.data
-        kin = self._kinematics(q, x_o[2], xd_o)
-        pin.forwardKinematics(model, data, q, kin.qd, self._zeros6)
         f1, f2 = self.ee_frame_ids
+        pin.computeJointJacobians(model, data, q)
+        J_arm, J_inv, A, qd, rho, rel = closed_chain_velocity(
+            pin.getFrameJacobian(model, data, f1, _LWA),
+            pin.getFrameJacobian(model, data, f2, _LWA),
+            float(x_o[2]), self.grasp_offsets, xd_o,
+        )  # fmt: skip
+        if rel[0] == 0.0 or rel[1] == 0.0:
+            _raise_singular(J_arm, rel, q)
+        pin.forwardKinematics(model, data, q, qd, self._zeros6)
         bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
         M = pin.crba(model, data, q)
-        h = pin.nonLinearEffects(model, data, q, kin.qd)  # C qd + G
+        h = pin.nonLinearEffects(model, data, q, qd)  # C qd + G
         xdd, F = closed_chain_acceleration(
-            kin.J_inv, kin.A, kin.qd, M, h, bias1, bias2, kin.rho, float(xd_o[2]), tau_net,
-            self._constants,
-        )  # fmt: skip
-        return ChainDynamics(xdd, F, kin.qd, kin.rho)
+            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd_o[2]), tau_net, self._constants
+        )
+        return ChainDynamics(xdd, F, qd, rho, J_arm)
 
     # ------------------------------------------------------------------ energy and statics
     def mechanical_energy(
@@ -455,7 +474,45 @@ class CooperativeCell:
     def jacobian_condition_numbers(self, q: ArrayLike) -> Array:
         """2-norm condition numbers of the two planar arm Jacobians at ``q`` (2,)."""
         pin.computeJointJacobians(self.model, self.data, np.asarray(q, dtype=float))
-        return np.linalg.cond(self._arm_jacobians())
+        return condition_numbers(self._arm_jacobians())
+
+    def planar_jacobians(self, q: ArrayLike) -> Array:
+        """Planar end-effector Jacobian blocks ``J_1, J_2`` (2, 3, 3) at ``q``."""
+        pin.computeJointJacobians(self.model, self.data, np.asarray(q, dtype=float))
+        return self._arm_jacobians()
+
+    def task_space_voltages_from_jacobians(
+        self, J: Array, phi: float, u: Array, F_Ic: Array
+    ) -> Array:
+        """The voltage map (17) from planar Jacobian blocks ``J`` (2, 3, 3) already computed.
+
+        Same as :meth:`task_space_voltages` (for a controller that has ``J`` from its
+        measurements): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` (6,) [V].
+        """
+        return task_space_voltages_from_jacobians(J, float(phi), self.grasp_offsets, u, F_Ic)
+
+    def task_space_voltages(self, q: Array, phi: float, u: Array, F_Ic: Array) -> Array:
+        """The paper's voltage map (17): ``v = J_e^T(q) F_Ic + J_e^T(q) pinv(J_o^T) u``.
+
+        Kinematics only (no dynamics): what a controller computes from its encoders.
+
+        Args:
+            q: Joint angles (6,) [rad].
+            phi: Object orientation [rad] (for the grasp matrix).
+            u: Task-space input (3,) of (11) or (36).
+            F_Ic: Internal-force command (6,) of (18).
+
+        Returns:
+            Voltages (6,) [V].
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        f1, f2 = self.ee_frame_ids
+        return task_space_voltages(
+            pin.getFrameJacobian(model, data, f1, _LWA),
+            pin.getFrameJacobian(model, data, f2, _LWA),
+            float(phi), self.grasp_offsets, u, F_Ic,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
     def _rho(self, phi: float) -> Array:
@@ -505,15 +562,20 @@ class CooperativeCell:
             xd,
         )
         if rel[0] == 0.0 or rel[1] == 0.0:
-            arm = 1 if rel[0] == 0.0 else 2
-            cond = float(np.linalg.cond(J_arm[arm - 1]))
-            raise SingularConfigurationError(
-                f"arm {arm}: the end-effector Jacobian is singular at q = {np.round(q, 6)} "
-                f"(condition number {cond:.3g})",
-                arm=arm,
-                condition_number=cond,
-            )
+            _raise_singular(J_arm, rel, q)
         return _Kinematics(J_arm, J_inv, A, qd, rho)
+
+
+def _raise_singular(J_arm: Array, rel: Array, q: Array) -> None:
+    """Raise SingularConfigurationError for the arm whose relative determinant is zero."""
+    arm = 1 if rel[0] == 0.0 else 2
+    cond = float(np.linalg.cond(J_arm[arm - 1]))
+    raise SingularConfigurationError(
+        f"arm {arm}: the end-effector Jacobian is singular at q = {np.round(q, 6)} "
+        f"(condition number {cond:.3g})",
+        arm=arm,
+        condition_number=cond,
+    )
 
 
 def _pose(x_o: ArrayLike) -> Array:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .closed_chain_kernel import closed_chain_velocity
 from .controller import Array, Controller
 from .cooperative_cell import CooperativeCell
 from .errors import ParameterError
@@ -72,24 +71,8 @@ class TaskSpacePID(Controller):
 
     def _voltages(self, meas: Measurements, u: Array) -> Array:
         """``v = J_e^T (pinv(J_o^T) u + K_I (F_Id - F_I) + F_Id)`` (17), (18)."""
-        cell = self.cell
-        model, data = cell.model, cell.data
-        import pinocchio as pin
-
-        pin.computeJointJacobians(model, data, meas.q)
-        f1, f2 = cell.ee_frame_ids
-        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        J, _, _, _, _rho, _ = closed_chain_velocity(
-            pin.getFrameJacobian(model, data, f1, lwa),
-            pin.getFrameJacobian(model, data, f2, lwa),
-            float(meas.x_o[2]),
-            cell.grasp_offsets,
-            np.zeros(3),
-        )
-        J_o = cell.grasp_matrix(meas.x_o)
-        share = J_o @ np.linalg.solve(J_o.T @ J_o, u)  # pinv(J_o^T) u
-        F_c = share + self.k_internal * (self.F_Id - meas.F_I) + self.F_Id
-        return np.concatenate([J[0].T @ F_c[:3], J[1].T @ F_c[3:]])
+        F_Ic = self.k_internal * (self.F_Id - meas.F_I) + self.F_Id
+        return self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
 
     def sampled_data_warnings(self, rate: float) -> list[str]:
         """Warn when the internal-force gain is likely too large for ``rate`` [Hz]."""

@@ -23,14 +23,21 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from .closed_chain_kernel import internal_force
+from .closed_chain_kernel import (
+    closed_chain_ik,
+    closed_chain_velocity,
+    internal_force,
+    plant_state_rate,
+)
 from .cooperative_cell import CooperativeCell
 from .disturbance import NoDisturbance
 from .errors import ParameterError
 
 Array = NDArray[np.float64]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 #: Slices of the plant state vector.
 POSE, TWIST, CURRENT = slice(0, 3), slice(3, 6), slice(6, 12)
@@ -86,6 +93,8 @@ class Measurements(NamedTuple):
         qd: Joint rates [rad/s] (6,).
         F_I: Internal force from the wrist force sensors [N, N, N m] (6,).
         currents: Armature currents [A] (6,).
+        J: Planar end-effector Jacobian blocks (2, 3, 3) at the measured joint angles (the
+            kinematics a controller computes from its encoders).
     """
 
     t: float
@@ -95,6 +104,7 @@ class Measurements(NamedTuple):
     qd: Array
     F_I: Array
     currents: Array
+    J: Array
 
 
 class MechanicalState(NamedTuple):
@@ -107,6 +117,7 @@ class MechanicalState(NamedTuple):
         tau: Motor torques at the joints ``K_t I`` (6,) [N m].
         tau_d: Disturbance torques (6,) [N m].
         rho: Grasp points relative to the object origin (2, 2) [m].
+        J: Planar end-effector Jacobian blocks (2, 3, 3).
     """
 
     q: Array
@@ -116,6 +127,7 @@ class MechanicalState(NamedTuple):
     tau: Array
     tau_d: Array
     rho: Array
+    J: Array
 
 
 class CooperativePlant:
@@ -156,6 +168,9 @@ class CooperativePlant:
         self.inductance: Array = np.array([m.inductance for m in motors])
         self.torque_per_ampere: Array = np.array([m.joint_torque_per_ampere for m in motors])
         self.back_emf: Array = np.array([m.joint_back_emf_constant for m in motors])
+        self._motor_table = np.array(
+            [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
+        )
         self._noise_table: Array | None = None
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
 
@@ -196,11 +211,43 @@ class CooperativePlant:
         """
         cell = self.cell
         x, xd = y[POSE], y[TWIST]
-        q = cell.ik(x)
+        q, cos_beta = closed_chain_ik(x, cell._ik_table)
+        if not (-1.0 <= cos_beta[0] <= 1.0 and -1.0 <= cos_beta[1] <= 1.0):
+            cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
         tau = self.torque_per_ampere * y[CURRENT]
         tau_d = self.disturbance(t)
         chain = cell.closed_chain_dynamics(x, xd, tau - tau_d, q)
-        return MechanicalState(q, chain.qd, chain.xdd_o, chain.F, tau, tau_d, chain.rho)
+        return MechanicalState(q, chain.qd, chain.xdd_o, chain.F, tau, tau_d, chain.rho, chain.J)
+
+    def state_derivative(self, t: float, y: Array, v: Array) -> Array:
+        """``dy/dt`` (12,) for held voltages ``v`` [V]: the fused hot path of sampled data.
+
+        Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
+        """
+        cell = self.cell
+        model, data = cell.model, cell.data
+        x, xd = y[POSE], y[TWIST]
+        q, cos_beta = closed_chain_ik(x, cell._ik_table)
+        if not (-1.0 <= cos_beta[0] <= 1.0 and -1.0 <= cos_beta[1] <= 1.0):
+            cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
+        f1, f2 = cell.ee_frame_ids
+        pin.computeJointJacobians(model, data, q)
+        _, J_inv, A, qd, rho, rel = closed_chain_velocity(
+            pin.getFrameJacobian(model, data, f1, _LWA),
+            pin.getFrameJacobian(model, data, f2, _LWA),
+            float(x[2]), cell.grasp_offsets, xd,
+        )  # fmt: skip
+        if rel[0] == 0.0 or rel[1] == 0.0:
+            cell.closed_chain_dynamics(x, xd, np.zeros(6), q)  # raises SingularConfigurationError
+        pin.forwardKinematics(model, data, q, qd, cell._zeros6)
+        bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
+        bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
+        M = pin.crba(model, data, q)
+        h = pin.nonLinearEffects(model, data, q, qd)
+        return plant_state_rate(
+            J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance(t),
+            cell._constants, self._motor_table,
+        )  # fmt: skip
 
     def saturate(self, v: Array) -> Array:
         """Apply the voltage limit (if any) to the commanded voltages (6,) [V]."""
@@ -215,11 +262,10 @@ class CooperativePlant:
     def derivatives(self, t: float, y: Array, v: Array) -> tuple[Array, MechanicalState]:
         """State derivative ``dy/dt`` (12,) for applied (already saturated) voltages ``v``."""
         mech = self.mechanics(t, y)
-        dy = np.empty(N_STATES)
-        dy[POSE] = y[TWIST]
-        dy[TWIST] = mech.xdd_o
-        dy[CURRENT] = self.current_derivative(y, mech.qd, v)
-        return dy, mech
+        current_rate = (
+            v - self.resistance * y[CURRENT] - self.back_emf * mech.qd
+        ) / self.inductance
+        return np.concatenate((y[TWIST], mech.xdd_o, current_rate)), mech
 
     # ------------------------------------------------------------------ sensors
     def measure(self, t: float, y: Array, mech: MechanicalState) -> Measurements:
@@ -227,11 +273,15 @@ class CooperativePlant:
         F_I = internal_force(mech.rho, mech.F)
         noise = self.sensor_noise
         if not noise.enabled:
-            return Measurements(t, y[POSE], y[TWIST], mech.q, mech.qd, F_I, y[CURRENT])
+            return Measurements(t, y[POSE], y[TWIST], mech.q, mech.qd, F_I, y[CURRENT], mech.J)
         n = self._noise_sample(t)
         q = mech.q + n[:6]
-        x_o = self.cell.object_pose(q) if noise.joint_angle_std > 0 else y[POSE]
-        return Measurements(t, x_o, y[TWIST] + n[6:9], q, mech.qd, F_I + n[9:15], y[CURRENT])
+        if noise.joint_angle_std > 0:
+            x_o = self.cell.object_pose(q)
+            J = self.cell.planar_jacobians(q)
+        else:
+            x_o, J = y[POSE], mech.J
+        return Measurements(t, x_o, y[TWIST] + n[6:9], q, mech.qd, F_I + n[9:15], y[CURRENT], J)
 
     def _noise_sample(self, t: float) -> Array:
         """The noise vector (15,) held on the sample interval containing ``t``."""

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import integrate
 
+from .closed_chain_kernel import condition_numbers, internal_force
 from .controller import Controller
 from .errors import (
     DivergenceError,
@@ -109,7 +110,7 @@ class SimulationOptions:
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = 0.01
-    substep: float = 2.5e-4
+    substep: float = 1e-3
     output_rate: float = 200.0
     structured_jacobian: bool = True
     progress: bool | None = None
@@ -238,7 +239,7 @@ class _Loop:
                 f"arm {exc.arm} Jacobian",
             ) from exc
         cell = self.plant.cell
-        cond = cell.jacobian_condition_numbers(mech.q)
+        cond = condition_numbers(mech.J)
         limits = self.options.limits
         if np.max(cond) > limits.max_condition_number:
             arm = int(np.argmax(cond)) + 1
@@ -260,8 +261,6 @@ class _Loop:
         signals = self.controller.signals(t, z, meas)
         if self.signal_names is None:
             self.signal_names = list(signals)
-        from .closed_chain_kernel import internal_force
-
         nan3 = np.full(3, np.nan)
         self.records.append(
             {
@@ -292,7 +291,7 @@ class _Loop:
         """Raise if the state is non-finite or outside the divergence limits."""
         y, z = Y[:N_STATES], Y[N_STATES:]
         names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
-        if not np.all(np.isfinite(Y)):
+        if not math.isfinite(float(Y.sum())):
             for name, sl in names:
                 if not np.all(np.isfinite(y[sl])):
                     raise NonFiniteStateError(
@@ -302,13 +301,13 @@ class _Loop:
                 f"the controller state became non-finite at t = {t:.6g} s", t, "controller state"
             )
         limits = self.options.limits
-        speed = math.hypot(y[3], y[4])
+        values = y.tolist()
         checks = (
-            (speed, limits.max_object_speed, "object speed", "m/s"),
-            (abs(y[5]), limits.max_angular_rate, "object angular rate", "rad/s"),
-            (float(np.max(np.abs(y[CURRENT]))), limits.max_current, "currents", "A"),
+            (math.hypot(values[3], values[4]), limits.max_object_speed, "object speed", "m/s"),
+            (abs(values[5]), limits.max_angular_rate, "object angular rate", "rad/s"),
+            (max(map(abs, values[6:12])), limits.max_current, "currents", "A"),
             (
-                float(np.max(np.abs(z))) if len(z) else 0.0,
+                float(np.abs(z).max()) if len(z) else 0.0,
                 limits.max_controller_state,
                 "controller state",
                 "",
@@ -483,12 +482,12 @@ def _rk4_plant(
     plant: CooperativePlant, t: float, y: Array, v: Array, h: float, steps: int
 ) -> Array:
     """Integrate the plant with voltages ``v`` held, ``steps`` RK4 steps of ``h`` [s]."""
-    f = plant.derivatives
+    f = plant.state_derivative
     for _ in range(steps):
-        k1 = f(t, y, v)[0]
-        k2 = f(t + 0.5 * h, y + 0.5 * h * k1, v)[0]
-        k3 = f(t + 0.5 * h, y + 0.5 * h * k2, v)[0]
-        k4 = f(t + h, y + h * k3, v)[0]
+        k1 = f(t, y, v)
+        k2 = f(t + 0.5 * h, y + 0.5 * h * k1, v)
+        k3 = f(t + 0.5 * h, y + 0.5 * h * k2, v)
+        k4 = f(t + h, y + h * k3, v)
         y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t += h
     return y
@@ -499,6 +498,7 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
     y, z = Y[:N_STATES], Y[N_STATES:]
     _, _, _, v, dz = loop.evaluate(t, y, z)
     y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps)
+    loop.n_rhs += 4 * substeps
     return np.concatenate([y_next, z + period * dz])
 
 

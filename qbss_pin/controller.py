@@ -55,6 +55,14 @@ class Controller(abc.ABC):
         """Internal signals to record at output times (e.g. ``sigma_hat``), by name."""
         return {}
 
+    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array] | None:
+        """Analytic ``(dv/dz (6 x n), d(dz/dt)/dz (n x n))`` at fixed measurements, if known.
+
+        The engine uses it for the implicit solvers' Jacobian; ``None`` (the default) makes it
+        difference the controller instead.
+        """
+        return None
+
     def sampled_data_warnings(self, rate: float) -> list[str]:
         """Known reasons why this controller's gains may be unstable at ``rate`` [Hz]."""
         return []

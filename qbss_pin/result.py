@@ -26,6 +26,7 @@ Array = NDArray[np.float64]
 ARRAY_FIELDS: dict[str, tuple[int, ...]] = {
     "x_o": (3,),  # object pose [m, m, rad]
     "xd_o": (3,),  # object twist [m/s, m/s, rad/s]
+    "xdd_o": (3,),  # object acceleration [m/s^2, m/s^2, rad/s^2]
     "x_d": (3,),  # desired pose (NaN without a reference)
     "xd_d": (3,),  # desired twist
     "xdd_d": (3,),  # desired acceleration
@@ -82,6 +83,7 @@ class SimulationResult:
     t: Array
     x_o: Array
     xd_o: Array
+    xdd_o: Array
     x_d: Array
     xd_d: Array
     xdd_d: Array

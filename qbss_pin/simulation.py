@@ -212,6 +212,12 @@ class _Loop:
             limit = self.plant.voltage_limit
             active = np.ones(6) if limit is None else (np.abs(v0_cmd) < limit).astype(float)
             gain = active / self.plant.inductance  # d(dI/dt)/dv
+            analytic = self.controller.state_jacobian(t, z, meas)
+            if analytic is not None:
+                dv_dz, dzdot_dz = analytic
+                J[CURRENT, N_STATES:] = gain[:, None] * dv_dz
+                J[N_STATES:, N_STATES:] = dzdot_dz
+                return J
             for k in range(nz):
                 h = eps * max(abs(z[k]), 1e-3)
                 zk = z.copy()
@@ -267,6 +273,7 @@ class _Loop:
                 "t": t,
                 "x_o": y[POSE].copy(),
                 "xd_o": y[TWIST].copy(),
+                "xdd_o": mech.xdd_o.copy(),
                 "x_d": reference[0] if reference else nan3,
                 "xd_d": reference[1] if reference else nan3,
                 "xdd_d": reference[2] if reference else nan3,

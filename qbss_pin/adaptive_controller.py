@@ -1,0 +1,160 @@
+"""What the paper's adaptive task-space controllers share.
+
+Every controller computes a task-space input ``u`` (the paper's (11) or (36)), maps it to the
+six motor voltages with the internal-force loop (17)-(18)::
+
+    v = J_e^T(q) F_Ic + J_e^T(q) pinv(J_o^T(x_o)) u,     F_Ic = K_I (F_Id - F_I) + F_Id,
+
+and approximates the lumped uncertainty ``sigma`` of (9)-(10) by ``sigma_hat = W_hat^T Z`` (15)
+with the regressor of :mod:`qbss_pin.regressor`. It reads only :class:`Measurements` (encoder
+kinematics, wrist forces and, for full-state control, the object twist); it never calls the
+plant's dynamics.
+
+The adaptation gain is ``Gamma_sigma^-1``: the paper gives the learning matrix
+``Gamma_sigma = 1e-5 I_33``, i.e. an adaptation gain of 1e5. ``adaptation_sign = -1`` flips the
+sign of every adaptation law; it exists to show that the sign derived in docs/ is the one that
+works (a test runs both).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .controller import Controller
+from .cooperative_cell import CooperativeCell
+from .errors import ParameterError
+from .gains import ControlGains
+from .plant import Measurements
+from .regressor import Regressor
+from .trajectories import Trajectory
+
+Array = NDArray[np.float64]
+
+
+class AdaptiveTaskSpaceController(Controller):
+    """Base of the three q-BSS adaptive controllers (``full``, ``observer``, ``full-filtered``).
+
+    Args:
+        cell: The cell's kinematics (Jacobians, grasp matrix); its dynamics are never used.
+        trajectory: Desired object trajectory.
+        regressor: The regressor ``Z_sigma``.
+        gains: The gains of (38)-(41) and ``K_I``.
+        adaptation_gain: ``Gamma_sigma^-1``: a scalar or one value per regressor entry (>= 0;
+            0 switches adaptation off).
+        kappa: Sigma-modification ``kappa >= 0`` (0 as in the paper's Result 1).
+        F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
+        adaptation_sign: +1 (the derived law) or -1 (flipped, for experiments).
+    """
+
+    def __init__(
+        self,
+        cell: CooperativeCell,
+        trajectory: Trajectory,
+        regressor: Regressor,
+        gains: ControlGains | None = None,
+        adaptation_gain: float | ArrayLike = 1e5,
+        kappa: float = 0.0,
+        F_Id: ArrayLike | None = None,
+        adaptation_sign: int = 1,
+    ) -> None:
+        self.cell = cell
+        self.trajectory = trajectory
+        self.regressor = regressor
+        self.gains = gains or ControlGains()
+        gain = np.broadcast_to(np.asarray(adaptation_gain, dtype=float), (regressor.size,))
+        if not np.all(np.isfinite(gain)) or np.any(gain < 0):
+            raise ParameterError(
+                f"adaptation_gain = {adaptation_gain!r}: must be finite and >= 0 "
+                f"(a scalar or {regressor.size} values)"
+            )
+        if not (math.isfinite(kappa) and kappa >= 0):
+            raise ParameterError(f"kappa = {kappa!r}: must be finite and >= 0")
+        if adaptation_sign not in (1, -1):
+            raise ParameterError(f"adaptation_sign = {adaptation_sign!r}: use +1 or -1")
+        self.adaptation_gain = gain.copy()
+        self.kappa = float(kappa)
+        self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
+        if self.F_Id.shape != (6,):
+            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
+        self.adaptation_sign = adaptation_sign
+        self.n_weights = regressor.size * 3
+        self._unit_u = np.eye(3)
+        self._zeros6 = np.zeros(6)
+
+    # ------------------------------------------------------------------ shared pieces
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Desired pose, twist and acceleration at ``t``."""
+        return self.trajectory.evaluate(t)
+
+    def voltages(self, meas: Measurements, u: Array) -> Array:
+        """(17)-(18): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` [V]."""
+        F_Ic = self.gains.k_internal * (self.F_Id - meas.F_I) + self.F_Id  # (18)
+        return self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+
+    def voltage_input_map(self, meas: Measurements) -> Array:
+        """``dv/du = J_e^T pinv(J_o^T)`` (6x3) at the measured configuration."""
+        cell, phi = self.cell, meas.x_o[2]
+        return np.column_stack(
+            [
+                cell.task_space_voltages_from_jacobians(meas.J, phi, self._unit_u[k], self._zeros6)
+                for k in range(3)
+            ]
+        )
+
+    def sampled_data_warnings(self, rate: float) -> list[str]:
+        """A plain warning when ``K_I`` is far too large for a zero-order hold at ``rate``."""
+        motors = self.cell.motors
+        if motors is None or self.gains.k_internal == 0:
+            return []
+        m = motors[0]
+        period = 1.0 / rate
+        loop_gain = (
+            self.gains.k_internal
+            * m.joint_torque_per_ampere
+            / m.resistance
+            * -math.expm1(-m.resistance * period / m.inductance)
+        )
+        if loop_gain < 2.0:
+            return []
+        return [
+            f"K_I = {self.gains.k_internal:g} is too large for sampled-data control at "
+            f"{rate:g} Hz: the internal-force loop gain per sample is about {loop_gain:.3g} "
+            f"(K_I (K_m/r)/R (1 - exp(-R T/L))), above the stability bound of about 2; lower "
+            f"K_I below {self.gains.k_internal * 2.0 / loop_gain:.3g} or raise the rate"
+        ]
+
+
+def lyapunov_solution(gains: ControlGains, Q: ArrayLike | float = 1.0) -> Array:
+    """``E`` (6x6) solving ``A^T E + E A + Q = 0`` (22) for ``A = [[0, I], [-K_p, -K_v]]`` (13).
+
+    Args:
+        gains: Provide ``K_p`` and ``K_v``.
+        Q: Symmetric positive definite 6x6, or a scalar ``c`` for ``c I_6``.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    A = system_matrix(gains)
+    Q_matrix = np.asarray(Q, dtype=float)
+    if Q_matrix.ndim == 0:
+        Q_matrix = float(Q_matrix) * np.eye(6)
+    if Q_matrix.shape != (6, 6) or not np.allclose(Q_matrix, Q_matrix.T):
+        raise ParameterError("Q must be a symmetric 6x6 matrix or a positive scalar")
+    if np.min(np.linalg.eigvalsh(Q_matrix)) <= 0:
+        raise ParameterError("Q must be positive definite")
+    # SciPy solves A X + X A^H = Q; with A -> A^T and Q -> -Q this is (22).
+    return solve_continuous_lyapunov(A.T, -Q_matrix)
+
+
+def system_matrix(gains: ControlGains) -> Array:
+    """``A = [[0, I_3], [-K_p I_3, -K_v I_3]]`` of (13)."""
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3:, :3] = -gains.K_p * np.eye(3)
+    A[3:, 3:] = -gains.K_v * np.eye(3)
+    return A
+
+
+INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])  # B of (13)

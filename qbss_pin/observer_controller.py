@@ -1,0 +1,123 @@
+"""The paper's Section 4 controller: model-free velocity observer and adaptation (68)-(69).
+
+Observer (37): ``e_hat_dot = rho + L_v (e - e_hat)``, ``rho_dot = L_p (e - e_hat)``; the position
+error ``e = x_o - x_d`` is measured (encoders), its rate is not.
+
+Control (36): ``u = xdd_d - K_v e_hat_dot - K_p e - sigma_hat``. The paper prints ``K_v e_hat``
+where the velocity estimate is meant, and ``K_p e_hat`` where we use the measured ``e`` (DESIGN
+section 6: the two differ by < 1 % on the default cell).
+
+Adaptation (68)-(69), velocity-free: with ``R = e + x_tilde``, ``x_tilde = e - e_hat``, the law
+``W_hat_dot = Gamma^-1 Z (R_dot + mu R)^T - kappa Gamma^-1 W_hat`` needs ``R_dot``, i.e. the
+unmeasured velocity. Writing ``W_hat = Gamma^-1 Z R^T + W_2`` moves the derivative onto the
+regressor::
+
+    W_2_dot = Gamma^-1 (mu Z R^T - Z_dot R^T) - kappa Gamma^-1 W_hat,
+
+which only needs ``Z_dot`` (known: the basis input is time, or the measured error with the
+observer's rate). Sign: the error dynamics give ``sigma - sigma_hat = W_tilde^T Z`` with
+``W_tilde = W - W_hat``; the derivation in docs/controllers.md gives the + sign here, and the
+tests show that the flipped sign tracks worse than no adaptation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .adaptive_controller import AdaptiveTaskSpaceController, Array
+from .plant import Measurements
+
+
+class ObserverController(AdaptiveTaskSpaceController):
+    """``observer``: (36), (37), (68)-(69), internal-force control (17)-(18).
+
+    State ``z = [e_hat (3), rho (3), W_2 (3 n_terms x 3, row-major)]``.
+    """
+
+    name = "observer"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.n_states = 6 + self.n_weights
+
+    def initial_state(self, meas: Measurements) -> Array:
+        """``e_hat(0) = e(0)`` (measured), ``rho(0) = 0``, ``W_hat(0) = 0``."""
+        x_d, _, _ = self.trajectory.evaluate(meas.t)
+        e = meas.x_o - x_d
+        Z, _ = self.regressor.evaluate(meas.t, e, np.zeros(3))
+        R = e  # x_tilde(0) = 0
+        W2 = -self.adaptation_sign * self.adaptation_gain[:, None] * np.outer(Z, R)
+        return np.concatenate([e, np.zeros(3), W2.reshape(-1)])
+
+    def _terms(self, t: float, z: Array, meas: Measurements):
+        x_d, _, xdd_d = self.trajectory.evaluate(t)
+        g = self.gains
+        e = meas.x_o - x_d
+        e_hat, rho = z[:3], z[3:6]
+        x_tilde = e - e_hat  # (45)
+        e_hat_dot = rho + g.L_v * x_tilde  # (37)
+        R = e + x_tilde  # (69)
+        Z, Z_dot = self.regressor.evaluate(t, e, e_hat_dot)
+        gain = self.adaptation_gain[:, None]
+        sign = self.adaptation_sign
+        W = sign * gain * np.outer(Z, R) + z[6:].reshape(-1, 3)  # W_hat = Gamma^-1 Z R^T + W_2
+        sigma_hat = W.T @ Z
+        u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat  # (36)
+        return e, x_tilde, e_hat_dot, R, Z, Z_dot, W, sigma_hat, u
+
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
+        _, x_tilde, e_hat_dot, R, Z, Z_dot, W, _, u = self._terms(t, z, meas)
+        g = self.gains
+        gain = self.adaptation_gain[:, None]
+        W2_dot = gain * (
+            self.adaptation_sign * np.outer(g.mu * Z - Z_dot, R) - self.kappa * W
+        )  # (68) rearranged
+        dz = np.empty(self.n_states)
+        dz[:3] = e_hat_dot
+        dz[3:6] = g.L_p * x_tilde  # (37)
+        dz[6:] = W2_dot.reshape(-1)
+        return self.voltages(meas, u), dz
+
+    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
+        """``u``, ``sigma_hat``, ``weight_norm`` and ``velocity_estimate`` (``e_hat_dot``)."""
+        _, _, e_hat_dot, _, _, _, W, sigma_hat, u = self._terms(t, z, meas)
+        return {
+            "u": u,
+            "sigma_hat": sigma_hat,
+            "weight_norm": np.array([np.linalg.norm(W)]),
+            "velocity_estimate": e_hat_dot,
+        }
+
+    def state_jacobian(self, t: float, z: Array, meas: Measurements):
+        """Analytic ``dv/dz`` and ``d(z_dot)/dz`` for time or phase inputs (else ``None``).
+
+        With the error input, ``Z_dot`` depends on the observer state and the engine falls
+        back to finite differences.
+        """
+        if self.regressor.basis_input == "error":
+            return None
+        _, _, _, _, Z, Z_dot, _, _, _ = self._terms(t, z, meas)
+        g = self.gains
+        n, nw = self.n_states, self.n_weights
+        s = self.adaptation_sign
+        gain = self.adaptation_gain
+        c = s * float(np.sum(gain * Z * Z))
+        I3 = np.eye(3)
+        # du/dz: u = xdd_d - K_v e_hat_dot - K_p e - sigma_hat
+        du = np.zeros((3, n))
+        du[:, :3] = (g.K_v * g.L_v + c) * I3  # d/d e_hat (via e_hat_dot and W_hat)
+        du[:, 3:6] = -g.K_v * I3  # d/d rho
+        du[:, 6:] = -(Z[None, :, None] * I3[:, None, :]).reshape(3, nw)  # d sigma_hat_j / dW2_ij
+        dv = self.voltage_input_map(meas) @ du
+        J = np.zeros((n, n))
+        J[:3, :3] = -g.L_v * I3
+        J[:3, 3:6] = I3
+        J[3:6, :3] = -g.L_p * I3
+        # W2_dot_ij = g_i (s (mu Z_i - Zdot_i) R_j - kappa W_ij),  dR/de_hat = -I,
+        # dW_ij/de_hat_k = -s g_i Z_i delta_jk,  dW_ij/dW2_ij = 1
+        row = gain * (-s * (g.mu * Z - Z_dot) + self.kappa * s * gain * Z)  # per i
+        block = (row[:, None, None] * I3[None, :, :]).reshape(nw, 3)
+        J[6:, :3] = block
+        J[6:, 6:] = np.diag(np.repeat(-self.kappa * gain, 3))
+        return dv, J

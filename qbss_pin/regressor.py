@@ -1,0 +1,115 @@
+"""The regressor ``Z_sigma`` of (14)-(15): three stacked bases, one per task axis.
+
+``Z_sigma = [xi(s_1); xi(s_2); xi(s_3)]`` (3 n_terms,), ``sigma_hat = W_hat^T Z_sigma`` with
+``W_hat`` (3 n_terms x 3), as in the paper (33 x 3 for 11 terms). The paper does not say what the
+basis functions are evaluated at; the basis input ``s_i`` is configurable (DESIGN section 4):
+
+- ``"time"`` (default): normalised time ``s = clip(t / T_f, 0, 1)``, the same on every axis;
+- ``"phase"``: periodic phase ``s = (t mod P) / P`` with period ``P`` (default 2 pi, the period
+  of the lemniscate);
+- ``"error"``: a squashed per-axis tracking error ``s_i = (1 + tanh(e_i / c_i)) / 2`` with
+  scale ``c_i``.
+
+``evaluate`` also returns ``dZ/dt``, which the observer-based adaptation law (68) needs; for
+the error input it uses the error-rate estimate the controller passes in (the observer's, for
+the velocity-free controller).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ParameterError
+
+Array = NDArray[np.float64]
+
+BASIS_INPUTS = ("time", "phase", "error")
+
+
+class Basis(Protocol):
+    """What the regressor needs from an approximator's basis."""
+
+    name: str
+    n_terms: int
+
+    def values_and_derivatives(self, t: Array) -> tuple[Array, Array]:
+        """Basis values and their derivatives, shape ``t.shape + (n_terms,)``."""
+        ...
+
+
+class Regressor:
+    """Builds ``Z_sigma`` (and its time derivative) from a basis and a basis-input rule.
+
+    Args:
+        basis: The approximator basis (e.g. :class:`~qbss_pin.qbss.QBSSBasis`).
+        basis_input: ``"time"``, ``"phase"`` or ``"error"`` (see the module docstring).
+        horizon: ``T_f`` for the time input [s], > 0.
+        phase_period: ``P`` for the phase input [s], > 0.
+        error_scale: ``c`` (3,) for the error input [m, m, rad], > 0.
+
+    Attributes:
+        n_terms: Terms per axis; ``size = 3 n_terms``.
+    """
+
+    def __init__(
+        self,
+        basis: Basis,
+        basis_input: str = "time",
+        horizon: float = 20.0,
+        phase_period: float = 2.0 * math.pi,
+        error_scale: tuple[float, float, float] = (0.05, 0.05, 0.05),
+    ) -> None:
+        if basis_input not in BASIS_INPUTS:
+            raise ParameterError(
+                f"basis_input = {basis_input!r}: valid inputs are {', '.join(BASIS_INPUTS)}"
+            )
+        for name, value in (("horizon", horizon), ("phase_period", phase_period)):
+            if not (math.isfinite(value) and value > 0):
+                raise ParameterError(f"{name} = {value!r} [s]: must be finite and > 0")
+        scale = np.asarray(error_scale, dtype=float)
+        if scale.shape != (3,) or not np.all(np.isfinite(scale) & (scale > 0)):
+            raise ParameterError(f"error_scale = {error_scale!r}: need three finite values > 0")
+        self.basis = basis
+        self.basis_input = basis_input
+        self.horizon = float(horizon)
+        self.phase_period = float(phase_period)
+        self.error_scale = scale
+        self.n_terms = int(basis.n_terms)
+        self.size = 3 * self.n_terms
+
+    def inputs(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
+        """Basis inputs ``s`` (3,) and their rates ``ds/dt`` (3,) [1/s]."""
+        if self.basis_input == "time":
+            ratio = t / self.horizon
+            inside = 0.0 <= ratio <= 1.0
+            s = min(max(ratio, 0.0), 1.0)
+            return np.full(3, s), np.full(3, 1.0 / self.horizon if inside else 0.0)
+        if self.basis_input == "phase":
+            s = (t % self.phase_period) / self.phase_period
+            return np.full(3, s), np.full(3, 1.0 / self.phase_period)
+        th = np.tanh(e / self.error_scale)
+        return 0.5 * (1.0 + th), 0.5 * (1.0 - th * th) / self.error_scale * e_dot
+
+    def evaluate(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
+        """``Z_sigma`` (3 n_terms,) and ``dZ_sigma/dt`` (3 n_terms,) at time ``t`` [s].
+
+        Args:
+            t: Time [s].
+            e: Tracking error ``x_o - x_d`` (3,) (used by the error input).
+            e_dot: Its rate, measured or estimated (3,) (used by the error input's ``dZ/dt``).
+        """
+        s, s_dot = self.inputs(t, e, e_dot)
+        if self.basis_input == "error":
+            xi, dxi = self.basis.values_and_derivatives(s)  # (3, n_terms)
+            return xi.reshape(-1), (dxi * s_dot[:, None]).reshape(-1)
+        xi, dxi = self.basis.values_and_derivatives(s[0])  # same input on every axis
+        return np.tile(xi, 3), np.tile(dxi * s_dot[0], 3)
+
+    def axis_blocks(self) -> list[slice]:
+        """Slices of ``Z_sigma`` belonging to axes x, y, phi."""
+        n = self.n_terms
+        return [slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)]

@@ -1,7 +1,8 @@
 """The ``qbss-pin`` command line.
 
 Exit status: 0 on success, 2 on bad input (any :class:`~qbss_pin.errors.QbssPinError`
-raised before or while running), 1 on an unexpected error.
+raised before or while running), 3 when a simulation diverged (its report and metrics are
+still written), 1 on an unexpected error.
 """
 
 from __future__ import annotations
@@ -88,6 +89,69 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+    from .study import CONTROLLER_SETS, run_study
+
+    scenario = load_scenario(args.scenario, args.set)
+    controllers = CONTROLLER_SETS[args.controller]
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    outcome = run_study(scenario, controllers, out, force=args.force, progress=args.progress)
+    print(f"wrote {outcome.out}/ (report.md, metrics.json, figures/, <controller>/result.npz)")
+    if outcome.diverged:
+        print(f"diverged: {', '.join(outcome.diverged)} (see {outcome.out / 'report.md'})")
+        return 3
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario, shipped_scenarios
+    from .trajectories import TRAJECTORIES
+
+    print("scenarios (qbss-pin show NAME prints one):")
+    for name in shipped_scenarios():
+        print(f"  {name:22s} {load_scenario(name).description}")
+    print("trajectories:")
+    for name, cls in TRAJECTORIES.items():
+        print(f"  {name:22s} {(cls.__doc__ or '').strip().splitlines()[0]}")
+    print("approximators:")
+    print("  qbss                   q-analogue of the Bernstein-Schurer-Stancu operator (1)")
+    print("controllers (--controller):")
+    print("  full                   Section 3: control (11), adaptation (19)")
+    print("  observer               Section 4: observer (37), control (36), adaptation (68)-(69)")
+    print("  full-filtered          Section 4 controller with the velocity measured")
+    print("  both                   the paper's pair: full + observer")
+    print("  all                    full + observer + full-filtered")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from .scenario import scenario_path
+
+    print(scenario_path(args.scenario).read_text(), end="")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .figures import plot_study
+    from .result import SimulationResult
+
+    target = Path(args.result)
+    if target.is_dir():
+        files = sorted(target.glob("*/result.npz"))
+        if not files:
+            raise QbssPinError(f"{target} holds no <controller>/result.npz files")
+        results = {f.parent.name: SimulationResult.load(f) for f in files}
+        out = Path(args.out) if args.out else target / "figures"
+    else:
+        result = SimulationResult.load(target)
+        results = {result.metadata.get("controller", target.stem): result}
+        out = Path(args.out) if args.out else target.parent / "figures"
+    for path in plot_study(results, out, formats=tuple(args.format)):
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``qbss-pin`` (all sub-commands)."""
     parser = argparse.ArgumentParser(
@@ -95,6 +159,53 @@ def build_parser() -> argparse.ArgumentParser:
         description="Cooperative planar manipulators with q-BSS adaptive control (Pinocchio).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser(
+        "run",
+        help="run a scenario (the paper study by default) and write results, figures, report",
+        description="Run the paper's Section 5 study, or any scenario, for one or more "
+        "controllers. Exit status: 0 success, 2 bad input, 3 a run diverged.",
+    )
+    run.add_argument(
+        "scenario", nargs="?", default="paper", help="shipped scenario name or path to a .toml"
+    )
+    run.add_argument(
+        "--controller",
+        default="all",
+        choices=["full", "observer", "full-filtered", "both", "all"],
+        help="which controller(s): both = full + observer (the paper's pair); all = the three",
+    )
+    run.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field, e.g. --set gains.k_v=20 (repeatable)",
+    )
+    run.add_argument("--force", action="store_true", help="replace an existing output folder")
+    run.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar (default: only on a terminal)",
+    )
+    run.set_defaults(func=_cmd_run)
+
+    lst = sub.add_parser("list", help="list shipped scenarios, trajectories, approximators")
+    lst.set_defaults(func=_cmd_list)
+
+    show = sub.add_parser("show", help="print a shipped scenario's TOML (to copy and edit)")
+    show.add_argument("scenario", help="shipped scenario name")
+    show.set_defaults(func=_cmd_show)
+
+    plot = sub.add_parser("plot", help="regenerate figures from saved results")
+    plot.add_argument("result", help="a study folder or one result.npz")
+    plot.add_argument("--out", help="figure folder (default: <study>/figures)")
+    plot.add_argument(
+        "--format", nargs="+", default=["png"], choices=["png", "svg", "pdf"], help="formats"
+    )
+    plot.set_defaults(func=_cmd_plot)
 
     demo = sub.add_parser(
         "demo", help="build the default cell, print its dynamics, plot the q-BSS basis"

@@ -38,6 +38,7 @@ from .atomic_io import atomic_path
 from .errors import ParameterError
 from .metrics import (
     desired_internal_force,
+    signal_array,
     tracking_error,
     true_uncertainty,
     velocity_estimation_error,
@@ -183,7 +184,7 @@ def _save(fig: Any, destination: Path, fmt: str) -> Path:
 
 def _failure_time(result: SimulationResult) -> float | None:
     """Time of a failed run's failure [s] (the last sample if not recorded), else ``None``."""
-    if result.completed or result.metadata.get("status") != "failed":
+    if result.metadata.get("status") != "failed":
         return None
     failure = result.failure or {}
     time_s = failure.get("time_s")
@@ -371,7 +372,8 @@ def _fig_velocity_estimation_error(
         for name, error in errors.items():
             _plot_run(ax, name, names, runs[name], runs[name].t, error[:, k])
         _limit_to_completed(ax, runs, {n: e[:, k] for n, e in errors.items()})
-        ylabel = rf"$\hat{{\dot e}}_{{{_POSE_AXES[k]}}} - \dot e_{{{_POSE_AXES[k]}}}$ [{_TWIST_UNITS[k]}]"
+        axis = _POSE_AXES[k]
+        ylabel = rf"$\hat{{\dot e}}_{{{axis}}} - \dot e_{{{axis}}}$ [{_TWIST_UNITS[k]}]"
         _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
     axes[0, 0].set_title("Fig. 6: velocity estimation error of the observer-based controller")
     fig.tight_layout()
@@ -382,10 +384,10 @@ def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Seque
     pairs: dict[str, tuple[Array, Array]] = {}
     for name, result in runs.items():
         sigma = true_uncertainty(result)
-        sigma_hat = result.signals.get("sigma_hat")
-        if sigma is None or sigma_hat is None or np.shape(sigma_hat) != sigma.shape:
+        sigma_hat = signal_array(result, "sigma_hat")
+        if sigma is None or sigma_hat is None or sigma_hat.shape != sigma.shape:
             continue
-        pairs[name] = (sigma, np.asarray(sigma_hat, dtype=float))
+        pairs[name] = (sigma, sigma_hat)
     if not pairs:
         return None
     fig, axes = _subplots(3, len(pairs), width=6.0)
@@ -394,14 +396,15 @@ def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Seque
         for k in range(3):
             ax = axes[k, col]
             ax.plot(
-                result.t, _finite(sigma[:, k]), color="black", linewidth=0.9, alpha=0.6,
+                result.t,
+                _finite(sigma[:, k]),
+                color="black",
+                linewidth=0.9,
+                alpha=0.6,
                 label=r"true $\sigma = \ddot x_o - u$",
-            )  # fmt: skip
+            )
             _plot_run(ax, name, names, result, result.t, sigma_hat[:, k], label=False)
             ax.lines[-1].set_label(rf"$\hat\sigma$ ({_label(name, result)})")
-            _limit_to_completed(
-                ax, {"sigma": result}, {"sigma": sigma[:, k]}
-            )  # no-op unless failed
             ylabel = rf"$\sigma_{{{_POSE_AXES[k]}}}$ [{_ACCEL_UNITS[k]}]"
             _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
         axes[0, col].set_title(f"Fig. 7: estimate of $\\sigma(t)$, {name}")
@@ -441,9 +444,9 @@ def _fig_tracking_error(runs: Mapping[str, SimulationResult], names: Sequence[st
 def _fig_weights(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
     norms = {}
     for name, result in runs.items():
-        value = result.signals.get("weight_norm")
-        if value is not None and np.size(value):
-            norms[name] = np.asarray(value, dtype=float).reshape(len(result.t), -1)[:, 0]
+        value = signal_array(result, "weight_norm")
+        if value is not None:
+            norms[name] = value[:, 0]
     if not norms:
         return None
     fig, axes = _subplots(1, height=3.6)
@@ -452,6 +455,6 @@ def _fig_weights(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> 
         _plot_run(ax, name, names, runs[name], runs[name].t, norm)
     _limit_to_completed(ax, runs, norms)
     ax.set_title(r"Adaptive weights: Frobenius norm $\|\hat W\|_F$ (not in the paper)")
-    _finish_axes(ax, "time t [s]", r"$\|\hat W\|_F$ [-]")
+    _finish_axes(ax, "time t [s]", r"$\|\hat W\|_F$ [m/s$^2$ | rad/s$^2$]")
     fig.tight_layout()
     return fig

@@ -86,16 +86,30 @@ def velocity_error(result: SimulationResult) -> Array:
     return np.asarray(result.xd_o, dtype=float) - np.asarray(result.xd_d, dtype=float)
 
 
+def signal_array(result: SimulationResult, name: str) -> Array | None:
+    """Controller signal ``name`` as an (n, k) float array, or ``None``.
+
+    ``None`` when the run has no such signal or its length differs from the run's.
+    """
+    value = result.signals.get(name)
+    if value is None:
+        return None
+    value = np.asarray(value, dtype=float)
+    n = len(result.t)
+    if value.ndim == 1:
+        value = value[:, None]
+    if value.ndim != 2 or value.shape[0] != n or value.shape[1] == 0:
+        return None
+    return value
+
+
 def velocity_estimation_error(result: SimulationResult) -> Array | None:
     """Observer error ``e_hat_dot - e_dot`` (n, 3) [m/s, m/s, rad/s], or ``None``.
 
     ``None`` when the run has no ``"velocity_estimate"`` signal (full-state controllers).
     """
-    estimate = result.signals.get("velocity_estimate")
-    if estimate is None:
-        return None
-    estimate = np.asarray(estimate, dtype=float)
-    if estimate.ndim != 2 or estimate.shape != np.shape(result.xd_o):
+    estimate = signal_array(result, "velocity_estimate")
+    if estimate is None or estimate.shape != np.shape(result.xd_o):
         return None
     return estimate - velocity_error(result)
 
@@ -107,11 +121,10 @@ def true_uncertainty(result: SimulationResult) -> Array | None:
     acceleration ``xdd_o`` (older files) or the task-space input signal ``"u"``.
     """
     xdd_o = getattr(result, "xdd_o", None)
-    u = result.signals.get("u")
+    u = signal_array(result, "u")
     if xdd_o is None or u is None:
         return None
     xdd_o = np.asarray(xdd_o, dtype=float)
-    u = np.asarray(u, dtype=float)
     if xdd_o.ndim != 2 or xdd_o.shape != u.shape or xdd_o.shape[0] != len(result.t):
         return None
     return xdd_o - u

@@ -48,7 +48,7 @@ def _quotient(
 
 @dataclass(frozen=True)
 class Lemniscate:
-    """Lemniscate of Gerono-like figure eight: (85) with denominator ``1 + sin(t)^2`` in y.
+    """Figure-eight lemniscate: (85) with the y denominator read as ``1 + sin(t)^2`` (default).
 
     ``x_d = cx + ax cos(t + 4) / (1 + sin^2 t)``,
     ``y_d = cy + ay sin t cos t / (1 + sin^2 t)``, ``phi_d = 0``.

@@ -1,0 +1,263 @@
+"""Run the paper's Section 5 study (or any scenario) for one or more controllers.
+
+``run_study(scenario, ["full", "observer"], out)`` builds the cell, the plant and each
+controller from the scenario, simulates them, and writes to ``out``::
+
+    out/<controller>/result.npz (+ result.json)   one per controller run
+    out/metrics.json                              run_metrics of every run
+    out/figures/*.png                             the paper's Figs. 1-7 and more
+    out/report.md                                 scenario, comparison table, figures
+    out/scenario.toml                             the effective scenario
+
+Everything is written into a temporary folder beside ``out`` and moved into place at the
+end, so an interrupted study leaves an earlier ``out`` intact. An existing, non-empty ``out``
+is replaced only with ``force=True``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .adaptive_controller import AdaptiveTaskSpaceController
+from .atomic_io import write_text_atomic
+from .controller import Controller
+from .cooperative_cell import CooperativeCell
+from .disturbance import PaperDisturbance
+from .errors import QbssPinError, SimulationError
+from .filtered_controller import FilteredErrorController
+from .full_state_controller import FullStateController
+from .gains import ControlGains
+from .observer_controller import ObserverController
+from .plant import CooperativePlant, SensorNoise
+from .qbss import QBSSBasis
+from .regressor import Regressor
+from .result import SimulationResult
+from .scenario import CONTROLLERS, Scenario, ScenarioError, scenario_to_toml
+from .simulation import SimulationOptions, simulate
+from .trajectories import Trajectory, trajectory_by_name
+
+#: Controller choices of ``qbss-pin run --controller``.
+CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
+    "full": ("full",),
+    "observer": ("observer",),
+    "full-filtered": ("full-filtered",),
+    "both": ("full", "observer"),
+    "all": ("full", "observer", "full-filtered"),
+}
+
+_CLASSES: dict[str, type[AdaptiveTaskSpaceController]] = {
+    "full": FullStateController,
+    "observer": ObserverController,
+    "full-filtered": FilteredErrorController,
+}
+
+
+class OutputExistsError(QbssPinError):
+    """The output folder exists and is not empty (pass ``force=True`` / ``--force``)."""
+
+
+@dataclass
+class StudyOutcome:
+    """What :func:`run_study` produced.
+
+    Attributes:
+        results: Simulation result of each controller run (partial for a diverged run).
+        metrics: ``run_metrics`` of each run.
+        out: The output folder.
+        diverged: Names of the runs that stopped early.
+    """
+
+    results: dict[str, SimulationResult]
+    metrics: dict[str, dict]
+    out: Path
+    diverged: list[str]
+
+
+def build_cell(scenario: Scenario) -> CooperativeCell:
+    """The cooperative cell of the scenario (the default cell of DESIGN section 3)."""
+    return CooperativeCell.default()
+
+
+def build_trajectory(scenario: Scenario) -> Trajectory:
+    """The desired trajectory of the scenario."""
+    return trajectory_by_name(scenario.trajectory.name)
+
+
+def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
+    """The electrically driven plant: disturbance (84) scaled, voltage limit, sensor noise."""
+    n = scenario.plant.noise
+    return CooperativePlant(
+        cell,
+        disturbance=PaperDisturbance(scenario.plant.disturbance_scale),
+        voltage_limit=scenario.plant.voltage_limit,
+        sensor_noise=SensorNoise(n.joint_angle_std, n.twist_std, n.force_std, n.rate, n.seed),
+    )
+
+
+def build_regressor(scenario: Scenario) -> Regressor:
+    """The regressor ``Z_sigma`` (three stacked bases) of the scenario."""
+    a = scenario.approximator
+    basis = QBSSBasis(N=a.N, p=a.p, alpha=a.alpha, beta=a.beta, q=a.q)
+    return Regressor(
+        basis,
+        basis_input=a.basis_input,
+        horizon=scenario.simulation.horizon,
+        phase_period=a.phase_period,
+        error_scale=a.error_scale,
+    )
+
+
+def build_controller(
+    name: str, scenario: Scenario, cell: CooperativeCell, adaptation_sign: int = 1
+) -> AdaptiveTaskSpaceController:
+    """Controller ``name`` (``full``, ``observer`` or ``full-filtered``) of the scenario."""
+    if name not in _CLASSES:
+        raise ScenarioError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    g = scenario.gains
+    gains = ControlGains(l_v=g.l_v, gamma=g.gamma, k_v=g.k_v, mu=g.mu, k_internal=g.k_internal)
+    ad = scenario.adaptation
+    gain = 1.0 / ad.learning_rate.for_controller(name) if ad.enabled else 0.0
+    kwargs = {"Q": ad.Q} if name == "full" else {}
+    return _CLASSES[name](
+        cell,
+        build_trajectory(scenario),
+        build_regressor(scenario),
+        gains=gains,
+        adaptation_gain=gain,
+        kappa=ad.kappa,
+        F_Id=np.array(g.F_Id),
+        adaptation_sign=adaptation_sign,
+        **kwargs,
+    )
+
+
+def simulation_options(scenario: Scenario, progress: bool | None = None) -> SimulationOptions:
+    """The engine options of the scenario."""
+    s = scenario.simulation
+    return SimulationOptions(
+        t_final=s.horizon,
+        mode=s.mode,
+        rate=s.rate,
+        method=s.method,
+        rtol=s.rtol,
+        atol=s.atol,
+        max_step=s.max_step,
+        substep=s.substep,
+        output_rate=s.output_rate,
+        progress=progress,
+    )
+
+
+def initial_plant_state(scenario: Scenario, plant: CooperativePlant) -> np.ndarray:
+    """At rest at ``x_d(0) + initial_offset``, holding currents, zero internal force."""
+    x_d0 = build_trajectory(scenario).evaluate(0.0)[0]
+    return plant.initial_state(x_d0 + np.array(scenario.trajectory.initial_offset))
+
+
+def run_controller(
+    scenario: Scenario,
+    name: str,
+    progress: bool | None = None,
+    controller: Controller | None = None,
+) -> SimulationResult:
+    """Simulate one controller on the scenario; a diverged run returns its partial result.
+
+    Args:
+        scenario: The study settings.
+        name: ``full``, ``observer`` or ``full-filtered`` (ignored if ``controller`` given).
+        progress: Progress bar (``None``: on a terminal only).
+        controller: Use this controller instead of building ``name`` (e.g. a flipped sign).
+    """
+    cell = build_cell(scenario)
+    plant = build_plant(scenario, cell)
+    ctrl = controller or build_controller(name, scenario, cell)
+    y0 = initial_plant_state(scenario, plant)
+    meta = {"scenario": scenario_to_toml(scenario), "scenario_name": scenario.name}
+    try:
+        return simulate(plant, ctrl, y0, simulation_options(scenario, progress), metadata=meta)
+    except SimulationError as exc:
+        if exc.result is None:  # pragma: no cover - simulate always attaches it
+            raise
+        return exc.result
+
+
+def run_study(
+    scenario: Scenario,
+    controllers: Sequence[str],
+    out: str | Path,
+    force: bool = False,
+    progress: bool | None = None,
+    log: Callable[[str], None] = print,
+) -> StudyOutcome:
+    """Run ``controllers`` on ``scenario`` and write results, metrics, figures and report.
+
+    Raises:
+        OutputExistsError: ``out`` exists, is not empty, and ``force`` is false.
+    """
+    from .figures import plot_study
+    from .metrics import run_metrics
+    from .report import write_report
+
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        raise OutputExistsError(
+            f"output folder {out} exists and is not empty; choose another --out or pass "
+            "--force to replace it"
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        results: dict[str, SimulationResult] = {}
+        metrics: dict[str, dict] = {}
+        for name in controllers:
+            mode = scenario.simulation.mode
+            rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
+            log(f"running {name} ({scenario.simulation.horizon:g} s, {mode}{rate}) ...")
+            start = time.perf_counter()
+            result = run_controller(scenario, name, progress)
+            for warning in result.metadata.get("warnings", []):
+                log(f"  warning: {warning}")
+            results[name] = result
+            metrics[name] = run_metrics(result)
+            result.save(staging / name / "result.npz")
+            m = metrics[name]
+            if m["diverged"]:
+                log(f"  DIVERGED: {result.failure['message']}")
+            else:
+                log(
+                    f"  done in {time.perf_counter() - start:.1f} s: RMS position error over the "
+                    f"last half {m['rms_position_error_last_half_m'] * 1e3:.2f} mm, peak voltage "
+                    f"after 1 s {m['peak_voltage_after_1s_V']:.1f} V"
+                )
+        write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+        text = scenario_to_toml(scenario)
+        write_text_atomic(staging / "scenario.toml", text)
+        figures = plot_study(results, staging / "figures")
+        write_report(results, metrics, staging, text, figures)
+        _replace_folder(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    diverged = [n for n, m in metrics.items() if m["diverged"]]
+    reloaded = {n: SimulationResult.load(out / n / "result.npz") for n in results}
+    return StudyOutcome(reloaded, metrics, out, diverged)
+
+
+def _replace_folder(staging: Path, out: Path) -> None:
+    """Move ``staging`` onto ``out``; the old ``out`` is removed only after the move."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(staging, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staging, out)

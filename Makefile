@@ -19,7 +19,7 @@ test: install
 	$(PY) -m pytest -q
 
 demo: install
-	$(VENV)/bin/qbss-pin demo --out out
+	$(VENV)/bin/qbss-pin run paper --controller all --out out/paper --force
 
 bench: install
 	$(PY) benchmarks/run_all.py

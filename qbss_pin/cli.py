@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -239,8 +240,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``qbss-pin`` with ``argv`` (default: the process arguments); return the status."""
     args = build_parser().parse_args(argv)
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"qbss-pin: warning: {message}", file=sys.stderr, flush=True)
+
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            return int(args.func(args))
     except QbssPinError as exc:
         print(f"qbss-pin: error: {exc}", file=sys.stderr)
         return 2

@@ -108,6 +108,7 @@ def plot_study(
     results: Mapping[str, SimulationResult],
     folder: str | Path,
     formats: Sequence[str] = ("png",),
+    only: Sequence[str] | None = None,
 ) -> list[Path]:
     """Draw every figure of a study and write it in each format.
 
@@ -119,13 +120,14 @@ def plot_study(
         results: Study ``{controller_name: SimulationResult}`` (completed or failed runs).
         folder: Output folder (created if missing).
         formats: Image formats, from :data:`FORMATS`.
+        only: Figure stems to draw (keys of :data:`FIGURE_CAPTIONS`); all by default.
 
     Returns:
         The paths written, figure by figure (in :data:`FIGURE_CAPTIONS` order), format by
         format.
 
     Raises:
-        ParameterError: An unknown format.
+        ParameterError: An unknown format or figure name.
     """
     formats = tuple(str(f).lower().lstrip(".") for f in formats)
     bad = [f for f in formats if f not in FORMATS]
@@ -133,6 +135,10 @@ def plot_study(
         raise ParameterError(
             f"unknown figure format(s) {bad or list(formats)}; valid: {', '.join(FORMATS)}"
         )
+    wanted = list(FIGURE_CAPTIONS) if only is None else list(only)
+    unknown = [stem for stem in wanted if stem not in FIGURE_CAPTIONS]
+    if unknown:
+        raise ParameterError(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURE_CAPTIONS)}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -155,6 +161,8 @@ def plot_study(
     if not runs:
         return written
     for stem, draw in drawers.items():
+        if stem not in wanted:
+            continue
         with _figure(draw(runs, names)) as fig:
             if fig is None:
                 continue
@@ -209,14 +217,17 @@ def _plot_run(
     result: SimulationResult,
     x: Array,
     y: Array,
-    label: bool = True,
+    label: str | None = None,
     **kwargs: Any,
 ) -> None:
-    """Plot one run's curve in its style; mark a diverged run's last sample with a cross."""
+    """Plot one run's curve in its style; mark a diverged run's last sample with a cross.
+
+    The legend entry is ``label``, by default the run's name (with its divergence time).
+    """
     style = controller_style(name, names)
     style.update(kwargs)
     x, y = _finite(x), _finite(y)
-    ax.plot(x, y, label=_label(name, result) if label else None, linewidth=1.3, **style)
+    ax.plot(x, y, label=_label(name, result) if label is None else label, linewidth=1.3, **style)
     if _failure_time(result) is not None:
         finite = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
         if finite.size:
@@ -403,8 +414,8 @@ def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Seque
                 alpha=0.6,
                 label=r"true $\sigma = \ddot x_o - u$",
             )
-            _plot_run(ax, name, names, result, result.t, sigma_hat[:, k], label=False)
-            ax.lines[-1].set_label(rf"$\hat\sigma$ ({_label(name, result)})")
+            label = rf"$\hat\sigma$ ({_label(name, result)})"
+            _plot_run(ax, name, names, result, result.t, sigma_hat[:, k], label=label)
             ylabel = rf"$\sigma_{{{_POSE_AXES[k]}}}$ [{_ACCEL_UNITS[k]}]"
             _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
         axes[0, col].set_title(f"Fig. 7: estimate of $\\sigma(t)$, {name}")

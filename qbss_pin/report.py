@@ -39,8 +39,8 @@ COMPARISONS: tuple[tuple[str, str, str, str], ...] = (
         "full-filtered",
         "observer",
         "`full-filtered` is the Section 4 controller with the object velocity measured "
-        "(`x_tilde = 0`) and the same adaptation gain as the observer-based one, so this ratio "
-        "isolates what estimating the velocity costs.",
+        "(`x_tilde = 0`); with the same adaptation gain as the observer-based one (as in the "
+        "default scenario), this ratio isolates what estimating the velocity costs.",
     ),
 )
 
@@ -147,6 +147,8 @@ def _mm(value: float | None) -> float | None:
 def _triple(values: Sequence[float | None] | None) -> str:
     """``x / y / phi`` in [mm, mm, mrad]."""
     values = list(values) if values is not None else [None, None, None]
+    if all(v is None for v in values):
+        return "n/a"
     return " / ".join(format_number(_mm(v)) for v in values)
 
 
@@ -234,10 +236,12 @@ def _comparison_section(
     for name, m in ((reference, ref), (compared, cmp_)):
         value = m.get("rms_position_error_last_half_m")
         suffix = " (diverged)" if m.get("diverged") else ""
-        lines.append(
-            f"- `{name}`{suffix}: RMS xy tracking error over the last half "
-            f"{format_number(_mm(value))} mm"
+        text = (
+            "n/a (no sample in the last half)"
+            if value is None
+            else f"{format_number(_mm(value))} mm"
         )
+        lines.append(f"- `{name}`{suffix}: RMS xy tracking error over the last half {text}")
     lines.append("")
     diverged = [n for n, m in ((reference, ref), (compared, cmp_)) if m.get("diverged")]
     value = ratio(

@@ -168,6 +168,8 @@ class SimulationResult:
         except (OSError, ValueError) as exc:
             raise ResultFileError(f"cannot read result {npz}: {exc}") from exc
         names = [f.name for f in fields(cls) if f.name not in ("signals", "metadata")]
+        if "xdd_o" not in arrays and "x_o" in arrays:  # results written before 0.1 recorded it
+            arrays["xdd_o"] = np.full_like(arrays["x_o"], np.nan)
         missing = [n for n in names if n not in arrays]
         if missing:
             raise ResultFileError(f"{npz} is not a qbss_pin result: missing {', '.join(missing)}")

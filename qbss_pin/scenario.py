@@ -206,7 +206,9 @@ def _check_value(where: str, key: str, value: Any) -> Any:
     if kind == "choice":
         assert isinstance(constraint, tuple)
         if value not in constraint:
-            raise bad(f"{where}: {key} = {value!r} is not valid; choose one of: {', '.join(constraint)}")
+            raise bad(
+                f"{where}: {key} = {value!r} is not valid; choose one of: {', '.join(constraint)}"
+            )
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -222,8 +224,10 @@ def _check_value(where: str, key: str, value: Any) -> Any:
         numbers = [float(value)]
     else:  # vector:N
         n = int(kind.split(":")[1])
-        if not isinstance(value, list) or len(value) != n or any(
-            isinstance(v, bool) or not isinstance(v, (int, float)) for v in value
+        if (
+            not isinstance(value, list)
+            or len(value) != n
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)
         ):
             raise bad(f"{where}: {key} = {value!r} must be a list of {n} numbers")
         numbers = [float(v) for v in value]
@@ -389,7 +393,9 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     return scenario_from_text(text, str(path), overrides)
 
 
-def scenario_from_text(text: str, where: str = "<text>", overrides: list[str] | None = None) -> Scenario:
+def scenario_from_text(
+    text: str, where: str = "<text>", overrides: list[str] | None = None
+) -> Scenario:
     """Validated :class:`Scenario` from TOML text (see :func:`load_scenario`)."""
     try:
         table = tomllib.loads(text)
@@ -407,6 +413,7 @@ def scenario_from_text(text: str, where: str = "<text>", overrides: list[str] | 
 
 def scenario_to_toml(s: Scenario) -> str:
     """The scenario as TOML text (complete: every field, the effective values)."""
+
     def fmt(value: Any) -> str:
         if isinstance(value, bool):
             return "true" if value else "false"
@@ -417,7 +424,14 @@ def scenario_to_toml(s: Scenario) -> str:
         return repr(float(value)) if isinstance(value, float) else str(value)
 
     lines = [f'name = "{s.name}"', f'description = "{s.description}"', ""]
-    for section_name in ("simulation", "plant", "trajectory", "gains", "approximator", "adaptation"):
+    for section_name in (
+        "simulation",
+        "plant",
+        "trajectory",
+        "gains",
+        "approximator",
+        "adaptation",
+    ):
         obj = getattr(s, section_name)
         lines.append(f"[{section_name}]")
         nested = []

@@ -54,6 +54,11 @@ Array = NDArray[np.float64]
 
 _METHODS = ("BDF", "Radau", "LSODA", "RK45", "DOP853")
 
+#: Growth rate [1/s] of the linearised one-sample map above which the sampled-data loop is
+#: reported unstable (an e-fold in 0.1 s). Slower frozen-time growth (neutral adaptive
+#: weights, slow modes of the nonlinear loop) is not a sampling problem and is not reported.
+UNSTABLE_GROWTH_RATE = 10.0
+
 
 class SampledDataWarning(UserWarning):
     """The sampled-data loop is predicted to be unstable at the chosen rate."""
@@ -577,12 +582,14 @@ def sampled_data_warnings(
     assert options.rate is not None
     messages = list(controller.sampled_data_warnings(options.rate))
     radius = sampled_loop_spectral_radius(plant, controller, Y0, options.rate, options.substep)
-    if radius > 1.0 + 1e-6:
+    growth = math.log(radius) * options.rate  # [1/s]
+    if growth > UNSTABLE_GROWTH_RATE:
         messages.append(
             f"the sampled-data loop at {options.rate:g} Hz is unstable with these gains: its "
             f"one-sample map linearised at the initial state has spectral radius {radius:.4g} "
-            f"> 1 (the internal-force gain K_I or the adaptation gain is too large for this "
-            f"rate; lower them or raise the rate)"
+            f"> 1, i.e. errors grow by a factor e every {1e3 / growth:.3g} ms (the internal-"
+            f"force gain K_I or the adaptation gain is too large for this rate; lower them or "
+            f"raise the rate)"
         )
     return messages
 

@@ -181,7 +181,11 @@ def run_controller(
     plant = build_plant(scenario, cell)
     ctrl = controller or build_controller(name, scenario, cell)
     y0 = initial_plant_state(scenario, plant)
-    meta = {"scenario": scenario_to_toml(scenario), "scenario_name": scenario.name}
+    meta = {
+        "scenario": scenario_to_toml(scenario),
+        "scenario_name": scenario.name,
+        "F_Id": list(scenario.gains.F_Id),
+    }
     try:
         return simulate(plant, ctrl, y0, simulation_options(scenario, progress), metadata=meta)
     except SimulationError as exc:
@@ -223,9 +227,7 @@ def run_study(
             rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
             log(f"running {name} ({scenario.simulation.horizon:g} s, {mode}{rate}) ...")
             start = time.perf_counter()
-            result = run_controller(scenario, name, progress)
-            for warning in result.metadata.get("warnings", []):
-                log(f"  warning: {warning}")
+            result = run_controller(scenario, name, progress)  # warns before it runs
             results[name] = result
             metrics[name] = run_metrics(result)
             result.save(staging / name / "result.npz")

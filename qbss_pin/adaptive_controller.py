@@ -82,12 +82,17 @@ class AdaptiveTaskSpaceController(Controller):
         self.adaptation_sign = adaptation_sign
         self.n_weights = regressor.size * 3
         self._unit_u = np.eye(3)
+        self._reference_t: float | None = None
+        self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
         self._zeros6 = np.zeros(6)
 
     # ------------------------------------------------------------------ shared pieces
     def reference(self, t: float) -> tuple[Array, Array, Array]:
-        """Desired pose, twist and acceleration at ``t``."""
-        return self.trajectory.evaluate(t)
+        """Desired pose, twist and acceleration at ``t`` (the last one is reused while ``t``
+        repeats: treat the arrays as read-only)."""
+        if t != self._reference_t:
+            self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
+        return self._reference_value
 
     def voltages(self, meas: Measurements, u: Array) -> Array:
         """(17)-(18): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` [V]."""

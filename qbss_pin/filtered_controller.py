@@ -30,7 +30,7 @@ class FilteredErrorController(AdaptiveTaskSpaceController):
         self.n_states = self.n_weights
 
     def _terms(self, t: float, z: Array, meas: Measurements):
-        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        x_d, xd_d, xdd_d = self.reference(t)
         e = meas.x_o - x_d
         e_dot = meas.xd_o - xd_d
         Z, _ = self.regressor.evaluate(t, e, e_dot)

@@ -49,7 +49,7 @@ class FullStateController(AdaptiveTaskSpaceController):
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
-        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        x_d, xd_d, xdd_d = self.reference(t)
         e = meas.x_o - x_d
         e_dot = meas.xd_o - xd_d
         Z, _ = self.regressor.evaluate(t, e, e_dot)
@@ -69,7 +69,7 @@ class FullStateController(AdaptiveTaskSpaceController):
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
-        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        x_d, xd_d, xdd_d = self.reference(t)
         e, e_dot = meas.x_o - x_d, meas.xd_o - xd_d
         Z, _ = self.regressor.evaluate(t, e, e_dot)
         W = z.reshape(-1, 3)
@@ -80,7 +80,7 @@ class FullStateController(AdaptiveTaskSpaceController):
 
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
-        x_d, xd_d, _ = self.trajectory.evaluate(t)
+        x_d, xd_d, _ = self.reference(t)
         Z, _ = self.regressor.evaluate(t, meas.x_o - x_d, meas.xd_o - xd_d)
         Mv = self.voltage_input_map(meas)  # dv/du
         dv_dz = -(Mv[:, None, :] * Z[None, :, None]).reshape(6, -1)  # du_j/dW_ij = -Z_i

@@ -42,7 +42,7 @@ class ObserverController(AdaptiveTaskSpaceController):
 
     def initial_state(self, meas: Measurements) -> Array:
         """``e_hat(0) = e(0)`` (measured), ``rho(0) = 0``, ``W_hat(0) = 0``."""
-        x_d, _, _ = self.trajectory.evaluate(meas.t)
+        x_d, _, _ = self.reference(meas.t)
         e = meas.x_o - x_d
         Z, _ = self.regressor.evaluate(meas.t, e, np.zeros(3))
         R = e  # x_tilde(0) = 0
@@ -50,7 +50,7 @@ class ObserverController(AdaptiveTaskSpaceController):
         return np.concatenate([e, np.zeros(3), W2.reshape(-1)])
 
     def _terms(self, t: float, z: Array, meas: Measurements):
-        x_d, _, xdd_d = self.trajectory.evaluate(t)
+        x_d, _, xdd_d = self.reference(t)
         g = self.gains
         e = meas.x_o - x_d
         e_hat, rho = z[:3], z[3:6]
@@ -58,10 +58,11 @@ class ObserverController(AdaptiveTaskSpaceController):
         e_hat_dot = rho + g.L_v * x_tilde  # (37)
         R = e + x_tilde  # (69)
         Z, Z_dot = self.regressor.evaluate(t, e, e_hat_dot)
-        gain = self.adaptation_gain[:, None]
-        sign = self.adaptation_sign
-        W = sign * gain * np.outer(Z, R) + z[6:].reshape(-1, 3)  # W_hat = Gamma^-1 Z R^T + W_2
-        sigma_hat = W.T @ Z
+        gain = self.adaptation_gain
+        W2 = z[6:].reshape(-1, 3)
+        # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = W_hat^T Z = (Z^T Gamma^-1 Z) R + W_2^T Z
+        sigma_hat = self.adaptation_sign * float(gain @ (Z * Z)) * R + W2.T @ Z
+        W = W2 if self.kappa == 0.0 else self.adaptation_sign * np.outer(gain * Z, R) + W2
         u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat  # (36)
         return e, x_tilde, e_hat_dot, R, Z, Z_dot, W, sigma_hat, u
 
@@ -69,10 +70,10 @@ class ObserverController(AdaptiveTaskSpaceController):
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
         _, x_tilde, e_hat_dot, R, Z, Z_dot, W, _, u = self._terms(t, z, meas)
         g = self.gains
-        gain = self.adaptation_gain[:, None]
-        W2_dot = gain * (
-            self.adaptation_sign * np.outer(g.mu * Z - Z_dot, R) - self.kappa * W
-        )  # (68) rearranged
+        gain = self.adaptation_gain
+        W2_dot = self.adaptation_sign * np.outer(gain * (g.mu * Z - Z_dot), R)  # (68) rearranged
+        if self.kappa:
+            W2_dot -= self.kappa * gain[:, None] * W
         dz = np.empty(self.n_states)
         dz[:3] = e_hat_dot
         dz[3:6] = g.L_p * x_tilde  # (37)
@@ -81,7 +82,8 @@ class ObserverController(AdaptiveTaskSpaceController):
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat``, ``weight_norm`` and ``velocity_estimate`` (``e_hat_dot``)."""
-        _, _, e_hat_dot, _, _, _, W, sigma_hat, u = self._terms(t, z, meas)
+        _, _, e_hat_dot, R, Z, _, _, sigma_hat, u = self._terms(t, z, meas)
+        W = self.adaptation_sign * np.outer(self.adaptation_gain * Z, R) + z[6:].reshape(-1, 3)
         return {
             "u": u,
             "sigma_hat": sigma_hat,

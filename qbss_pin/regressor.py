@@ -80,6 +80,8 @@ class Regressor:
         self.error_scale = scale
         self.n_terms = int(basis.n_terms)
         self.size = 3 * self.n_terms
+        self._cache_t: float | None = None
+        self._cache: tuple[Array, Array] | None = None
 
     def inputs(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
         """Basis inputs ``s`` (3,) and their rates ``ds/dt`` (3,) [1/s]."""
@@ -101,13 +103,24 @@ class Regressor:
             t: Time [s].
             e: Tracking error ``x_o - x_d`` (3,) (used by the error input).
             e_dot: Its rate, measured or estimated (3,) (used by the error input's ``dZ/dt``).
+
+        Returns:
+            ``(Z, Z_dot)``. For the time and phase inputs they depend on ``t`` only and the
+            last pair is reused while ``t`` repeats (an implicit solver evaluates many
+            states at one time): treat them as read-only.
         """
-        s, s_dot = self.inputs(t, e, e_dot)
         if self.basis_input == "error":
+            s, s_dot = self.inputs(t, e, e_dot)
             xi, dxi = self.basis.values_and_derivatives(s)  # (3, n_terms)
             return xi.reshape(-1), (dxi * s_dot[:, None]).reshape(-1)
+        if t == self._cache_t and self._cache is not None:
+            return self._cache
+        s, s_dot = self.inputs(t, e, e_dot)
         xi, dxi = self.basis.values_and_derivatives(s[0])  # same input on every axis
-        return np.tile(xi, 3), np.tile(dxi * s_dot[0], 3)
+        dxi = dxi * s_dot[0]
+        result = (np.concatenate((xi, xi, xi)), np.concatenate((dxi, dxi, dxi)))
+        self._cache_t, self._cache = t, result
+        return result
 
     def axis_blocks(self) -> list[slice]:
         """Slices of ``Z_sigma`` belonging to axes x, y, phi."""

@@ -88,8 +88,10 @@ class AdaptiveTaskSpaceController(Controller):
 
     # ------------------------------------------------------------------ shared pieces
     def reference(self, t: float) -> tuple[Array, Array, Array]:
-        """Desired pose, twist and acceleration at ``t`` (the last one is reused while ``t``
-        repeats: treat the arrays as read-only)."""
+        """Desired pose, twist and acceleration at ``t``.
+
+        The last value is reused while ``t`` repeats: treat the arrays as read-only.
+        """
         if t != self._reference_t:
             self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
         return self._reference_value

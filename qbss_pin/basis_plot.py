@@ -34,9 +34,24 @@ def plot_basis(
     import matplotlib.pyplot as plt
 
     t = np.linspace(0.0, 1.0, 401)
+    bases = [QBSSBasis(N=N, p=p, q=q) for q in qs]  # validates before any figure exists
     fig, axes = plt.subplots(2, len(qs), figsize=(5.0 * len(qs), 6.5), sharex=True, squeeze=False)
-    for col, q in enumerate(qs):
-        basis = QBSSBasis(N=N, p=p, q=q)
+    try:
+        _draw(fig, axes, bases, t, N, p)
+        destination = Path(destination)
+        with atomic_path(destination) as tmp:
+            fig.savefig(tmp, dpi=120)
+    finally:
+        plt.close(fig)
+    return destination
+
+
+def _draw(fig, axes, bases: list[QBSSBasis], t: np.ndarray, N: int, p: int) -> None:
+    """Draw the basis panels (one column per basis)."""
+    import matplotlib.pyplot as plt
+
+    for col, basis in enumerate(bases):
+        q = basis.params.q
         values, derivatives = basis.values_and_derivatives(t)
         colours = plt.cm.viridis(np.linspace(0.0, 1.0, basis.n_terms))
         for k in range(basis.n_terms):
@@ -52,8 +67,3 @@ def plot_basis(
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 12), fontsize=8)
     fig.tight_layout(rect=(0.0, 0.05, 1.0, 1.0))
-    destination = Path(destination)
-    with atomic_path(destination) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return destination

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import platform
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -138,13 +139,12 @@ class SimulationResult:
         }
         for name, value in self.signals.items():
             arrays[f"signal__{name}"] = value
+        # Serialise the metadata first: a failure here must not touch an earlier result.
+        meta_text = json.dumps(self.metadata, indent=2, default=_json_default) + "\n"
         with atomic_path(npz) as tmp:
             with open(tmp, "wb") as handle:
                 np.savez_compressed(handle, **arrays)
-        write_text_atomic(
-            npz.with_suffix(".json"),
-            json.dumps(self.metadata, indent=2, default=_json_default) + "\n",
-        )
+        write_text_atomic(npz.with_suffix(".json"), meta_text)
         return npz
 
     @classmethod
@@ -165,7 +165,7 @@ class SimulationResult:
             metadata = json.loads(meta_path.read_text())
             with np.load(npz) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
             raise ResultFileError(f"cannot read result {npz}: {exc}") from exc
         names = [f.name for f in fields(cls) if f.name not in ("signals", "metadata")]
         if "xdd_o" not in arrays and "x_o" in arrays:  # results written before 0.1 recorded it

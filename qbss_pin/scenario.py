@@ -21,6 +21,7 @@ any simulation starts, with the file, the section and the key in the message.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from dataclasses import dataclass, field, fields, is_dataclass, replace
@@ -146,7 +147,7 @@ class Scenario:
     gains: GainSettings = field(default_factory=GainSettings)
     approximator: ApproximatorSettings = field(default_factory=ApproximatorSettings)
     adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
-    source: str = "<defaults>"
+    source: str = field(default="<defaults>", compare=False)
 
 
 # ---------------------------------------------------------------------- validation rules
@@ -268,9 +269,11 @@ def _flatten(table: dict[str, Any], where: str, prefix: str = "") -> dict[str, A
             flat[dotted] = value
         else:
             section = prefix[:-1]
-            valid_keys = sorted(
-                k[len(prefix):] for k in _RULES if k.startswith(prefix) and "." not in k[len(prefix):]
-            ) if prefix else list(_TOP_KEYS)  # fmt: skip
+            if prefix:
+                rest = [k[len(prefix) :] for k in _RULES if k.startswith(prefix)]
+                valid_keys = sorted(k for k in rest if "." not in k)
+            else:
+                valid_keys = list(_TOP_KEYS)
             place = f"[{section}]" if section else "the top level"
             raise ScenarioError(
                 f"{where}: unknown key {key!r} in {place}; valid keys: {', '.join(valid_keys)}"
@@ -418,12 +421,12 @@ def scenario_to_toml(s: Scenario) -> str:
         if isinstance(value, bool):
             return "true" if value else "false"
         if isinstance(value, str):
-            return f'"{value}"'
+            return json.dumps(value)  # a JSON string is a valid TOML basic string
         if isinstance(value, (tuple, list)):
             return "[" + ", ".join(fmt(v) for v in value) + "]"
         return repr(float(value)) if isinstance(value, float) else str(value)
 
-    lines = [f'name = "{s.name}"', f'description = "{s.description}"', ""]
+    lines = [f"name = {fmt(s.name)}", f"description = {fmt(s.description)}", ""]
     for section_name in (
         "simulation",
         "plant",

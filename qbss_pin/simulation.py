@@ -98,6 +98,9 @@ class SimulationOptions:
         rtol: Relative tolerance (continuous mode).
         atol: Absolute tolerance (continuous mode).
         max_step: Largest solver step [s] (continuous mode).
+        min_step: Step size [s] below which the continuous-mode solver counts as stalled when
+            it stays there for 50 accepted steps in a row (near a workspace boundary the
+            steps would otherwise shrink without end); the run then stops with the reason.
         substep: Largest RK4 plant step between samples [s] (sampled mode).
         output_rate: Recording rate [Hz]; in sampled mode every k-th sample is recorded with
             k the nearest integer to ``rate / output_rate`` (at least 1).
@@ -115,6 +118,7 @@ class SimulationOptions:
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = 0.01
+    min_step: float = 1e-10
     substep: float = 1e-3
     output_rate: float = 200.0
     structured_jacobian: bool = True
@@ -135,7 +139,7 @@ class SimulationOptions:
                     f"SimulationOptions.{name} = {value!r}: must be finite and > 0"
                 )
 
-        for name in ("t_final", "rtol", "atol", "max_step", "substep", "output_rate"):
+        for name in ("t_final", "rtol", "atol", "max_step", "min_step", "substep", "output_rate"):
             positive(name)
         if self.mode not in ("continuous", "sampled"):
             raise ParameterError(
@@ -165,6 +169,8 @@ class _Loop:
         self.nz = controller.n_states
         self.n = N_STATES + self.nz
         self.last_failure: tuple[float, QbssPinError] | None = None
+        self.last_nonfinite: tuple[float, str] | None = None
+        self.smallest_step = math.inf
         self.n_rhs = 0
         self.n_jac = 0
         self.records: list[dict[str, Any]] = []
@@ -192,6 +198,8 @@ class _Loop:
         out[TWIST] = mech.xdd_o
         out[CURRENT] = self.plant.current_derivative(y, mech.qd, v)
         out[N_STATES:] = dz
+        if not math.isfinite(float(out.sum())):
+            self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.xdd_o, out))
         return out
 
     def jacobian(self, t: float, Y: Array) -> Array:
@@ -250,16 +258,8 @@ class _Loop:
                 f"arm {exc.arm} Jacobian",
             ) from exc
         cell = self.plant.cell
-        cond = condition_numbers(mech.J)
+        self._check_condition(t, condition_numbers(mech.J))
         limits = self.options.limits
-        if np.max(cond) > limits.max_condition_number:
-            arm = int(np.argmax(cond)) + 1
-            raise SingularityError(
-                f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
-                f"condition number {np.max(cond):.3g} exceeds {limits.max_condition_number:.3g}",
-                t,
-                f"arm {arm} Jacobian",
-            )
         closure = cell.closure_residual(mech.q, y[POSE])
         if not closure <= limits.max_closure_residual:
             raise LoopClosureError(
@@ -298,6 +298,34 @@ class _Loop:
                 },
             }
         )
+
+    def _check_condition(self, t: float, cond: Array) -> None:
+        """Raise SingularityError if an arm Jacobian's condition number is beyond the limit."""
+        bound = self.options.limits.max_condition_number
+        if not np.max(cond) <= bound:
+            arm = int(np.argmax(cond)) + 1
+            raise SingularityError(
+                f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
+                f"condition number {np.max(cond):.3g} exceeds {bound:.3g}",
+                t,
+                f"arm {arm} Jacobian",
+            )
+
+    def check_reach(self, t: float, Y: Array) -> None:
+        """Raise if the accepted state is out of an arm's reach or near a singularity.
+
+        Called after every accepted solver step: near the workspace boundary an implicit
+        solver would otherwise shrink its steps without end before reaching the next
+        recorded sample.
+        """
+        cell = self.plant.cell
+        try:
+            q = cell.ik(Y[POSE])
+        except UnreachablePoseError as exc:
+            raise LoopClosureError(
+                f"loop closure lost at t = {t:.6g} s: {exc}", t, f"arm {exc.arm} reach"
+            ) from exc
+        self._check_condition(t, cell.jacobian_condition_numbers(q))
 
     def check_state(self, t: float, Y: Array) -> None:
         """Raise if the state is non-finite or outside the divergence limits."""
@@ -435,6 +463,7 @@ def _finish(loop: _Loop, start: float, status: str) -> dict[str, Any]:
         "status": status,
         "wall_time_s": _time.perf_counter() - start,
         "rhs_evaluations": loop.n_rhs,
+        "smallest_step_s": loop.smallest_step if math.isfinite(loop.smallest_step) else None,
         "jacobian_evaluations": loop.n_jac,
     }
 
@@ -458,12 +487,22 @@ def _run_continuous(
         kwargs["jac"] = loop.jacobian
     solver = solver_class(loop.rhs, 0.0, Y0, t_final, **kwargs)
     loop.record(0.0, Y0)
+    tiny_steps = 0
     next_index = 1
     while solver.status == "running":
-        message = solver.step()
+        try:
+            message = solver.step()
+        except (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            # SciPy's LU refuses NaN Jacobians: report what became non-finite, and when.
+            _raise_solver_failure(loop, solver.t, f"{type(exc).__name__}: {exc}")
         if solver.status == "failed":
             _raise_solver_failure(loop, solver.t, message)
         loop.check_state(solver.t, solver.y)
+        loop.check_reach(solver.t, solver.y)
+        tiny_steps = tiny_steps + 1 if solver.step_size < options.min_step else 0
+        if solver.status == "running" and tiny_steps >= _STALLED_STEPS:
+            _raise_stalled(loop, solver.t, solver.y, solver.step_size)
+        loop.smallest_step = min(loop.smallest_step, solver.step_size or math.inf)
         if next_index < len(grid) and grid[next_index] <= solver.t:
             dense = solver.dense_output()
             while next_index < len(grid) and grid[next_index] <= solver.t:
@@ -474,16 +513,59 @@ def _run_continuous(
         progress.update(solver.t)
 
 
+#: Consecutive accepted steps below ``min_step`` after which the solver counts as stalled.
+_STALLED_STEPS = 50
+
+
+def _raise_stalled(loop: _Loop, t: float, Y: Array, step: float) -> None:
+    """Explain a stalled solver: an arm at the edge of its workspace, else the last failure."""
+    cell = loop.plant.cell
+    cond = cell.jacobian_condition_numbers(cell.ik(Y[POSE]))
+    arm = int(np.argmax(cond)) + 1
+    stalled = f"the {loop.options.method} solver's steps shrank to {step:.3g} s"
+    if np.max(cond) > 100.0:
+        raise SingularityError(
+            f"arm {arm} is at the edge of its workspace at t = {t:.6g} s (Jacobian condition "
+            f"number {np.max(cond):.3g}); {stalled}",
+            t,
+            f"arm {arm} Jacobian",
+        )
+    _raise_solver_failure(loop, t, stalled)
+
+
 def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
-    """Raise the specific error behind a solver failure (the plant's, else the solver's)."""
-    if loop.last_failure is not None:
-        t_fail, exc = loop.last_failure
+    """Raise the specific error behind a solver failure (the plant's, else the solver's).
+
+    A plant failure or a non-finite derivative met at a trial state counts only if it is
+    recent (within ten maximal steps of the failure): the solver recovers from earlier ones.
+    """
+    window = 10.0 * loop.options.max_step
+    stopped = f"the {loop.options.method} solver stopped at t = {t:.6g} s: {message}"
+    failure = (
+        loop.last_failure if loop.last_failure and t - loop.last_failure[0] <= window else None
+    )
+    nonfinite = (
+        loop.last_nonfinite
+        if loop.last_nonfinite and t - loop.last_nonfinite[0] <= window
+        else None
+    )
+    if failure is not None:
+        t_fail, exc = failure
         if isinstance(exc, UnreachablePoseError):
             raise LoopClosureError(
-                f"loop closure lost near t = {t_fail:.6g} s: {exc}", t_fail, f"arm {exc.arm} reach"
+                f"loop closure lost near t = {t_fail:.6g} s: {exc} ({stopped})",
+                t_fail,
+                f"arm {exc.arm} reach",
             )
         raise SingularityError(
-            f"singular configuration near t = {t_fail:.6g} s: {exc}", t_fail, "arm Jacobian"
+            f"singular configuration near t = {t_fail:.6g} s: {exc} ({stopped})",
+            t_fail,
+            f"arm {exc.arm} Jacobian",
+        )
+    if nonfinite is not None:
+        t_nan, quantity = nonfinite
+        raise NonFiniteStateError(
+            f"the {quantity} became non-finite at t = {t_nan:.6g} s ({stopped})", t_nan, quantity
         )
     raise IntegrationError(
         f"the {loop.options.method} solver failed at t = {t:.6g} s: {message}", t, "solver"
@@ -505,10 +587,28 @@ def _rk4_plant(
     return y
 
 
+def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
+    """Name the first non-finite quantity of one right-hand-side evaluation."""
+    if not np.all(np.isfinite(v)):
+        return "voltages (controller output)"
+    if not np.all(np.isfinite(dz)):
+        return "controller state derivative"
+    if not np.all(np.isfinite(xdd)):
+        return "object acceleration"
+    return "current rates" if not np.all(np.isfinite(out[CURRENT])) else "state derivative"
+
+
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
     y, z = Y[:N_STATES], Y[N_STATES:]
     _, _, _, v, dz = loop.evaluate(t, y, z)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(dz))):
+        quantity = (
+            "voltages (controller output)"
+            if not np.all(np.isfinite(v))
+            else ("controller state derivative")
+        )
+        raise NonFiniteStateError(f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity)
     y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps)
     loop.n_rhs += 4 * substeps
     return np.concatenate([y_next, z + period * dz])

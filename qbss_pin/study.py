@@ -237,8 +237,8 @@ def run_study(
             else:
                 log(
                     f"  done in {time.perf_counter() - start:.1f} s: RMS position error over the "
-                    f"last half {m['rms_position_error_last_half_m'] * 1e3:.2f} mm, peak voltage "
-                    f"after 1 s {m['peak_voltage_after_1s_V']:.1f} V"
+                    f"last half {_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}, "
+                    f"peak voltage after 1 s {_format(m['peak_voltage_after_1s_V'], 1.0, 'V')}"
                 )
         write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
         text = scenario_to_toml(scenario)
@@ -252,6 +252,11 @@ def run_study(
     diverged = [n for n, m in metrics.items() if m["diverged"]]
     reloaded = {n: SimulationResult.load(out / n / "result.npz") for n in results}
     return StudyOutcome(reloaded, metrics, out, diverged)
+
+
+def _format(value: float | None, scale: float, unit: str) -> str:
+    """``value * scale`` with its unit, or ``n/a`` (e.g. no sample after 1 s)."""
+    return "n/a" if value is None else f"{value * scale:.2f} {unit}"
 
 
 def _replace_folder(staging: Path, out: Path) -> None:

@@ -24,6 +24,7 @@ GAINS = (0.0, 1e3, 3e3, 1e4, 3e4, 1e5)
 
 
 def main() -> None:
+    """Run the sweep and print (and optionally write) the Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--horizon", type=float, default=20.0, help="horizon [s]")
     parser.add_argument("--out", help="also write the table to this Markdown file")

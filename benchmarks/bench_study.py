@@ -1,8 +1,9 @@
 """Benchmark: wall time of the paper study (``paper`` scenario, 20 s) per controller.
 
 Prints, for each controller, the wall time and the real-time factor (simulated seconds per
-wall second), continuous time; and the sampled-data study at 1 kHz. Target (issue 4, this
-2-core machine): at least 5x faster than real time for each controller.
+wall second) of the continuous-time study, and of the sampled-data study at 1 kHz. Targets
+(this 2-core machine): continuous, at least 5x faster than real time for each controller
+(issue 4); sampled data at 1 kHz, 8x (the performance issue; reported, not yet met).
 
 Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 """
@@ -20,6 +21,7 @@ def main() -> dict[str, float]:
         scenario = load_scenario(scenario_name)
         run_controller(with_horizon(scenario, 0.05), "observer", progress=False)  # warm-up
         horizon = scenario.simulation.horizon
+        target = 5.0 if scenario.simulation.mode == "continuous" else 8.0
         print(f"{scenario_name} study ({horizon:g} s, {scenario.simulation.mode})")
         for name in CONTROLLERS:
             result = run_controller(scenario, name, progress=False)
@@ -28,7 +30,7 @@ def main() -> dict[str, float]:
             rtf = horizon / wall
             print(
                 f"  {name:13s}: wall {wall:6.2f} s, real-time factor {rtf:5.1f}x "
-                f"(target >= 5x: {'met' if rtf >= 5 else 'NOT met'}), "
+                f"(target >= {target:g}x: {'met' if rtf >= target else 'NOT met'}), "
                 f"{result.metadata['rhs_evaluations']} right-hand sides, "
                 f"{result.metadata['jacobian_evaluations']} Jacobians, RMS error last half "
                 f"{(m['rms_position_error_last_half_m'] or float('nan')) * 1e3:.2f} mm"

@@ -171,6 +171,12 @@ class CooperativePlant:
         self._motor_table = np.array(
             [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
         )
+        # hot-path handles (state_derivative)
+        self._pin = (cell.model, cell.data, *cell.ee_frame_ids)
+        self._ik_table = cell._ik_table
+        self._offsets = cell.grasp_offsets
+        self._constants = cell._constants
+        self._zeros6 = np.zeros(6)
         self._noise_table: Array | None = None
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
 
@@ -224,29 +230,28 @@ class CooperativePlant:
 
         Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
         """
-        cell = self.cell
-        model, data = cell.model, cell.data
+        model, data, f1, f2 = self._pin
         x, xd = y[POSE], y[TWIST]
-        q, cos_beta = closed_chain_ik(x, cell._ik_table)
-        if not (-1.0 <= cos_beta[0] <= 1.0 and -1.0 <= cos_beta[1] <= 1.0):
-            cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
-        f1, f2 = cell.ee_frame_ids
+        q, cos_beta = closed_chain_ik(x, self._ik_table)
+        cb1, cb2 = cos_beta
+        if not (-1.0 <= cb1 <= 1.0 and -1.0 <= cb2 <= 1.0):
+            self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
         pin.computeJointJacobians(model, data, q)
         _, J_inv, A, qd, rho, rel = closed_chain_velocity(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            float(x[2]), cell.grasp_offsets, xd,
+            float(y[2]), self._offsets, xd,
         )  # fmt: skip
         if rel[0] == 0.0 or rel[1] == 0.0:
-            cell.closed_chain_dynamics(x, xd, np.zeros(6), q)  # raises SingularConfigurationError
-        pin.forwardKinematics(model, data, q, qd, cell._zeros6)
+            self.cell.closed_chain_dynamics(x, xd, self._zeros6, q)  # raises the singular error
+        pin.forwardKinematics(model, data, q, qd, self._zeros6)
         bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, qd)
         return plant_state_rate(
             J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance(t),
-            cell._constants, self._motor_table,
+            self._constants, self._motor_table,
         )  # fmt: skip
 
     def saturate(self, v: Array) -> Array:

@@ -24,3 +24,15 @@ def test_write_creates_folder_and_replaces(tmp_path: Path) -> None:
     write_text_atomic(target, "one")
     write_text_atomic(target, "two")
     assert target.read_text() == "two"
+
+
+def test_written_files_get_the_usual_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        target = write_text_atomic(tmp_path / "shared.txt", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o644

@@ -13,6 +13,7 @@ import timeit
 
 import numpy as np
 import pinocchio as pin
+from pinocchio_floor import forward_dynamics_floor
 
 from qbss_pin import CooperativeCell
 
@@ -34,17 +35,8 @@ def main() -> dict[str, float]:
     q = cell.ik(x)
     qd = cell.joint_velocities(x, xd, q)
     tau = cell.holding_torques(x, q)
-    zeros = np.zeros(6)
 
-    def floor_forward_dynamics() -> None:
-        pin.computeJointJacobians(model, data, q)
-        pin.getFrameJacobian(model, data, f1, LWA)
-        pin.getFrameJacobian(model, data, f2, LWA)
-        pin.forwardKinematics(model, data, q, qd, zeros)
-        _ = pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector
-        _ = pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector
-        pin.crba(model, data, q)
-        pin.nonLinearEffects(model, data, q, qd)
+    floor_forward_dynamics = forward_dynamics_floor(cell, q, qd)
 
     def floor_object_space_dynamics() -> None:
         pin.computeJointJacobians(model, data, q)

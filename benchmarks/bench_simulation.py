@@ -16,7 +16,7 @@ from __future__ import annotations
 import timeit
 
 import numpy as np
-import pinocchio as pin
+from pinocchio_floor import forward_dynamics_floor
 
 from qbss_pin import CooperativeCell
 from qbss_pin.disturbance import PaperDisturbance
@@ -25,7 +25,6 @@ from qbss_pin.plant import CooperativePlant
 from qbss_pin.simulation import SimulationOptions, _Loop, simulate
 from qbss_pin.trajectories import Lemniscate
 
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 HORIZON = 20.0
 
 
@@ -79,27 +78,15 @@ def main() -> dict[str, float]:
         results[f"{label}_real_time_factor"] = rtf
 
     # Right-hand side against the Pinocchio-call floor (same state, same process).
-    model, data = cell.model, cell.data
-    f1, f2 = cell.ee_frame_ids
     controller = runs[0][1]
     loop = _Loop(plant, controller, SimulationOptions())
     Y = np.concatenate([y0, np.zeros(controller.n_states)])
     Y[3:6] = [0.2, -0.1, 0.3]
     q = cell.ik(Y[:3])
     qd = cell.joint_velocities(Y[:3], Y[3:6], q)
-    zeros = np.zeros(6)
     v = plant.resistance * y0[6:12]
 
-    def floor() -> None:
-        pin.computeJointJacobians(model, data, q)
-        pin.getFrameJacobian(model, data, f1, LWA)
-        pin.getFrameJacobian(model, data, f2, LWA)
-        pin.forwardKinematics(model, data, q, qd, zeros)
-        _ = pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector
-        _ = pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector
-        pin.crba(model, data, q)
-        pin.nonLinearEffects(model, data, q, qd)
-
+    floor = forward_dynamics_floor(cell, q, qd)
     t_floor = best_time(floor)
     t_plant = best_time(lambda: plant.state_derivative(0.3, Y[:12], v))
     t_loop = best_time(lambda: loop.rhs(0.3, Y))

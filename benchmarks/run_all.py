@@ -9,6 +9,7 @@ from pathlib import Path
 
 def main() -> int:
     here = Path(__file__).resolve().parent
+    sys.path.insert(0, str(here))  # the benchmarks share pinocchio_floor
     for path in sorted(here.glob("bench_*.py")):
         spec = importlib.util.spec_from_file_location(path.stem, path)
         assert spec is not None and spec.loader is not None

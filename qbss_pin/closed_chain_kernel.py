@@ -45,6 +45,17 @@ def _inv3(a: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compil
 
 
 @njit(cache=True)
+def _grasp_points(phi: float, grasp_offsets: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """``rho_i = R(phi) r_i`` (2, 2) [m]: grasp points relative to the object origin."""
+    c, s = np.cos(phi), np.sin(phi)
+    rho = np.empty((2, 2))
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    return rho
+
+
+@njit(cache=True)
 def closed_chain_velocity(
     J1_full: np.ndarray,
     J2_full: np.ndarray,
@@ -69,11 +80,7 @@ def closed_chain_velocity(
         determinants (2,) (0 where singular, in which case ``J_inv``, ``A`` and ``qd`` are
         not valid).
     """
-    c, s = np.cos(phi), np.sin(phi)
-    rho = np.empty((2, 2))
-    for i in range(2):
-        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
-        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    rho = _grasp_points(phi, grasp_offsets)
     J = np.empty((2, 3, 3))
     for j in range(3):
         J[0, 0, j] = J1_full[0, j]
@@ -337,48 +344,6 @@ def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - co
 
 
 @njit(cache=True)
-def task_space_voltages(
-    J1_full: np.ndarray,
-    J2_full: np.ndarray,
-    phi: float,
-    grasp_offsets: np.ndarray,
-    u: np.ndarray,
-    F_Ic: np.ndarray,
-) -> np.ndarray:  # pragma: no cover - compiled
-    """The voltage map (17): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u``.
-
-    Args:
-        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1.
-        J2_full: Same for end effector 2.
-        phi: Object orientation [rad].
-        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
-        u: Task-space control input (3,) (the paper's ``u``).
-        F_Ic: Internal-force command (6,) of (18).
-
-    Returns:
-        Voltages (6,) [V] (the paper maps ``u`` and ``F_Ic`` to voltages directly).
-    """
-    c, s = np.cos(phi), np.sin(phi)
-    rho = np.empty((2, 2))
-    for i in range(2):
-        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
-        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
-    w = _grasp_gram_inverse(rho) @ u  # (J_o^T J_o)^-1 u
-    v = np.empty(6)
-    for i in range(2):
-        rx, ry = rho[i, 0], rho[i, 1]
-        # F_i = J_oi w + F_Ic,i with J_oi = [[1, 0, -ry], [0, 1, rx], [0, 0, 1]]
-        f0 = w[0] - ry * w[2] + F_Ic[3 * i]
-        f1 = w[1] + rx * w[2] + F_Ic[3 * i + 1]
-        f5 = w[2] + F_Ic[3 * i + 2]
-        J = J1_full if i == 0 else J2_full
-        for j in range(3):
-            col = 3 * i + j
-            v[col] = J[0, col] * f0 + J[1, col] * f1 + J[5, col] * f5
-    return v
-
-
-@njit(cache=True)
 def condition_numbers(J: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3)."""
     out = np.empty(2)
@@ -450,11 +415,7 @@ def task_space_voltages_from_jacobians(
     ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` (6,) [V], with the grasp matrix at object
     orientation ``phi`` [rad] and grasp offsets ``r_i`` (2, 2) [m].
     """
-    c, s = np.cos(phi), np.sin(phi)
-    rho = np.empty((2, 2))
-    for i in range(2):
-        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
-        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    rho = _grasp_points(phi, grasp_offsets)
     w = _grasp_gram_inverse(rho) @ u
     v = np.empty(6)
     for i in range(2):

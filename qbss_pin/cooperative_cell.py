@@ -46,7 +46,6 @@ from .closed_chain_kernel import (
     closed_chain_ik,
     closed_chain_velocity,
     condition_numbers,
-    task_space_voltages,
     task_space_voltages_from_jacobians,
 )
 from .errors import ParameterError, SingularConfigurationError
@@ -427,14 +426,31 @@ class CooperativeCell:
         Returns:
             Object acceleration, grasp wrenches on the object, joint rates and grasp points.
         """
-        # Inlined _kinematics: this is the simulation hot path.
+        J_arm, J_inv, A, qd, rho, M, h, bias1, bias2 = self.chain_terms(q, float(x_o[2]), xd_o)
+        xdd, F = closed_chain_acceleration(
+            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd_o[2]), tau_net, self._constants
+        )
+        return ChainDynamics(xdd, F, qd, rho, J_arm)
+
+    def chain_terms(self, q: Array, phi: float, xd_o: Array) -> tuple[Array, ...]:
+        """The nine Pinocchio calls of the closed-chain dynamics at ``(q, xd_o)`` (hot path).
+
+        Returns:
+            ``(J, J_inv, A, qd, rho, M, h, bias1, bias2)``: planar Jacobian blocks and their
+            inverses (2, 3, 3), ``A = J_e^-1 J_o`` blocks (2, 3, 3), joint rates (6,), grasp
+            points (2, 2), joint inertia (6x6, ``crba``), nonlinear effects ``C qd + G`` (6,),
+            and the end effectors' classical accelerations at ``qdd = 0`` (6,) each.
+
+        Raises:
+            SingularConfigurationError: An arm Jacobian is singular at ``q``.
+        """
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
         pin.computeJointJacobians(model, data, q)
         J_arm, J_inv, A, qd, rho, rel = closed_chain_velocity(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            float(x_o[2]), self.grasp_offsets, xd_o,
+            phi, self.grasp_offsets, xd_o,
         )  # fmt: skip
         if rel[0] == 0.0 or rel[1] == 0.0:
             _raise_singular(J_arm, rel, q)
@@ -443,10 +459,7 @@ class CooperativeCell:
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, qd)  # C qd + G
-        xdd, F = closed_chain_acceleration(
-            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd_o[2]), tau_net, self._constants
-        )
-        return ChainDynamics(xdd, F, qd, rho, J_arm)
+        return J_arm, J_inv, A, qd, rho, M, h, bias1, bias2
 
     # ------------------------------------------------------------------ energy and statics
     def mechanical_energy(
@@ -505,14 +518,7 @@ class CooperativeCell:
         Returns:
             Voltages (6,) [V].
         """
-        model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        f1, f2 = self.ee_frame_ids
-        return task_space_voltages(
-            pin.getFrameJacobian(model, data, f1, _LWA),
-            pin.getFrameJacobian(model, data, f2, _LWA),
-            float(phi), self.grasp_offsets, u, F_Ic,
-        )  # fmt: skip
+        return self.task_space_voltages_from_jacobians(self.planar_jacobians(q), phi, u, F_Ic)
 
     # ------------------------------------------------------------------ internals
     def _rho(self, phi: float) -> Array:

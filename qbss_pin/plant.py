@@ -23,12 +23,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from .closed_chain_kernel import (
     closed_chain_ik,
-    closed_chain_velocity,
     internal_force,
     plant_state_rate,
 )
@@ -37,7 +35,6 @@ from .disturbance import NoDisturbance
 from .errors import ParameterError
 
 Array = NDArray[np.float64]
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 #: Slices of the plant state vector.
 POSE, TWIST, CURRENT = slice(0, 3), slice(3, 6), slice(6, 12)
@@ -172,11 +169,8 @@ class CooperativePlant:
             [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
         )
         # hot-path handles (state_derivative)
-        self._pin = (cell.model, cell.data, *cell.ee_frame_ids)
         self._ik_table = cell._ik_table
-        self._offsets = cell.grasp_offsets
         self._constants = cell._constants
-        self._zeros6 = np.zeros(6)
         self._noise_table: Array | None = None
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
 
@@ -230,25 +224,12 @@ class CooperativePlant:
 
         Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
         """
-        model, data, f1, f2 = self._pin
         x, xd = y[POSE], y[TWIST]
         q, cos_beta = closed_chain_ik(x, self._ik_table)
         cb1, cb2 = cos_beta
         if not (-1.0 <= cb1 <= 1.0 and -1.0 <= cb2 <= 1.0):
             self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
-        pin.computeJointJacobians(model, data, q)
-        _, J_inv, A, qd, rho, rel = closed_chain_velocity(
-            pin.getFrameJacobian(model, data, f1, _LWA),
-            pin.getFrameJacobian(model, data, f2, _LWA),
-            float(y[2]), self._offsets, xd,
-        )  # fmt: skip
-        if rel[0] == 0.0 or rel[1] == 0.0:
-            self.cell.closed_chain_dynamics(x, xd, self._zeros6, q)  # raises the singular error
-        pin.forwardKinematics(model, data, q, qd, self._zeros6)
-        bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
-        bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
-        M = pin.crba(model, data, q)
-        h = pin.nonLinearEffects(model, data, q, qd)
+        _, J_inv, A, qd, rho, M, h, bias1, bias2 = self.cell.chain_terms(q, float(y[2]), xd)
         return plant_state_rate(
             J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance(t),
             self._constants, self._motor_table,

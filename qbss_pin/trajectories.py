@@ -46,6 +46,35 @@ def _quotient(
     return f, df, ddf
 
 
+def _figure_eight(
+    t: float,
+    phase: float,
+    y_denominator: tuple[float, float, float],
+    center: tuple[float, float],
+    amplitude: tuple[float, float],
+) -> tuple[Array, Array, Array]:
+    """The path (85) with a given y denominator ``E``, and its exact derivatives.
+
+    ``x = cx + ax cos(t + phase) / (1 + sin^2 t)``, ``y = cy + ay sin t cos t / E``,
+    ``phi = 0``; ``y_denominator = (E, dE/dt, d2E/dt2)`` at ``t``.
+
+    Returns:
+        Pose, twist and acceleration (3,) each.
+    """
+    s, c = math.sin(t), math.cos(t)
+    D = (1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))  # 1 + sin^2 t
+    cp, sp = math.cos(t + phase), math.sin(t + phase)
+    x, dx, ddx = _quotient(cp, -sp, -cp, *D)
+    s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)  # sin t cos t = sin(2t) / 2
+    y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, *y_denominator)
+    ax, ay = amplitude
+    return (
+        np.array([center[0] + ax * x, center[1] + ay * y, 0.0]),
+        np.array([ax * dx, ay * dy, 0.0]),
+        np.array([ax * ddx, ay * ddy, 0.0]),
+    )
+
+
 @dataclass(frozen=True)
 class Lemniscate:
     """Figure-eight lemniscate: (85) with the y denominator read as ``1 + sin(t)^2`` (default).
@@ -71,19 +100,8 @@ class Lemniscate:
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
         s, c = math.sin(t), math.cos(t)
-        # denominator D = 1 + sin^2 t
-        D, dD, ddD = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
-        cp, sp = math.cos(t + self.phase), math.sin(t + self.phase)
-        x, dx, ddx = _quotient(cp, -sp, -cp, D, dD, ddD)
-        # numerator sin t cos t = sin(2t) / 2
-        s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)
-        y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, D, dD, ddD)
-        ax, ay = self.amplitude
-        return (
-            np.array([self.center[0] + ax * x, self.center[1] + ay * y, 0.0]),
-            np.array([ax * dx, ay * dy, 0.0]),
-            np.array([ax * ddx, ay * ddy, 0.0]),
-        )
+        D = (1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))  # 1 + sin^2 t and derivatives
+        return _figure_eight(t, self.phase, D, self.center, self.amplitude)
 
 
 @dataclass(frozen=True)
@@ -112,21 +130,9 @@ class PaperPrintedPath:
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
         s, c = math.sin(t), math.cos(t)
-        D, dD, ddD = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
         cp, sp = math.cos(t + self.phase), math.sin(t + self.phase)
-        x, dx, ddx = _quotient(cp, -sp, -cp, D, dD, ddD)
-        # y denominator E = 1 + sin(t + 4) sin t
-        E = 1.0 + sp * s
-        dE = cp * s + sp * c
-        ddE = -2.0 * sp * s + 2.0 * cp * c
-        s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)
-        y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, E, dE, ddE)
-        ax, ay = self.amplitude
-        return (
-            np.array([self.center[0] + ax * x, self.center[1] + ay * y, 0.0]),
-            np.array([ax * dx, ay * dy, 0.0]),
-            np.array([ax * ddx, ay * ddy, 0.0]),
-        )
+        E = (1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s))  # 1 + sin(t + 4) sin t
+        return _figure_eight(t, self.phase, E, self.center, self.amplitude)
 
 
 @dataclass(frozen=True)

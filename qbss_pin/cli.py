@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -98,7 +99,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     controllers = CONTROLLER_SETS[args.controller]
     out = Path(args.out) if args.out else Path("out") / scenario.name
     outcome = run_study(scenario, controllers, out, force=args.force, progress=args.progress)
-    print(f"wrote {outcome.out}/ (report.md, metrics.json, figures/, <controller>/result.npz)")
+    print(f"wrote {outcome.out}/ (report.md, metrics.json, figures/, run.html, <controller>/)")
     if outcome.diverged:
         print(f"diverged: {', '.join(outcome.diverged)} (see {outcome.out / 'report.md'})")
         return 3
@@ -150,6 +151,53 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else target.parent / "figures"
     for path in plot_study(results, out, formats=tuple(args.format)):
         print(f"wrote {path}")
+    return 0
+
+
+def _load_results(target: Path) -> dict:
+    """``{controller: SimulationResult}`` of a study folder or of one result.npz."""
+    from .result import SimulationResult
+
+    if target.is_dir():
+        files = sorted(target.glob("*/result.npz"))
+        if not files:
+            raise QbssPinError(f"{target} holds no <controller>/result.npz files")
+        return {f.parent.name: SimulationResult.load(f) for f in files}
+    result = SimulationResult.load(target)
+    return {result.metadata.get("controller", target.stem): result}
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .viewer import open_viewer
+
+    results = _load_results(Path(args.result))
+    with open_viewer(forces=args.forces) as viewer:
+        for name, result in results.items():
+            viewer.add_run(name, result)
+        print(f"open {viewer.url} in a browser; Ctrl-C stops", flush=True)
+        try:
+            if args.wait > 0:
+                time.sleep(args.wait)  # time to open the page before playback starts
+            viewer.play(speed=args.speed)
+            if args.hold:
+                print("playback done; Ctrl-C closes the viewer", flush=True)
+                while True:
+                    time.sleep(3600)
+        except KeyboardInterrupt:
+            print("stopped", file=sys.stderr)
+    return 0
+
+
+def _cmd_html(args: argparse.Namespace) -> int:
+    from .viewer import write_html
+
+    target = Path(args.result)
+    results = _load_results(target)
+    out = Path(args.output) if args.output else (target if target.is_dir() else target.parent)
+    if out.is_dir() or not out.suffix:
+        out = out / "run.html"
+    path = write_html(results, out, fps=args.fps, forces=args.forces)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -207,6 +255,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--format", nargs="+", default=["png"], choices=["png", "svg", "pdf"], help="formats"
     )
     plot.set_defaults(func=_cmd_plot)
+
+    forces = {"choices": ["grasp", "internal"], "default": None, "help": "force arrows"}
+    view = sub.add_parser("view", help="watch saved results live in a Meshcat viewer")
+    view.add_argument("result", help="a study folder or one result.npz")
+    view.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    view.add_argument("--forces", **forces)
+    view.add_argument(
+        "--wait", type=float, default=3.0, help="seconds before playback starts (default 3)"
+    )
+    view.add_argument(
+        "--hold",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="keep the viewer open after playback until Ctrl-C (default: yes)",
+    )
+    view.set_defaults(func=_cmd_view)
+
+    html = sub.add_parser("html", help="write a self-contained HTML animation of saved results")
+    html.add_argument("result", help="a study folder or one result.npz")
+    html.add_argument("-o", "--output", help="HTML file (default: <study>/run.html)")
+    html.add_argument("--fps", type=float, default=30.0, help="frame rate [Hz] (default 30)")
+    html.add_argument("--forces", **forces)
+    html.set_defaults(func=_cmd_html)
 
     demo = sub.add_parser(
         "demo", help="build the default cell, print its dynamics, plot the q-BSS basis"

@@ -7,6 +7,7 @@ controller from the scenario, simulates them, and writes to ``out``::
     out/metrics.json                              run_metrics of every run
     out/figures/*.png                             the paper's Figs. 1-7 and more
     out/report.md                                 scenario, comparison table, figures
+    out/run.html                                  Meshcat playback of every run (offline)
     out/scenario.toml                             the effective scenario
 
 Everything is written into a temporary folder beside ``out`` and moved into place at the
@@ -210,6 +211,7 @@ def run_study(
     from .figures import plot_study
     from .metrics import run_metrics
     from .report import write_report
+    from .viewer import write_html
 
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
@@ -244,6 +246,7 @@ def run_study(
         text = scenario_to_toml(scenario)
         write_text_atomic(staging / "scenario.toml", text)
         figures = plot_study(results, staging / "figures")
+        write_html(results, staging / "run.html")  # Meshcat playback of every run, offline
         write_report(results, metrics, staging, text, figures)
         _replace_folder(staging, out)
     except BaseException:

@@ -260,3 +260,15 @@ def test_help_works(command: str | None, capsys) -> None:
     assert info.value.code == 0
     out = capsys.readouterr().out
     assert "usage: qbss-pin" in out
+
+
+def test_run_writes_the_meshcat_playback_and_html_rebuilds_it(tmp_path: Path) -> None:
+    out = tmp_path / "study"
+    assert main(["run", "paper", "--controller", "observer", "--out", str(out),
+                 "--set", "simulation.horizon=1.1"]) == 0  # fmt: skip
+    page = (out / "run.html").read_text()
+    assert "MeshCat" in page and "observer" in page
+    (out / "run.html").unlink()
+    assert main(["html", str(out), "-o", str(tmp_path / "again.html"), "--fps", "10"]) == 0
+    assert "observer" in (tmp_path / "again.html").read_text()
+    assert main(["html", str(tmp_path / "nowhere")]) == 2

@@ -63,10 +63,6 @@ class FullStateController(AdaptiveTaskSpaceController):
         )  # (19)
         return self.voltages(meas, u), W_dot.reshape(-1)
 
-    def adaptation_rate(self, t: float, z: Array, meas: Measurements) -> Array:
-        """``W_hat_dot`` (3 n_terms x 3) of (19) at a state (for inspection and tests)."""
-        return self.evaluate(t, z, meas)[1].reshape(-1, 3)
-
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
         x_d, xd_d, xdd_d = self.reference(t)

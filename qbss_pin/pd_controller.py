@@ -74,10 +74,6 @@ class TaskSpacePID(Controller):
         F_Ic = self.k_internal * (self.F_Id - meas.F_I) + self.F_Id
         return self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
 
-    def sampled_data_warnings(self, rate: float) -> list[str]:
-        """Warn when the internal-force gain is likely too large for ``rate`` [Hz]."""
-        return []
-
 
 def _gain(name: str, value: float | Array) -> Array:
     gain = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()

@@ -121,8 +121,3 @@ class Regressor:
         result = (np.concatenate((xi, xi, xi)), np.concatenate((dxi, dxi, dxi)))
         self._cache_t, self._cache = t, result
         return result
-
-    def axis_blocks(self) -> list[slice]:
-        """Slices of ``Z_sigma`` belonging to axes x, y, phi."""
-        n = self.n_terms
-        return [slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)]

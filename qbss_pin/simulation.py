@@ -425,7 +425,7 @@ def simulate(
     meta: dict[str, Any] = {
         "controller": controller.name,
         "mode": options.mode,
-        "options": _options_dict(options),
+        "options": asdict(options),
         "versions": package_versions(),
         "warnings": [],
         **(metadata or {}),
@@ -466,10 +466,6 @@ def _finish(loop: _Loop, start: float, status: str) -> dict[str, Any]:
         "smallest_step_s": loop.smallest_step if math.isfinite(loop.smallest_step) else None,
         "jacobian_evaluations": loop.n_jac,
     }
-
-
-def _options_dict(options: SimulationOptions) -> dict[str, Any]:
-    return asdict(options)
 
 
 def _run_continuous(

@@ -693,6 +693,9 @@ def sampled_data_warnings(
 class _Progress:
     """A progress bar on stderr (only on a terminal, only for runs longer than 2 s)."""
 
+    #: Wall time [s] before the bar appears (short runs show nothing).
+    DELAY = 2.0
+
     def __init__(self, options: SimulationOptions) -> None:
         enabled = options.progress
         if enabled is None:
@@ -706,7 +709,7 @@ class _Progress:
                 unit="s",
                 unit_scale=False,
                 desc="simulating",
-                delay=2.0,
+                delay=self.DELAY,
                 leave=False,
                 bar_format=(
                     "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "

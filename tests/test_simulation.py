@@ -391,3 +391,10 @@ def test_progress_default_follows_the_terminal(monkeypatch):
     finally:
         progress.close()
     assert simulation_module._Progress(SimulationOptions(progress=False)).bar is None
+
+
+def test_progress_bar_when_asked(cell, plant, y0, capsys, monkeypatch):
+    monkeypatch.setattr(simulation_module._Progress, "DELAY", 0.0)
+    simulate(plant, pid(cell), y0, SimulationOptions(t_final=0.3, progress=True))
+    err = capsys.readouterr().err
+    assert "simulating" in err and "s simulated" in err

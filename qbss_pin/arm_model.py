@@ -8,6 +8,7 @@ kinematics of an end-effector pose can be solved in closed form on the chosen el
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -56,15 +57,11 @@ class PlanarArm:
         gravity: float = 9.81,
     ) -> None:
         path = Path(urdf_path)
-        if not path.is_file():
-            raise ModelError(f"URDF file not found: {path}")
         if elbow not in (1, -1):
             raise ModelError(f"elbow = {elbow!r} is invalid: use +1 or -1")
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except (RuntimeError, ValueError) as exc:
-            raise ModelError(f"cannot read URDF {path}: {exc}") from exc
+        model = _read_urdf(path)
         _check_serial_planar_3r(model, path)
+        _check_link_inertias(model, path)
         if not model.existFrame(ee_frame):
             frames = ", ".join(f.name for f in model.frames)
             raise ModelError(f"{path}: end-effector frame {ee_frame!r} not found; frames: {frames}")
@@ -171,6 +168,67 @@ class PlanarArm:
         return np.array([planar.wrap_angle(q1), planar.wrap_angle(q2), planar.wrap_angle(q3)])
 
 
+def _read_urdf(path: Path) -> pin.Model:
+    """Pinocchio model of the URDF at ``path``; every failure becomes a :class:`ModelError`.
+
+    The file is first parsed with the standard XML parser, so that a malformed document is
+    reported with its line and column rather than by Pinocchio's URDF parser.
+    """
+    if not path.exists():
+        raise ModelError(f"URDF file not found: {path}")
+    if not path.is_file():
+        raise ModelError(f"URDF path {path} is not a regular file (a directory?)")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ModelError(f"cannot read URDF file {path}: {exc.strerror or exc}") from exc
+    try:
+        root = ET.fromstring(raw)
+    except ET.ParseError as exc:
+        raise ModelError(f"{path}: malformed XML: {exc}") from exc
+    except ValueError as exc:  # e.g. an encoding the parser does not know
+        raise ModelError(f"{path}: malformed XML: {exc}") from exc
+    if root.tag != "robot":
+        raise ModelError(f"{path}: not a URDF: the root element is <{root.tag}>, not <robot>")
+    try:
+        return pin.buildModelFromUrdf(str(path))
+    except Exception as exc:  # Pinocchio raises several unrelated types
+        detail = " ".join(str(exc).split())
+        raise ModelError(f"cannot read URDF {path}: {detail}") from exc
+
+
+def _check_link_inertias(model: pin.Model, path: Path) -> None:
+    """Raise ModelError unless every moving link has mass > 0 and a positive-definite inertia.
+
+    The inertia checked is the rotational inertia about the centre of mass (3x3) that
+    Pinocchio attaches to each joint (fixed child links merged in).
+    """
+    for k in (1, 2, 3):
+        inertia = model.inertias[k]
+        links = [
+            f.name for f in model.frames if f.parentJoint == k and f.type == pin.FrameType.BODY
+        ]
+        link = links[0] if links else model.names[k]
+        where = f"{path}: link {link!r} (moved by joint {model.names[k]!r})"
+        mass = float(inertia.mass)
+        if not (math.isfinite(mass) and mass > 0.0):
+            raise ModelError(
+                f"{where} has mass {mass:g} kg; every link of the arm needs a finite mass > 0 "
+                "(add or fix its <inertial><mass value=.../>)"
+            )
+        matrix = np.asarray(inertia.inertia, dtype=float)
+        if not np.all(np.isfinite(matrix)):
+            raise ModelError(f"{where} has a non-finite inertia matrix")
+        eigenvalues = np.linalg.eigvalsh(0.5 * (matrix + matrix.T))
+        if eigenvalues[0] <= 0.0:
+            values = ", ".join(f"{v:.6g}" for v in eigenvalues)
+            raise ModelError(
+                f"{where} has a rotational inertia that is not positive definite "
+                f"(eigenvalues {values} kg m^2; ixx={matrix[0, 0]:.6g}, iyy={matrix[1, 1]:.6g}, "
+                f"izz={matrix[2, 2]:.6g}); every eigenvalue must be > 0"
+            )
+
+
 def _check_serial_planar_3r(model: pin.Model, path: Path) -> None:
     """Raise ModelError unless ``model`` is a serial chain of three revolute z joints."""
     if model.njoints - 1 != 3 or model.nq != 3 or model.nv != 3:
@@ -178,18 +236,41 @@ def _check_serial_planar_3r(model: pin.Model, path: Path) -> None:
         raise ModelError(
             f"{path}: expected exactly three actuated revolute joints, found "
             f"{model.njoints - 1} joint(s) ({kinds}) with nq = {model.nq}, nv = {model.nv}"
+            + (
+                '; continuous joints are not supported: use type="revolute" with wide limits'
+                if "RUB" in kinds
+                else ""
+            )
         )
     for k in (1, 2, 3):
         kind = model.joints[k].shortname()
         if kind != "JointModelRZ":
+            axis = _joint_axis(model.joints[k])
+            what = f"revolute about axis {axis}" if axis else kind
             raise ModelError(
-                f"{path}: joint {model.names[k]!r} is {kind}; every joint must be revolute "
-                "about the z axis (the plane normal), i.e. JointModelRZ"
+                f"{path}: joint {model.names[k]!r} is {what} ({kind}); the arm is not planar: "
+                "every joint must be revolute with its axis along +z, the plane normal "
+                '(<axis xyz="0 0 1"/>, i.e. JointModelRZ)'
             )
         if model.parents[k] != k - 1:
             raise ModelError(
                 f"{path}: joints do not form a serial chain (joint {model.names[k]!r})"
             )
+
+
+def _joint_axis(joint: pin.JointModel) -> str:
+    """The axis of a revolute joint as text (``""`` if it is not revolute)."""
+    name = joint.shortname()
+    fixed = {"JointModelRX": "(1, 0, 0)", "JointModelRY": "(0, 1, 0)", "JointModelRZ": "(0, 0, 1)"}
+    if name in fixed:
+        return fixed[name]
+    if name == "JointModelRevoluteUnaligned":
+        try:
+            axis = np.asarray(joint.extract().axis, dtype=float)
+        except Exception:  # older Pinocchio bindings
+            return "not along z"
+        return "(" + ", ".join(f"{v:.3g}" for v in axis) + ")"
+    return ""
 
 
 def _planar_placement(placement: pin.SE3, path: Path) -> Pose2:

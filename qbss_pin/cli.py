@@ -24,11 +24,12 @@ from .errors import QbssPinError
 PAPER_INITIAL_POSE = (0.5 * np.cos(4.0) + 0.05, 1.65 - 0.05, 0.0)
 
 
-def _cell_report(x_o: Sequence[float]) -> dict[str, object]:
-    """Object-space quantities of the default cell at pose ``x_o``, as plain data."""
+def _cell_report(x_o: Sequence[float], cell_name: str = "default") -> dict[str, object]:
+    """Object-space quantities of a cell (default: the default cell) at pose ``x_o``."""
+    from .cell_description import load_cell
     from .cooperative_cell import CooperativeCell
 
-    cell = CooperativeCell.default()
+    cell = CooperativeCell.default() if cell_name == "default" else load_cell(cell_name)
     x = np.asarray(x_o, dtype=float)
     q = cell.ik(x)
     M_c, C_c, G_c = cell.object_space_dynamics(x, np.zeros(3), q)
@@ -48,9 +49,9 @@ def _cell_report(x_o: Sequence[float]) -> dict[str, object]:
     }
 
 
-def _print_cell_report(report: dict[str, object]) -> None:
+def _print_cell_report(report: dict[str, object], cell_name: str = "default") -> None:
     np.set_printoptions(precision=5, suppress=True)
-    print("Default cooperative cell at the initial pose of the paper study")
+    print(f"Cooperative cell {cell_name!r} at object pose {report['object_pose_m_m_rad']}")
     print(f"  x_o   = {np.array(report['object_pose_m_m_rad'])}  [m, m, rad]")
     print(f"  q     = {np.array(report['joint_angles_rad'])}  [rad]")
     print(f"  loop-closure residual = {report['closure_residual']:.2e}")
@@ -63,8 +64,8 @@ def _print_cell_report(report: dict[str, object]) -> None:
 
 
 def _cmd_cell(args: argparse.Namespace) -> int:
-    report = _cell_report(args.pose)
-    _print_cell_report(report)
+    report = _cell_report(args.pose, args.cell)
+    _print_cell_report(report, args.cell)
     if args.out:
         path = write_text_atomic(Path(args.out), json.dumps(report, indent=2) + "\n")
         print(f"wrote {path}")
@@ -113,6 +114,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("scenarios (qbss-pin show NAME prints one):")
     for name in shipped_scenarios():
         print(f"  {name:22s} {load_scenario(name).description}")
+    from .cell_description import load_cell_description, shipped_cells
+
+    print("cells (scenario key cell = NAME, or a cell .toml path):")
+    for name in shipped_cells():
+        print(f"  {name:22s} {load_cell_description(name).description}")
     print("trajectories:")
     for name, cls in TRAJECTORIES.items():
         print(f"  {name:22s} {(cls.__doc__ or '').strip().splitlines()[0]}")
@@ -285,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="out", help="output folder (default: out)")
     demo.set_defaults(func=_cmd_demo)
 
-    cell = sub.add_parser("cell", help="print the default cell's object-space dynamics at a pose")
+    cell = sub.add_parser(
+        "cell", help="print a cell's object-space dynamics at a pose (default cell)"
+    )
     cell.add_argument(
         "--pose",
         nargs=3,
@@ -295,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="object pose [m m rad] (default: the paper study's initial pose)",
     )
     cell.add_argument("--out", help="also write the numbers to this JSON file")
+    cell.add_argument(
+        "--cell", default="default", help="shipped cell name or cell .toml path (default: default)"
+    )
     cell.set_defaults(func=_cmd_cell)
 
     basis = sub.add_parser("basis", help="plot the q-BSS basis functions and their derivatives")

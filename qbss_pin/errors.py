@@ -38,6 +38,27 @@ class UnreachablePoseError(QbssPinError, ValueError):
         self.shortfall = shortfall
 
 
+class CellDescriptionError(QbssPinError, ValueError):
+    """A cell description file (TOML) is missing, malformed, or has an invalid entry.
+
+    The message names the file, the key and the valid keys or values.
+    """
+
+
+class WorkspaceError(UnreachablePoseError):
+    """The desired path leaves an arm's workspace (checked before a run starts).
+
+    Attributes:
+        arm: The arm (1 or 2) that cannot follow the path.
+        shortfall: How far the first unreachable pose lies outside the annulus [m].
+        time: The first sampled time at which the path is unreachable [s].
+    """
+
+    def __init__(self, message: str, arm: int, shortfall: float, time: float) -> None:
+        super().__init__(message, arm=arm, shortfall=shortfall)
+        self.time = time
+
+
 class SingularConfigurationError(QbssPinError):
     """An arm Jacobian is singular (or numerically so) where it must be inverted.
 

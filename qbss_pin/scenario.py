@@ -4,6 +4,9 @@ A scenario file has the sections below (see ``qbss-pin show paper`` for a comple
 example). Unknown sections or keys, wrong types and out-of-range values are refused before
 any simulation starts, with the file, the section and the key in the message.
 
+- top level: ``name``, ``description``, ``cell`` (a shipped cell name, ``default`` if
+  omitted, or a cell file path relative to the scenario file; see
+  :mod:`qbss_pin.cell_description`);
 - ``[simulation]``: ``horizon`` T_f [s], ``mode`` ("continuous" | "sampled"), ``rate`` [Hz]
   (sampled mode), solver tolerances, recording rate, RK4 ``substep`` [s];
 - ``[plant]``: ``disturbance_scale`` (multiplies (84)), ``voltage_limit`` [V] (omit for none);
@@ -141,6 +144,7 @@ class Scenario:
 
     name: str = "paper"
     description: str = ""
+    cell: str = "default"
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     plant: PlantSettings = field(default_factory=PlantSettings)
     trajectory: TrajectorySettings = field(default_factory=TrajectorySettings)
@@ -195,7 +199,7 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "adaptation.learning_rate.observer": ("float", _POSITIVE),
     "adaptation.learning_rate.full-filtered": ("float", _POSITIVE),
 }
-_TOP_KEYS = ("name", "description")
+_TOP_KEYS = ("name", "description", "cell")
 _SECTIONS = ("simulation", "plant", "plant.noise", "trajectory", "gains", "approximator",
              "adaptation", "adaptation.learning_rate")  # fmt: skip
 
@@ -299,6 +303,7 @@ def _build(flat: dict[str, Any], where: str, source: str) -> Scenario:
     scenario = Scenario(
         name=values.get("name", "custom"),
         description=values.get("description", ""),
+        cell=values.get("cell", "default"),
         simulation=section(SimulationSettings, "simulation."),
         plant=section(PlantSettings, "plant."),
         trajectory=section(TrajectorySettings, "trajectory."),
@@ -390,28 +395,64 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     """
     path = scenario_path(name_or_path)
     try:
-        text = path.read_text()
-    except OSError as exc:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read scenario file {path}: {exc}") from exc
-    return scenario_from_text(text, str(path), overrides)
+    return scenario_from_text(text, str(path), overrides, base_dir=path.parent)
 
 
 def scenario_from_text(
-    text: str, where: str = "<text>", overrides: list[str] | None = None
+    text: str,
+    where: str = "<text>",
+    overrides: list[str] | None = None,
+    base_dir: str | Path | None = None,
 ) -> Scenario:
-    """Validated :class:`Scenario` from TOML text (see :func:`load_scenario`)."""
+    """Validated :class:`Scenario` from TOML text (see :func:`load_scenario`).
+
+    Args:
+        text: The TOML document.
+        where: Name of the source used in messages.
+        overrides: ``KEY=VALUE`` strings (a ``cell`` path given here is relative to the
+            current folder).
+        base_dir: Folder a relative ``cell`` path in ``text`` resolves against (default:
+            the current folder).
+    """
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from exc
     flat = _flatten(table, where)
+    if "cell" in flat:
+        flat["cell"] = _resolve_cell(flat["cell"], where, Path(base_dir or "."))
     for item in overrides or []:
         key, value = parse_override(item)
+        if key == "cell":
+            value = _resolve_cell(value, f"{where} (--set cell)", Path("."))
+        elif key in _TOP_KEYS and not isinstance(value, str):
+            raise ScenarioError(f"--set {key}: {value!r} must be a string")
         flat[key] = value
     try:
         return _build(flat, where + (" (with --set overrides)" if overrides else ""), where)
     except ParameterError as exc:  # a dataclass further down refused a combination
         raise ScenarioError(f"{where}: {exc}") from exc
+
+
+def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
+    """A shipped cell name as is, or the absolute path of a cell file (checked to exist)."""
+    from .cell_description import cell_path, shipped_cells
+    from .errors import CellDescriptionError
+
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(
+            f"{where}: cell = {value!r} must be a shipped cell name "
+            f"({', '.join(shipped_cells())}) or the path of a cell .toml file"
+        )
+    if value in shipped_cells() and not (base_dir / value).is_file():
+        return value
+    try:
+        return str(cell_path(value, relative_to=base_dir).resolve())
+    except CellDescriptionError as exc:
+        raise ScenarioError(f"{where}: cell = {value!r}: {exc}") from exc
 
 
 def scenario_to_toml(s: Scenario) -> str:
@@ -426,7 +467,12 @@ def scenario_to_toml(s: Scenario) -> str:
             return "[" + ", ".join(fmt(v) for v in value) + "]"
         return repr(float(value)) if isinstance(value, float) else str(value)
 
-    lines = [f"name = {fmt(s.name)}", f"description = {fmt(s.description)}", ""]
+    lines = [
+        f"name = {fmt(s.name)}",
+        f"description = {fmt(s.description)}",
+        f"cell = {fmt(s.cell)}",
+        "",
+    ]
     for section_name in (
         "simulation",
         "plant",

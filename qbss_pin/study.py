@@ -22,6 +22,7 @@ import os
 import shutil
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,7 @@ from .atomic_io import write_text_atomic
 from .controller import Controller
 from .cooperative_cell import CooperativeCell
 from .disturbance import PaperDisturbance
-from .errors import QbssPinError, SimulationError
+from .errors import QbssPinError, SimulationError, UnreachablePoseError, WorkspaceError
 from .filtered_controller import FilteredErrorController
 from .full_state_controller import FullStateController
 from .gains import ControlGains
@@ -83,9 +84,117 @@ class StudyOutcome:
     diverged: list[str]
 
 
+class NearSingularPathWarning(UserWarning):
+    """The desired path passes close to a singular arm configuration."""
+
+
+#: Sampling step of the workspace check along the desired path [s].
+WORKSPACE_CHECK_STEP = 0.01
+#: Jacobian condition number above which the workspace check warns.
+CONDITION_WARNING = 1e3
+
+
 def build_cell(scenario: Scenario) -> CooperativeCell:
-    """The cooperative cell of the scenario (the default cell of DESIGN section 3)."""
-    return CooperativeCell.default()
+    """The cooperative cell of the scenario (``scenario.cell``: a shipped name or a file).
+
+    Raises:
+        CellDescriptionError: The cell file is invalid.
+        ModelError: A URDF of the cell is not a planar 3R arm.
+    """
+    from .cell_description import load_cell
+
+    if scenario.cell == "default":
+        return CooperativeCell.default()
+    return load_cell(scenario.cell)
+
+
+@dataclass(frozen=True)
+class WorkspaceCheck:
+    """Result of :func:`check_workspace`.
+
+    Attributes:
+        samples: Number of path samples checked.
+        max_condition_number: Largest arm-Jacobian condition number along the path.
+        worst_time: Time of that largest condition number [s].
+        worst_arm: Arm (1 or 2) with that largest condition number.
+    """
+
+    samples: int
+    max_condition_number: float
+    worst_time: float
+    worst_arm: int
+
+
+def check_workspace(
+    scenario: Scenario,
+    cell: CooperativeCell | None = None,
+    step: float = WORKSPACE_CHECK_STEP,
+    condition_warning: float = CONDITION_WARNING,
+) -> WorkspaceCheck:
+    """Check, before a run, that both arms reach the initial pose and the whole desired path.
+
+    The initial pose ``x_d(0) + initial_offset`` and the desired pose every ``step`` seconds
+    over ``[0, horizon]`` are solved with the closed-chain IK; a
+    :class:`NearSingularPathWarning` is issued if an arm Jacobian's condition number exceeds
+    ``condition_warning`` at a sample.
+
+    Args:
+        scenario: The study settings (trajectory, offset, horizon, cell).
+        cell: The cell (built from the scenario if omitted).
+        step: Sampling step along the path [s].
+        condition_warning: Condition number above which to warn.
+
+    Raises:
+        UnreachablePoseError: The initial object pose is out of reach (names the arm and the
+            shortfall [m]).
+        WorkspaceError: The desired path leaves a workspace; names the first unreachable
+            sampled time [s], the arm and the shortfall [m].
+    """
+    cell = cell if cell is not None else build_cell(scenario)
+    trajectory = build_trajectory(scenario)
+    offset = np.array(scenario.trajectory.initial_offset)
+    x0 = trajectory.evaluate(0.0)[0] + offset
+    try:
+        cell.ik(x0)
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(
+            f"initial object pose ({x0[0]:.4g}, {x0[1]:.4g}, {x0[2]:.4g}) = x_d(0) + "
+            f"trajectory.initial_offset is unreachable for arm {exc.arm} by "
+            f"{exc.shortfall:.3g} m; move the arm's base, change the offset or the cell "
+            f"({exc})",
+            arm=exc.arm,
+            shortfall=exc.shortfall,
+        ) from exc
+    horizon = scenario.simulation.horizon
+    times = np.arange(0.0, horizon + 0.5 * step, step)
+    worst = (0.0, 0.0, 1)
+    for t in times:
+        x_d = trajectory.evaluate(float(t))[0]
+        try:
+            q = cell.ik(x_d)
+        except UnreachablePoseError as exc:
+            raise WorkspaceError(
+                f"the desired path ({scenario.trajectory.name}) leaves the workspace of arm "
+                f"{exc.arm} first at t = {t:.3f} s (x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}, "
+                f"{x_d[2]:.4g})), out of reach by {exc.shortfall:.3g} m; the cell "
+                f"{scenario.cell!r} does not cover the path ({exc})",
+                arm=exc.arm,
+                shortfall=exc.shortfall,
+                time=float(t),
+            ) from exc
+        kappa = cell.jacobian_condition_numbers(q)
+        k = int(np.argmax(kappa))
+        if kappa[k] > worst[0]:
+            worst = (float(kappa[k]), float(t), k + 1)
+    if worst[0] > condition_warning:
+        warnings.warn(
+            f"the desired path brings arm {worst[2]} close to a singular configuration: "
+            f"Jacobian condition number {worst[0]:.3g} at t = {worst[1]:.3f} s (warning "
+            f"above {condition_warning:g}); expect large joint rates and voltages",
+            NearSingularPathWarning,
+            stacklevel=2,
+        )
+    return WorkspaceCheck(len(times), worst[0], worst[1], worst[2])
 
 
 def build_trajectory(scenario: Scenario) -> Trajectory:
@@ -169,6 +278,7 @@ def run_controller(
     name: str,
     progress: bool | None = None,
     controller: Controller | None = None,
+    check: bool = True,
 ) -> SimulationResult:
     """Simulate one controller on the scenario; a diverged run returns its partial result.
 
@@ -177,8 +287,11 @@ def run_controller(
         name: ``full``, ``observer`` or ``full-filtered`` (ignored if ``controller`` given).
         progress: Progress bar (``None``: on a terminal only).
         controller: Use this controller instead of building ``name`` (e.g. a flipped sign).
+        check: Run :func:`check_workspace` first (raises before any simulation).
     """
     cell = build_cell(scenario)
+    if check:
+        check_workspace(scenario, cell)
     plant = build_plant(scenario, cell)
     ctrl = controller or build_controller(name, scenario, cell)
     y0 = initial_plant_state(scenario, plant)
@@ -207,6 +320,9 @@ def run_study(
 
     Raises:
         OutputExistsError: ``out`` exists, is not empty, and ``force`` is false.
+        CellDescriptionError, ModelError: The scenario's cell is invalid.
+        UnreachablePoseError, WorkspaceError: The initial pose or the desired path is out
+            of reach (checked before any simulation, see :func:`check_workspace`).
     """
     from .figures import plot_study
     from .metrics import run_metrics
@@ -219,6 +335,10 @@ def run_study(
             f"output folder {out} exists and is not empty; choose another --out or pass "
             "--force to replace it"
         )
+    for name in controllers:
+        if name not in _CLASSES:
+            raise ScenarioError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    check_workspace(scenario, build_cell(scenario))  # before any simulation or output
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -229,7 +349,7 @@ def run_study(
             rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
             log(f"running {name} ({scenario.simulation.horizon:g} s, {mode}{rate}) ...")
             start = time.perf_counter()
-            result = run_controller(scenario, name, progress)  # warns before it runs
+            result = run_controller(scenario, name, progress, check=False)  # checked above
             results[name] = result
             metrics[name] = run_metrics(result)
             result.save(staging / name / "result.npz")

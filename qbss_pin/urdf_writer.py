@@ -191,6 +191,26 @@ def default_files() -> dict[str, str]:
             "arm_right", DEFAULT_LENGTHS, DEFAULT_MASSES, colour=(0.1, 0.6, 0.35, 1.0)
         ),
         "object_box.urdf": box_object_urdf("object_box", DEFAULT_OBJECT_SIZE, DEFAULT_OBJECT_MASS),
+        **alternative_arm_files(),
+    }
+
+
+#: Alternative shipped arms (cells ``light``, ``asymmetric``, ``long-reach``):
+#: file name -> (lengths [m], masses [kg], colour, end-effector frame name).
+ALTERNATIVE_ARMS: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple, str]] = {
+    "arm_light.urdf": ((1.0, 0.9, 0.3), (1.5, 1.2, 0.5), (0.85, 0.75, 0.2, 1.0), "end_effector"),
+    "arm_compact.urdf": ((1.1, 1.0, 0.35), (2.0, 1.6, 0.6), (0.25, 0.45, 0.9, 1.0), "tool0"),
+    "arm_long.urdf": ((1.6, 1.4, 0.3), (4.0, 3.2, 0.8), (0.6, 0.3, 0.7, 1.0), "end_effector"),
+}
+
+
+def alternative_arm_files() -> dict[str, str]:
+    """Return the shipped URDF files of the alternative arms, by file name."""
+    return {
+        file_name: planar_arm_urdf(
+            file_name.removesuffix(".urdf"), lengths, masses, colour=colour, ee_frame=frame
+        )
+        for file_name, (lengths, masses, colour, frame) in ALTERNATIVE_ARMS.items()
     }
 
 

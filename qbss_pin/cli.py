@@ -316,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--q", type=float, nargs="+", default=[0.9, 1.0], help="q values (default 0.9 1)"
     )
     basis.set_defaults(func=_cmd_basis)
+    from .stability import register_cli as register_stability
+
+    register_stability(sub)
     return parser
 
 

@@ -122,8 +122,12 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("trajectories:")
     for name, cls in TRAJECTORIES.items():
         print(f"  {name:22s} {(cls.__doc__ or '').strip().splitlines()[0]}")
-    print("approximators:")
-    print("  qbss                   q-analogue of the Bernstein-Schurer-Stancu operator (1)")
+    from .approximators import APPROXIMATORS
+
+    print("approximators ([approximator] name = ...):")
+    for name, cls in APPROXIMATORS.items():
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        print(f"  {name:22s} {summary}")
     print("controllers (--controller):")
     print("  full                   Section 3: control (11), adaptation (19)")
     print("  observer               Section 4: observer (37), control (36), adaptation (68)-(69)")
@@ -316,8 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--q", type=float, nargs="+", default=[0.9, 1.0], help="q values (default 0.9 1)"
     )
     basis.set_defaults(func=_cmd_basis)
+    from .approximator_comparison import register_cli as register_comparison
     from .stability import register_cli as register_stability
 
+    register_comparison(sub)
     register_stability(sub)
     return parser
 

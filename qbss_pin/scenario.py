@@ -15,7 +15,9 @@ any simulation starts, with the file, the section and the key in the message.
   ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad];
 - ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
   ``F_Id`` (6,) [N, N, N m];
-- ``[approximator]``: ``name`` ("qbss"), ``N``, ``p``, ``alpha``, ``beta``, ``q``, the basis
+- ``[approximator]``: ``name`` ("qbss" | "bernstein" | "fourier" | "legendre" | "chebyshev"
+  | "rbf" | "fuzzy"), ``N``, ``p``, ``alpha``, ``beta``, ``q`` (q-BSS), ``n_terms`` (the
+  others), ``width`` (rbf, fuzzy; optional), the basis
   input ``basis_input`` ("time" | "phase" | "error"), ``phase_period`` [s], ``error_scale``;
 - ``[adaptation]``: ``kappa`` (sigma-modification), ``Q`` (scalar c of Q = c I_6 in (22)),
   ``enabled``; ``[adaptation.learning_rate]``: the paper's ``Gamma_sigma`` (times I_33) per
@@ -39,6 +41,8 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 CONTROLLERS = ("full", "observer", "full-filtered")
+#: Values of ``approximator.name`` (see :mod:`qbss_pin.approximators`).
+APPROXIMATOR_CHOICES = ("qbss", "bernstein", "fourier", "legendre", "chebyshev", "rbf", "fuzzy")
 
 
 class ScenarioError(QbssPinError, ValueError):
@@ -102,9 +106,16 @@ class GainSettings:
 
 @dataclass(frozen=True)
 class ApproximatorSettings:
-    """``[approximator]``: basis and its input."""
+    """``[approximator]``: basis and its input.
+
+    ``name`` is one of :data:`APPROXIMATOR_CHOICES`; ``qbss`` uses ``N``, ``p``, ``alpha``,
+    ``beta``, ``q`` (``N + p + 1`` terms), the others ``n_terms`` (terms per axis), and
+    ``rbf`` and ``fuzzy`` also ``width`` (``None``: the centre spacing).
+    """
 
     name: str = "qbss"
+    n_terms: int = 11
+    width: float | None = None
     N: int = 10
     p: int = 0
     alpha: float = 0.0
@@ -183,7 +194,9 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "gains.mu": ("float", _POSITIVE),
     "gains.k_internal": ("float", _NONNEG),
     "gains.F_Id": ("vector:6", None),
-    "approximator.name": ("choice", ("qbss",)),
+    "approximator.name": ("choice", APPROXIMATOR_CHOICES),
+    "approximator.n_terms": ("int", ">= 1"),
+    "approximator.width": ("float", _POSITIVE),
     "approximator.N": ("int", ">= 1"),
     "approximator.p": ("int", _NONNEG),
     "approximator.alpha": ("float", _NONNEG),
@@ -334,6 +347,13 @@ def _check_consistency(s: Scenario, where: str) -> None:
             f"{where}: approximator.alpha = {a.alpha:g} > approximator.beta = {a.beta:g}; "
             "the q-BSS operator needs 0 <= alpha <= beta"
         )
+    from .approximators import approximator_from_settings
+
+    try:
+        approximator_from_settings(a)
+    except ParameterError as exc:
+        keys = "approximator.N, approximator.p" if a.name == "qbss" else "approximator.n_terms"
+        raise ScenarioError(f"{where}: [approximator] name = {a.name!r} ({keys}): {exc}") from exc
 
 
 def shipped_scenarios_directory() -> Path:

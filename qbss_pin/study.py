@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive_controller import AdaptiveTaskSpaceController
+from .approximators import approximator_from_settings
 from .atomic_io import write_text_atomic
 from .controller import Controller
 from .cooperative_cell import CooperativeCell
@@ -40,7 +41,6 @@ from .full_state_controller import FullStateController
 from .gains import ControlGains
 from .observer_controller import ObserverController
 from .plant import CooperativePlant, SensorNoise
-from .qbss import QBSSBasis
 from .regressor import Regressor
 from .result import SimulationResult
 from .scenario import CONTROLLERS, Scenario, ScenarioError, scenario_to_toml
@@ -214,9 +214,9 @@ def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
 
 
 def build_regressor(scenario: Scenario) -> Regressor:
-    """The regressor ``Z_sigma`` (three stacked bases) of the scenario."""
+    """The regressor ``Z_sigma`` (three stacked bases) of the scenario's approximator."""
     a = scenario.approximator
-    basis = QBSSBasis(N=a.N, p=a.p, alpha=a.alpha, beta=a.beta, q=a.q)
+    basis = approximator_from_settings(a)
     return Regressor(
         basis,
         basis_input=a.basis_input,

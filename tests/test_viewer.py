@@ -195,6 +195,7 @@ def test_browser_renders_and_animates(long_html):
     # the animation plays: the two moments differ
     changed = np.abs(a - b).max(axis=2) > 0.1
     assert changed.mean() > 0.005
-    docs = ROOT / "docs" / "images"
-    docs.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(ARTIFACTS / "meshcat_t12.png", docs / "meshcat_playback.png")
+    if os.environ.get("QBSS_PIN_UPDATE_DOCS") == "1":  # refresh the README's screenshot
+        docs = ROOT / "docs" / "images"
+        docs.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ARTIFACTS / "meshcat_t12.png", docs / "meshcat_playback.png")

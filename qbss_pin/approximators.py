@@ -211,7 +211,39 @@ class FourierBasis(Approximator):
         return values, derivs
 
 
-class LegendreBasis(Approximator):
+class _ShiftedPolynomial(Approximator):
+    """A shifted polynomial family ``p_k(2 s - 1)`` evaluated by a three-term recurrence.
+
+    Subclasses give ``_next``: the values and ``x``-derivatives of degree ``k + 1`` from those
+    of degrees ``k`` and ``k - 1`` (``p_0 = 1``, ``p_1 = x``).
+    """
+
+    def __init__(self, n_terms: int = 11) -> None:
+        self.n_terms = _require_terms(n_terms, 1)
+
+    def _next(
+        self, k: int, x: FloatArray, values: FloatArray, dx: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Value and ``x``-derivative of degree ``k + 1``."""
+        raise NotImplementedError
+
+    def values_and_derivatives(self, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Values and exact derivatives ``d p_k(2 s - 1) / ds``."""
+        x = 2.0 * np.asarray(s, dtype=np.float64) - 1.0
+        n = self.n_terms
+        values = np.empty((*x.shape, n))
+        dx = np.empty((*x.shape, n))
+        values[..., 0] = 1.0
+        dx[..., 0] = 0.0
+        if n > 1:
+            values[..., 1] = x
+            dx[..., 1] = 1.0
+        for k in range(1, n - 1):
+            values[..., k + 1], dx[..., k + 1] = self._next(k, x, values, dx)
+        return values, 2.0 * dx
+
+
+class LegendreBasis(_ShiftedPolynomial):
     """Shifted Legendre polynomials ``P_k(2 s - 1)``, ``k = 0..n_terms-1``.
 
     Evaluated by the three-term recurrence ``(k + 1) P_{k+1} = (2 k + 1) x P_k - k P_{k-1}``
@@ -227,29 +259,14 @@ class LegendreBasis(Approximator):
 
     name = "legendre"
 
-    def __init__(self, n_terms: int = 11) -> None:
-        self.n_terms = _require_terms(n_terms, 1)
-
-    def values_and_derivatives(self, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Values and exact derivatives ``d P_k(2 s - 1) / ds``."""
-        x = 2.0 * np.asarray(s, dtype=np.float64) - 1.0
-        n = self.n_terms
-        values = np.empty((*x.shape, n))
-        dx = np.empty((*x.shape, n))
-        values[..., 0] = 1.0
-        dx[..., 0] = 0.0
-        if n > 1:
-            values[..., 1] = x
-            dx[..., 1] = 1.0
-        for k in range(1, n - 1):
-            values[..., k + 1] = ((2 * k + 1) * x * values[..., k] - k * values[..., k - 1]) / (
-                k + 1
-            )
-            dx[..., k + 1] = dx[..., k - 1] + (2 * k + 1) * values[..., k]
-        return values, 2.0 * dx
+    def _next(
+        self, k: int, x: FloatArray, values: FloatArray, dx: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        value = ((2 * k + 1) * x * values[..., k] - k * values[..., k - 1]) / (k + 1)
+        return value, dx[..., k - 1] + (2 * k + 1) * values[..., k]
 
 
-class ChebyshevBasis(Approximator):
+class ChebyshevBasis(_ShiftedPolynomial):
     """Shifted Chebyshev polynomials of the first kind ``T_k(2 s - 1)``, ``k < n_terms``.
 
     Recurrence ``T_{k+1} = 2 x T_k - T_{k-1}``, ``T'_{k+1} = 2 T_k + 2 x T'_k - T'_{k-1}``
@@ -266,24 +283,11 @@ class ChebyshevBasis(Approximator):
 
     name = "chebyshev"
 
-    def __init__(self, n_terms: int = 11) -> None:
-        self.n_terms = _require_terms(n_terms, 1)
-
-    def values_and_derivatives(self, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Values and exact derivatives ``d T_k(2 s - 1) / ds``."""
-        x = 2.0 * np.asarray(s, dtype=np.float64) - 1.0
-        n = self.n_terms
-        values = np.empty((*x.shape, n))
-        dx = np.empty((*x.shape, n))
-        values[..., 0] = 1.0
-        dx[..., 0] = 0.0
-        if n > 1:
-            values[..., 1] = x
-            dx[..., 1] = 1.0
-        for k in range(1, n - 1):
-            values[..., k + 1] = 2.0 * x * values[..., k] - values[..., k - 1]
-            dx[..., k + 1] = 2.0 * values[..., k] + 2.0 * x * dx[..., k] - dx[..., k - 1]
-        return values, 2.0 * dx
+    def _next(
+        self, k: int, x: FloatArray, values: FloatArray, dx: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        value = 2.0 * x * values[..., k] - values[..., k - 1]
+        return value, 2.0 * values[..., k] + 2.0 * x * dx[..., k] - dx[..., k - 1]
 
 
 class _GaussianCentres(Approximator):

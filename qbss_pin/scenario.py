@@ -172,11 +172,11 @@ _NONNEG = ">= 0"
 _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "simulation.horizon": ("float", _POSITIVE),
     "simulation.mode": ("choice", ("continuous", "sampled")),
-    "simulation.rate": ("float", _POSITIVE),
+    "simulation.rate": ("float", "in [1e-3, 1e6]"),
     "simulation.rtol": ("float", _POSITIVE),
     "simulation.atol": ("float", _POSITIVE),
     "simulation.max_step": ("float", _POSITIVE),
-    "simulation.output_rate": ("float", _POSITIVE),
+    "simulation.output_rate": ("float", "in [1e-3, 1e5]"),
     "simulation.substep": ("float", _POSITIVE),
     "simulation.method": ("choice", ("BDF", "Radau", "LSODA", "RK45", "DOP853")),
     "plant.disturbance_scale": ("float", None),
@@ -195,10 +195,10 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "gains.k_internal": ("float", _NONNEG),
     "gains.F_Id": ("vector:6", None),
     "approximator.name": ("choice", APPROXIMATOR_CHOICES),
-    "approximator.n_terms": ("int", ">= 1"),
+    "approximator.n_terms": ("int", "in [1, 500]"),
     "approximator.width": ("float", _POSITIVE),
-    "approximator.N": ("int", ">= 1"),
-    "approximator.p": ("int", _NONNEG),
+    "approximator.N": ("int", "in [1, 500]"),
+    "approximator.p": ("int", "in [0, 500]"),
     "approximator.alpha": ("float", _NONNEG),
     "approximator.beta": ("float", _NONNEG),
     "approximator.q": ("float", "in (0, 1]"),
@@ -215,6 +215,17 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
 _TOP_KEYS = ("name", "description", "cell")
 _SECTIONS = ("simulation", "plant", "plant.noise", "trajectory", "gains", "approximator",
              "adaptation", "adaptation.learning_rate")  # fmt: skip
+
+
+def _in_range(x: float, constraint: str | None) -> bool:
+    """Whether ``x`` satisfies a rule's constraint (``"> 0"``, ``"in [1, 200]"``, ...)."""
+    if constraint is None:
+        return True
+    fixed = {_POSITIVE: x > 0, _NONNEG: x >= 0, ">= 1": x >= 1, "in (0, 1]": 0 < x <= 1}
+    if constraint in fixed:
+        return fixed[constraint]
+    low, high = (float(v) for v in constraint[len("in [") : -1].split(","))
+    return low <= x <= high
 
 
 def _check_value(where: str, key: str, value: Any) -> Any:
@@ -252,13 +263,7 @@ def _check_value(where: str, key: str, value: Any) -> Any:
     for x in numbers:
         if not math.isfinite(x):
             raise bad(f"{where}: {key} = {value!r} must be finite")
-        ok = {
-            None: True,
-            _POSITIVE: x > 0,
-            _NONNEG: x >= 0,
-            ">= 1": x >= 1,
-            "in (0, 1]": 0 < x <= 1,
-        }[constraint if not isinstance(constraint, tuple) else None]
+        ok = _in_range(x, constraint if not isinstance(constraint, tuple) else None)
         if not ok:
             raise bad(f"{where}: {key} = {value!r} is out of range: must be {constraint}")
     if kind.startswith("vector"):

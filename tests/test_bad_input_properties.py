@@ -20,7 +20,13 @@ from qbss_pin.errors import QbssPinError
 from qbss_pin.scenario import _RULES, _SECTIONS, Scenario, scenario_from_text
 from qbss_pin.urdf_writer import planar_arm_urdf
 
-SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomize: CI sees the same 300 examples every run (a failure is reproducible)
+SETTINGS = settings(
+    max_examples=300,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 # ---------------------------------------------------------------- TOML values
 _scalars = st.one_of(

@@ -371,3 +371,17 @@ def test_scenario_values_are_plain_and_finite() -> None:
                 value = getattr(section, f.name)
                 if isinstance(value, float):
                     assert math.isfinite(value), (name, f.name)
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "bound"),
+    [
+        ("approximator.N=100000000", "approximator.N", "in [1, 500]"),
+        ("approximator.n_terms=0", "approximator.n_terms", "in [1, 500]"),
+        ("simulation.output_rate=1e12", "simulation.output_rate", "in [1e-3, 1e5]"),
+    ],
+)
+def test_sizes_that_would_exhaust_memory_are_refused(override: str, key: str, bound: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("paper", [override])
+    assert key in str(info.value) and bound in str(info.value)

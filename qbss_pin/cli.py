@@ -146,19 +146,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from .figures import plot_study
-    from .result import SimulationResult
 
     target = Path(args.result)
-    if target.is_dir():
-        files = sorted(target.glob("*/result.npz"))
-        if not files:
-            raise QbssPinError(f"{target} holds no <controller>/result.npz files")
-        results = {f.parent.name: SimulationResult.load(f) for f in files}
-        out = Path(args.out) if args.out else target / "figures"
-    else:
-        result = SimulationResult.load(target)
-        results = {result.metadata.get("controller", target.stem): result}
-        out = Path(args.out) if args.out else target.parent / "figures"
+    results = _load_results(target)
+    folder = target if target.is_dir() else target.parent
+    out = Path(args.out) if args.out else folder / "figures"
     for path in plot_study(results, out, formats=tuple(args.format)):
         print(f"wrote {path}")
     return 0

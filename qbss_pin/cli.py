@@ -128,6 +128,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for name, cls in APPROXIMATORS.items():
         summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
         print(f"  {name:22s} {summary}")
+    from .sweep_spec import load_sweep, shipped_sweeps
+
+    print("sweeps (qbss-pin sweep NAME; --show prints one):")
+    for name in shipped_sweeps():
+        print(f"  {name:22s} {load_sweep(name).description}")
     print("controllers (--controller):")
     print("  full                   Section 3: control (11), adaptation (19)")
     print("  observer               Section 4: observer (37), control (36), adaptation (68)-(69)")
@@ -314,9 +319,11 @@ def build_parser() -> argparse.ArgumentParser:
     basis.set_defaults(func=_cmd_basis)
     from .approximator_comparison import register_cli as register_comparison
     from .stability import register_cli as register_stability
+    from .sweep_cli import register_cli as register_sweep
 
     register_comparison(sub)
     register_stability(sub)
+    register_sweep(sub)
     return parser
 
 

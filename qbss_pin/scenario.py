@@ -528,3 +528,48 @@ def scenario_to_toml(s: Scenario) -> str:
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
     """A copy of ``s`` with another horizon (tests and quick looks)."""
     return replace(s, simulation=replace(s.simulation, horizon=horizon))
+
+
+def scenario_keys() -> tuple[str, ...]:
+    """Every dotted key a scenario accepts (``simulation.horizon``, ``gains.k_v``, ...)."""
+    return tuple(_RULES)
+
+
+def check_scenario_value(where: str, key: str, value: Any) -> Any:
+    """Validate one value of dotted ``key`` against its rule; return it normalised.
+
+    Raises:
+        ScenarioError: Unknown key, wrong type or out of range (the message names both).
+    """
+    if key not in _RULES:
+        raise ScenarioError(f"{where}: unknown scenario key {key!r}; valid: {', '.join(_RULES)}")
+    return _check_value(where, key, value)
+
+
+def scenario_key_kind(key: str) -> str:
+    """The kind of dotted ``key``: ``float``, ``int``, ``bool``, ``choice`` or ``vector:N``."""
+    return _RULES[key][0]
+
+
+def with_values(s: Scenario, values: dict[str, Any], where: str = "<values>") -> Scenario:
+    """A copy of ``s`` with dotted keys set (``{"gains.k_v": 20.0}``), validated as a whole.
+
+    Args:
+        s: The base scenario.
+        values: Dotted scenario keys and their values (vectors as lists or tuples).
+        where: Source named in error messages.
+
+    Raises:
+        ScenarioError: An unknown key, a bad value or an inconsistent combination.
+    """
+    flat = _flatten(tomllib.loads(scenario_to_toml(s)), where)
+    for key, value in values.items():
+        if key not in _RULES:
+            raise ScenarioError(
+                f"{where}: unknown scenario key {key!r}; valid: {', '.join(_RULES)}"
+            )
+        flat[key] = list(value) if isinstance(value, tuple) else value
+    try:
+        return _build(flat, where, s.source)
+    except ParameterError as exc:
+        raise ScenarioError(f"{where}: {exc}") from exc

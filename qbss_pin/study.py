@@ -279,6 +279,7 @@ def run_controller(
     progress: bool | None = None,
     controller: Controller | None = None,
     check: bool = True,
+    plant_cell: CooperativeCell | None = None,
 ) -> SimulationResult:
     """Simulate one controller on the scenario; a diverged run returns its partial result.
 
@@ -288,11 +289,15 @@ def run_controller(
         progress: Progress bar (``None``: on a terminal only).
         controller: Use this controller instead of building ``name`` (e.g. a flipped sign).
         check: Run :func:`check_workspace` first (raises before any simulation).
+        plant_cell: The true cell of the plant, when it differs from the scenario's cell
+            (a perturbed copy, see :mod:`qbss_pin.cell_variation`); the controller keeps
+            the scenario's cell as its model.
     """
     cell = build_cell(scenario)
+    true_cell = cell if plant_cell is None else plant_cell
     if check:
-        check_workspace(scenario, cell)
-    plant = build_plant(scenario, cell)
+        check_workspace(scenario, true_cell)
+    plant = build_plant(scenario, true_cell)
     ctrl = controller or build_controller(name, scenario, cell)
     y0 = initial_plant_state(scenario, plant)
     meta = {

@@ -1,0 +1,470 @@
+"""Run a sweep on local processes or on a Dask cluster, streaming one tidy table.
+
+``run_sweep(spec, out)`` (``qbss-pin sweep SPEC``) expands the sweep file into runs
+(:mod:`qbss_pin.sweep_spec`), skips the runs the table in ``out`` already holds, and runs the
+others:
+
+- ``workers=1``: one after the other in this process;
+- ``workers=N``: on ``N`` local processes (:class:`concurrent.futures.ProcessPoolExecutor`,
+  ``spawn`` start method: each worker imports the package once and then takes run after run);
+- ``scheduler=ADDRESS``: on a Dask distributed cluster (``tcp://host:8786``), or
+  ``scheduler="local"``: on a Dask ``LocalCluster`` of ``workers`` processes started here.
+  Needs the ``dask`` extra (``pip install "qbss_pin[dask]"``).
+
+Every backend runs the same function on the same picklable task, so the tables they give
+are identical for the same sweep file. A run that fails (unreachable path, singular arm,
+inconsistent parameters, diverged simulation) is a row like any other, with its status and
+error; it does not stop the sweep. Output folder::
+
+    out/sweeps/NAME/
+      spec.toml        the sweep file as given
+      sweep.json       fingerprint, columns, counts, backend, state (running/interrupted/complete)
+      results.csv      the tidy table, one row per run (see :mod:`qbss_pin.sweep_table`)
+      timing.csv       run_id, wall time [s] and worker of each run (not deterministic, so
+                       kept out of the table)
+      summary/         figures and success-rate table (:mod:`qbss_pin.sweep_summary`)
+
+Interrupting (Ctrl-C) keeps every finished row; running the same command again resumes with
+the runs that are missing. ``retry_failed`` reruns the runs recorded as ``failed`` too;
+``force`` starts the folder over.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .atomic_io import write_text_atomic
+from .cell_variation import CellVariation
+from .sweep_spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
+from .sweep_table import AppendOnlyTable, format_value, read_rows
+
+#: Columns of every table before the parameters.
+ID_COLUMNS = ("run_id", "controller", "grid_index", "sample", "sample_seed")
+#: Columns after the parameters and before the metrics.
+STATUS_COLUMNS = ("status", "stable", "success", "error_kind", "error_message", "warnings")
+TIMING_COLUMNS = ("run_id", "wall_time_s", "worker")
+#: Values of the ``status`` column.
+STATUSES = ("completed", "diverged", "failed")
+#: Version of the output folder layout (``sweep.json``).
+LAYOUT_VERSION = 1
+
+
+def table_columns(spec: SweepSpec) -> list[str]:
+    """Header of the sweep's table: ids, parameters, status, metrics."""
+    return [*ID_COLUMNS, *spec.parameters, *STATUS_COLUMNS, *spec.metrics]
+
+
+# ---------------------------------------------------------------------- one run
+def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) -> dict[str, Any]:
+    """Run one task and return its table row and timing (what every worker executes).
+
+    Never raises for a failing run (except ``KeyboardInterrupt``): the error goes into the
+    row as ``status = "failed"`` with the exception's class and message.
+
+    Returns:
+        ``{"row": {column: text}, "wall_time_s": float, "worker": "host:pid"}``.
+    """
+    from .cell_description import load_cell_description
+    from .metrics import run_metrics
+    from .scenario import with_values
+    from .study import run_controller
+
+    start = time.perf_counter()
+    values = dict(task.values)
+    row: dict[str, str] = {
+        "run_id": str(task.run_id),
+        "controller": task.controller,
+        "grid_index": str(task.grid_index),
+        "sample": str(task.sample),
+        "sample_seed": str(task.sample_seed),
+        **{name: format_value(value) for name, value in task.values},
+    }
+    measured: dict[str, Any] = {}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            settings = {k: v for k, v in values.items() if not k.startswith("cell.")}
+            scenario = task.scenario
+            noise = scenario.plant.noise
+            if task.noise_seed is not None and (
+                noise.joint_angle_std or noise.twist_std or noise.force_std
+            ):
+                settings = {"plant.noise.seed": task.noise_seed, **settings}
+            scenario = with_values(scenario, settings, f"sweep run {task.run_id}")
+            cell_values = {k[len("cell.") :]: v for k, v in values.items() if k.startswith("cell.")}
+            plant_cell = None
+            if cell_values:
+                variation = CellVariation.from_values(cell_values, seed=task.seed_key)
+                plant_cell = variation.build(load_cell_description(scenario.cell))
+            result = run_controller(
+                scenario, task.controller, progress=False, plant_cell=plant_cell
+            )
+            measured = run_metrics(result)
+            status = "completed" if result.completed else "diverged"
+            error_kind = measured.get("failure_kind") or ""
+            error_message = measured.get("failure_message") or ""
+        except Exception as exc:  # a failing run is a result, not the end of the sweep
+            status, error_kind, error_message = "failed", type(exc).__name__, str(exc)
+    tracking = measured.get(TRACKING_METRIC)
+    stable = status == "completed" and tracking is not None
+    row.update(
+        status=status,
+        stable=format_value(stable),
+        success=format_value(bool(stable and tracking <= tracking_bound)),
+        error_kind=error_kind,
+        error_message=format_value(error_message),
+        warnings=format_value(" | ".join(dict.fromkeys(str(w.message) for w in caught))),
+    )
+    for name in metrics:
+        row[name] = format_value(measured.get(name))
+    return {
+        "row": row,
+        "wall_time_s": time.perf_counter() - start,
+        "worker": f"{platform.node()}:{os.getpid()}",
+    }
+
+
+# ---------------------------------------------------------------------- backends
+Outcome = dict[str, Any]
+RunFunction = Callable[[RunTask], Outcome]
+
+
+@dataclass(frozen=True)
+class _Job:
+    """``execute_run`` with the sweep's metrics and bound bound in (picklable)."""
+
+    metrics: tuple[str, ...]
+    tracking_bound: float
+
+    def __call__(self, task: RunTask) -> Outcome:
+        return execute_run(task, self.metrics, self.tracking_bound)
+
+
+def _serial(tasks: Sequence[RunTask], job: RunFunction) -> Iterator[Outcome]:
+    for task in tasks:
+        yield job(task)
+
+
+def _warm_worker() -> None:
+    """Process-pool initializer: import the simulation stack once per worker."""
+    import qbss_pin.study  # noqa: F401
+
+
+def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> Iterator[Outcome]:
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_warm_worker)
+    try:
+        futures = [pool.submit(job, task) for task in tasks]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _require_distributed() -> None:
+    """Raise a clear error when Dask distributed is not installed."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError as exc:
+        raise SweepError(
+            "--scheduler needs Dask distributed, which is not installed; install the extra: "
+            'pip install "qbss_pin[dask]"'
+        ) from exc
+
+
+def _dask(
+    tasks: Sequence[RunTask], job: RunFunction, scheduler: str, workers: int, fingerprint: str
+) -> Iterator[Outcome]:
+    from distributed import Client, LocalCluster
+    from distributed import as_completed as dask_as_completed
+
+    with contextlib.ExitStack() as stack:
+        if scheduler == "local":
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=40,
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout="20s"))
+            except (OSError, TimeoutError) as exc:
+                raise SweepError(
+                    f"cannot reach the Dask scheduler at {scheduler!r}: {exc}; start one with "
+                    "'dask scheduler' and 'dask worker ADDRESS', or use --scheduler local"
+                ) from exc
+        keys = [f"qbss-sweep-{fingerprint[:12]}-{t.run_id}" for t in tasks]
+        futures = client.map(job, tasks, key=keys, pure=False)
+        try:
+            for future in dask_as_completed(futures):
+                yield future.result()
+        finally:
+            client.cancel(futures)
+
+
+# ---------------------------------------------------------------------- the sweep
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        out: The output folder.
+        n_runs: Runs of the sweep.
+        executed: Runs executed by this call.
+        skipped: Runs already in the table (resumed).
+        counts: Rows per status (``completed``, ``diverged``, ``failed``).
+        successes: Rows with ``success = true``.
+        wall_time_s: Wall time of this call [s].
+    """
+
+    out: Path
+    n_runs: int
+    executed: int
+    skipped: int
+    counts: dict[str, int]
+    successes: int
+    wall_time_s: float
+
+    @property
+    def throughput(self) -> float:
+        """Runs executed per wall second."""
+        return self.executed / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was interrupted; finished rows are on disk (rerun to resume)."""
+
+
+def default_output(spec: SweepSpec) -> Path:
+    """``out/sweeps/NAME``."""
+    return Path("out") / "sweeps" / spec.name
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    force: bool = False,
+    retry_failed: bool = False,
+    progress: bool | None = None,
+    summary: bool = True,
+    max_runs: int | None = None,
+) -> SweepOutcome:
+    """Run (or resume) a sweep and write its table, timing and summary.
+
+    Args:
+        spec: The sweep (:func:`~qbss_pin.sweep_spec.load_sweep`).
+        out: Output folder (default ``out/sweeps/NAME``).
+        workers: Local processes, or the size of ``scheduler="local"``; >= 1.
+        scheduler: A Dask scheduler address, ``"local"`` for a Dask ``LocalCluster`` of
+            ``workers`` processes, or ``None`` for local processes.
+        force: Start over: discard the table in ``out`` (also when made by another file).
+        retry_failed: Run again the runs recorded as ``failed`` (``diverged`` ones are a
+            result and are kept).
+        progress: Progress bar on stderr (``None``: on a terminal only).
+        summary: Write ``summary/`` when the last run is recorded.
+        max_runs: Run at most this many missing runs, then stop as if interrupted (a
+            sweep in slices; ``None``: all).
+
+    Returns:
+        What was run and the table's counts.
+
+    Raises:
+        SweepError: Bad options, or ``out`` holds the table of another sweep.
+        SweepInterrupted: Ctrl-C; the finished rows are kept.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise SweepError(f"workers = {workers!r} must be an integer >= 1")
+    if max_runs is not None and (isinstance(max_runs, bool) or max_runs < 0):
+        raise SweepError(f"max_runs = {max_runs!r} must be an integer >= 0")
+    if scheduler is not None:
+        _require_distributed()
+    start = time.perf_counter()
+    out = Path(out) if out is not None else default_output(spec)
+    columns = table_columns(spec)
+    rows, timings = _resume(spec, out, columns, force, retry_failed)
+    tasks = spec.tasks()
+    done = {int(r["run_id"]) for r in rows}
+    todo = [t for t in tasks if t.run_id not in done]
+    if max_runs is not None:
+        todo = todo[:max_runs]
+    _write_manifest(spec, out, columns, rows, "running", workers, scheduler)
+    table = AppendOnlyTable(out / "results.csv", columns, rows)
+    timing = AppendOnlyTable(out / "timing.csv", TIMING_COLUMNS, timings)
+    job = _Job(spec.metrics, spec.tracking_bound)
+    if scheduler is not None:
+        outcomes = _dask(todo, job, scheduler, workers, spec.fingerprint())
+    elif workers == 1 or len(todo) <= 1:
+        outcomes = _serial(todo, job)
+    else:
+        outcomes = _processes(todo, job, min(workers, len(todo)))
+    bar = _progress_bar(spec, len(done), progress)
+    state = "interrupted"
+    try:
+        for outcome in outcomes:
+            table.append(outcome["row"])
+            timing.append(
+                {
+                    "run_id": outcome["row"]["run_id"],
+                    "wall_time_s": format_value(float(outcome["wall_time_s"])),
+                    "worker": outcome["worker"],
+                }
+            )
+            bar.set_postfix(_counts(table.rows), refresh=False)
+            bar.update(1)
+        complete = len(table.rows) == spec.n_runs
+        state = "complete" if complete else "partial"
+    except KeyboardInterrupt as exc:
+        raise SweepInterrupted(
+            f"interrupted: {len(table.rows)} of {spec.n_runs} runs are recorded in "
+            f"{out / 'results.csv'}; run the same command again to resume"
+        ) from exc
+    finally:
+        with contextlib.suppress(Exception):
+            bar.close()
+        sort = "run_id" if state == "complete" else None
+        table.close(sort_key=sort)
+        timing.close(sort_key=sort)
+        _write_manifest(spec, out, columns, table.rows, state, workers, scheduler)
+        with contextlib.suppress(Exception):
+            if hasattr(outcomes, "close"):
+                outcomes.close()
+    if state == "complete" and summary:
+        from .sweep_summary import write_summary
+
+        write_summary(out)
+    counts = _counts(table.rows)
+    return SweepOutcome(
+        out=out,
+        n_runs=spec.n_runs,
+        executed=len(table.rows) - len(rows),
+        skipped=len(rows),
+        counts=counts,
+        successes=sum(r["success"] == "true" for r in table.rows),
+        wall_time_s=time.perf_counter() - start,
+    )
+
+
+def _counts(rows: Sequence[dict[str, str]]) -> dict[str, int]:
+    return {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+
+
+def _progress_bar(spec: SweepSpec, initial: int, progress: bool | None) -> Any:
+    from tqdm import tqdm
+
+    enabled = sys.stderr.isatty() if progress is None else progress
+    return tqdm(
+        total=spec.n_runs,
+        initial=initial,
+        unit="run",
+        desc=f"sweep {spec.name}",
+        disable=not enabled,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+
+
+def _resume(
+    spec: SweepSpec, out: Path, columns: list[str], force: bool, retry_failed: bool
+) -> tuple[list[dict[str, str]], list[dict[str, str]]]:
+    """Rows (and timings) already recorded in ``out`` that this call keeps."""
+    table_path, manifest_path = out / "results.csv", out / "sweep.json"
+    if force or not table_path.exists():
+        return [], []
+    try:
+        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SweepError(
+            f"{out} holds a results.csv but no readable sweep.json ({exc}); it is not a sweep "
+            "folder this package wrote: choose another --out, or --force to start over"
+        ) from exc
+    if manifest.get("fingerprint") != spec.fingerprint():
+        raise SweepError(
+            f"{out} holds the table of another sweep ({manifest.get('source', '?')}, "
+            f"fingerprint {str(manifest.get('fingerprint'))[:12]}; this file's is "
+            f"{spec.fingerprint()[:12]}): choose another --out, or --force to start over"
+        )
+    try:
+        rows = read_rows(table_path, columns)
+    except ValueError as exc:
+        raise SweepError(f"cannot resume: {exc}; use --force to start over") from exc
+    if retry_failed:
+        rows = [r for r in rows if r["status"] != "failed"]
+    kept = {r["run_id"] for r in rows}
+    seen: set[str] = set()
+    unique = []
+    for r in rows:  # a row recorded twice (a crash between two writes) counts once
+        if r["run_id"] not in seen:
+            seen.add(r["run_id"])
+            unique.append(r)
+    timing_path = out / "timing.csv"
+    timings = []
+    if timing_path.exists():
+        with contextlib.suppress(ValueError):
+            timings = [t for t in read_rows(timing_path, TIMING_COLUMNS) if t["run_id"] in kept]
+    return unique, timings
+
+
+def _write_manifest(
+    spec: SweepSpec,
+    out: Path,
+    columns: list[str],
+    rows: Sequence[dict[str, str]],
+    state: str,
+    workers: int,
+    scheduler: str | None,
+) -> None:
+    from . import __version__
+
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "spec.toml").exists() or state == "running":
+        write_text_atomic(out / "spec.toml", spec.text)
+    manifest = {
+        "layout_version": LAYOUT_VERSION,
+        "name": spec.name,
+        "description": spec.description,
+        "source": spec.source,
+        "fingerprint": spec.fingerprint(),
+        "qbss_pin_version": __version__,
+        "state": state,
+        "n_runs": spec.n_runs,
+        "recorded": len(rows),
+        "counts": _counts(rows),
+        "successes": sum(r["success"] == "true" for r in rows),
+        "controllers": list(spec.controllers),
+        "parameters": list(spec.parameters),
+        "grid_parameters": [n for n, _ in spec.grid],
+        "random_parameters": {n: d.describe() for n, d in spec.random},
+        "metrics": list(spec.metrics),
+        "tracking_metric": TRACKING_METRIC,
+        "tracking_bound_m": spec.tracking_bound,
+        "seed": spec.seed,
+        "samples": spec.samples,
+        "columns": columns,
+        "backend": {"workers": workers, "scheduler": scheduler},
+    }
+    write_text_atomic(out / "sweep.json", json.dumps(manifest, indent=2) + "\n")
+
+
+__all__ = [
+    "ID_COLUMNS", "STATUSES", "STATUS_COLUMNS", "SweepInterrupted", "SweepOutcome",
+    "default_output", "execute_run", "run_sweep", "table_columns",
+]  # fmt: skip

@@ -1,0 +1,247 @@
+"""Running sweeps: identical tables on every backend, resume, failures recorded, summary."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from qbss_pin.cli import main
+from qbss_pin.sweep import run_sweep, table_columns
+from qbss_pin.sweep_spec import SweepError, sweep_from_text
+from qbss_pin.sweep_summary import load_table, success_table, write_summary
+from qbss_pin.sweep_table import read_rows
+
+SPEC = """
+name = "tiny"
+scenario = "paper"
+controllers = ["full", "observer"]
+seed = 3
+samples = 2
+metrics = ["rms_position_error_last_half_m", "max_position_error_m"]
+tracking_bound = 0.05
+
+[set]
+"simulation.horizon" = 0.3
+
+[grid]
+"cell.link_length_scale" = [1.0, 0.5]    # 0.5: the path leaves the workspace (a failing run)
+
+[random]
+"cell.object_mass" = { uniform = [0.8, 1.2] }
+"cell.motor_resistance_spread" = { uniform = [0.0, 0.2] }
+"plant.disturbance_scale" = { uniform = [0.5, 1.5] }
+"""
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return sweep_from_text(SPEC, "tiny.toml")
+
+
+@pytest.fixture(scope="module")
+def reference(spec, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "serial"
+    outcome = run_sweep(spec, out, workers=1, progress=False)
+    return out, outcome
+
+
+def _text(out: Path) -> str:
+    return (out / "results.csv").read_text()
+
+
+def test_serial_sweep_records_every_run_and_the_failures(spec, reference):
+    out, outcome = reference
+    assert outcome.executed == spec.n_runs == 8 and outcome.skipped == 0
+    rows = read_rows(out / "results.csv", table_columns(spec))
+    assert [int(r["run_id"]) for r in rows] == list(range(8))
+    good = [r for r in rows if r["cell.link_length_scale"] == "1.0"]
+    bad = [r for r in rows if r["cell.link_length_scale"] == "0.5"]
+    assert all(r["status"] == "completed" and r["stable"] == "true" for r in good)
+    assert all(float(r["rms_position_error_last_half_m"]) < 0.1 for r in good)
+    assert len(bad) == 4
+    for r in bad:  # the deliberately failing runs: recorded with their error, sweep went on
+        assert r["status"] == "failed" and r["stable"] == "false" and r["success"] == "false"
+        assert r["error_kind"] == "WorkspaceError"
+        assert "leaves the workspace" in r["error_message"]
+        assert r["rms_position_error_last_half_m"] == ""
+    assert outcome.counts == {"completed": 4, "diverged": 0, "failed": 4}
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["state"] == "complete" and manifest["fingerprint"] == spec.fingerprint()
+    assert (out / "spec.toml").read_text() == SPEC
+    timing = read_rows(out / "timing.csv")
+    assert sorted(int(t["run_id"]) for t in timing) == list(range(8))
+
+
+def test_the_controller_keeps_the_nominal_cell(spec, reference):
+    """Samples differ only by plant perturbations, so their errors must differ."""
+    rows = read_rows(reference[0] / "results.csv")
+    good = [r for r in rows if r["status"] == "completed" and r["controller"] == "observer"]
+    assert len({r["rms_position_error_last_half_m"] for r in good}) == len(good) == 2
+
+
+def test_local_processes_and_dask_localcluster_give_identical_tables(spec, reference, tmp_path):
+    pytest.importorskip("distributed")
+    processes = run_sweep(spec, tmp_path / "processes", workers=2, progress=False)
+    dask = run_sweep(spec, tmp_path / "dask", workers=2, scheduler="local", progress=False)
+    assert processes.executed == dask.executed == spec.n_runs
+    assert _text(tmp_path / "processes") == _text(reference[0])
+    assert _text(tmp_path / "dask") == _text(reference[0])
+    workers = {t["worker"] for t in read_rows(tmp_path / "dask" / "timing.csv")}
+    assert len(workers) == 2  # both LocalCluster workers took runs
+
+
+def test_resume_after_a_crash_redoes_nothing(spec, reference, tmp_path):
+    out = tmp_path / "resumed"
+    first = run_sweep(spec, out, max_runs=3, progress=False)
+    assert first.executed == 3
+    assert json.loads((out / "sweep.json").read_text())["state"] == "partial"
+    assert not (out / "summary").exists()
+    # a crash in the middle of writing the fourth row leaves half a line
+    with (out / "results.csv").open("a") as f:
+        f.write("3,observer,0,1,123,1.0,0.9")
+    second = run_sweep(spec, out, progress=False)
+    assert second.skipped == 3 and second.executed == spec.n_runs - 3
+    assert _text(out) == _text(reference[0])
+    third = run_sweep(spec, out, progress=False)  # nothing left to do
+    assert third.executed == 0 and third.skipped == spec.n_runs
+
+
+def test_retry_failed_reruns_only_the_failed_runs(spec, reference, tmp_path):
+    out = tmp_path / "retry"
+    run_sweep(spec, out, progress=False)
+    again = run_sweep(spec, out, retry_failed=True, progress=False)
+    assert again.executed == 4 and again.skipped == 4
+    assert _text(out) == _text(reference[0])
+
+
+def test_another_spec_in_the_same_folder_is_refused(spec, reference, tmp_path):
+    out = tmp_path / "clash"
+    run_sweep(spec, out, max_runs=1, progress=False, summary=False)
+    other = sweep_from_text(SPEC.replace("seed = 3", "seed = 4"))
+    with pytest.raises(SweepError, match="holds the table of another sweep"):
+        run_sweep(other, out, progress=False)
+    assert len(read_rows(out / "results.csv")) == 1  # nothing lost
+    fresh = run_sweep(other, out, force=True, max_runs=2, progress=False)
+    assert fresh.skipped == 0 and fresh.executed == 2
+
+
+def test_bad_options(spec, tmp_path):
+    with pytest.raises(SweepError, match="workers = 0 must be an integer >= 1"):
+        run_sweep(spec, tmp_path / "x", workers=0)
+    (tmp_path / "y").mkdir()
+    (tmp_path / "y" / "results.csv").write_text("a,b\n")
+    with pytest.raises(SweepError, match=r"no readable sweep\.json"):
+        run_sweep(spec, tmp_path / "y")
+
+
+def test_a_diverging_run_is_recorded_as_diverged(tmp_path):
+    text = """
+name = "div"
+controllers = ["observer"]
+[set]
+"simulation.horizon" = 0.3
+[grid]
+"gains.k_v" = [15.0, 1e4]
+"adaptation.learning_rate.observer" = [1e-7]
+"""
+    spec = sweep_from_text(text)
+    outcome = run_sweep(spec, tmp_path / "div", progress=False)
+    rows = read_rows(tmp_path / "div" / "results.csv")
+    assert rows[1]["status"] == "diverged" and rows[1]["stable"] == "false"
+    assert rows[1]["error_kind"] == "divergence" and "currents" in rows[1]["error_message"]
+    assert outcome.counts["diverged"] >= 1
+
+
+def test_success_table_counts_match_the_rows(spec, reference):
+    manifest, rows = load_table(reference[0])
+    table = success_table(manifest, rows)
+    overall = {r["controller"]: r for r in table if r["parameter"] == "all"}
+    for c in spec.controllers:
+        mine = [r for r in rows if r["controller"] == c]
+        assert overall[c]["runs"] == len(mine) == 4
+        successes = sum(r["success"] == "true" for r in mine)
+        assert overall[c]["successes"] == successes
+        assert overall[c]["success_rate"] == successes / 4
+        levels = [r for r in table if r["controller"] == c and r["parameter"] == spec.parameters[0]]
+        assert {r["level"]: r["success_rate"] for r in levels} == {"0.5": 0.0, "1.0": successes / 2}
+        assert overall[c]["stable"] == 2
+        for name in spec.parameters:  # every parameter's levels partition the runs
+            assert sum(r["runs"] for r in table
+                       if r["controller"] == c and r["parameter"] == name) == 4  # fmt: skip
+
+
+def test_summary_files(reference, tmp_path):
+    out = reference[0]
+    files = {p.name for p in write_summary(out)}
+    assert {"success.csv", "success.md", "distributions.png"} <= files
+    assert "metric_vs_cell.object_mass.png" in files
+    for name in files:
+        assert (out / "summary" / name).stat().st_size > 0
+    with (out / "summary" / "success.csv").open() as f:
+        assert next(csv.reader(f))[:4] == ["controller", "parameter", "level", "runs"]
+    assert (
+        "| observer | all | all | 4 | 2 | 2 | 50 % |"
+        in (out / "summary" / "success.md").read_text()
+    )
+    with pytest.raises(SweepError, match="is not a sweep folder"):
+        write_summary(tmp_path)
+
+
+def test_cli_sweep_and_summary(tmp_path, capsys):
+    path = tmp_path / "tiny.toml"
+    path.write_text(SPEC.replace("samples = 2", "samples = 1"))
+    out = tmp_path / "cli"
+    assert main(["sweep", str(path), "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "4 runs executed, 0 already recorded" in printed and "2 failed" in printed
+    assert main(["sweep-summary", str(out)]) == 0
+    assert main(["sweep", str(tmp_path / "none.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--workers", "0", "--out", str(out)]) == 2
+    assert main(["sweep", "robustness", "--show"]) == 0
+    assert "cell.object_mass" in capsys.readouterr().out
+
+
+def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path):
+    text = SPEC.replace('"simulation.horizon" = 0.3', '"simulation.horizon" = 1.0')
+    expected = tmp_path / "expected"
+    run_sweep(sweep_from_text(text), expected, progress=False, summary=False)
+    path = tmp_path / "tiny.toml"
+    path.write_text(text)
+    out = tmp_path / "interrupted"
+    command = [sys.executable, "-m", "qbss_pin.cli", "sweep", str(path), "--out", str(out),
+               "--no-progress"]  # fmt: skip
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # a shell running this suite in the background ignores SIGINT, and children inherit it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    table = out / "results.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if table.exists() and len(table.read_text().splitlines()) >= 3:  # header + 2 rows
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, process.communicate()
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "run the same command again to resume" in err
+    kept = read_rows(table)
+    assert 2 <= len(kept) < 8
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                           env={**os.environ})  # fmt: skip
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{len(kept)} already recorded" in rerun.stdout
+    assert _text(out) == _text(expected)

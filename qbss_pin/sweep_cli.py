@@ -51,6 +51,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as exc:
         print(f"qbss-pin: {exc}", file=sys.stderr)
         return 130
+    except KeyboardInterrupt:  # after the last run: only the summary is missing
+        print(
+            f"qbss-pin: interrupted while writing the summary; the table is complete: "
+            f"qbss-pin sweep-summary {out} writes the summary",
+            file=sys.stderr,
+        )
+        return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
     c = outcome.counts

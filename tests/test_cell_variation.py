@@ -22,15 +22,17 @@ def description():
 
 
 def test_nominal_variation_is_the_default_cell(description):
-    nominal, built = CooperativeCell.default(), CellVariation().build(description)
-    q = nominal.ik(X_O)
+    _assert_same_dynamics(CooperativeCell.default(), CellVariation().build(description), 0.0)
+
+
+def _assert_same_dynamics(a: CooperativeCell, b: CooperativeCell, rtol: float) -> None:
+    """M_c, C_c, G_c of two cells agree at one pose and a random twist."""
+    q = a.ik(X_O)
     xd = RNG.normal(size=3)
-    for a, b in zip(
-        nominal.object_space_dynamics(X_O, xd, q),
-        built.object_space_dynamics(X_O, xd, q),
-        strict=True,
+    for x, y in zip(
+        a.object_space_dynamics(X_O, xd, q), b.object_space_dynamics(X_O, xd, q), strict=True
     ):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol)
 
 
 def _model(text: str, tmp_path, name: str) -> pin.Model:
@@ -84,15 +86,7 @@ def test_object_mass_matches_a_written_cell_file(description, tmp_path):
     )
     written = load_cell(text)
     assert written.rigid_object.mass == 2.0
-    varied = CellVariation(object_mass=2.0).build(description)
-    q = written.ik(X_O)
-    xd = RNG.normal(size=3)
-    for a, b in zip(
-        written.object_space_dynamics(X_O, xd, q),
-        varied.object_space_dynamics(X_O, xd, q),
-        strict=True,
-    ):
-        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+    _assert_same_dynamics(written, CellVariation(object_mass=2.0).build(description), 1e-14)
 
 
 def test_motor_spread_factors(description):

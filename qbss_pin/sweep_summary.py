@@ -145,6 +145,14 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
+def _log_if_wide(ax: Any, values: Sequence[float | None]) -> None:
+    """Logarithmic y axis when the positive values span more than a factor of 20."""
+    finite = [v for v in values if v is not None and v > 0]
+    if finite and len(finite) == sum(v is not None for v in values):
+        if max(finite) > 20 * min(finite):
+            ax.set_yscale("log")
+
+
 def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: Path) -> list[Path]:
     import matplotlib
 
@@ -211,6 +219,10 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
                                label=f"{c} unstable/failed")  # fmt: skip
             if categorical:
                 ax.set_xticks(range(len(categories)), categories, rotation=20, fontsize=7)
+            if metric == manifest["tracking_metric"]:
+                ax.axhline(manifest["tracking_bound_m"], color="k", ls="--", lw=0.8,
+                           label="tracking bound")  # fmt: skip
+            _log_if_wide(ax, [parse_float(r[metric]) for r in rows])
             ax.set_xlabel(name)
             ax.set_ylabel(metric)
             ax.grid(alpha=0.3)

@@ -18,7 +18,8 @@ error; it does not stop the sweep. Output folder::
 
     out/sweeps/NAME/
       spec.toml        the sweep file as given
-      sweep.json       fingerprint, columns, counts, backend, state (running/interrupted/complete)
+      sweep.json       fingerprint, columns, counts, backend, state (running, partial,
+                       interrupted, stopped or complete)
       results.csv      the tidy table, one row per run (see :mod:`qbss_pin.sweep_table`)
       timing.csv       run_id, wall time [s] and worker of each run (not deterministic, so
                        kept out of the table)
@@ -41,6 +42,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -168,7 +170,15 @@ def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> Iter
     try:
         futures = [pool.submit(job, task) for task in tasks]
         for future in as_completed(futures):
-            yield future.result()
+            try:
+                outcome = future.result()
+            except BrokenProcessPool as exc:
+                raise SweepError(
+                    f"a worker process died ({exc}); the finished runs are kept: run the same "
+                    "command again to resume (a run that kills its worker, e.g. by exhausting "
+                    "memory, shows up again as the one that stops the pool)"
+                ) from exc
+            yield outcome
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
@@ -317,7 +327,7 @@ def run_sweep(
     else:
         outcomes = _processes(todo, job, min(workers, len(todo)))
     bar = _progress_bar(spec, len(done), progress)
-    state = "interrupted"
+    state = "stopped"  # by an error of the backend (a lost scheduler, a broken pool)
     try:
         for outcome in outcomes:
             table.append(outcome["row"])
@@ -333,6 +343,7 @@ def run_sweep(
         complete = len(table.rows) == spec.n_runs
         state = "complete" if complete else "partial"
     except KeyboardInterrupt as exc:
+        state = "interrupted"
         raise SweepInterrupted(
             f"interrupted: {len(table.rows)} of {spec.n_runs} runs are recorded in "
             f"{out / 'results.csv'}; run the same command again to resume"

@@ -63,7 +63,7 @@ class AdaptiveTaskSpaceController(Controller):
         self.cell = cell
         self.trajectory = trajectory
         self.regressor = regressor
-        self.gains = gains or ControlGains()
+        self._gains = gains or ControlGains()
         gain = np.broadcast_to(np.asarray(adaptation_gain, dtype=float), (regressor.size,))
         if not np.all(np.isfinite(gain)) or np.any(gain < 0):
             raise ParameterError(
@@ -75,16 +75,60 @@ class AdaptiveTaskSpaceController(Controller):
         if adaptation_sign not in (1, -1):
             raise ParameterError(f"adaptation_sign = {adaptation_sign!r}: use +1 or -1")
         self.adaptation_gain = gain.copy()
-        self.kappa = float(kappa)
+        self._kappa = float(kappa)
         self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
         if self.F_Id.shape != (6,):
             raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
-        self.adaptation_sign = adaptation_sign
+        self._adaptation_sign = adaptation_sign
         self.n_weights = regressor.size * 3
         self._unit_u = np.eye(3)
         self._reference_t: float | None = None
         self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
+        self._zeros3 = np.zeros(3)
         self._zeros6 = np.zeros(6)
+        #: The cell's voltage map (17), looked up once (the hot path calls it every time).
+        self._voltage_map = cell.task_space_voltages_from_jacobians
+        self._refresh_law_parameters()
+
+    # ------------------------------------------------------------------ parameters
+    # Properties, so that the compiled laws' parameter vector follows any change.
+    @property
+    def gains(self) -> ControlGains:
+        """The gains of (38)-(41) and ``K_I``."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, value: ControlGains) -> None:
+        self._gains = value
+        self._refresh_law_parameters()
+
+    @property
+    def kappa(self) -> float:
+        """Sigma-modification ``kappa >= 0``."""
+        return self._kappa
+
+    @kappa.setter
+    def kappa(self, value: float) -> None:
+        self._kappa = float(value)
+        self._refresh_law_parameters()
+
+    @property
+    def adaptation_sign(self) -> int:
+        """+1 (the derived adaptation law) or -1 (flipped)."""
+        return self._adaptation_sign
+
+    @adaptation_sign.setter
+    def adaptation_sign(self, value: int) -> None:
+        self._adaptation_sign = value
+        self._refresh_law_parameters()
+
+    def _refresh_law_parameters(self) -> None:
+        """``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)`` of the laws."""
+        g = self._gains
+        self._law_parameters = np.array(
+            [g.K_v, g.K_p, self._adaptation_sign, self._kappa, g.k_internal, g.mu, g.L_v, g.L_p],
+            dtype=float,
+        )
 
     # ------------------------------------------------------------------ shared pieces
     def reference(self, t: float) -> tuple[Array, Array, Array]:
@@ -95,6 +139,14 @@ class AdaptiveTaskSpaceController(Controller):
         if t != self._reference_t:
             self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
         return self._reference_value
+
+    def _regressor_values(
+        self, t: float, x_o: Array, x_d: Array, rate: Array, rate_d: Array
+    ) -> Array:
+        """``Z_sigma`` at ``t`` (the errors are formed only for the error input)."""
+        if self.regressor.basis_input == "error":
+            return self.regressor.evaluate(t, x_o - x_d, rate - rate_d)[0]
+        return self.regressor.evaluate(t, self._zeros3, self._zeros3)[0]
 
     def voltages(self, meas: Measurements, u: Array) -> Array:
         """(17)-(18): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` [V]."""

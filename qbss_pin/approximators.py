@@ -177,6 +177,10 @@ class BernsteinBasis(Approximator):
         """Values and exact derivatives (see :meth:`QBSSBasis.values_and_derivatives`)."""
         return self._basis.values_and_derivatives(s)
 
+    def values_and_derivatives_at(self, s: float) -> tuple[FloatArray, FloatArray]:
+        """At one scalar ``s``, compiled (see :meth:`QBSSBasis.values_and_derivatives_at`)."""
+        return self._basis.values_and_derivatives_at(s)
+
 
 class FourierBasis(Approximator):
     """Truncated Fourier series on ``[0, 1]``: ``1, cos 2 pi s, sin 2 pi s, cos 4 pi s, ...``.

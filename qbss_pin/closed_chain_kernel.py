@@ -62,9 +62,7 @@ def closed_chain_velocity(
     phi: float,
     grasp_offsets: np.ndarray,
     xd: np.ndarray,
-) -> tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]:  # pragma: no cover - compiled
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # pragma: no cover
     """Planar Jacobians, their inverses, ``A = J_e^-1 J_o`` and ``qd = A xd_o``.
 
     Args:
@@ -75,13 +73,60 @@ def closed_chain_velocity(
         xd: Object twist (3,) [m/s, m/s, rad/s].
 
     Returns:
-        ``(J, J_inv, A, qd, rho, rel_det)``: (2, 3, 3) planar blocks, inverses, ``A``
-        blocks, joint rates (6,) [rad/s], ``rho_i = R(phi) r_i`` (2, 2) [m] and the relative
-        determinants (2,) (0 where singular, in which case ``J_inv``, ``A`` and ``qd`` are
-        not valid).
+        ``(J, J_inv, A, qd, rho, singular)``: (2, 3, 3) planar blocks, inverses, ``A``
+        blocks, joint rates (6,) [rad/s], ``rho_i = R(phi) r_i`` (2, 2) [m], and 0 or the
+        arm (1 or 2) whose Jacobian is singular (then ``J_inv``, ``A`` and ``qd`` are not
+        valid).
     """
-    rho = _grasp_points(phi, grasp_offsets)
     J = np.empty((2, 3, 3))
+    J_inv = np.zeros((2, 3, 3))
+    A = np.zeros((2, 3, 3))
+    qd = np.zeros(6)
+    rho = np.empty((2, 2))
+    singular = closed_chain_velocity_into(
+        J1_full, J2_full, phi, grasp_offsets, xd, J, J_inv, A, qd, rho
+    )
+    return J, J_inv, A, qd, rho, singular
+
+
+@njit(cache=True)
+def closed_chain_velocity_into(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    phi: float,
+    grasp_offsets: np.ndarray,
+    xd: np.ndarray,
+    J: np.ndarray,
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    rho: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_velocity` writing into caller-owned arrays (the hot path).
+
+    Returning arrays from a compiled function costs about 0.4 us each (boxing them into
+    NumPy arrays); passing preallocated outputs costs about 0.05 us each.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+        phi: Object orientation [rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        xd: Object twist (3,) [m/s, m/s, rad/s].
+        J: Output (2, 3, 3): planar Jacobian blocks.
+        J_inv: Output (2, 3, 3): their inverses.
+        A: Output (2, 3, 3): blocks of ``A = J_e^-1 J_o``.
+        qd: Output (6,): joint rates ``qd = A xd_o`` [rad/s].
+        rho: Output (2, 2): grasp points ``rho_i = R(phi) r_i`` [m].
+
+    Returns:
+        0, or the arm (1 or 2) whose Jacobian is singular (then ``J_inv``, ``A`` and ``qd``
+        are not valid).
+    """
+    c, s = np.cos(phi), np.sin(phi)
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
     for j in range(3):
         J[0, 0, j] = J1_full[0, j]
         J[0, 1, j] = J1_full[1, j]
@@ -89,14 +134,14 @@ def closed_chain_velocity(
         J[1, 0, j] = J2_full[0, 3 + j]
         J[1, 1, j] = J2_full[1, 3 + j]
         J[1, 2, j] = J2_full[5, 3 + j]
-    J_inv = np.zeros((2, 3, 3))
-    A = np.empty((2, 3, 3))
-    qd = np.zeros(6)
-    rel = np.empty(2)
+    singular = 0
     for i in range(2):
-        rel[i] = _inv3(J[i], J_inv[i])
-        if abs(rel[i]) < SINGULAR_DET:
-            rel[i] = 0.0
+        rel = _inv3(J[i], J_inv[i])
+        if abs(rel) < SINGULAR_DET:
+            if singular == 0:
+                singular = i + 1
+            for r in range(3):
+                qd[3 * i + r] = 0.0
             continue
         # A_i = J_i^-1 J_oi with J_oi = [[1, 0, -rho_y], [0, 1, rho_x], [0, 0, 1]]
         for r in range(3):
@@ -104,7 +149,7 @@ def closed_chain_velocity(
             A[i, r, 1] = J_inv[i, r, 1]
             A[i, r, 2] = -J_inv[i, r, 0] * rho[i, 1] + J_inv[i, r, 1] * rho[i, 0] + J_inv[i, r, 2]
             qd[3 * i + r] = A[i, r, 0] * xd[0] + A[i, r, 1] * xd[1] + A[i, r, 2] * xd[2]
-    return J, J_inv, A, qd, rho, rel
+    return singular
 
 
 @njit(cache=True)
@@ -128,9 +173,9 @@ def closed_chain_acceleration(
     ``F = J_e^-T (b - Mbar qdd)``.
 
     Args:
-        J_inv: Inverse planar Jacobian blocks (2, 3, 3), from :func:`closed_chain_velocity`.
-        A: Blocks of ``J_e^-1 J_o`` (2, 3, 3), from :func:`closed_chain_velocity`.
-        qd: Joint rates (6,) [rad/s], from :func:`closed_chain_velocity`.
+        J_inv: Inverse planar Jacobian blocks (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        A: Blocks of ``J_e^-1 J_o`` (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        qd: Joint rates (6,) [rad/s], from :func:`closed_chain_velocity_into`.
         M: 6x6 joint-space inertia from ``crba`` (block diagonal).
         h: Nonlinear effects ``C qd + G`` (6,) [N m].
         bias1: Spatial vector (6,) of end effector 1's classical acceleration at
@@ -146,6 +191,31 @@ def closed_chain_acceleration(
     Returns:
         ``(xdd_o, F)``: (3,) [m/s^2, m/s^2, rad/s^2] and (6,) [N, N, N m].
     """
+    xdd = np.empty(3)
+    F = np.empty(6)
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau, constants, xdd, F
+    )
+    return xdd, F
+
+
+@njit(cache=True)
+def closed_chain_acceleration_into(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    tau: np.ndarray,
+    constants: np.ndarray,
+    xdd: np.ndarray,
+    F: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`closed_chain_acceleration` writing ``xdd_o`` (3,) and ``F`` (6,) into outputs."""
     M_o = constants[0:9].reshape(3, 3)
     G_o = constants[9:12]
     J_r = constants[12:18]
@@ -194,8 +264,7 @@ def closed_chain_acceleration(
             rhs[r] += s
     M_c_inv = np.empty((3, 3))
     _inv3(M_c, M_c_inv)
-    xdd = M_c_inv @ rhs
-    F = np.empty(6)
+    xdd[:] = M_c_inv @ rhs
     for i in range(2):
         qdd = np.empty(3)
         for r in range(3):
@@ -210,7 +279,6 @@ def closed_chain_acceleration(
             z[r] = s
         for r in range(3):  # F_i = J_i^-T z
             F[3 * i + r] = J_inv[i, 0, r] * z[0] + J_inv[i, 1, r] * z[1] + J_inv[i, 2, r] * z[2]
-    return xdd, F
 
 
 #: Layout of one row of the IK parameter table built by :func:`ik_parameters`.
@@ -263,6 +331,21 @@ def closed_chain_ik(
     """
     q = np.zeros(6)
     cos_betas = np.empty(2)
+    closed_chain_ik_into(x_o, table, q, cos_betas)
+    return q, cos_betas
+
+
+@njit(cache=True)
+def closed_chain_ik_into(
+    x_o: np.ndarray, table: np.ndarray, q: np.ndarray, cos_betas: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """:func:`closed_chain_ik` writing ``q`` (6,) and ``cos_beta`` (2,) into outputs.
+
+    Returns:
+        Whether both arms reach (``-1 <= cos_beta <= 1``, false also for NaN); where an arm
+        is out of reach its three entries of ``q`` are left as they were.
+    """
+    reachable = True
     c, s = np.cos(x_o[2]), np.sin(x_o[2])
     for i in range(2):
         p = table[i]
@@ -279,6 +362,8 @@ def closed_chain_ik(
         a2, a3 = p[12], p[13]
         cos_beta = (dx * dx + dy * dy - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
         cos_betas[i] = cos_beta
+        if not (-1.0 <= cos_beta <= 1.0):  # also NaN
+            reachable = False
         if cos_beta < -1.0 or cos_beta > 1.0:
             continue
         beta = p[16] * np.arccos(cos_beta)
@@ -291,7 +376,7 @@ def closed_chain_ik(
         q[3 * i] = _wrap(angle1 - p[2])
         q[3 * i + 1] = _wrap(q2)
         q[3 * i + 2] = _wrap(fth - angle1 - (theta2 + q2) - p[8])
-    return q, cos_betas
+    return reachable
 
 
 @njit(cache=True)
@@ -344,13 +429,104 @@ def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - co
 
 
 @njit(cache=True)
+def _singular_values3(a: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Singular values (3,) of the 3x3 ``a``, largest first (one-sided Jacobi, Hestenes).
+
+    Plane rotations orthogonalise the columns until every pair is orthogonal to working
+    precision; the singular values are then the column norms. One-sided Jacobi computes
+    them to high relative accuracy, the small one included.
+    """
+    u = a.copy()
+    for _ in range(60):
+        rotated = False
+        for p in range(2):
+            for q in range(p + 1, 3):
+                alpha = u[0, p] * u[0, p] + u[1, p] * u[1, p] + u[2, p] * u[2, p]
+                beta = u[0, q] * u[0, q] + u[1, q] * u[1, q] + u[2, q] * u[2, q]
+                gamma = u[0, p] * u[0, q] + u[1, p] * u[1, q] + u[2, p] * u[2, q]
+                if abs(gamma) <= 2.2e-16 * np.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(3):
+                    up, uq = u[i, p], u[i, q]
+                    u[i, p] = c * up - s * uq
+                    u[i, q] = s * up + c * uq
+        if not rotated:
+            break
+    sv = np.empty(3)
+    for j in range(3):
+        sv[j] = np.sqrt(u[0, j] * u[0, j] + u[1, j] * u[1, j] + u[2, j] * u[2, j])
+    return np.sort(sv)[::-1]
+
+
+@njit(cache=True)
 def condition_numbers(J: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3)."""
+    """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3) (inf if singular)."""
     out = np.empty(2)
     for i in range(2):
-        sv = np.linalg.svd(J[i])[1]
+        sv = _singular_values3(J[i])
         out[i] = sv[0] / sv[2] if sv[2] > 0.0 else np.inf
     return out
+
+
+@njit(cache=True)
+def frame_condition_numbers(
+    J1_full: np.ndarray, J2_full: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """:func:`condition_numbers` of the planar blocks of two 6x6 frame Jacobians.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+    """
+    J = np.empty((2, 3, 3))
+    for j in range(3):
+        J[0, 0, j] = J1_full[0, j]
+        J[0, 1, j] = J1_full[1, j]
+        J[0, 2, j] = J1_full[5, j]
+        J[1, 0, j] = J2_full[0, 3 + j]
+        J[1, 1, j] = J2_full[1, 3 + j]
+        J[1, 2, j] = J2_full[5, 3 + j]
+    return condition_numbers(J)
+
+
+@njit(cache=True)
+def closure_errors(
+    oMf1: np.ndarray,
+    oMf2: np.ndarray,
+    x_o: np.ndarray,
+    grasp_offsets: np.ndarray,
+    grasp_angles: np.ndarray,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Loop-closure errors between the end effectors and the grasp poses.
+
+    Args:
+        oMf1: 4x4 homogeneous placement of end effector 1 (Pinocchio forward kinematics).
+        oMf2: Same for end effector 2.
+        x_o: Object pose (3,) [m, m, rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        grasp_angles: (2,) end-effector orientations ``psi_i`` relative to the object [rad].
+
+    Returns:
+        ``(max_i |p_ei - p_gi|, phi_e1 - phi_g1, phi_e2 - phi_g2)`` [m, rad, rad], the
+        angles not yet wrapped.
+    """
+    x, y, phi = x_o[0], x_o[1], x_o[2]
+    c, s = np.cos(phi), np.sin(phi)
+    distance = 0.0
+    angles = np.empty(2)
+    for i in range(2):
+        T = oMf1 if i == 0 else oMf2
+        rx, ry = grasp_offsets[i, 0], grasp_offsets[i, 1]
+        dx = T[0, 3] - (x + c * rx - s * ry)
+        dy = T[1, 3] - (y + s * rx + c * ry)
+        angles[i] = np.arctan2(T[1, 0], T[0, 0]) - phi - grasp_angles[i]
+        distance = max(distance, np.hypot(dx, dy))
+    return distance, angles[0], angles[1]
 
 
 @njit(cache=True)
@@ -369,16 +545,17 @@ def plant_state_rate(
     tau_d: np.ndarray,
     constants: np.ndarray,
     motors: np.ndarray,
-) -> np.ndarray:  # pragma: no cover - compiled
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     """Derivative (12,) of the plant state ``[x_o, xd_o, I]`` under held voltages.
 
     The mechanics of :func:`closed_chain_acceleration` with the motor torque ``K_t I`` and
     the armature circuits ``L dI/dt = v - R I - K_e qd``, fused for the sampled-data hot path.
 
     Args:
-        J_inv: From :func:`closed_chain_velocity`.
-        A: From :func:`closed_chain_velocity`.
-        qd: From :func:`closed_chain_velocity` [rad/s].
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        qd: From :func:`closed_chain_velocity_into` [rad/s].
         M: Joint-space inertia from ``crba``.
         h: Nonlinear effects ``C qd + G`` [N m].
         bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
@@ -390,12 +567,16 @@ def plant_state_rate(
         tau_d: Disturbance torques (6,) [N m].
         constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
         motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        out: Output (12,): ``dy/dt``.
     """
     tau = np.empty(6)
     for k in range(6):
         tau[k] = motors[0, k] * currents[k] - tau_d[k]
-    xdd, _ = closed_chain_acceleration(J_inv, A, qd, M, h, bias1, bias2, rho, xd[2], tau, constants)
-    out = np.empty(12)
+    xdd = np.empty(3)
+    F = np.empty(6)
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, xd[2], tau, constants, xdd, F
+    )
     for k in range(3):
         out[k] = xd[k]
         out[3 + k] = xdd[k]
@@ -403,7 +584,6 @@ def plant_state_rate(
         out[6 + k] = (voltages[k] - motors[1, k] * currents[k] - motors[3, k] * qd[k]) / motors[
             2, k
         ]
-    return out
 
 
 @njit(cache=True)
@@ -426,3 +606,179 @@ def task_space_voltages_from_jacobians(
         for j in range(3):
             v[3 * i + j] = J[i, 0, j] * f0 + J[i, 1, j] * f1 + J[i, 2, j] * f5
     return v
+
+
+@njit(cache=True)
+def plant_mechanics_into(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    currents: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    tau: np.ndarray,
+    xdd: np.ndarray,
+    F: np.ndarray,
+    F_I: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Motor torques ``tau = K_t I`` and the closed-chain mechanics under ``tau - tau_d``.
+
+    :func:`closed_chain_acceleration_into` with the motor torque and the internal force
+    (:func:`internal_force`) computed in the same call (the plant's hot path).
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        qd: From :func:`closed_chain_velocity_into` [rad/s].
+        M: Joint-space inertia from ``crba``.
+        h: Nonlinear effects ``C qd + G`` [N m].
+        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
+        bias2: Same for end effector 2.
+        rho: Grasp points (2, 2) [m].
+        omega: Object angular rate [rad/s].
+        currents: Armature currents (6,) [A].
+        tau_d: Disturbance torques (6,) [N m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        tau: Output (6,): motor torques at the joints ``K_t I`` [N m].
+        xdd: Output (3,): object acceleration [m/s^2, m/s^2, rad/s^2].
+        F: Output (6,): grasp wrenches on the object [N, N, N m].
+        F_I: Output (6,): their internal part ``(I_6 - pinv(J_o^T) J_o^T) F`` [N, N, N m].
+    """
+    tau_net = np.empty(6)
+    for k in range(6):
+        tau[k] = motors[0, k] * currents[k]
+        tau_net[k] = tau[k] - tau_d[k]
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau_net, constants, xdd, F
+    )
+    F_I[:] = internal_force(rho, F)
+
+
+@njit(cache=True)
+def current_sensitivity(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    M: np.ndarray,
+    rho: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Exact derivatives of ``xdd_o`` and of the internal force ``F_I`` by the currents.
+
+    The currents enter the mechanics only through ``tau = K_t I``, linearly: with
+    ``b = tau - h - B_r qd`` (so ``db/dI = diag(K_t)``) the equations of
+    :func:`closed_chain_acceleration` give ``M_c dxdd/dI = A^T diag(K_t)``,
+    ``dqdd/dI = A dxdd/dI``, ``dF_i/dI = J_i^-T (db_i/dI - Mbar_i dqdd_i/dI)`` and
+    ``dF_I/dI = (I_6 - pinv(J_o^T) J_o^T) dF/dI`` (the projector of :func:`internal_force`).
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        M: Joint-space inertia from ``crba``.
+        rho: Grasp points (2, 2) [m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) motor table (row 0: ``K_t`` [N m/A]).
+
+    Returns:
+        (9, 6): rows 0-2 ``dxdd_o/dI`` [m/(s^2 A), rad/(s^2 A)], rows 3-8 ``dF_I/dI``
+        [N/A, N m/A].
+    """
+    M_o = constants[0:9].reshape(3, 3)
+    J_r = constants[12:18]
+    Mb = np.empty((2, 3, 3))
+    for i in range(2):
+        for r in range(3):
+            for c in range(3):
+                Mb[i, r, c] = M[3 * i + r, 3 * i + c]
+            Mb[i, r, r] += J_r[3 * i + r]
+    M_c = M_o.copy()  # M_c = M_o + sum_i A_i^T Mbar_i A_i, as in the acceleration kernel
+    for i in range(2):
+        MA = np.zeros((3, 3))
+        for r in range(3):
+            for c in range(3):
+                for k in range(3):
+                    MA[r, c] += Mb[i, r, k] * A[i, k, c]
+        for r in range(3):
+            for c in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += A[i, k, r] * MA[k, c]
+                M_c[r, c] += s
+    M_c_inv = np.empty((3, 3))
+    _inv3(M_c, M_c_inv)
+    out = np.zeros((9, 6))
+    # d rhs / dI_k = A_i[r, :]^T K_t[k] for k = 3 i + r; dxdd/dI = M_c^-1 d rhs/dI
+    for i in range(2):
+        for r in range(3):
+            k = 3 * i + r
+            for a in range(3):
+                s = 0.0
+                for c in range(3):
+                    s += M_c_inv[a, c] * A[i, r, c]
+                out[a, k] = s * motors[0, k]
+    dF = np.zeros((6, 6))
+    for i in range(2):
+        for k in range(6):
+            dqdd = np.empty(3)
+            for r in range(3):
+                dqdd[r] = A[i, r, 0] * out[0, k] + A[i, r, 1] * out[1, k] + A[i, r, 2] * out[2, k]
+            dz = np.empty(3)
+            for r in range(3):
+                s = motors[0, k] if k == 3 * i + r else 0.0
+                for c in range(3):
+                    s -= Mb[i, r, c] * dqdd[c]
+                dz[r] = s
+            for r in range(3):  # dF_i = J_i^-T dz
+                dF[3 * i + r, k] = (
+                    J_inv[i, 0, r] * dz[0] + J_inv[i, 1, r] * dz[1] + J_inv[i, 2, r] * dz[2]
+                )
+    for k in range(6):
+        out[3:, k] = internal_force(rho, dF[:, k].copy())
+    return out
+
+
+@njit(cache=True)
+def loop_rate_into(
+    y: np.ndarray,
+    xdd: np.ndarray,
+    qd: np.ndarray,
+    v: np.ndarray,
+    dz: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> float:  # pragma: no cover - compiled
+    """Assemble the closed-loop state derivative ``[xd_o, xdd_o, dI/dt, dz/dt]``.
+
+    ``L dI/dt = v - R I - K_e qd`` (DESIGN section 2) for the applied voltages ``v``.
+
+    Args:
+        y: Plant state (12,) ``[x_o, xd_o, I]``.
+        xdd: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
+        qd: Joint rates (6,) [rad/s].
+        v: Applied voltages (6,) [V].
+        dz: Controller state derivative (n,).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        out: Output (12 + n,).
+
+    Returns:
+        The sum of ``out`` (non-finite when any entry is).
+    """
+    for k in range(3):
+        out[k] = y[3 + k]
+        out[3 + k] = xdd[k]
+    for k in range(6):
+        out[6 + k] = (v[k] - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
+    for k in range(dz.shape[0]):
+        out[12 + k] = dz[k]
+    total = 0.0
+    for k in range(out.shape[0]):
+        total += out[k]
+    return total

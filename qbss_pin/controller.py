@@ -41,7 +41,9 @@ class Controller(abc.ABC):
         Args:
             t: Time [s].
             z: Controller state (n_states,).
-            meas: Sensor readings at ``t``.
+            meas: Sensor readings at ``t``. In the engine's right-hand side these arrays are
+                the plant's scratch buffers, overwritten by the next evaluation: copy what
+                must outlive the call (the returned arrays must not alias them either).
 
         Returns:
             ``(v, dz_dt)``: commanded voltages (6,) [V] and ``dz/dt`` (n_states,).

@@ -44,8 +44,9 @@ from .arm_model import PlanarArm, Pose2
 from .closed_chain_kernel import (
     closed_chain_acceleration,
     closed_chain_ik,
-    closed_chain_velocity,
-    condition_numbers,
+    closed_chain_velocity_into,
+    closure_errors,
+    frame_condition_numbers,
     task_space_voltages_from_jacobians,
 )
 from .errors import ParameterError, SingularConfigurationError
@@ -153,6 +154,7 @@ class CooperativeCell:
             )
         self.grasp_offsets: Array = offsets
         self.grasp_angles = (float(grasp_angles[0]), float(grasp_angles[1]))
+        self._grasp_angle_array = np.array(self.grasp_angles)
         self.motors = _expand_motors(motors)
         if self.motors is None:
             self.reflected_inertia: Array = np.zeros(6)
@@ -260,18 +262,16 @@ class CooperativeCell:
         """
         model, data = self.model, self.data
         pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
-        x, y, phi = (float(v) for v in np.asarray(x_o, dtype=float))
-        c, s = math.cos(phi), math.sin(phi)
-        worst = 0.0
-        for i, fid in enumerate(self.ee_frame_ids):
-            oMf = data.oMf[fid]
-            p, R = oMf.translation, oMf.rotation
-            rx, ry = self.grasp_offsets[i]
-            dx = p[0] - (x + c * rx - s * ry)
-            dy = p[1] - (y + s * rx + c * ry)
-            angle = math.atan2(R[1, 0], R[0, 0]) - phi - self.grasp_angles[i]
-            worst = max(worst, math.hypot(dx, dy), abs(planar.wrap_angle(angle)))
-        return worst
+        f1, f2 = self.ee_frame_ids
+        distance, angle1, angle2 = closure_errors(
+            data.oMf[f1].homogeneous,
+            data.oMf[f2].homogeneous,
+            np.asarray(x_o, dtype=float),
+            self.grasp_offsets,
+            self._grasp_angle_array,
+        )
+        wrap = planar.wrap_angle
+        return max(distance, abs(wrap(angle1)), abs(wrap(angle2)))
 
     def jacobian_ee_in_world(self, q: ArrayLike) -> Array:
         """``J_e(q)``: 6x6 block-diagonal planar end-effector Jacobians (world-aligned).
@@ -432,8 +432,22 @@ class CooperativeCell:
         )
         return ChainDynamics(xdd, F, qd, rho, J_arm)
 
-    def chain_terms(self, q: Array, phi: float, xd_o: Array) -> tuple[Array, ...]:
+    def chain_terms(
+        self,
+        q: Array,
+        phi: float,
+        xd_o: Array,
+        out: tuple[Array, Array, Array, Array, Array] | None = None,
+    ) -> tuple[Array, ...]:
         """The nine Pinocchio calls of the closed-chain dynamics at ``(q, xd_o)`` (hot path).
+
+        Args:
+            q: Joint angles (6,) [rad], float64.
+            phi: Object orientation [rad].
+            xd_o: Object twist (3,) [m/s, m/s, rad/s], float64.
+            out: Arrays ``(J, J_inv, A, qd, rho)`` to write the velocity-level terms into
+                (scratch buffers of a caller that does not let them escape); fresh arrays
+                if omitted.
 
         Returns:
             ``(J, J_inv, A, qd, rho, M, h, bias1, bias2)``: planar Jacobian blocks and their
@@ -447,13 +461,14 @@ class CooperativeCell:
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
         pin.computeJointJacobians(model, data, q)
-        J_arm, J_inv, A, qd, rho, rel = closed_chain_velocity(
+        J_arm, J_inv, A, qd, rho = _velocity_outputs() if out is None else out
+        singular = closed_chain_velocity_into(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            phi, self.grasp_offsets, xd_o,
+            phi, self.grasp_offsets, xd_o, J_arm, J_inv, A, qd, rho,
         )  # fmt: skip
-        if rel[0] == 0.0 or rel[1] == 0.0:
-            _raise_singular(J_arm, rel, q)
+        if singular:
+            _raise_singular(J_arm, singular, q)
         pin.forwardKinematics(model, data, q, qd, self._zeros6)
         bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
@@ -486,8 +501,13 @@ class CooperativeCell:
 
     def jacobian_condition_numbers(self, q: ArrayLike) -> Array:
         """2-norm condition numbers of the two planar arm Jacobians at ``q`` (2,)."""
-        pin.computeJointJacobians(self.model, self.data, np.asarray(q, dtype=float))
-        return condition_numbers(self._arm_jacobians())
+        model, data = self.model, self.data
+        f1, f2 = self.ee_frame_ids
+        pin.computeJointJacobians(model, data, np.asarray(q, dtype=float))
+        return frame_condition_numbers(
+            pin.getFrameJacobian(model, data, f1, _LWA),
+            pin.getFrameJacobian(model, data, f2, _LWA),
+        )
 
     def planar_jacobians(self, q: ArrayLike) -> Array:
         """Planar end-effector Jacobian blocks ``J_1, J_2`` (2, 3, 3) at ``q``."""
@@ -560,21 +580,33 @@ class CooperativeCell:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         f1, f2 = self.ee_frame_ids
-        J_arm, J_inv, A, qd, rho, rel = closed_chain_velocity(
+        J_arm, J_inv, A, qd, rho = _velocity_outputs()
+        singular = closed_chain_velocity_into(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
             float(phi),
             self.grasp_offsets,
             xd,
-        )
-        if rel[0] == 0.0 or rel[1] == 0.0:
-            _raise_singular(J_arm, rel, q)
+            J_arm, J_inv, A, qd, rho,
+        )  # fmt: skip
+        if singular:
+            _raise_singular(J_arm, singular, q)
         return _Kinematics(J_arm, J_inv, A, qd, rho)
 
 
-def _raise_singular(J_arm: Array, rel: Array, q: Array) -> None:
-    """Raise SingularConfigurationError for the arm whose relative determinant is zero."""
-    arm = 1 if rel[0] == 0.0 else 2
+def _velocity_outputs() -> tuple[Array, Array, Array, Array, Array]:
+    """Fresh output arrays of :func:`closed_chain_velocity_into`: J, J_inv, A, qd, rho."""
+    return (
+        np.empty((2, 3, 3)),
+        np.zeros((2, 3, 3)),
+        np.zeros((2, 3, 3)),
+        np.empty(6),
+        np.empty((2, 2)),
+    )
+
+
+def _raise_singular(J_arm: Array, arm: int, q: Array) -> None:
+    """Raise SingularConfigurationError for ``arm`` (1 or 2), whose Jacobian is singular."""
     cond = float(np.linalg.cond(J_arm[arm - 1]))
     raise SingularConfigurationError(
         f"arm {arm}: the end-effector Jacobian is singular at q = {np.round(q, 6)} "

@@ -23,6 +23,7 @@ tests show that the flipped sign tracks worse than no adaptation.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .adaptive_controller import AdaptiveTaskSpaceController, Array
 from .plant import Measurements
@@ -66,23 +67,32 @@ class ObserverController(AdaptiveTaskSpaceController):
         u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat  # (36)
         return e, x_tilde, e_hat_dot, R, Z, Z_dot, W, sigma_hat, u
 
+    def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, ...]:
+        """``(u, sigma_hat, e_hat_dot, F_Ic, dz)`` of (36)-(37), (68)-(69), (18), compiled."""
+        x_d, _, xdd_d = self.reference(t)
+        if self.regressor.basis_input == "error":
+            e = meas.x_o - x_d
+            e_hat_dot = z[3:6] + self.gains.L_v * (e - z[:3])  # (37)
+            Z, Z_dot = self.regressor.evaluate(t, e, e_hat_dot)
+        else:
+            Z, Z_dot = self.regressor.evaluate(t, self._zeros3, self._zeros3)
+        u, sigma_hat, e_hat_dot, F_Ic = np.empty(3), np.empty(3), np.empty(3), np.empty(6)
+        dz = np.empty(self.n_states)
+        _observer_law(
+            meas.x_o, x_d, xdd_d, Z, Z_dot, z, self.adaptation_gain, self._law_parameters, meas.F_I,
+            self.F_Id, u, sigma_hat, e_hat_dot, F_Ic, dz,
+        )  # fmt: skip
+        return u, sigma_hat, e_hat_dot, F_Ic, dz
+
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
-        _, x_tilde, e_hat_dot, R, Z, Z_dot, W, _, u = self._terms(t, z, meas)
-        g = self.gains
-        gain = self.adaptation_gain
-        W2_dot = self.adaptation_sign * np.outer(gain * (g.mu * Z - Z_dot), R)  # (68) rearranged
-        if self.kappa:
-            W2_dot -= self.kappa * gain[:, None] * W
-        dz = np.empty(self.n_states)
-        dz[:3] = e_hat_dot
-        dz[3:6] = g.L_p * x_tilde  # (37)
-        dz[6:] = W2_dot.reshape(-1)
-        return self.voltages(meas, u), dz
+        u, _, _, F_Ic, dz = self._law(t, z, meas)
+        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat``, ``weight_norm`` and ``velocity_estimate`` (``e_hat_dot``)."""
-        _, _, e_hat_dot, R, Z, _, _, sigma_hat, u = self._terms(t, z, meas)
+        u, sigma_hat, e_hat_dot, _, _ = self._law(t, z, meas)
+        _, _, _, R, Z, _, _, _, _ = self._terms(t, z, meas)
         W = self.adaptation_sign * np.outer(self.adaptation_gain * Z, R) + z[6:].reshape(-1, 3)
         return {
             "u": u,
@@ -123,3 +133,77 @@ class ObserverController(AdaptiveTaskSpaceController):
         J[6:, :3] = block
         J[6:, 6:] = np.diag(np.repeat(-self.kappa * gain, 3))
         return dv, J
+
+
+@njit(cache=True)
+def _observer_law(
+    x_o: Array,
+    x_d: Array,
+    xdd_d: Array,
+    Z: Array,
+    Z_dot: Array,
+    z: Array,
+    gain: Array,
+    params: Array,
+    F_I: Array,
+    F_Id: Array,
+    u: Array,
+    sigma_hat: Array,
+    e_hat_dot: Array,
+    F_Ic: Array,
+    dz: Array,
+) -> None:  # pragma: no cover - compiled
+    """Observer (37), control (36), adaptation (68)-(69) and internal-force command (18).
+
+    The same formulas as :meth:`ObserverController._terms` (the readable reference).
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad] (the twist is not read).
+        x_d: Desired pose (3,); ``xdd_d`` its acceleration.
+        xdd_d: See ``x_d``.
+        Z: Regressor (n,), ``n = 3 n_terms``; ``Z_dot`` its time derivative [1/s].
+        Z_dot: See ``Z``.
+        z: ``[e_hat (3), rho (3), W_2 (n x 3, row-major)]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)``.
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        u: Output (3,): task-space input (36).
+        sigma_hat: Output (3,): ``W_hat^T Z`` with ``W_hat = Gamma^-1 Z R^T + W_2``.
+        e_hat_dot: Output (3,): the velocity estimate of (37).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+        dz: Output (6 + 3 n,): ``[e_hat_dot, rho_dot, W_2_dot]``.
+    """
+    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
+    mu, L_v, L_p = params[5], params[6], params[7]
+    n = Z.shape[0]
+    e = np.empty(3)
+    x_tilde = np.empty(3)
+    R = np.empty(3)
+    for j in range(3):
+        e[j] = x_o[j] - x_d[j]
+        x_tilde[j] = e[j] - z[j]  # (45)
+        e_hat_dot[j] = z[3 + j] + L_v * x_tilde[j]  # (37)
+        R[j] = e[j] + x_tilde[j]  # (69)
+    zgz = 0.0  # Z^T Gamma^-1 Z
+    for i in range(n):
+        zgz += gain[i] * (Z[i] * Z[i])
+    for j in range(3):
+        s = 0.0
+        for i in range(n):
+            s += z[6 + 3 * i + j] * Z[i]
+        # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = (Z^T Gamma^-1 Z) R + W_2^T Z
+        sigma_hat[j] = sign * zgz * R[j] + s
+        u[j] = xdd_d[j] - K_v * e_hat_dot[j] - K_p * e[j] - sigma_hat[j]  # (36)
+        dz[j] = e_hat_dot[j]
+        dz[3 + j] = L_p * x_tilde[j]  # (37)
+    for i in range(n):  # (68) rearranged
+        a = gain[i] * (mu * Z[i] - Z_dot[i])
+        for j in range(3):
+            w2_dot = sign * (a * R[j])
+            if kappa != 0.0:
+                W = sign * ((gain[i] * Z[i]) * R[j]) + z[6 + 3 * i + j]
+                w2_dot -= kappa * gain[i] * W
+            dz[6 + 3 * i + j] = w2_dot
+    for k in range(6):  # (18)
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]

@@ -13,6 +13,7 @@ term carries the gravity load without a model.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .controller import Array, Controller
 from .cooperative_cell import CooperativeCell
@@ -56,23 +57,72 @@ class TaskSpacePID(Controller):
             raise ParameterError(f"k_internal = {k_internal!r}: must be finite and >= 0")
         self.k_internal = float(k_internal)
         self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
+        self._voltage_map = cell.task_space_voltages_from_jacobians
+        self._reference_t: float | None = None
+        self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
 
     def reference(self, t: float) -> tuple[Array, Array, Array]:
-        """Desired pose, twist and acceleration at ``t``."""
-        return self.trajectory.evaluate(t)
+        """Desired pose, twist and acceleration at ``t``.
+
+        The last value is reused while ``t`` repeats: treat the arrays as read-only.
+        """
+        if t != self._reference_t:
+            self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
+        return self._reference_value
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and the integrator derivative ``x_d - x_o`` (3,)."""
-        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
-        error = x_d - meas.x_o
-        u = xdd_d + self.kp * error + self.kd * (xd_d - meas.xd_o) + self.ki * z
-        v = self._voltages(meas, u)
-        return v, error
+        x_d, xd_d, xdd_d = self.reference(t)
+        u, error, F_Ic = np.empty(3), np.empty(3), np.empty(6)
+        _pid_law(
+            meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, z, self.kp, self.kd, self.ki, meas.F_I,
+            self.F_Id, self.k_internal, u, error, F_Ic,
+        )  # fmt: skip
+        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), error  # (17)
 
-    def _voltages(self, meas: Measurements, u: Array) -> Array:
-        """``v = J_e^T (pinv(J_o^T) u + K_I (F_Id - F_I) + F_Id)`` (17), (18)."""
-        F_Ic = self.k_internal * (self.F_Id - meas.F_I) + self.F_Id
-        return self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+
+@njit(cache=True)
+def _pid_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    z: Array,
+    kp: Array,
+    kd: Array,
+    ki: Array,
+    F_I: Array,
+    F_Id: Array,
+    k_internal: float,
+    u: Array,
+    error: Array,
+    F_Ic: Array,
+) -> None:  # pragma: no cover - compiled
+    """The PID law and the internal-force command (18), in one compiled call.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist.
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        z: Integral of the pose error (3,).
+        kp: Proportional gains (3,).
+        kd: Derivative gains (3,).
+        ki: Integral gains (3,).
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        k_internal: ``K_I``.
+        u: Output (3,): ``xdd_d + K_p (x_d - x_o) + K_d (xd_d - xd_o) + K_i z``.
+        error: Output (3,): ``x_d - x_o`` (the integrator's derivative).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+    """
+    for j in range(3):
+        error[j] = x_d[j] - x_o[j]
+        u[j] = xdd_d[j] + kp[j] * error[j] + kd[j] * (xd_d[j] - xd_o[j]) + ki[j] * z[j]
+    for k in range(6):
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
 
 
 def _gain(name: str, value: float | Array) -> Array:

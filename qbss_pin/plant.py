@@ -26,8 +26,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .closed_chain_kernel import (
-    closed_chain_ik,
+    closed_chain_ik_into,
+    current_sensitivity,
     internal_force,
+    plant_mechanics_into,
     plant_state_rate,
 )
 from .cooperative_cell import CooperativeCell
@@ -127,6 +129,32 @@ class MechanicalState(NamedTuple):
     J: Array
 
 
+class _MechanicsBuffers(NamedTuple):
+    """Output arrays of one evaluation of the mechanics (internal)."""
+
+    q: Array  # (6,) joint angles
+    cos_beta: Array  # (2,) cosines of the elbow angles
+    velocity: tuple[Array, Array, Array, Array, Array]  # J, J_inv, A, qd, rho
+    tau: Array  # (6,) motor torques
+    xdd: Array  # (3,) object acceleration
+    F: Array  # (6,) grasp wrenches
+    F_I: Array  # (6,) internal force
+
+
+def _mechanics_buffers() -> _MechanicsBuffers:
+    """Fresh :class:`_MechanicsBuffers`."""
+    return _MechanicsBuffers(
+        np.zeros(6),
+        np.empty(2),
+        (np.empty((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.empty(6),
+         np.empty((2, 2))),
+        np.empty(6),
+        np.empty(3),
+        np.empty(6),
+        np.empty(6),
+    )  # fmt: skip
+
+
 class CooperativePlant:
     """Cooperative cell driven by six DC motors through their voltages.
 
@@ -168,9 +196,15 @@ class CooperativePlant:
         self._motor_table = np.array(
             [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
         )
-        # hot-path handles (state_derivative)
+        # hot-path handles (mechanics, state_derivative)
         self._ik_table = cell._ik_table
         self._constants = cell._constants
+        self._tau_d_t: float | None = None
+        self._tau_d: Array = np.zeros(6)
+        self._tau_d_source: Callable[[float], Array] | None = None
+        # scratch of state_derivative (never escapes it) and of _loop_readings
+        self._scratch_sampled = _mechanics_buffers()
+        self._scratch = _mechanics_buffers()
         self._noise_table: Array | None = None
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
 
@@ -209,15 +243,50 @@ class CooperativePlant:
             UnreachablePoseError: The object pose left an arm's workspace.
             SingularConfigurationError: An arm Jacobian is singular.
         """
+        return self._mechanics(t, y, _mechanics_buffers())
+
+    def _mechanics(self, t: float, y: Array, buffers: _MechanicsBuffers) -> MechanicalState:
+        """:meth:`mechanics` writing into ``buffers`` (fresh ones, or a caller's scratch).
+
+        Also leaves the true internal force ``F_I`` in ``buffers.F_I``.
+        """
         cell = self.cell
         x, xd = y[POSE], y[TWIST]
-        q, cos_beta = closed_chain_ik(x, cell._ik_table)
-        if not (-1.0 <= cos_beta[0] <= 1.0 and -1.0 <= cos_beta[1] <= 1.0):
+        q = buffers.q
+        if not closed_chain_ik_into(x, self._ik_table, q, buffers.cos_beta):
             cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
-        tau = self.torque_per_ampere * y[CURRENT]
-        tau_d = self.disturbance(t)
-        chain = cell.closed_chain_dynamics(x, xd, tau - tau_d, q)
-        return MechanicalState(q, chain.qd, chain.xdd_o, chain.F, tau, tau_d, chain.rho, chain.J)
+        tau_d = self.disturbance_at(t)
+        J_arm, J_inv, A, qd, rho, M, h, bias1, bias2 = cell.chain_terms(
+            q, float(x[2]), xd, buffers.velocity
+        )
+        tau, xdd, F = buffers.tau, buffers.xdd, buffers.F
+        plant_mechanics_into(
+            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd[2]), y[CURRENT], tau_d,
+            self._constants, self._motor_table, tau, xdd, F, buffers.F_I,
+        )  # fmt: skip
+        return MechanicalState(q, qd, xdd, F, tau, tau_d, rho, J_arm)
+
+    def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:
+        """Mechanics and measurements in the plant's scratch buffers (the ODE hot path).
+
+        The arrays are overwritten by the next call: for a caller that uses them before it
+        evaluates the plant again and keeps none of them (the engine's right-hand side).
+        """
+        buffers = self._scratch
+        mech = self._mechanics(t, y, buffers)
+        return mech, self._measure(t, y, mech, buffers.F_I)
+
+    def disturbance_at(self, t: float) -> Array:
+        """Disturbance torques ``tau_d(t)`` (6,) [N m], read-only.
+
+        The last value is reused while ``t`` repeats (an implicit solver and its Jacobian
+        evaluate many states at one time; the disturbance is a function of time only).
+        """
+        if t != self._tau_d_t or self.disturbance is not self._tau_d_source:
+            tau_d = np.array(self.disturbance(t), dtype=float)
+            tau_d.setflags(write=False)
+            self._tau_d_t, self._tau_d, self._tau_d_source = t, tau_d, self.disturbance
+        return self._tau_d
 
     def state_derivative(self, t: float, y: Array, v: Array) -> Array:
         """``dy/dt`` (12,) for held voltages ``v`` [V]: the fused hot path of sampled data.
@@ -225,15 +294,40 @@ class CooperativePlant:
         Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
         """
         x, xd = y[POSE], y[TWIST]
-        q, cos_beta = closed_chain_ik(x, self._ik_table)
-        cb1, cb2 = cos_beta
-        if not (-1.0 <= cb1 <= 1.0 and -1.0 <= cb2 <= 1.0):
+        scratch = self._scratch_sampled
+        q = scratch.q
+        if not closed_chain_ik_into(x, self._ik_table, q, scratch.cos_beta):
             self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
-        _, J_inv, A, qd, rho, M, h, bias1, bias2 = self.cell.chain_terms(q, float(y[2]), xd)
-        return plant_state_rate(
-            J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance(t),
-            self._constants, self._motor_table,
+        _, J_inv, A, qd, rho, M, h, bias1, bias2 = self.cell.chain_terms(
+            q, float(x[2]), xd, scratch.velocity
+        )
+        out = np.empty(N_STATES)
+        plant_state_rate(
+            J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance_at(t),
+            self._constants, self._motor_table, out,
         )  # fmt: skip
+        return out
+
+    def current_sensitivity(self, y: Array) -> tuple[Array, Array]:
+        """Exact ``dxdd_o/dI`` (3x6) and ``dF_I/dI`` (6x6) at state ``y``.
+
+        The currents enter the mechanics only through the motor torque ``K_t I``, linearly
+        (see :func:`~qbss_pin.closed_chain_kernel.current_sensitivity`).
+
+        Returns:
+            ``(dxdd_dI, dFI_dI)`` [m/(s^2 A), rad/(s^2 A)] and [N/A, N m/A].
+
+        Raises:
+            UnreachablePoseError: The object pose left an arm's workspace.
+            SingularConfigurationError: An arm Jacobian is singular.
+        """
+        x = y[POSE]
+        q = np.zeros(6)
+        if not closed_chain_ik_into(x, self._ik_table, q, np.empty(2)):
+            self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
+        _, J_inv, A, _, rho, M, _, _, _ = self.cell.chain_terms(q, float(x[2]), y[TWIST])
+        out = current_sensitivity(J_inv, A, M, rho, self._constants, self._motor_table)
+        return out[:3], out[3:]
 
     def saturate(self, v: Array) -> Array:
         """Apply the voltage limit (if any) to the commanded voltages (6,) [V]."""
@@ -256,7 +350,10 @@ class CooperativePlant:
     # ------------------------------------------------------------------ sensors
     def measure(self, t: float, y: Array, mech: MechanicalState) -> Measurements:
         """Sensor readings at state ``y`` (the mechanics ``mech`` of the same state)."""
-        F_I = internal_force(mech.rho, mech.F)
+        return self._measure(t, y, mech, internal_force(mech.rho, mech.F))
+
+    def _measure(self, t: float, y: Array, mech: MechanicalState, F_I: Array) -> Measurements:
+        """:meth:`measure` given the true internal force ``F_I`` of ``mech``."""
         noise = self.sensor_noise
         if not noise.enabled:
             return Measurements(t, y[POSE], y[TWIST], mech.q, mech.qd, F_I, y[CURRENT], mech.J)

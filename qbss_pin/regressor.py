@@ -41,6 +41,10 @@ class Basis(Protocol):
         ...
 
 
+# A basis may also have ``values_and_derivatives_at(s: float) -> (values, derivatives)``,
+# shapes (n_terms,): a faster path for one scalar input (the time and phase inputs use it).
+
+
 class Regressor:
     """Builds ``Z_sigma`` (and its time derivative) from a basis and a basis-input rule.
 
@@ -82,19 +86,24 @@ class Regressor:
         self.size = 3 * self.n_terms
         self._cache_t: float | None = None
         self._cache: tuple[Array, Array] | None = None
+        #: ``values_and_derivatives_at(s)`` of the basis (one scalar input), if it has it.
+        self._values_and_derivatives_at = getattr(basis, "values_and_derivatives_at", None)
 
     def inputs(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
         """Basis inputs ``s`` (3,) and their rates ``ds/dt`` (3,) [1/s]."""
+        if self.basis_input != "error":
+            s, s_dot = self._time_input(t)
+            return np.full(3, s), np.full(3, s_dot)
+        th = np.tanh(e / self.error_scale)
+        return 0.5 * (1.0 + th), 0.5 * (1.0 - th * th) / self.error_scale * e_dot
+
+    def _time_input(self, t: float) -> tuple[float, float]:
+        """The input ``s`` and its rate ``ds/dt`` [1/s] shared by every axis (time, phase)."""
         if self.basis_input == "time":
             ratio = t / self.horizon
             inside = 0.0 <= ratio <= 1.0
-            s = min(max(ratio, 0.0), 1.0)
-            return np.full(3, s), np.full(3, 1.0 / self.horizon if inside else 0.0)
-        if self.basis_input == "phase":
-            s = (t % self.phase_period) / self.phase_period
-            return np.full(3, s), np.full(3, 1.0 / self.phase_period)
-        th = np.tanh(e / self.error_scale)
-        return 0.5 * (1.0 + th), 0.5 * (1.0 - th * th) / self.error_scale * e_dot
+            return min(max(ratio, 0.0), 1.0), (1.0 / self.horizon if inside else 0.0)
+        return (t % self.phase_period) / self.phase_period, 1.0 / self.phase_period
 
     def evaluate(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
         """``Z_sigma`` (3 n_terms,) and ``dZ_sigma/dt`` (3 n_terms,) at time ``t`` [s].
@@ -115,9 +124,11 @@ class Regressor:
             return xi.reshape(-1), (dxi * s_dot[:, None]).reshape(-1)
         if t == self._cache_t and self._cache is not None:
             return self._cache
-        s, s_dot = self.inputs(t, e, e_dot)
-        xi, dxi = self.basis.values_and_derivatives(s[0])  # same input on every axis
-        dxi = dxi * s_dot[0]
+        s, s_dot = self._time_input(t)
+        at = self._values_and_derivatives_at
+        # same input on every axis; the compiled scalar path of the basis when it has one
+        xi, dxi = at(s) if at is not None else self.basis.values_and_derivatives(s)
+        dxi = dxi * s_dot
         result = (np.concatenate((xi, xi, xi)), np.concatenate((dxi, dxi, dxi)))
         self._cache_t, self._cache = t, result
         return result

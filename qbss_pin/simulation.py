@@ -3,10 +3,14 @@
 Continuous time (the paper's setting): the controller sits inside the ODE right-hand side and
 its states are integrated with the plant's. The internal-force loop makes the system stiff
 (eigenvalues near -5e5 1/s with ``K_I = 100``, DESIGN section 9), so the default solver is
-SciPy's implicit BDF, fed a structured Jacobian: finite differences over the 12 plant states
-(each a full right-hand side), and over the controller states only through the controller
-(the plant depends on them only through the voltages, and ``dI/dt = (v - R I - K_e qd) / L``
-is linear in ``v``), or the controller's own analytic Jacobian when it has one.
+SciPy's implicit BDF, fed a structured Jacobian: finite differences over the 6 pose and twist
+states (each a full right-hand side); the 6 current columns exact for the plant (the currents
+enter only through ``tau = K_t I`` and ``-R I / L``, linearly) with the controller differenced
+in its readings of the currents and wrist forces; and the controller states only through the
+controller (the plant depends on them only through the voltages, and
+``dI/dt = (v - R I - K_e qd) / L`` is linear in ``v``), or the controller's own analytic
+Jacobian when it has one. The BDF solver calls LAPACK ``getrf``/``getrs`` directly (the
+routines SciPy's ``lu_factor``/``lu_solve`` wrap; bitwise the same steps).
 
 Sampled data (what a real robot runs): the controller runs at a fixed rate with a zero-order
 hold on the voltages; its states advance by forward Euler once per sample; the plant is
@@ -30,10 +34,14 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy import integrate
+from scipy.linalg import LinAlgWarning
+from scipy.linalg.lapack import dgetrf as _getrf
+from scipy.linalg.lapack import dgetrs as _getrs
 
-from .closed_chain_kernel import condition_numbers, internal_force
+from .closed_chain_kernel import condition_numbers, internal_force, loop_rate_into
 from .controller import Controller
 from .errors import (
     DivergenceError,
@@ -47,7 +55,7 @@ from .errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from .plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant
+from .plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, Measurements
 from .result import ARRAY_FIELDS, SimulationResult, package_versions
 
 Array = NDArray[np.float64]
@@ -175,12 +183,20 @@ class _Loop:
         self.n_jac = 0
         self.records: list[dict[str, Any]] = []
         self.signal_names: list[str] | None = None
+        self._motor_table = plant._motor_table
 
     # ------------------------------------------------------------------ one evaluation
-    def evaluate(self, t: float, y: Array, z: Array):
-        """Mechanics, measurements, commanded and applied voltages at (t, y, z)."""
-        mech = self.plant.mechanics(t, y)
-        meas = self.plant.measure(t, y, mech)
+    def evaluate(self, t: float, y: Array, z: Array, scratch: bool = False):
+        """Mechanics, measurements, commanded and applied voltages at (t, y, z).
+
+        With ``scratch``, the mechanics and measurements live in the plant's scratch
+        buffers, valid until the next scratch evaluation (for callers that keep none).
+        """
+        if scratch:
+            mech, meas = self.plant._loop_readings(t, y)
+        else:
+            mech = self.plant.mechanics(t, y)
+            meas = self.plant.measure(t, y, mech)
         v_cmd, dz = self.controller.evaluate(t, z, meas)
         return mech, meas, v_cmd, self.plant.saturate(v_cmd), dz
 
@@ -189,16 +205,27 @@ class _Loop:
         self.n_rhs += 1
         y, z = Y[:N_STATES], Y[N_STATES:]
         try:
-            mech, _, _, v, dz = self.evaluate(t, y, z)
+            mech, _, _, v, dz = self.evaluate(t, y, z, scratch=True)
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             self.last_failure = (t, exc)
             return np.full(self.n, np.nan)
         out = np.empty(self.n)
-        out[POSE] = y[TWIST]
-        out[TWIST] = mech.xdd_o
-        out[CURRENT] = self.plant.current_derivative(y, mech.qd, v)
-        out[N_STATES:] = dz
-        if not math.isfinite(float(out.sum())):
+        if (
+            type(v) is np.ndarray
+            and type(dz) is np.ndarray
+            and v.dtype == np.float64
+            and dz.dtype == np.float64
+            and v.shape == (6,)
+            and dz.shape == (self.nz,)
+        ):  # one compiled call assembles [xd_o, xdd_o, dI/dt, dz/dt]
+            total = loop_rate_into(y, mech.xdd_o, mech.qd, v, dz, self._motor_table, out)
+        else:  # what a controller may also return: lists, other dtypes, a broadcast dz
+            out[POSE] = y[TWIST]
+            out[TWIST] = mech.xdd_o
+            out[CURRENT] = self.plant.current_derivative(y, mech.qd, v)
+            out[N_STATES:] = dz
+            total = float(out.sum())
+        if not math.isfinite(total):
             self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.xdd_o, out))
         return out
 
@@ -209,22 +236,29 @@ class _Loop:
         f0 = self.rhs(t, Y)
         J = np.zeros((n, n))
         eps = math.sqrt(np.finfo(float).eps)
-        for k in range(N_STATES):
+        for k in range(CURRENT.start):  # pose and twist: the whole chain moves
             h = eps * max(abs(Y[k]), 1e-3)
             Yk = Y.copy()
             Yk[k] += h
             J[:, k] = (self.rhs(t, Yk) - f0) / h
+        y, z = Y[:N_STATES], Y[N_STATES:]
+        try:
+            mech = self.plant.mechanics(t, y)
+            dxdd_dI, dFI_dI = self.plant.current_sensitivity(y)
+        except (UnreachablePoseError, SingularConfigurationError):
+            for k in range(CURRENT.start, N_STATES):  # NaN columns, as the solver expects
+                h = eps * max(abs(Y[k]), 1e-3)
+                Yk = Y.copy()
+                Yk[k] += h
+                J[:, k] = (self.rhs(t, Yk) - f0) / h
+            return J
+        meas = self.plant.measure(t, y, mech)
+        v0_cmd, dz0 = self.controller.evaluate(t, z, meas)
+        limit = self.plant.voltage_limit
+        active = np.ones(6) if limit is None else (np.abs(v0_cmd) < limit).astype(float)
+        gain = active / self.plant.inductance  # d(dI/dt)/dv
+        self._current_columns(t, Y, meas, v0_cmd, dz0, gain, dxdd_dI, dFI_dI, J)
         if nz:
-            y, z = Y[:N_STATES], Y[N_STATES:]
-            try:
-                mech = self.plant.mechanics(t, y)
-            except (UnreachablePoseError, SingularConfigurationError):
-                return J
-            meas = self.plant.measure(t, y, mech)
-            v0_cmd, dz0 = self.controller.evaluate(t, z, meas)
-            limit = self.plant.voltage_limit
-            active = np.ones(6) if limit is None else (np.abs(v0_cmd) < limit).astype(float)
-            gain = active / self.plant.inductance  # d(dI/dt)/dv
             analytic = self.controller.state_jacobian(t, z, meas)
             if analytic is not None:
                 dv_dz, dzdot_dz = analytic
@@ -239,6 +273,42 @@ class _Loop:
                 J[CURRENT, N_STATES + k] = gain * (vk - v0_cmd) / h
                 J[N_STATES:, N_STATES + k] = (dzk - dz0) / h
         return J
+
+    def _current_columns(
+        self,
+        t: float,
+        Y: Array,
+        meas: Measurements,
+        v0_cmd: Array,
+        dz0: Array,
+        gain: Array,
+        dxdd_dI: Array,
+        dFI_dI: Array,
+        J: Array,
+    ) -> None:
+        """The six current columns of :meth:`jacobian`, without a plant evaluation.
+
+        The currents enter the plant linearly (``tau = K_t I``): ``dxdd_o/dI`` and
+        ``dF_I/dI`` are exact (:meth:`CooperativePlant.current_sensitivity`), and
+        ``L dI/dt = v - R I - K_e qd`` gives ``-R/L`` on the diagonal. Only the controller,
+        which reads the currents and the wrist forces ``F_I``, is differenced: with the
+        readings moved as one finite-difference step of the current would move them.
+        """
+        eps = math.sqrt(np.finfo(float).eps)
+        plant = self.plant
+        rows = np.arange(CURRENT.start, N_STATES)
+        J[TWIST, CURRENT] = dxdd_dI
+        J[rows, rows] = -plant.resistance / plant.inductance
+        for j in range(6):
+            k = CURRENT.start + j
+            h = eps * max(abs(Y[k]), 1e-3)
+            currents = meas.currents.copy()
+            currents[j] += h
+            moved = meas._replace(F_I=meas.F_I + h * dFI_dI[:, j], currents=currents)
+            vk, dzk = self.controller.evaluate(t, Y[N_STATES:], moved)
+            J[CURRENT, k] += gain * (vk - v0_cmd) / h
+            if self.nz:
+                J[N_STATES:, k] = (dzk - dz0) / h
 
     # ------------------------------------------------------------------ recording
     def record(self, t: float, Y: Array) -> None:
@@ -272,37 +342,38 @@ class _Loop:
         signals = self.controller.signals(t, z, meas)
         if self.signal_names is None:
             self.signal_names = list(signals)
-        nan3 = np.full(3, np.nan)
+        nan3 = _NAN3
+        # the arrays of ``mech`` are fresh for this evaluation (``tau_d`` is read-only);
+        # views of the state and what the controller returned are copied
         self.records.append(
             {
                 "t": t,
                 "x_o": y[POSE].copy(),
                 "xd_o": y[TWIST].copy(),
-                "xdd_o": mech.xdd_o.copy(),
+                "xdd_o": mech.xdd_o,
                 "x_d": reference[0] if reference else nan3,
                 "xd_d": reference[1] if reference else nan3,
                 "xdd_d": reference[2] if reference else nan3,
-                "q": mech.q.copy(),
-                "qd": mech.qd.copy(),
+                "q": mech.q,
+                "qd": mech.qd,
                 "currents": y[CURRENT].copy(),
-                "voltages": np.asarray(v, dtype=float).copy(),
-                "voltage_commands": np.asarray(v_cmd, dtype=float).copy(),
-                "tau": mech.tau.copy(),
-                "tau_d": mech.tau_d.copy(),
-                "F": mech.F.copy(),
+                "voltages": np.array(v, dtype=float),
+                "voltage_commands": np.array(v_cmd, dtype=float),
+                "tau": mech.tau,
+                "tau_d": mech.tau_d,
+                "F": mech.F,
                 "F_I": internal_force(mech.rho, mech.F),
                 "closure_residual": closure,
                 "controller_states": z.copy(),
-                "signals": {
-                    k: np.atleast_1d(np.asarray(s, dtype=float)).copy() for k, s in signals.items()
-                },
+                "signals": {k: np.atleast_1d(np.array(s, dtype=float)) for k, s in signals.items()},
             }
         )
 
     def _check_condition(self, t: float, cond: Array) -> None:
         """Raise SingularityError if an arm Jacobian's condition number is beyond the limit."""
         bound = self.options.limits.max_condition_number
-        if not np.max(cond) <= bound:
+        c1, c2 = cond.tolist()
+        if not (c1 <= bound and c2 <= bound):
             arm = int(np.argmax(cond)) + 1
             raise SingularityError(
                 f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
@@ -329,9 +400,10 @@ class _Loop:
 
     def check_state(self, t: float, Y: Array) -> None:
         """Raise if the state is non-finite or outside the divergence limits."""
-        y, z = Y[:N_STATES], Y[N_STATES:]
+        y = Y[:N_STATES]
         names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
-        if not math.isfinite(float(Y.sum())):
+        total, speed, angular_rate, current, controller_state = _state_extremes(Y)
+        if not math.isfinite(total):
             for name, sl in names:
                 if not np.all(np.isfinite(y[sl])):
                     raise NonFiniteStateError(
@@ -341,17 +413,18 @@ class _Loop:
                 f"the controller state became non-finite at t = {t:.6g} s", t, "controller state"
             )
         limits = self.options.limits
-        values = y.tolist()
+        if (
+            speed <= limits.max_object_speed
+            and angular_rate <= limits.max_angular_rate
+            and current <= limits.max_current
+            and controller_state <= limits.max_controller_state
+        ):
+            return
         checks = (
-            (math.hypot(values[3], values[4]), limits.max_object_speed, "object speed", "m/s"),
-            (abs(values[5]), limits.max_angular_rate, "object angular rate", "rad/s"),
-            (max(map(abs, values[6:12])), limits.max_current, "currents", "A"),
-            (
-                float(np.abs(z).max()) if len(z) else 0.0,
-                limits.max_controller_state,
-                "controller state",
-                "",
-            ),
+            (speed, limits.max_object_speed, "object speed", "m/s"),
+            (angular_rate, limits.max_angular_rate, "object angular rate", "rad/s"),
+            (current, limits.max_current, "currents", "A"),
+            (controller_state, limits.max_controller_state, "controller state", ""),
         )
         for value, bound, name, unit in checks:
             if value > bound:
@@ -482,6 +555,8 @@ def _run_continuous(
     if options.method in ("BDF", "Radau", "LSODA") and options.structured_jacobian:
         kwargs["jac"] = loop.jacobian
     solver = solver_class(loop.rhs, 0.0, Y0, t_final, **kwargs)
+    if options.method == "BDF":
+        _use_direct_lapack(solver)
     loop.record(0.0, Y0)
     tiny_steps = 0
     next_index = 1
@@ -507,6 +582,70 @@ def _run_continuous(
                 loop.record(float(t_rec), Y_rec)
                 next_index += 1
         progress.update(solver.t)
+
+
+@njit(cache=True)
+def _state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pragma: no cover
+    """What :meth:`_Loop.check_state` bounds, in one pass over the state ``Y``.
+
+    Returns:
+        ``(sum of Y, object speed [m/s], |omega| [rad/s], max |I| [A], max |z|)``; the sum
+        is non-finite when any entry is.
+    """
+    total = 0.0
+    for k in range(Y.shape[0]):
+        total += Y[k]
+    current = 0.0
+    for k in range(6, 12):
+        current = max(current, abs(Y[k]))
+    controller_state = 0.0
+    for k in range(12, Y.shape[0]):
+        controller_state = max(controller_state, abs(Y[k]))
+    return total, np.hypot(Y[3], Y[4]), abs(Y[5]), current, controller_state
+
+
+_NAN3 = np.full(3, np.nan)
+_NAN3.setflags(write=False)
+
+
+def _use_direct_lapack(solver: integrate.BDF) -> None:
+    """Give a dense real BDF solver LAPACK ``getrf``/``getrs`` without SciPy's wrappers.
+
+    ``scipy.linalg.lu_factor`` and ``lu_solve`` call exactly these routines; their Python
+    layers (batch dispatch, argument checks) cost about 10 us per call, as much as the
+    solve itself for the ~100 states of the paper's loop. The finiteness checks are kept
+    (a NaN Jacobian still raises ``ValueError``), so are the LU count and the singular-
+    matrix warning; the results are bitwise the same.
+    """
+    if not (
+        isinstance(getattr(solver, "J", None), np.ndarray)
+        and solver.y.dtype == np.float64
+        and hasattr(solver, "lu")
+        and hasattr(solver, "solve_lu")
+    ):
+        return
+
+    def lu(A: Array) -> tuple[Array, Array]:
+        solver.nlu += 1
+        if not np.isfinite(A).all():
+            raise ValueError("array must not contain infs or NaNs")
+        factors, pivots, info = _getrf(A, overwrite_a=True)
+        if info > 0:
+            warnings.warn(
+                f"Diagonal number {info} is exactly zero. Singular matrix.",
+                LinAlgWarning,
+                stacklevel=2,
+            )
+        return factors, pivots
+
+    def solve_lu(LU: tuple[Array, Array], b: Array) -> Array:
+        if not np.isfinite(b).all():
+            raise ValueError("array must not contain infs or NaNs")
+        x, _ = _getrs(LU[0], LU[1], b, overwrite_b=True)
+        return x
+
+    solver.lu = lu
+    solver.solve_lu = solve_lu
 
 
 #: Consecutive accepted steps below ``min_step`` after which the solver counts as stalled.
@@ -575,12 +714,58 @@ def _rk4_plant(
     f = plant.state_derivative
     for _ in range(steps):
         k1 = f(t, y, v)
-        k2 = f(t + 0.5 * h, y + 0.5 * h * k1, v)
-        k3 = f(t + 0.5 * h, y + 0.5 * h * k2, v)
-        k4 = f(t + h, y + h * k3, v)
-        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2 = f(t + 0.5 * h, _axpy(0.5 * h, k1, y), v)
+        k3 = f(t + 0.5 * h, _axpy(0.5 * h, k2, y), v)
+        k4 = f(t + h, _axpy(h, k3, y), v)
+        y = _rk4_combine(y, h, k1, k2, k3, k4)
         t += h
     return y
+
+
+@njit(cache=True)
+def _axpy(a: float, x: Array, y: Array) -> Array:  # pragma: no cover - compiled
+    """``y + a x``: an RK4 stage state (as NumPy's ``y + a * x``, bitwise)."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = y[i] + a * x[i]
+    return out
+
+
+@njit(cache=True)
+def _rk4_combine(
+    y: Array, h: float, k1: Array, k2: Array, k3: Array, k4: Array
+) -> Array:  # pragma: no cover - compiled
+    """``y + (h / 6) (k1 + 2 k2 + 2 k3 + k4)``, evaluated in NumPy's order (bitwise)."""
+    c = h / 6.0
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = y[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return out
+
+
+@njit(cache=True)
+def _euler_state(
+    y_next: Array, z: Array, period: float, dz: Array
+) -> Array:  # pragma: no cover - compiled
+    """``[y_next, z + period dz]``: the next loop state of one sample (Euler controller)."""
+    n = y_next.shape[0]
+    out = np.empty(n + z.shape[0])
+    out[:n] = y_next
+    for i in range(z.shape[0]):
+        out[n + i] = z[i] + period * dz[i]
+    return out
+
+
+@njit(cache=True)
+def _all_finite(a: Array, b: Array) -> bool:  # pragma: no cover - compiled
+    """Whether every entry of ``a`` and ``b`` is finite."""
+    for i in range(a.shape[0]):
+        if not np.isfinite(a[i]):
+            return False
+    for i in range(b.shape[0]):
+        if not np.isfinite(b[i]):
+            return False
+    return True
 
 
 def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
@@ -597,8 +782,11 @@ def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
     y, z = Y[:N_STATES], Y[N_STATES:]
-    _, _, _, v, dz = loop.evaluate(t, y, z)
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(dz))):
+    _, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
+    v = np.asarray(v, dtype=float)
+    dz = np.asarray(dz, dtype=float)
+    regular = v.ndim == 1 and dz.ndim == 1
+    if not (_all_finite(v, dz) if regular else np.all(np.isfinite(v)) and np.all(np.isfinite(dz))):
         quantity = (
             "voltages (controller output)"
             if not np.all(np.isfinite(v))
@@ -607,7 +795,9 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
         raise NonFiniteStateError(f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity)
     y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps)
     loop.n_rhs += 4 * substeps
-    return np.concatenate([y_next, z + period * dz])
+    if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
+        return np.concatenate([y_next, z + period * dz])
+    return _euler_state(y_next, z, period, dz)
 
 
 def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress) -> None:

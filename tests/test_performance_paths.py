@@ -1,0 +1,419 @@
+"""The hot-path code of issue 8 against independent references.
+
+Every compiled kernel, buffered path and analytic derivative that replaced a NumPy
+formulation is checked here against that formulation (written out again in this file) or
+against finite differences of the engine's own right-hand side.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+
+import numpy as np
+import pytest
+from scipy.integrate import BDF
+
+from qbss_pin.closed_chain_kernel import (
+    closed_chain_velocity_into,
+    condition_numbers,
+    current_sensitivity,
+    internal_force,
+)
+from qbss_pin.pd_controller import TaskSpacePID
+from qbss_pin.plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.qbss import QBSSBasis
+from qbss_pin.regressor import Regressor
+from qbss_pin.scenario import load_scenario
+from qbss_pin.simulation import (
+    SimulationOptions,
+    _axpy,
+    _Loop,
+    _rk4_combine,
+    _state_extremes,
+    _use_direct_lapack,
+)
+from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
+from qbss_pin.trajectories import Lemniscate
+
+CONTROLLERS = ("full", "observer", "full-filtered")
+RNG = np.random.default_rng(8)
+
+
+@cache
+def paper():
+    scenario = load_scenario("paper")
+    cell = build_cell(scenario)
+    return scenario, cell, build_plant(scenario, cell)
+
+
+def loop_state(plant: CooperativePlant, controller, seed: int = 0) -> np.ndarray:
+    """A state off the rest point: moving object, perturbed currents and controller."""
+    rng = np.random.default_rng(seed)
+    scenario, _, _ = paper()
+    y0 = initial_plant_state(scenario, plant)
+    z0 = controller.initial_state(plant.measure(0.0, y0, plant.mechanics(0.0, y0)))
+    Y = np.concatenate([y0, z0])
+    Y[TWIST] = rng.normal(scale=[0.2, 0.2, 0.3])
+    Y[CURRENT] += rng.normal(scale=0.3, size=6)
+    Y[N_STATES:] += rng.normal(scale=0.01, size=len(z0))
+    return Y
+
+
+def controllers(cell):
+    scenario, _, _ = paper()
+    out = [build_controller(name, scenario, cell) for name in CONTROLLERS]
+    out.append(TaskSpacePID(cell, Lemniscate(), k_internal=100.0))
+    return out
+
+
+# ---------------------------------------------------------------------- structured Jacobian
+@pytest.mark.parametrize("voltage_limit", [None, 3.0])
+@pytest.mark.parametrize("index", range(4))
+def test_jacobian_plant_columns_match_central_differences_of_rhs(index, voltage_limit):
+    """The analytic current columns and the differenced pose/twist columns of _Loop.jacobian."""
+    scenario, cell, _ = paper()
+    plant = CooperativePlant(cell, build_plant(scenario, cell).disturbance, voltage_limit)
+    controller = controllers(cell)[index]
+    loop = _Loop(plant, controller, SimulationOptions())
+    Y = loop_state(plant, controller, seed=index)
+    t = 1.3
+    J = loop.jacobian(t, Y)
+    fd = np.empty((len(Y), N_STATES))
+    for k in range(N_STATES):
+        h = 1e-6 * max(abs(Y[k]), 1e-2)
+        Yp, Ym = Y.copy(), Y.copy()
+        Yp[k] += h
+        Ym[k] -= h
+        fd[:, k] = (loop.rhs(t, Yp) - loop.rhs(t, Ym)) / (2 * h)
+    currents = J[:, CURRENT]
+    scale = np.abs(fd[:, CURRENT]).max()
+    np.testing.assert_allclose(currents, fd[:, CURRENT], rtol=0, atol=1e-6 * scale)
+    # the forward-differenced pose and twist columns (as before): first-order accurate
+    scale = np.abs(fd[:, :6]).max()
+    np.testing.assert_allclose(J[:, :6], fd[:, :6], rtol=0, atol=1e-4 * scale)
+    if voltage_limit is not None:  # the test state saturates some voltages
+        _, _, v_cmd, _, _ = loop.evaluate(t, Y[:N_STATES], Y[N_STATES:])
+        assert np.any(np.abs(v_cmd) >= voltage_limit)
+
+
+def test_current_sensitivity_is_the_derivative_of_the_mechanics():
+    """xdd_o and F_I are linear in the currents: differences of mechanics give them exactly."""
+    plant = paper()[2]
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        x = np.array([rng.uniform(-0.3, 0.3), rng.uniform(1.5, 1.8), rng.uniform(-0.2, 0.2)])
+        y = np.concatenate([x, rng.normal(scale=0.3, size=3), rng.normal(scale=3.0, size=6)])
+        dxdd, dFI = plant.current_sensitivity(y)
+        base = plant.mechanics(0.7, y)
+        for k in range(6):
+            yk = y.copy()
+            yk[6 + k] += 1.0
+            moved = plant.mechanics(0.7, yk)
+            np.testing.assert_allclose(
+                dxdd[:, k], moved.xdd_o - base.xdd_o, rtol=1e-9, atol=1e-9 * np.abs(dxdd).max()
+            )
+            fd_FI = internal_force(moved.rho, moved.F) - internal_force(base.rho, base.F)
+            np.testing.assert_allclose(dFI[:, k], fd_FI, rtol=1e-8, atol=1e-8 * np.abs(dFI).max())
+    assert current_sensitivity.__doc__
+
+
+# ---------------------------------------------------------------------- buffered mechanics
+def test_loop_readings_equal_mechanics_and_measure():
+    """The scratch-buffer path of the right-hand side gives the public path's numbers."""
+    scenario, cell, _ = paper()
+    noisy = CooperativePlant(
+        cell, build_plant(scenario, cell).disturbance, sensor_noise=SensorNoise(1e-4, 1e-3, 0.1)
+    )
+    for plant in (paper()[2], noisy):
+        controller = controllers(cell)[0]
+        for seed in range(3):
+            y = loop_state(plant, controller, seed)[:N_STATES]
+            mech, meas = plant._loop_readings(0.42, y)
+            mech, meas = mech._asdict(), {k: np.copy(v) for k, v in meas._asdict().items()}
+            ref = plant.mechanics(0.42, y)
+            for key, value in ref._asdict().items():
+                np.testing.assert_array_equal(mech[key], value, err_msg=key)
+            for key, value in plant.measure(0.42, y, ref)._asdict().items():
+                np.testing.assert_array_equal(meas[key], value, err_msg=key)
+
+
+def test_velocity_kernel_against_numpy():
+    """J, J^-1, A = J_e^-1 J_o and qd = A xd_o against NumPy on Pinocchio's Jacobian."""
+    _, cell, _ = paper()
+    import pinocchio as pin
+
+    from qbss_pin.cooperative_cell import _LWA, _velocity_outputs
+
+    for _ in range(20):
+        x = np.array([RNG.uniform(-0.3, 0.3), RNG.uniform(1.5, 1.8), RNG.uniform(-0.2, 0.2)])
+        xd = RNG.normal(size=3)
+        q = cell.ik(x)
+        pin.computeJointJacobians(cell.model, cell.data, q)
+        f1, f2 = cell.ee_frame_ids
+        out = _velocity_outputs()
+        singular = closed_chain_velocity_into(
+            pin.getFrameJacobian(cell.model, cell.data, f1, _LWA),
+            pin.getFrameJacobian(cell.model, cell.data, f2, _LWA),
+            float(x[2]), cell.grasp_offsets, xd, *out,
+        )  # fmt: skip
+        J, J_inv, A, qd, rho = out
+        assert singular == 0
+        J_e = cell.jacobian_ee_in_world(q)
+        np.testing.assert_array_equal(J[0], J_e[:3, :3])
+        np.testing.assert_array_equal(J[1], J_e[3:, 3:])
+        np.testing.assert_allclose(J_inv[0] @ J[0], np.eye(3), atol=1e-12)
+        A_np = np.linalg.solve(J_e, cell.grasp_matrix(x))
+        np.testing.assert_allclose(A.reshape(6, 3), A_np, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(qd, A_np @ xd, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rho, cell._rho(x[2]), rtol=0, atol=1e-15)
+
+
+def test_singular_arm_is_named_by_the_velocity_kernel():
+    J1 = np.zeros((6, 6))
+    J2 = np.zeros((6, 6))
+    J2[[0, 1, 5], 3:] = np.eye(3)
+    out = [np.empty((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.empty(6)]
+    singular = closed_chain_velocity_into(
+        J1, J2, 0.0, np.zeros((2, 2)), np.ones(3), *out, np.empty((2, 2))
+    )
+    assert singular == 1
+    assert np.all(out[3][:3] == 0.0)
+
+
+# ---------------------------------------------------------------------- controller laws
+def numpy_law(ctrl, t, z, meas):
+    """The controllers' previous NumPy formulation: ``(v, dz, signals)``."""
+    g = ctrl.gains
+    x_d, xd_d, xdd_d = ctrl.trajectory.evaluate(t)
+    F_Ic = g.k_internal * (ctrl.F_Id - meas.F_I) + ctrl.F_Id if hasattr(ctrl, "gains") else None
+    if ctrl.name == "full":
+        e, e_dot = meas.x_o - x_d, meas.xd_o - xd_d
+        Z, _ = ctrl.regressor.evaluate(t, e, e_dot)
+        W = z.reshape(-1, 3)
+        sigma_hat = W.T @ Z
+        u = xdd_d - g.K_v * e_dot - g.K_p * e - sigma_hat
+        weighted = ctrl.EB[:3].T @ e + ctrl.EB[3:].T @ e_dot
+        W_dot = ctrl.adaptation_gain[:, None] * (
+            ctrl.adaptation_sign * np.outer(Z, weighted) - ctrl.kappa * W
+        )
+        dz, signals = W_dot.reshape(-1), {"u": u, "sigma_hat": sigma_hat}
+    elif ctrl.name == "full-filtered":
+        e, e_dot = meas.x_o - x_d, meas.xd_o - xd_d
+        Z, _ = ctrl.regressor.evaluate(t, e, e_dot)
+        W = z.reshape(-1, 3)
+        sigma_hat = W.T @ Z
+        u = xdd_d - g.K_v * e_dot - g.K_p * e - sigma_hat
+        W_dot = ctrl.adaptation_gain[:, None] * (
+            ctrl.adaptation_sign * np.outer(Z, e_dot + g.mu * e) - ctrl.kappa * W
+        )
+        dz, signals = W_dot.reshape(-1), {"u": u, "sigma_hat": sigma_hat}
+    else:  # observer
+        e = meas.x_o - x_d
+        x_tilde = e - z[:3]
+        e_hat_dot = z[3:6] + g.L_v * x_tilde
+        R = e + x_tilde
+        Z, Z_dot = ctrl.regressor.evaluate(t, e, e_hat_dot)
+        gain, s = ctrl.adaptation_gain, ctrl.adaptation_sign
+        W2 = z[6:].reshape(-1, 3)
+        sigma_hat = s * float(gain @ (Z * Z)) * R + W2.T @ Z
+        W = W2 if ctrl.kappa == 0.0 else s * np.outer(gain * Z, R) + W2
+        u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat
+        W2_dot = s * np.outer(gain * (g.mu * Z - Z_dot), R)
+        if ctrl.kappa:
+            W2_dot -= ctrl.kappa * gain[:, None] * W
+        dz = np.concatenate([e_hat_dot, g.L_p * x_tilde, W2_dot.reshape(-1)])
+        signals = {"u": u, "sigma_hat": sigma_hat, "velocity_estimate": e_hat_dot}
+    v = ctrl.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+    return v, dz, signals
+
+
+@pytest.mark.parametrize("basis_input", ["time", "phase", "error"])
+@pytest.mark.parametrize("kappa", [0.0, 0.4])
+@pytest.mark.parametrize("sign", [1, -1])
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_compiled_laws_equal_the_numpy_formulation(name, sign, kappa, basis_input):
+    scenario, cell, plant = paper()
+    scenario = dataclasses.replace(
+        scenario,
+        adaptation=dataclasses.replace(scenario.adaptation, kappa=kappa),
+        approximator=dataclasses.replace(scenario.approximator, basis_input=basis_input),
+    )
+    ctrl = build_controller(name, scenario, cell, adaptation_sign=sign)
+    Y = loop_state(plant, ctrl, seed=3)
+    Y[N_STATES:] = RNG.normal(scale=0.5, size=ctrl.n_states)
+    t = 2.7
+    meas = plant.measure(t, Y[:N_STATES], plant.mechanics(t, Y[:N_STATES]))
+    z = Y[N_STATES:]
+    v, dz = ctrl.evaluate(t, z, meas)
+    v_ref, dz_ref, signals_ref = numpy_law(ctrl, t, z, meas)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-13, atol=1e-12 * np.abs(v_ref).max())
+    np.testing.assert_allclose(dz, dz_ref, rtol=1e-13, atol=1e-12 * np.abs(dz_ref).max())
+    signals = ctrl.signals(t, z, meas)
+    for key, value in signals_ref.items():
+        np.testing.assert_allclose(signals[key], value, rtol=1e-13, atol=1e-13, err_msg=key)
+
+
+def test_law_parameters_follow_attribute_changes():
+    scenario, cell, plant = paper()
+    ctrl = build_controller("full", scenario, cell)
+    Y = loop_state(plant, ctrl, seed=4)
+    meas = plant.measure(1.0, Y[:N_STATES], plant.mechanics(1.0, Y[:N_STATES]))
+    z = Y[N_STATES:]
+    ctrl.kappa, ctrl.adaptation_sign = 0.3, -1
+    ctrl.gains = dataclasses.replace(ctrl.gains, k_v=7.0, k_internal=3.0)
+    v, dz = ctrl.evaluate(1.0, z, meas)
+    v_ref, dz_ref, _ = numpy_law(ctrl, 1.0, z, meas)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-13, atol=1e-12 * np.abs(v_ref).max())
+    np.testing.assert_allclose(dz, dz_ref, rtol=1e-13, atol=1e-12 * np.abs(dz_ref).max())
+
+
+def test_pid_law_equals_numpy_and_follows_gain_changes():
+    _, cell, plant = paper()
+    pid = TaskSpacePID(cell, Lemniscate(), kp=[1e3, 2e3, 3e3], kd=50.0, ki=[10.0, 0.0, 5.0])
+    pid.kd = np.array([-5.0, 7.0, 1.0])  # set after construction (as a test device does)
+    y = loop_state(plant, pid, seed=5)[:N_STATES]
+    meas = plant.measure(0.9, y, plant.mechanics(0.9, y))
+    z = RNG.normal(size=3)
+    v, dz = pid.evaluate(0.9, z, meas)
+    x_d, xd_d, xdd_d = Lemniscate().evaluate(0.9)
+    error = x_d - meas.x_o
+    u = xdd_d + pid.kp * error + pid.kd * (xd_d - meas.xd_o) + pid.ki * z
+    F_Ic = pid.k_internal * (pid.F_Id - meas.F_I) + pid.F_Id
+    v_ref = cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+    np.testing.assert_array_equal(dz, error)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-14, atol=1e-12 * np.abs(v_ref).max())
+
+
+# ---------------------------------------------------------------------- regressor, basis
+@pytest.mark.parametrize(
+    "params", [{}, {"N": 5, "p": 2, "alpha": 0.1, "beta": 0.3, "q": 0.7}, {"N": 40, "q": 1.0}]
+)
+def test_scalar_qbss_path_equals_vectorised(params):
+    basis = QBSSBasis(**params)
+    for t in np.r_[np.linspace(0.0, 1.0, 41), -0.2, 1.4]:
+        values, derivs = basis.values_and_derivatives(t)
+        v1, d1 = basis.values_and_derivatives_at(float(t))
+        np.testing.assert_allclose(v1, values, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(d1, derivs, rtol=1e-12, atol=1e-13 * np.abs(derivs).max())
+
+
+class PlainBasis:
+    """A basis without the scalar fast path (the regressor falls back to the vectorised one)."""
+
+    name = "plain"
+
+    def __init__(self, basis: QBSSBasis):
+        self.n_terms = basis.n_terms
+        self._basis = basis
+
+    def values_and_derivatives(self, t):
+        return self._basis.values_and_derivatives(t)
+
+
+@pytest.mark.parametrize("basis_input", ["time", "phase"])
+def test_regressor_fast_path_equals_vectorised_basis(basis_input):
+    fast = Regressor(QBSSBasis(), basis_input=basis_input, horizon=20.0)
+    plain = Regressor(PlainBasis(QBSSBasis()), basis_input=basis_input, horizon=20.0)
+    e = np.zeros(3)
+    for t in (0.0, 3.3, 19.9, 25.0):
+        Z, Z_dot = fast.evaluate(t, e, e)
+        Z_ref, Z_dot_ref = plain.evaluate(t, e, e)
+        np.testing.assert_allclose(Z, Z_ref, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(Z_dot, Z_dot_ref, rtol=1e-12, atol=1e-15)
+        s, s_dot = fast.inputs(t, e, e)
+        assert s.shape == (3,) and s_dot.shape == (3,)
+
+
+# ---------------------------------------------------------------------- checks and recording
+def test_condition_numbers_against_numpy():
+    for k in range(500):
+        J = RNG.normal(size=(2, 3, 3))
+        if k % 2:
+            U, S, Vt = np.linalg.svd(J[0])
+            S[2] = S[0] * 10.0 ** -RNG.uniform(0, 6)
+            J[0] = U @ np.diag(S) @ Vt
+        expected = [np.linalg.cond(J[0]), np.linalg.cond(J[1])]
+        np.testing.assert_allclose(condition_numbers(J), expected, rtol=1e-8)
+    singular = np.stack([np.eye(3), np.diag([1.0, 1.0, 0.0])])
+    assert condition_numbers(singular).tolist() == [1.0, np.inf]
+
+
+def test_closure_residual_against_pose_formula():
+    _, cell, _ = paper()
+    for _ in range(20):
+        x = np.array([RNG.uniform(-0.3, 0.3), RNG.uniform(1.5, 1.8), RNG.uniform(-0.2, 0.2)])
+        q = cell.ik(x)
+        dq = RNG.normal(scale=1e-4, size=6)
+        ee = cell.end_effector_poses(q + dq)
+        grasp = cell.grasp_poses(x)
+        err = ee - grasp
+        err[:, 2] = np.remainder(err[:, 2] + np.pi, 2 * np.pi) - np.pi
+        expected = max(np.hypot(err[:, 0], err[:, 1]).max(), np.abs(err[:, 2]).max())
+        assert cell.closure_residual(q + dq, x) == pytest.approx(expected, rel=1e-9)
+        assert cell.closure_residual(q, x) < 1e-12
+
+
+def test_state_extremes_against_numpy():
+    for n in (12, 15, 111):
+        Y = RNG.normal(scale=3.0, size=n)
+        total, speed, omega, current, controller = _state_extremes(Y)
+        assert total == pytest.approx(Y.sum(), rel=1e-12)
+        assert speed == pytest.approx(np.hypot(Y[3], Y[4]), rel=1e-15)
+        assert omega == abs(Y[5])
+        assert current == np.abs(Y[6:12]).max()
+        assert controller == (np.abs(Y[12:]).max() if n > 12 else 0.0)
+    Y[40] = np.nan
+    assert not np.isfinite(_state_extremes(Y)[0])
+
+
+def test_rk4_kernels_equal_numpy_bitwise():
+    y, k1, k2, k3, k4 = RNG.normal(size=(5, 12))
+    h = 2.5e-4
+    np.testing.assert_array_equal(_axpy(0.5 * h, k1, y), y + 0.5 * h * k1)
+    np.testing.assert_array_equal(
+        _rk4_combine(y, h, k1, k2, k3, k4), y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    )
+
+
+# ---------------------------------------------------------------------- direct LAPACK
+def test_direct_lapack_gives_bitwise_the_same_bdf_steps():
+    """The BDF solver with getrf/getrs called directly takes exactly SciPy's steps."""
+    rng = np.random.default_rng(2)
+    A = -np.diag(10.0 ** rng.uniform(0, 5, 40)) + rng.normal(scale=0.3, size=(40, 40))
+
+    def fun(t, y):
+        return A @ y + np.sin(t) + 0.1 * y**2
+
+    def jac(t, y):
+        return A + np.diag(0.2 * y)
+
+    solvers = [BDF(fun, 0.0, np.ones(40), 1.0, jac=jac, rtol=1e-8, atol=1e-10) for _ in range(2)]
+    _use_direct_lapack(solvers[1])
+    while solvers[0].status == "running":
+        for solver in solvers:
+            solver.step()
+        assert solvers[0].t == solvers[1].t
+        np.testing.assert_array_equal(solvers[0].y, solvers[1].y)
+    assert solvers[0].nlu == solvers[1].nlu > 0
+    with pytest.raises(ValueError, match="infs or NaNs"):
+        solvers[1].lu(np.full((40, 40), np.nan))
+
+
+def test_sampled_and_continuous_runs_complete_with_the_fast_paths():
+    """A short run of each mode records finite, closed-loop samples (smoke test)."""
+    scenario, cell, plant = paper()
+    from qbss_pin.simulation import simulate
+
+    y0 = initial_plant_state(scenario, plant)
+    for options in (
+        SimulationOptions(t_final=0.05),
+        SimulationOptions(t_final=0.05, mode="sampled", rate=1000.0),
+    ):
+        ctrl = build_controller("observer", scenario, cell)
+        if options.mode == "sampled":
+            ctrl.gains = dataclasses.replace(ctrl.gains, k_internal=0.3)
+        result = simulate(plant, ctrl, y0, options)
+        assert result.completed
+        assert np.all(np.isfinite(result.x_o)) and result.closure_residual.max() < 1e-12
+        assert result.t[-1] == pytest.approx(0.05)

@@ -1,8 +1,11 @@
-"""Benchmark: object-space dynamics and closed-chain forward dynamics of the default cell.
+"""Benchmark: the cell's dynamics and the simulation right-hand sides against Pinocchio.
 
 Prints the time per call and its ratio to the bare Pinocchio calls each function makes,
-timed in the same run (the "Pinocchio-call floor"). Target (issue 2): forward_dynamics
-given q within 3x its floor.
+timed in the same run (the "Pinocchio-call floor", :mod:`pinocchio_floor`). Targets:
+forward_dynamics given q within 3x its floor (issue 2); the plant right-hand side
+(``CooperativePlant.state_derivative``) and the closed-loop right-hand side (plant + task-
+space PID, ``_Loop.rhs``) within 2x the floor of ``chain_terms`` (issue 8). The closed loop
+adds the measurements, the controller and the voltage map to the plant.
 
 Run: ``python benchmarks/bench_cell.py`` (or ``make bench``).
 """
@@ -16,6 +19,11 @@ import pinocchio as pin
 from pinocchio_floor import forward_dynamics_floor
 
 from qbss_pin import CooperativeCell
+from qbss_pin.disturbance import PaperDisturbance
+from qbss_pin.pd_controller import TaskSpacePID
+from qbss_pin.plant import CooperativePlant
+from qbss_pin.simulation import SimulationOptions, _Loop
+from qbss_pin.trajectories import Lemniscate
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -49,7 +57,17 @@ def main() -> dict[str, float]:
         pin.getFrameJacobianTimeVariation(model, data, f1, LWA)
         pin.getFrameJacobianTimeVariation(model, data, f2, LWA)
 
+    # the right-hand sides of the simulation (same state, PID baseline with K_I = 100)
+    plant = CooperativePlant(cell, PaperDisturbance())
+    controller = TaskSpacePID(cell, Lemniscate(), k_internal=100.0)
+    loop = _Loop(plant, controller, SimulationOptions())
+    Y = np.concatenate([plant.initial_state(x), np.zeros(controller.n_states)])
+    Y[3:6] = xd
+    v = plant.resistance * Y[6:12]
+
     results = {
+        "plant_rhs_us": best_time(lambda: plant.state_derivative(0.3, Y[:12], v)) * 1e6,
+        "loop_rhs_us": best_time(lambda: loop.rhs(0.3, Y)) * 1e6,
         "forward_dynamics_us": best_time(lambda: cell.forward_dynamics(x, xd, tau, q=q)) * 1e6,
         "forward_dynamics_floor_us": best_time(floor_forward_dynamics) * 1e6,
         "object_space_dynamics_us": best_time(lambda: cell.object_space_dynamics(x, xd, q)) * 1e6,
@@ -69,6 +87,17 @@ def main() -> dict[str, float]:
         f"floor {results['object_space_dynamics_floor_us']:6.2f} us, ratio {osd_ratio:4.2f}x"
     )
     print(f"  ik (both arms, closed form): {results['ik_us']:7.2f} us/call")
+    floor = results["forward_dynamics_floor_us"]
+    for key, label in (
+        ("plant_rhs_us", "plant right-hand side     "),
+        ("loop_rhs_us", "plant + PID right-hand side"),
+    ):
+        ratio = results[key] / floor
+        results[key.replace("_us", "_ratio")] = ratio
+        print(
+            f"  {label}: {results[key]:7.2f} us/call, floor {floor:6.2f} us, ratio "
+            f"{ratio:4.2f}x (target <= 2x: {'met' if ratio <= 2 else 'NOT met'})"
+        )
     return results
 
 

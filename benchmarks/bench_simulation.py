@@ -5,8 +5,9 @@ time run (BDF, structured Jacobian, K_I = 100: the stiff internal-force loop of 
 and of a 1 kHz sampled-data run (K_I = 0.3, stable at that rate), and the cost of one
 right-hand side against the Pinocchio-call floor of ``bench_cell.py``.
 
-Targets (issue 3, this 2-core machine): real-time factor >= 5 continuous, >= 3 sampled at
-1 kHz; right-hand side within 3x the floor.
+Targets (this 2-core machine): real-time factor >= 5 continuous, >= 3 sampled at 1 kHz
+(issue 3); right-hand sides within 2x the floor (issue 8; ``bench_cell.py`` prints the same
+ratios).
 
 Run: ``python benchmarks/bench_simulation.py`` (or ``make bench``).
 """
@@ -94,12 +95,12 @@ def main() -> dict[str, float]:
     print(
         f"  plant right-hand side           : {t_plant * 1e6:6.2f} us = "
         f"{t_plant / t_floor:4.2f}x floor "
-        f"(target <= 3x: {'met' if t_plant <= 3 * t_floor else 'NOT met'})"
+        f"(target <= 2x: {'met' if t_plant <= 2 * t_floor else 'NOT met'})"
     )
     print(
         f"  plant + PID loop right-hand side: {t_loop * 1e6:6.2f} us = "
         f"{t_loop / t_floor:4.2f}x floor "
-        f"(target <= 3x: {'met' if t_loop <= 3 * t_floor else 'NOT met'})"
+        f"(target <= 2x: {'met' if t_loop <= 2 * t_floor else 'NOT met'})"
     )
     results.update(floor_us=t_floor * 1e6, plant_rhs_us=t_plant * 1e6, loop_rhs_us=t_loop * 1e6)
     return results

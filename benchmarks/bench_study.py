@@ -1,9 +1,12 @@
 """Benchmark: wall time of the paper study (``paper`` scenario, 20 s) per controller.
 
 Prints, for each controller, the wall time and the real-time factor (simulated seconds per
-wall second) of the continuous-time study, and of the sampled-data study at 1 kHz. Targets
-(this 2-core machine): continuous, at least 5x faster than real time for each controller
-(issue 4); sampled data at 1 kHz, 8x (the performance issue; reported, not yet met).
+wall second) of the continuous-time study, and of the sampled-data study at 1 kHz, against
+the targets of issue 8 (this 2-core machine): continuous, at least 20x for ``full`` and 10x
+for ``observer`` (``full-filtered``: the 5x of issue 4); sampled data at 1 kHz, at least 8x
+for every controller. Each controller is warmed up first (a 0.05 s run loads its compiled
+kernels from Numba's cache, a one-time cost per process); the best of ``REPEATS`` runs is
+reported, since the machine is shared and single runs are noisy.
 
 Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 """
@@ -14,20 +17,36 @@ from qbss_pin.metrics import run_metrics
 from qbss_pin.scenario import CONTROLLERS, load_scenario, with_horizon
 from qbss_pin.study import run_controller
 
+#: Runs per controller; the best (smallest) wall time is reported.
+REPEATS = 3
+
+#: Issue-8 real-time-factor targets by (mode, controller); others as issue 4 (5x).
+TARGETS = {
+    ("continuous", "full"): 20.0,
+    ("continuous", "observer"): 10.0,
+    ("continuous", "full-filtered"): 5.0,
+    ("sampled", "full"): 8.0,
+    ("sampled", "observer"): 8.0,
+    ("sampled", "full-filtered"): 8.0,
+}
+
 
 def main() -> dict[str, float]:
     results: dict[str, float] = {}
     for scenario_name in ("paper", "paper-sampled-1khz"):
         scenario = load_scenario(scenario_name)
-        run_controller(with_horizon(scenario, 0.05), "observer", progress=False)  # warm-up
+        for name in CONTROLLERS:  # warm-up: load each controller's compiled kernels
+            run_controller(with_horizon(scenario, 0.05), name, progress=False)
         horizon = scenario.simulation.horizon
-        target = 5.0 if scenario.simulation.mode == "continuous" else 8.0
-        print(f"{scenario_name} study ({horizon:g} s, {scenario.simulation.mode})")
+        mode = scenario.simulation.mode
+        print(f"{scenario_name} study ({horizon:g} s, {mode}, best of {REPEATS})")
         for name in CONTROLLERS:
-            result = run_controller(scenario, name, progress=False)
+            runs = [run_controller(scenario, name, progress=False) for _ in range(REPEATS)]
+            result = min(runs, key=lambda r: r.metadata["wall_time_s"])
             m = run_metrics(result)
             wall = result.metadata["wall_time_s"]
             rtf = horizon / wall
+            target = TARGETS.get((mode, name), 5.0)
             print(
                 f"  {name:13s}: wall {wall:6.2f} s, real-time factor {rtf:5.1f}x "
                 f"(target >= {target:g}x: {'met' if rtf >= target else 'NOT met'}), "

@@ -6,8 +6,9 @@ three controllers, 16 samples: 48 runs) is run three times into fresh folders:
 - ``--workers 1`` (in this process);
 - ``--workers 2`` (two spawned local processes; their start-up is included);
 - ``--scheduler local --workers 2`` (a Dask LocalCluster of two single-threaded worker
-  processes; the cluster is started before the clock starts, as a cluster is in use, and
-  its start-up time is printed apart).
+  processes with the settings of ``qbss-pin sweep --scheduler local``; the cluster is
+  started before the clock starts, as a cluster is in use, and its start-up time is
+  printed apart).
 
 It prints wall time, runs per second and the speed-up over one worker (target on this
 2-core machine: at least 1.8x on two workers), and checks that the three tables are
@@ -22,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from qbss_pin.sweep import _warm_worker, run_sweep
+from qbss_pin.sweep import LOCAL_CLUSTER_CONFIG, _warm_worker, run_sweep
 from qbss_pin.sweep_spec import sweep_from_text
 
 SPEC = """
@@ -53,16 +54,20 @@ def main() -> dict[str, float]:
         local = run_sweep(spec, root / "w2", workers=2, progress=False, summary=False)
         dask_wall = None
         try:
+            import dask
             from distributed import Client, LocalCluster
 
             start = time.perf_counter()
-            with LocalCluster(
-                n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
-            ) as cluster:
+            with (
+                dask.config.set(LOCAL_CLUSTER_CONFIG),
+                LocalCluster(
+                    n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
+                ) as cluster,
+            ):
                 with Client(cluster) as client:
                     client.run(_warm_worker)  # import the package on every worker
                     startup = time.perf_counter() - start
-                    dask = run_sweep(
+                    on_dask = run_sweep(
                         spec,
                         root / "dask",
                         workers=2,
@@ -70,7 +75,7 @@ def main() -> dict[str, float]:
                         progress=False,
                         summary=False,
                     )
-            dask_wall = dask.wall_time_s
+            dask_wall = on_dask.wall_time_s
         except ImportError:
             print("  (dask distributed not installed: pip install 'qbss_pin[dask]')")
         base = serial.wall_time_s

@@ -59,6 +59,15 @@ STATUS_COLUMNS = ("status", "stable", "success", "error_kind", "error_message", 
 TIMING_COLUMNS = ("run_id", "wall_time_s", "worker")
 #: Values of the ``status`` column.
 STATUSES = ("completed", "diverged", "failed")
+#: Dask settings of the LocalCluster that ``scheduler="local"`` starts. Dask's nanny sets
+#: ``MALLOC_TRIM_THRESHOLD_=65536`` in its workers, which makes glibc hand memory back to the
+#: system at almost every free (the simulation allocates many small arrays), and the worker's
+#: statistical profiler samples the running thread's stack every 10 ms; with both, a run
+#: took 10-20 % longer in a worker than in a plain process (benchmarks/bench_sweep.py).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+}
 #: Version of the output folder layout (``sweep.json``).
 LAYOUT_VERSION = 1
 
@@ -197,11 +206,13 @@ def _require_distributed() -> None:
 def _dask(
     tasks: Sequence[RunTask], job: RunFunction, scheduler: str, workers: int, fingerprint: str
 ) -> Iterator[Outcome]:
+    import dask
     from distributed import Client, LocalCluster
     from distributed import as_completed as dask_as_completed
 
     with contextlib.ExitStack() as stack:
         if scheduler == "local":
+            stack.enter_context(dask.config.set(LOCAL_CLUSTER_CONFIG))
             cluster = stack.enter_context(
                 LocalCluster(
                     n_workers=workers,

@@ -57,6 +57,17 @@ class Controller(abc.ABC):
         """Internal signals to record at output times (e.g. ``sigma_hat``), by name."""
         return {}
 
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """``(v, dz_dt, signals)`` at a recorded sample: :meth:`evaluate` and :meth:`signals`.
+
+        A controller whose signals come out of the same computation as its voltages
+        overrides this to compute them once (the engine calls it at every output time).
+        """
+        v, dz = self.evaluate(t, z, meas)
+        return v, dz, self.signals(t, z, meas)
+
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array] | None:
         """Analytic ``(dv/dz (6 x n), d(dz/dt)/dz (n x n))`` at fixed measurements, if known.
 

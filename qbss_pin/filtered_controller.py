@@ -47,6 +47,14 @@ class FilteredErrorController(AdaptiveTaskSpaceController):
         u, _, F_Ic, dz = self._law(t, z, meas)
         return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
 
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
+        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
+
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat`` and ``weight_norm``."""
         u, sigma_hat, _, _ = self._law(t, z, meas)

@@ -70,6 +70,14 @@ class FullStateController(AdaptiveTaskSpaceController):
         u, sigma_hat, _, _ = self._law(t, z, meas)
         return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
 
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
+        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
+
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
         x_d, xd_d, _ = self.reference(t)

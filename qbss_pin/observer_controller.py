@@ -91,7 +91,19 @@ class ObserverController(AdaptiveTaskSpaceController):
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat``, ``weight_norm`` and ``velocity_estimate`` (``e_hat_dot``)."""
-        u, sigma_hat, e_hat_dot, _, _ = self._law(t, z, meas)
+        return self.evaluate_recorded(t, z, meas)[2]
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
+        u, sigma_hat, e_hat_dot, F_Ic, dz = self._law(t, z, meas)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, self._signals(t, z, meas, u, sigma_hat, e_hat_dot)
+
+    def _signals(
+        self, t: float, z: Array, meas: Measurements, u: Array, sigma_hat: Array, e_hat_dot: Array
+    ) -> dict[str, Array]:
         _, _, _, R, Z, _, _, _, _ = self._terms(t, z, meas)
         W = self.adaptation_sign * np.outer(self.adaptation_gain * Z, R) + z[6:].reshape(-1, 3)
         return {

@@ -183,6 +183,7 @@ class _Loop:
         self.n_jac = 0
         self.records: list[dict[str, Any]] = []
         self.signal_names: list[str] | None = None
+        self._last_rhs: tuple[float, Array, Array] | None = None  # (t, Y, f) of the last rhs
         self._motor_table = plant._motor_table
 
     # ------------------------------------------------------------------ one evaluation
@@ -227,13 +228,26 @@ class _Loop:
             total = float(out.sum())
         if not math.isfinite(total):
             self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.xdd_o, out))
+        self._last_rhs = (t, Y.copy(), out)
         return out
+
+    def _rhs_at(self, t: float, Y: Array) -> Array:
+        """:meth:`rhs` at ``(t, Y)``, reusing the last evaluation when it was at that point.
+
+        BDF evaluates ``f(t_new, y_predict)`` in its Newton iteration right before it asks
+        for the Jacobian at the same point; the right-hand side is a function of ``(t, Y)``
+        only, so the stored value is the one a new evaluation would give, bit for bit.
+        """
+        last = self._last_rhs
+        if last is not None and last[0] == t and np.array_equal(last[1], Y):
+            return last[2].copy()
+        return self.rhs(t, Y)
 
     def jacobian(self, t: float, Y: Array) -> Array:
         """Structured Jacobian of :meth:`rhs` (see the module docstring)."""
         self.n_jac += 1
         n, nz = self.n, self.nz
-        f0 = self.rhs(t, Y)
+        f0 = self._rhs_at(t, Y)
         J = np.zeros((n, n))
         eps = math.sqrt(np.finfo(float).eps)
         for k in range(CURRENT.start):  # pose and twist: the whole chain moves
@@ -316,7 +330,10 @@ class _Loop:
         y, z = Y[:N_STATES], Y[N_STATES:]
         self.check_state(t, Y)
         try:
-            mech, meas, v_cmd, v, _ = self.evaluate(t, y, z)
+            mech = self.plant.mechanics(t, y)
+            meas = self.plant.measure(t, y, mech)
+            v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
+            v = self.plant.saturate(v_cmd)
         except UnreachablePoseError as exc:
             raise LoopClosureError(
                 f"loop closure lost at t = {t:.6g} s: {exc}", t, f"arm {exc.arm} reach"
@@ -339,7 +356,6 @@ class _Loop:
                 "closure residual",
             )
         reference = self.controller.reference(t)
-        signals = self.controller.signals(t, z, meas)
         if self.signal_names is None:
             self.signal_names = list(signals)
         nan3 = _NAN3
@@ -575,12 +591,15 @@ def _run_continuous(
             _raise_stalled(loop, solver.t, solver.y, solver.step_size)
         loop.smallest_step = min(loop.smallest_step, solver.step_size or math.inf)
         if next_index < len(grid) and grid[next_index] <= solver.t:
-            dense = solver.dense_output()
-            while next_index < len(grid) and grid[next_index] <= solver.t:
-                t_rec = grid[next_index]
-                Y_rec = solver.y if t_rec == solver.t else dense(t_rec)
-                loop.record(float(t_rec), Y_rec)
-                next_index += 1
+            stop = next_index
+            while stop < len(grid) and grid[stop] <= solver.t:
+                stop += 1
+            times = grid[next_index:stop]
+            # one evaluation of the step's interpolant at all its output times, one row each
+            rows = np.ascontiguousarray(solver.dense_output()(times).T)
+            for t_rec, Y_rec in zip(times, rows, strict=True):
+                loop.record(float(t_rec), solver.y if t_rec == solver.t else Y_rec)
+            next_index = stop
         progress.update(solver.t)
 
 

@@ -417,3 +417,44 @@ def test_sampled_and_continuous_runs_complete_with_the_fast_paths():
         assert result.completed
         assert np.all(np.isfinite(result.x_o)) and result.closure_residual.max() < 1e-12
         assert result.t[-1] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_evaluate_recorded_equals_evaluate_and_signals(name):
+    """The one-evaluation path of the recording against the two separate calls."""
+    from qbss_pin.controller import Controller
+
+    scenario, cell, plant = paper()
+    ctrl = build_controller(name, scenario, cell)
+    Y = loop_state(plant, ctrl, seed=3)
+    y, z = Y[:N_STATES], Y[N_STATES:]
+    meas = plant.measure(0.37, y, plant.mechanics(0.37, y))
+    v, dz, signals = ctrl.evaluate_recorded(0.37, z, meas)
+    v_ref, dz_ref, signals_ref = Controller.evaluate_recorded(ctrl, 0.37, z, meas)
+    np.testing.assert_array_equal(v, v_ref)
+    np.testing.assert_array_equal(dz, dz_ref)
+    assert signals.keys() == signals_ref.keys()
+    for key in signals:
+        np.testing.assert_array_equal(signals[key], signals_ref[key])
+
+
+def test_jacobian_reuses_the_last_rhs_only_at_the_same_point():
+    scenario, cell, plant = paper()
+    ctrl = build_controller("full", scenario, cell)
+    loop = _Loop(plant, ctrl, SimulationOptions(t_final=1.0))
+    Y = loop_state(plant, ctrl, seed=4)
+    f = loop.rhs(0.2, Y)
+    np.testing.assert_array_equal(loop._rhs_at(0.2, Y), f)
+    assert loop._rhs_at(0.2, Y) is not f  # a copy: the solver may keep the other
+    other = Y.copy()
+    other[0] += 1e-9
+    n = loop.n_rhs
+    loop._rhs_at(0.2, other)
+    loop._rhs_at(0.3, other)
+    assert loop.n_rhs == n + 2  # a new point or a new time is evaluated
+    loop.rhs(0.2, Y)  # as BDF does: f at the point, then the Jacobian there
+    n = loop.n_rhs
+    J_reused = loop.jacobian(0.2, Y)
+    assert loop.n_rhs == n + 6  # the six pose and twist columns only: f0 was reused
+    loop._last_rhs = None
+    np.testing.assert_array_equal(loop.jacobian(0.2, Y), J_reused)

@@ -183,7 +183,7 @@ class _Loop:
         self.n_jac = 0
         self.records: list[dict[str, Any]] = []
         self.signal_names: list[str] | None = None
-        self._last_rhs: tuple[float, Array, Array] | None = None  # (t, Y, f) of the last rhs
+        self._recent_rhs: list[tuple[float, Array, Array]] = []  # (t, Y, f), newest last
         self._motor_table = plant._motor_table
 
     # ------------------------------------------------------------------ one evaluation
@@ -228,19 +228,23 @@ class _Loop:
             total = float(out.sum())
         if not math.isfinite(total):
             self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.xdd_o, out))
-        self._last_rhs = (t, Y.copy(), out)
+        recent = self._recent_rhs
+        recent.append((t, Y.copy(), out))
+        if len(recent) > _RECENT_RHS:
+            del recent[0]
         return out
 
     def _rhs_at(self, t: float, Y: Array) -> Array:
-        """:meth:`rhs` at ``(t, Y)``, reusing the last evaluation when it was at that point.
+        """:meth:`rhs` at ``(t, Y)``, reusing a recent evaluation at that very point.
 
-        BDF evaluates ``f(t_new, y_predict)`` in its Newton iteration right before it asks
-        for the Jacobian at the same point; the right-hand side is a function of ``(t, Y)``
-        only, so the stored value is the one a new evaluation would give, bit for bit.
+        BDF asks for the Jacobian at ``(t_new, y_predict)`` after a Newton iteration that
+        started there (at most ``NEWTON_MAXITER = 4`` evaluations earlier); the right-hand
+        side is a function of ``(t, Y)`` only, so the stored value is the one a new
+        evaluation would give, bit for bit.
         """
-        last = self._last_rhs
-        if last is not None and last[0] == t and np.array_equal(last[1], Y):
-            return last[2].copy()
+        for t_k, Y_k, f_k in reversed(self._recent_rhs):
+            if t_k == t and np.array_equal(Y_k, Y):
+                return f_k.copy()
         return self.rhs(t, Y)
 
     def jacobian(self, t: float, Y: Array) -> Array:
@@ -724,6 +728,10 @@ def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
     raise IntegrationError(
         f"the {loop.options.method} solver failed at t = {t:.6g} s: {message}", t, "solver"
     )
+
+
+#: Right-hand-side evaluations :meth:`_Loop._rhs_at` remembers (SciPy BDF's NEWTON_MAXITER).
+_RECENT_RHS = 4
 
 
 def _rk4_plant(

@@ -452,9 +452,11 @@ def test_jacobian_reuses_the_last_rhs_only_at_the_same_point():
     loop._rhs_at(0.2, other)
     loop._rhs_at(0.3, other)
     assert loop.n_rhs == n + 2  # a new point or a new time is evaluated
-    loop.rhs(0.2, Y)  # as BDF does: f at the point, then the Jacobian there
+    loop.rhs(0.2, Y)  # as BDF does: f at the point, Newton iterates, then the Jacobian there
+    for k in range(3):
+        loop.rhs(0.2, Y + 1e-6 * (k + 1))
     n = loop.n_rhs
     J_reused = loop.jacobian(0.2, Y)
     assert loop.n_rhs == n + 6  # the six pose and twist columns only: f0 was reused
-    loop._last_rhs = None
+    loop._recent_rhs.clear()
     np.testing.assert_array_equal(loop.jacobian(0.2, Y), J_reused)

@@ -47,6 +47,7 @@ import hashlib
 import json
 import math
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,6 +131,33 @@ _TOP_KEYS = {
 
 class SweepError(QbssPinError, ValueError):
     """A sweep file, its table or its options are invalid; the message names what and where."""
+
+
+class SweepWarning(UserWarning):
+    """A sweep file is valid but will run far slower or differently than it probably means."""
+
+
+_NOISE_KEYS = ("plant.noise.joint_angle_std", "plant.noise.twist_std", "plant.noise.force_std")
+
+
+def _warn_noise_in_continuous_time(spec: SweepSpec) -> None:
+    """Sensor noise is held on 1/rate intervals: BDF must stop at every change."""
+    if spec.scenario.simulation.mode != "continuous":
+        return
+    noise = spec.scenario.plant.noise
+    fixed = any(getattr(noise, k.rsplit(".", 1)[1]) > 0 for k in _NOISE_KEYS)
+    varied = [k for k in spec.parameters if k in _NOISE_KEYS]
+    if fixed or varied:
+        warnings.warn(
+            SweepWarning(
+                f"{spec.source}: sensor noise ({', '.join(varied) or 'in the scenario'}) in "
+                "continuous time: each noise value is held for 1/plant.noise.rate s, so the "
+                "stiff solver has to step across every change and a run takes minutes instead "
+                "of about a second; sample the controller (scenario paper-sampled-1khz, or "
+                'simulation.mode = "sampled") to study noise'
+            ),
+            stacklevel=3,
+        )
 
 
 @dataclass(frozen=True)
@@ -379,6 +407,7 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
         text=text,
         noise_seed_fixed="plant.noise.seed" in dict(_section(table, "set", where)),
     )
+    _warn_noise_in_continuous_time(spec)
     if spec.n_runs > MAX_RUNS:
         raise SweepError(
             f"{where}: the sweep has {spec.n_runs} runs (grid {spec.n_grid_points} x samples "
@@ -562,6 +591,6 @@ def _metrics(value: Any, where: str) -> tuple[str, ...]:
 
 __all__ = [
     "DEFAULT_METRICS", "DISTRIBUTIONS", "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
-    "RunTask", "SweepError", "SweepSpec", "load_sweep", "shipped_sweeps", "sweep_from_text",
-    "sweep_path",
+    "RunTask", "SweepError", "SweepSpec", "SweepWarning", "load_sweep", "shipped_sweeps",
+    "sweep_from_text", "sweep_path",
 ]  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -185,3 +186,14 @@ def test_shipped_sweeps_load(name):
     assert s.n_runs == len(s.tasks()) > 0
     assert s.description and s.name == name
     assert not math.isnan(s.tracking_bound)
+
+
+def test_sensor_noise_in_continuous_time_warns():
+    from qbss_pin.sweep_spec import SweepWarning
+
+    with pytest.warns(SweepWarning, match="plant.noise.twist_std"):
+        spec('[grid]\n"plant.noise.twist_std" = [0.0, 0.001]\n')
+    sampled = BASE.replace('scenario = "paper"', 'scenario = "paper-sampled-1khz"')
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        spec('[grid]\n"plant.noise.twist_std" = [0.0, 0.001]\n', base=sampled)

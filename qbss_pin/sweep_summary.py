@@ -197,8 +197,10 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
         numbers = [parse_float(r[name]) for r in rows]
         categorical = any(x is None for x in numbers)
         categories = list(dict.fromkeys(r[name] for r in rows)) if categorical else []
-        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
-        for ax, metric in zip(axes.flat, metrics, strict=True):
+        fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows), squeeze=False)
+        for ax in list(axes.flat)[n:]:
+            ax.set_visible(False)
+        for ax, metric in zip(axes.flat, metrics, strict=False):
             for k, c in enumerate(controllers):
                 mine = [r for r in rows if r["controller"] == c]
                 x = [

@@ -245,3 +245,10 @@ def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     assert f"{len(kept)} already recorded" in rerun.stdout
     assert _text(out) == _text(expected)
+
+
+def test_scheduler_without_dask_says_how_to_install(spec, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(SweepError, match=r'pip install "qbss_pin\[dask\]"'):
+        run_sweep(spec, tmp_path / "no-dask", scheduler="local")
+    assert not (tmp_path / "no-dask").exists()  # refused before anything is written

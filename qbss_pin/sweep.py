@@ -320,6 +320,44 @@ def run_sweep(
         _require_distributed()
     start = time.perf_counter()
     out = Path(out) if out is not None else default_output(spec)
+    with _exclusive(out):
+        return _run(spec, out, workers, scheduler, force, retry_failed, progress, summary,
+                    max_runs, start)  # fmt: skip
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``OUT/.lock`` so that two sweeps never append to one table (POSIX ``flock``)."""
+    import fcntl
+
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / ".lock").open("a") as lock:
+        try:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            raise SweepError(
+                f"another qbss-pin sweep is writing to {out} (its lock {out / '.lock'} is "
+                "held); wait for it to finish, or choose another --out"
+            ) from exc
+        try:
+            yield
+        finally:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+def _run(
+    spec: SweepSpec,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    force: bool,
+    retry_failed: bool,
+    progress: bool | None,
+    summary: bool,
+    max_runs: int | None,
+    start: float,
+) -> SweepOutcome:
+    """:func:`run_sweep` with the folder locked."""
     columns = table_columns(spec)
     rows, timings = _resume(spec, out, columns, force, retry_failed)
     tasks = spec.tasks()

@@ -252,3 +252,17 @@ def test_scheduler_without_dask_says_how_to_install(spec, tmp_path, monkeypatch)
     with pytest.raises(SweepError, match=r'pip install "qbss_pin\[dask\]"'):
         run_sweep(spec, tmp_path / "no-dask", scheduler="local")
     assert not (tmp_path / "no-dask").exists()  # refused before anything is written
+
+
+def test_two_sweeps_never_write_one_folder(spec, tmp_path):
+    import fcntl
+
+    out = tmp_path / "locked"
+    out.mkdir()
+    with (out / ".lock").open("a") as held:  # as a second sweep in progress would
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(SweepError, match="another qbss-pin sweep is writing to"):
+            run_sweep(spec, out, progress=False)
+        fcntl.flock(held.fileno(), fcntl.LOCK_UN)
+    assert not (out / "results.csv").exists()
+    assert run_sweep(spec, out, max_runs=1, progress=False).executed == 1  # free again

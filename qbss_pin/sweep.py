@@ -377,9 +377,11 @@ def _run(
         outcomes = _processes(todo, job, min(workers, len(todo)))
     bar = _progress_bar(spec, len(done), progress)
     state = "stopped"  # by an error of the backend (a lost scheduler, a broken pool)
+    counts = _counts(table.rows)
     try:
         for outcome in outcomes:
             table.append(outcome["row"])
+            counts[outcome["row"]["status"]] += 1
             timing.append(
                 {
                     "run_id": outcome["row"]["run_id"],
@@ -387,7 +389,7 @@ def _run(
                     "worker": outcome["worker"],
                 }
             )
-            bar.set_postfix(_counts(table.rows), refresh=False)
+            bar.set_postfix(counts, refresh=False)
             bar.update(1)
         complete = len(table.rows) == spec.n_runs
         state = "complete" if complete else "partial"

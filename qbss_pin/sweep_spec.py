@@ -111,8 +111,10 @@ DISTRIBUTIONS: dict[str, str] = {
     "integers": "[low, high], inclusive integers",
     "choice": "[value, ...]",
 }
-#: Most runs one sweep file may describe (a typo in ``samples`` should not fill a disk).
-MAX_RUNS = 1_000_000
+#: Most runs one sweep file may describe: a typo in ``samples`` should not fill a disk, and
+#: the table of a running sweep is also held in memory (about 1 kB a row) to be sorted at
+#: the end. Split a larger study into several files.
+MAX_RUNS = 100_000
 
 _TOP_KEYS = {
     "name": "a string",

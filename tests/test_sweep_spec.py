@@ -156,7 +156,7 @@ def test_bad_files_name_the_key(extra, message):
         (("samples = 3", "samples = 0"), "samples = 0 must be an integer >= 1"),
         (("seed = 5", "seed = -1"), "seed = -1 must be an integer >= 0"),
         (('scenario = "paper"', 'scenario = "nope"'), "scenario = 'nope'"),
-        (("samples = 3", "samples = 10000000"), "at most 1000000 are allowed"),
+        (("samples = 3", "samples = 10000000"), "at most 100000 are allowed"),
         (('"simulation.horizon" = 1.0', '"simulation.horizon" = -1.0'), "simulation.horizon"),
         (('"simulation.horizon" = 1.0', '"cell.object_mass" = 1.0'), "cell parameters go in"),
     ],

@@ -1,7 +1,8 @@
 """Benchmark: sweep throughput on 1 and 2 local workers and on a 2-worker Dask LocalCluster.
 
 One Monte Carlo sweep (the paper scenario over 10 s, perturbed object mass and motors, the
-three controllers, 16 samples: 48 runs) is run three times into fresh folders:
+three controllers, 16 samples: 48 runs) is run on three backends, each ``REPEATS`` times,
+interleaved, and the best wall time of each is reported (this is a shared virtual machine):
 
 - ``--workers 1`` (in this process);
 - ``--workers 2`` (two spawned local processes; their start-up is included);
@@ -12,7 +13,8 @@ three controllers, 16 samples: 48 runs) is run three times into fresh folders:
 
 It prints wall time, runs per second and the speed-up over one worker (target on this
 2-core machine: at least 1.8x on two workers), and checks that the three tables are
-identical.
+identical. The host does not always give two processes two full cores (a pure CPU loop in
+two processes measured 1.56x to 1.84x over one in the same hour), hence the repeats.
 
 Run: ``python benchmarks/bench_sweep.py`` (or ``make bench``).
 """
@@ -24,7 +26,7 @@ import time
 from pathlib import Path
 
 from qbss_pin.sweep import LOCAL_CLUSTER_CONFIG, _warm_worker, run_sweep
-from qbss_pin.sweep_spec import sweep_from_text
+from qbss_pin.sweep_spec import SweepSpec, sweep_from_text
 
 SPEC = """
 name = "bench-sweep"
@@ -43,63 +45,74 @@ metrics = ["rms_position_error_last_half_m", "peak_voltage_after_1s_V"]
 "plant.disturbance_scale" = { uniform = [0.0, 2.0] }
 """
 TARGET_SPEEDUP = 1.8
+#: Interleaved repeats of the three sweeps; the best wall time of each is reported.
+REPEATS = 2
+
+
+def _dask_sweep(spec: SweepSpec, out: Path) -> tuple[float, float] | None:
+    """Wall time of the sweep on a fresh 2-worker LocalCluster, and the cluster's start-up."""
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        return None
+    start = time.perf_counter()
+    with dask.config.set(LOCAL_CLUSTER_CONFIG), LocalCluster(
+        n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
+    ) as cluster, Client(cluster) as client:  # fmt: skip
+        client.run(_warm_worker)  # import the package on every worker
+        startup = time.perf_counter() - start
+        outcome = run_sweep(
+            spec, out, workers=2, scheduler=cluster.scheduler_address, progress=False,
+            summary=False, force=True,
+        )  # fmt: skip
+    return outcome.wall_time_s, startup
 
 
 def main() -> dict[str, float]:
     spec = sweep_from_text(SPEC, "bench_sweep.py")
-    figures: dict[str, float] = {}
+    walls: dict[str, list[float]] = {"1 local worker": [], "2 local workers": []}
+    startups: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        serial = run_sweep(spec, root / "w1", workers=1, progress=False, summary=False)
-        local = run_sweep(spec, root / "w2", workers=2, progress=False, summary=False)
-        dask_wall = None
-        try:
-            import dask
-            from distributed import Client, LocalCluster
-
-            start = time.perf_counter()
-            with (
-                dask.config.set(LOCAL_CLUSTER_CONFIG),
-                LocalCluster(
-                    n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
-                ) as cluster,
+        for _ in range(REPEATS):  # interleaved, so that a slow spell of the host hits all three
+            for label, workers, folder in (
+                ("1 local worker", 1, "w1"),
+                ("2 local workers", 2, "w2"),
             ):
-                with Client(cluster) as client:
-                    client.run(_warm_worker)  # import the package on every worker
-                    startup = time.perf_counter() - start
-                    on_dask = run_sweep(
-                        spec,
-                        root / "dask",
-                        workers=2,
-                        scheduler=cluster.scheduler_address,
-                        progress=False,
-                        summary=False,
-                    )
-            dask_wall = on_dask.wall_time_s
-        except ImportError:
-            print("  (dask distributed not installed: pip install 'qbss_pin[dask]')")
-        base = serial.wall_time_s
-        print(f"sweep of {spec.n_runs} runs (paper scenario, 10 s each, three controllers)")
-        rows = [("1 local worker", serial.wall_time_s), ("2 local workers", local.wall_time_s)]
-        if dask_wall is not None:
-            rows.append(("2-worker Dask LocalCluster", dask_wall))
-        for label, wall in rows:
-            speedup = base / wall
-            verdict = ""
-            if label != "1 local worker":
-                met = "met" if speedup >= TARGET_SPEEDUP else "NOT met"
-                verdict = f" (target >= {TARGET_SPEEDUP}x: {met})"
-            print(
-                f"  {label:27s}: wall {wall:6.1f} s, {spec.n_runs / wall:5.2f} runs/s, "
-                f"speed-up {speedup:4.2f}x{verdict}"
-            )
-            figures[f"{label} runs_per_s"] = spec.n_runs / wall
-        if dask_wall is not None:
-            print(f"  (LocalCluster start-up, not in its wall time: {startup:.1f} s)")
+                outcome = run_sweep(spec, root / folder, workers=workers, progress=False,
+                                    summary=False, force=True)  # fmt: skip
+                walls[label].append(outcome.wall_time_s)
+            on_dask = _dask_sweep(spec, root / "dask")
+            if on_dask is None:
+                print("  (dask distributed not installed: pip install 'qbss_pin[dask]')")
+            else:
+                walls.setdefault("2-worker Dask LocalCluster", []).append(on_dask[0])
+                startups.append(on_dask[1])
         tables = {p: (root / p / "results.csv").read_text() for p in ("w1", "w2", "dask")
                   if (root / p / "results.csv").exists()}  # fmt: skip
-        same = len(set(tables.values())) == 1
-        print(f"  tables identical on every backend: {'yes' if same else 'NO'}")
+    print(
+        f"sweep of {spec.n_runs} runs (paper scenario, 10 s each, three controllers), "
+        f"best of {REPEATS}"
+    )
+    base = min(walls["1 local worker"])
+    figures: dict[str, float] = {}
+    for label, times in walls.items():
+        wall = min(times)
+        speedup = base / wall
+        verdict = ""
+        if label != "1 local worker":
+            met = "met" if speedup >= TARGET_SPEEDUP else "NOT met"
+            verdict = f" (target >= {TARGET_SPEEDUP}x: {met})"
+        print(
+            f"  {label:27s}: wall {wall:6.1f} s (runs: {', '.join(f'{t:.1f}' for t in times)}), "
+            f"{spec.n_runs / wall:5.2f} runs/s, speed-up {speedup:4.2f}x{verdict}"
+        )
+        figures[f"{label} runs_per_s"] = spec.n_runs / wall
+    if startups:
+        print(f"  (LocalCluster start-up, not in its wall time: {min(startups):.1f} s)")
+    same = len(set(tables.values())) == 1
+    print(f"  tables identical on every backend: {'yes' if same else 'NO'}")
     return figures
 
 

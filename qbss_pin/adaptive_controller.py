@@ -186,6 +186,50 @@ class AdaptiveTaskSpaceController(Controller):
         ]
 
 
+class WeightStateController(AdaptiveTaskSpaceController):
+    """An adaptive controller whose state is the weights ``W_hat`` alone.
+
+    ``full`` and ``full-filtered``.
+
+    A subclass provides ``_law(t, z, meas) -> (u, sigma_hat, F_Ic, W_hat_dot)``, one compiled
+    evaluation of its control and adaptation laws; the voltages (17), the recorded signals
+    and the state Jacobian (the law is linear in ``W_hat``) follow from it here.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.n_states = self.n_weights
+
+    def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
+        raise NotImplementedError
+
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
+        u, _, F_Ic, dz = self._law(t, z, meas)
+        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
+
+    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
+        """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
+        return self.evaluate_recorded(t, z, meas)[2]
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
+        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
+
+    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
+        x_d, xd_d, _ = self.reference(t)
+        Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
+        Mv = self.voltage_input_map(meas)  # dv/du
+        dv_dz = -(Mv[:, None, :] * Z[None, :, None]).reshape(6, -1)  # du_j/dW_ij = -Z_i
+        dzdot_dz = np.diag(np.repeat(-self.kappa * self.adaptation_gain, 3))
+        return dv_dz, dzdot_dz
+
+
 def lyapunov_solution(gains: ControlGains, Q: ArrayLike | float = 1.0) -> Array:
     """``E`` (6x6) solving ``A^T E + E A + Q = 0`` (22) for ``A = [[0, I], [-K_p, -K_v]]`` (13).
 

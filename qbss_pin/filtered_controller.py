@@ -17,18 +17,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .adaptive_controller import AdaptiveTaskSpaceController, Array
+from .adaptive_controller import Array, WeightStateController
 from .plant import Measurements
 
 
-class FilteredErrorController(AdaptiveTaskSpaceController):
+class FilteredErrorController(WeightStateController):
     """``full-filtered``: (36) and (68) with measured velocity (see the module docstring)."""
 
     name = "full-filtered"
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.n_states = self.n_weights
 
     def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
         """``(u, sigma_hat, F_Ic, W_hat_dot)`` (see the module docstring), one compiled call."""
@@ -41,33 +37,6 @@ class FilteredErrorController(AdaptiveTaskSpaceController):
             meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
         )  # fmt: skip
         return u, sigma_hat, F_Ic, dz
-
-    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
-        """Voltages (6,) [V] and ``W_hat_dot`` (flattened)."""
-        u, _, F_Ic, dz = self._law(t, z, meas)
-        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
-
-    def evaluate_recorded(
-        self, t: float, z: Array, meas: Measurements
-    ) -> tuple[Array, Array, dict[str, Array]]:
-        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
-        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
-        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
-        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
-
-    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
-        """``u``, ``sigma_hat`` and ``weight_norm``."""
-        u, sigma_hat, _, _ = self._law(t, z, meas)
-        return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
-
-    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
-        """``dv/dz`` and ``d(z_dot)/dz``: linear in ``W_hat`` as for ``full``."""
-        x_d, xd_d, _ = self.reference(t)
-        Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
-        Mv = self.voltage_input_map(meas)
-        dv_dz = -(Mv[:, None, :] * Z[None, :, None]).reshape(6, -1)
-        dzdot_dz = np.diag(np.repeat(-self.kappa * self.adaptation_gain, 3))
-        return dv_dz, dzdot_dz
 
 
 @njit(cache=True)

@@ -18,16 +18,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from .adaptive_controller import (
-    INPUT_MATRIX,
-    AdaptiveTaskSpaceController,
-    Array,
-    lyapunov_solution,
-)
+from .adaptive_controller import INPUT_MATRIX, Array, WeightStateController, lyapunov_solution
 from .plant import Measurements
 
 
-class FullStateController(AdaptiveTaskSpaceController):
+class FullStateController(WeightStateController):
     """``full``: control (11), adaptation (19), internal-force control (17)-(18).
 
     Args:
@@ -46,7 +41,6 @@ class FullStateController(AdaptiveTaskSpaceController):
         super().__init__(*args, **kwargs)
         self.E = lyapunov_solution(self.gains, Q)
         self.EB = self.E @ INPUT_MATRIX
-        self.n_states = self.n_weights
 
     def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
         """``(u, sigma_hat, F_Ic, W_hat_dot)`` of (11), (15), (18), (19), one compiled call."""
@@ -59,33 +53,6 @@ class FullStateController(AdaptiveTaskSpaceController):
             self._law_parameters, meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
         )  # fmt: skip
         return u, sigma_hat, F_Ic, dz
-
-    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
-        """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
-        u, _, F_Ic, dz = self._law(t, z, meas)
-        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
-
-    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
-        """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
-        u, sigma_hat, _, _ = self._law(t, z, meas)
-        return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
-
-    def evaluate_recorded(
-        self, t: float, z: Array, meas: Measurements
-    ) -> tuple[Array, Array, dict[str, Array]]:
-        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
-        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
-        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
-        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
-
-    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
-        """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
-        x_d, xd_d, _ = self.reference(t)
-        Z, _ = self.regressor.evaluate(t, meas.x_o - x_d, meas.xd_o - xd_d)
-        Mv = self.voltage_input_map(meas)  # dv/du
-        dv_dz = -(Mv[:, None, :] * Z[None, :, None]).reshape(6, -1)  # du_j/dW_ij = -Z_i
-        dzdot_dz = np.diag(np.repeat(-self.kappa * self.adaptation_gain, 3))
-        return dv_dz, dzdot_dz
 
 
 @njit(cache=True)

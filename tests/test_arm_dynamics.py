@@ -19,6 +19,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from poses import reachable_poses
 
 from qbss_pin.cooperative_cell import CooperativeCell
 from qbss_pin.errors import UnreachablePoseError
@@ -303,21 +304,6 @@ def test_jacobian_time_variation_against_finite_differences(cell):
 
 
 # ---------------------------------------------------------------- inverse kinematics
-def reachable_poses(cell, n: int, seed: int):
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        x = np.array([rng.uniform(-0.5, 0.5), rng.uniform(1.45, 1.85), rng.uniform(-0.3, 0.3)])
-        try:
-            q = cell.ik(x)
-        except UnreachablePoseError:
-            continue
-        if cell.jacobian_condition_numbers(q).max() > 1e3:
-            continue
-        out.append((x, q))
-    return out
-
-
 def grasp_poses_reference(x_o):
     """Grasp poses from DESIGN section 2: p_o + R(phi) r_i, phi + psi_i."""
     x, y, phi = x_o

@@ -15,9 +15,10 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from poses import reachable_poses
 
 from qbss_pin.cooperative_cell import CooperativeCell
-from qbss_pin.errors import ParameterError, UnreachablePoseError
+from qbss_pin.errors import ParameterError
 from qbss_pin.motor import DCMotor
 from qbss_pin.resources import urdf_path
 from qbss_pin.rigid_object import RigidObject
@@ -53,22 +54,6 @@ def cell_motors() -> CooperativeCell:
 @pytest.fixture(scope="module")
 def cell_undamped_motors() -> CooperativeCell:
     return _cell_with(DCMotor(rotor_damping=0.0))
-
-
-def reachable_poses(cell, n: int, seed: int):
-    """n object poses in the box of the brief, reachable and well conditioned."""
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        x = np.array([rng.uniform(-0.5, 0.5), rng.uniform(1.45, 1.85), rng.uniform(-0.3, 0.3)])
-        try:
-            q = cell.ik(x)
-        except UnreachablePoseError:
-            continue
-        if cell.jacobian_condition_numbers(q).max() > 1e3:
-            continue
-        out.append((x, q))
-    return out
 
 
 def lemniscate(n: int = 50) -> np.ndarray:

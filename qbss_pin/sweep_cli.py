@@ -115,9 +115,12 @@ def register_cli(subparsers: Any) -> None:
     p.add_argument("--max-runs", type=int, help="run at most this many missing runs, then stop")
     p.add_argument("--no-summary", action="store_true", help="do not write summary/")
     p.add_argument("--show", action="store_true", help="print the sweep file and exit")
-    bar = p.add_mutually_exclusive_group()
-    bar.add_argument("--progress", dest="progress", action="store_true", default=None)
-    bar.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar (default: only on a terminal)",
+    )
     p.set_defaults(func=_cmd_sweep)
 
     s = subparsers.add_parser(

@@ -413,7 +413,6 @@ def _run(
         from .sweep_summary import write_summary
 
         write_summary(out)
-    counts = _counts(table.rows)
     return SweepOutcome(
         out=out,
         n_runs=spec.n_runs,

@@ -28,7 +28,7 @@ import numpy as np
 
 from .atomic_io import atomic_path, write_text_atomic
 from .sweep_spec import SweepError
-from .sweep_table import parse_float, read_rows
+from .sweep_table import csv_line, format_value, parse_float, read_rows
 
 #: Quantile bins of a random numeric parameter in the success table.
 N_BINS = 4
@@ -133,8 +133,6 @@ def _markdown(manifest: dict[str, Any], table: Sequence[dict[str, Any]]) -> str:
 
 
 def _csv(table: Sequence[dict[str, Any]]) -> str:
-    from .sweep_table import csv_line, format_value
-
     if not table:
         return ""
     header = list(table[0])

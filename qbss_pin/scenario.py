@@ -178,7 +178,7 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "simulation.max_step": ("float", _POSITIVE),
     "simulation.output_rate": ("float", "in [1e-3, 1e5]"),
     "simulation.substep": ("float", _POSITIVE),
-    "simulation.method": ("choice", ("BDF", "Radau", "LSODA", "RK45", "DOP853")),
+    "simulation.method": ("choice", ("BDF", "scipy-BDF", "Radau", "LSODA", "RK45", "DOP853")),
     "plant.disturbance_scale": ("float", None),
     "plant.voltage_limit": ("float", _POSITIVE),
     "plant.noise.joint_angle_std": ("float", _NONNEG),

@@ -9,8 +9,9 @@ enter only through ``tau = K_t I`` and ``-R I / L``, linearly) with the controll
 in its readings of the currents and wrist forces; and the controller states only through the
 controller (the plant depends on them only through the voltages, and
 ``dI/dt = (v - R I - K_e qd) / L`` is linear in ``v``), or the controller's own analytic
-Jacobian when it has one. The BDF solver calls LAPACK ``getrf``/``getrs`` directly (the
-routines SciPy's ``lu_factor``/``lu_solve`` wrap; bitwise the same steps).
+Jacobian when it has one. ``BDF`` is :class:`~qbss_pin.bdf.CompiledBDF`, SciPy's BDF with
+its step arithmetic compiled (same algorithm, agrees to rounding); ``scipy-BDF`` is SciPy's
+own class.
 
 Sampled data (what a real robot runs): the controller runs at a fixed rate with a zero-order
 hold on the voltages; its states advance by forward Euler once per sample; the plant is
@@ -37,10 +38,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 from scipy import integrate
-from scipy.linalg import LinAlgWarning
-from scipy.linalg.lapack import dgetrf as _getrf
-from scipy.linalg.lapack import dgetrs as _getrs
 
+from .bdf import CompiledBDF
 from .closed_chain_kernel import condition_numbers, internal_force, loop_rate_into
 from .controller import Controller
 from .errors import (
@@ -60,7 +59,10 @@ from .result import ARRAY_FIELDS, SimulationResult, package_versions
 
 Array = NDArray[np.float64]
 
-_METHODS = ("BDF", "Radau", "LSODA", "RK45", "DOP853")
+#: Continuous-mode solvers: ``BDF`` is qbss_pin's compiled port of SciPy's BDF, the others
+#: are SciPy's classes (``scipy-BDF`` its BDF).
+_METHODS = ("BDF", "scipy-BDF", "Radau", "LSODA", "RK45", "DOP853")
+_IMPLICIT = ("BDF", "scipy-BDF", "Radau", "LSODA")
 
 #: Growth rate [1/s] of the linearised one-sample map above which the sampled-data loop is
 #: reported unstable (an e-fold in 0.1 s). Slower frozen-time growth (neutral adaptive
@@ -101,8 +103,9 @@ class SimulationOptions:
         t_final: Horizon [s], > 0.
         mode: ``"continuous"`` or ``"sampled"``.
         rate: Controller rate [Hz] (sampled mode only, required there).
-        method: SciPy solver for continuous mode (``BDF`` default; ``Radau``, ``LSODA``, or
-            the explicit ``RK45``/``DOP853`` for non-stiff loops).
+        method: Solver for continuous mode: ``BDF`` (default; SciPy's BDF with compiled
+            step arithmetic, :mod:`qbss_pin.bdf`), ``scipy-BDF`` (SciPy's own), ``Radau``,
+            ``LSODA``, or the explicit ``RK45``/``DOP853`` for non-stiff loops.
         rtol: Relative tolerance (continuous mode).
         atol: Absolute tolerance (continuous mode).
         max_step: Largest solver step [s] (continuous mode).
@@ -566,17 +569,15 @@ def _run_continuous(
 ) -> None:
     t_final = options.t_final
     grid = np.linspace(0.0, t_final, round(t_final * options.output_rate) + 1)
-    solver_class = getattr(integrate, options.method)
+    solver_class = _solver_class(options.method)
     kwargs: dict[str, Any] = {
         "rtol": options.rtol,
         "atol": options.atol,
         "max_step": options.max_step,
     }
-    if options.method in ("BDF", "Radau", "LSODA") and options.structured_jacobian:
+    if options.method in _IMPLICIT and options.structured_jacobian:
         kwargs["jac"] = loop.jacobian
     solver = solver_class(loop.rhs, 0.0, Y0, t_final, **kwargs)
-    if options.method == "BDF":
-        _use_direct_lapack(solver)
     loop.record(0.0, Y0)
     tiny_steps = 0
     next_index = 1
@@ -600,7 +601,8 @@ def _run_continuous(
                 stop += 1
             times = grid[next_index:stop]
             # one evaluation of the step's interpolant at all its output times, one row each
-            rows = np.ascontiguousarray(solver.dense_output()(times).T)
+            dense = solver.dense_output()
+            rows = dense.rows(times) if hasattr(dense, "rows") else dense(times).T
             for t_rec, Y_rec in zip(times, rows, strict=True):
                 loop.record(float(t_rec), solver.y if t_rec == solver.t else Y_rec)
             next_index = stop
@@ -631,44 +633,13 @@ _NAN3 = np.full(3, np.nan)
 _NAN3.setflags(write=False)
 
 
-def _use_direct_lapack(solver: integrate.BDF) -> None:
-    """Give a dense real BDF solver LAPACK ``getrf``/``getrs`` without SciPy's wrappers.
-
-    ``scipy.linalg.lu_factor`` and ``lu_solve`` call exactly these routines; their Python
-    layers (batch dispatch, argument checks) cost about 10 us per call, as much as the
-    solve itself for the ~100 states of the paper's loop. The finiteness checks are kept
-    (a NaN Jacobian still raises ``ValueError``), so are the LU count and the singular-
-    matrix warning; the results are bitwise the same.
-    """
-    if not (
-        isinstance(getattr(solver, "J", None), np.ndarray)
-        and solver.y.dtype == np.float64
-        and hasattr(solver, "lu")
-        and hasattr(solver, "solve_lu")
-    ):
-        return
-
-    def lu(A: Array) -> tuple[Array, Array]:
-        solver.nlu += 1
-        if not np.isfinite(A).all():
-            raise ValueError("array must not contain infs or NaNs")
-        factors, pivots, info = _getrf(A, overwrite_a=True)
-        if info > 0:
-            warnings.warn(
-                f"Diagonal number {info} is exactly zero. Singular matrix.",
-                LinAlgWarning,
-                stacklevel=2,
-            )
-        return factors, pivots
-
-    def solve_lu(LU: tuple[Array, Array], b: Array) -> Array:
-        if not np.isfinite(b).all():
-            raise ValueError("array must not contain infs or NaNs")
-        x, _ = _getrs(LU[0], LU[1], b, overwrite_b=True)
-        return x
-
-    solver.lu = lu
-    solver.solve_lu = solve_lu
+def _solver_class(method: str) -> type[integrate.OdeSolver]:
+    """The solver class of ``SimulationOptions.method``."""
+    if method == "BDF":
+        return CompiledBDF
+    if method == "scipy-BDF":
+        return integrate.BDF
+    return getattr(integrate, method)
 
 
 #: Consecutive accepted steps below ``min_step`` after which the solver counts as stalled.

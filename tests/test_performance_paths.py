@@ -12,7 +12,6 @@ from functools import cache
 
 import numpy as np
 import pytest
-from scipy.integrate import BDF
 
 from qbss_pin.closed_chain_kernel import (
     closed_chain_velocity_into,
@@ -31,7 +30,6 @@ from qbss_pin.simulation import (
     _Loop,
     _rk4_combine,
     _state_extremes,
-    _use_direct_lapack,
 )
 from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
 from qbss_pin.trajectories import Lemniscate
@@ -374,30 +372,6 @@ def test_rk4_kernels_equal_numpy_bitwise():
     np.testing.assert_array_equal(
         _rk4_combine(y, h, k1, k2, k3, k4), y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     )
-
-
-# ---------------------------------------------------------------------- direct LAPACK
-def test_direct_lapack_gives_bitwise_the_same_bdf_steps():
-    """The BDF solver with getrf/getrs called directly takes exactly SciPy's steps."""
-    rng = np.random.default_rng(2)
-    A = -np.diag(10.0 ** rng.uniform(0, 5, 40)) + rng.normal(scale=0.3, size=(40, 40))
-
-    def fun(t, y):
-        return A @ y + np.sin(t) + 0.1 * y**2
-
-    def jac(t, y):
-        return A + np.diag(0.2 * y)
-
-    solvers = [BDF(fun, 0.0, np.ones(40), 1.0, jac=jac, rtol=1e-8, atol=1e-10) for _ in range(2)]
-    _use_direct_lapack(solvers[1])
-    while solvers[0].status == "running":
-        for solver in solvers:
-            solver.step()
-        assert solvers[0].t == solvers[1].t
-        np.testing.assert_array_equal(solvers[0].y, solvers[1].y)
-    assert solvers[0].nlu == solvers[1].nlu > 0
-    with pytest.raises(ValueError, match="infs or NaNs"):
-        solvers[1].lu(np.full((40, 40), np.nan))
 
 
 def test_sampled_and_continuous_runs_complete_with_the_fast_paths():

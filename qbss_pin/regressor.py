@@ -21,6 +21,7 @@ import math
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .errors import ParameterError
@@ -127,8 +128,25 @@ class Regressor:
         s, s_dot = self._time_input(t)
         at = self._values_and_derivatives_at
         # same input on every axis; the compiled scalar path of the basis when it has one
-        xi, dxi = at(s) if at is not None else self.basis.values_and_derivatives(s)
-        dxi = dxi * s_dot
-        result = (np.concatenate((xi, xi, xi)), np.concatenate((dxi, dxi, dxi)))
+        if at is not None:
+            xi, dxi = at(s)
+        else:
+            xi, dxi = (np.ascontiguousarray(a, dtype=float).reshape(-1)
+                       for a in self.basis.values_and_derivatives(s))  # fmt: skip
+        n = xi.shape[0]
+        result = (np.empty(3 * n), np.empty(3 * n))
+        _stack_three(xi, dxi, float(s_dot), result[0], result[1])
         self._cache_t, self._cache = t, result
         return result
+
+
+@njit(cache=True)
+def _stack_three(
+    xi: Array, dxi: Array, s_dot: float, Z: Array, Z_dot: Array
+) -> None:  # pragma: no cover - compiled
+    """``Z = [xi; xi; xi]`` and ``Z_dot = [dxi; dxi; dxi] s_dot`` (one input on every axis)."""
+    n = xi.shape[0]
+    for axis in range(3):
+        for k in range(n):
+            Z[axis * n + k] = xi[k]
+            Z_dot[axis * n + k] = dxi[k] * s_dot

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .errors import ParameterError
@@ -36,9 +37,10 @@ class Trajectory(Protocol):
         ...
 
 
+@njit(cache=True)
 def _quotient(
     n: float, dn: float, ddn: float, d: float, dd: float, ddd: float
-) -> tuple[float, float, float]:
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """Value, first and second derivative of ``n / d`` from those of ``n`` and ``d``."""
     f = n / d
     df = (dn - f * dd) / d
@@ -46,33 +48,43 @@ def _quotient(
     return f, df, ddf
 
 
-def _figure_eight(
-    t: float,
-    phase: float,
-    y_denominator: tuple[float, float, float],
-    center: tuple[float, float],
-    amplitude: tuple[float, float],
-) -> tuple[Array, Array, Array]:
-    """The path (85) with a given y denominator ``E``, and its exact derivatives.
+@njit(cache=True)
+def _figure_eight_into(
+    t: float, phase: float, printed: bool, cx: float, cy: float, ax: float, ay: float,
+    out: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The path (85) and its exact derivatives, as rows of ``out`` (3, 3).
 
     ``x = cx + ax cos(t + phase) / (1 + sin^2 t)``, ``y = cy + ay sin t cos t / E``,
-    ``phi = 0``; ``y_denominator = (E, dE/dt, d2E/dt2)`` at ``t``.
+    ``phi = 0``, with ``E = 1 + sin^2 t`` (:class:`Lemniscate`) or, ``printed``,
+    ``E = 1 + sin(t + phase) sin t`` (:class:`PaperPrintedPath`).
 
-    Returns:
-        Pose, twist and acceleration (3,) each.
+    Rows: pose, twist and acceleration.
     """
     s, c = math.sin(t), math.cos(t)
-    D = (1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))  # 1 + sin^2 t
     cp, sp = math.cos(t + phase), math.sin(t + phase)
-    x, dx, ddx = _quotient(cp, -sp, -cp, *D)
+    x, dx, ddx = _quotient(cp, -sp, -cp, 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))
+    if printed:  # 1 + sin(t + phase) sin t and its derivatives
+        e, de, dde = 1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s)
+    else:  # 1 + sin^2 t
+        e, de, dde = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
     s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)  # sin t cos t = sin(2t) / 2
-    y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, *y_denominator)
-    ax, ay = amplitude
-    return (
-        np.array([center[0] + ax * x, center[1] + ay * y, 0.0]),
-        np.array([ax * dx, ay * dy, 0.0]),
-        np.array([ax * ddx, ay * ddy, 0.0]),
+    y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, e, de, dde)
+    out[0, 0], out[0, 1], out[0, 2] = cx + ax * x, cy + ay * y, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = ax * dx, ay * dy, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = ax * ddx, ay * ddy, 0.0
+
+
+def _figure_eight(
+    t: float, phase: float, printed: bool, center: tuple[float, float],
+    amplitude: tuple[float, float],
+) -> tuple[Array, Array, Array]:  # fmt: skip
+    """Pose, twist and acceleration (3,) each of the path (85) (see :func:`_figure_eight_into`)."""
+    out = np.empty((3, 3))
+    _figure_eight_into(
+        float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
     )
+    return out[0], out[1], out[2]
 
 
 @dataclass(frozen=True)
@@ -99,9 +111,7 @@ class Lemniscate:
 
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
-        s, c = math.sin(t), math.cos(t)
-        D = (1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))  # 1 + sin^2 t and derivatives
-        return _figure_eight(t, self.phase, D, self.center, self.amplitude)
+        return _figure_eight(t, self.phase, False, self.center, self.amplitude)
 
 
 @dataclass(frozen=True)
@@ -129,10 +139,7 @@ class PaperPrintedPath:
 
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
-        s, c = math.sin(t), math.cos(t)
-        cp, sp = math.cos(t + self.phase), math.sin(t + self.phase)
-        E = (1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s))  # 1 + sin(t + 4) sin t
-        return _figure_eight(t, self.phase, E, self.center, self.amplitude)
+        return _figure_eight(t, self.phase, True, self.center, self.amplitude)
 
 
 @dataclass(frozen=True)

@@ -5,12 +5,16 @@ size, NDF modification, Shampine and Reichelt 1997) with the same formulas, cons
 step-size and order control, step for step; only where the arithmetic runs changes. SciPy
 spends about 150 us of Python per step on 100-vectors (predictor, Newton bookkeeping, error
 norms, the difference-array updates, the dense output), a quarter of a paper-study run; here
-each of those is one compiled call, and the LU factorisation and solves call LAPACK
-``getrf``/``getrs`` directly, the routines behind ``scipy.linalg.lu_factor``/``lu_solve``.
+each of those is one compiled call. The linear algebra of the Newton iterations, the
+factorisation of ``I - c J`` and its solves, is exact either way but exploits structure: when
+a trailing block of the Jacobian is diagonal (the adaptive weights of the paper's controllers:
+99 of the 111 states of ``full``), that block is eliminated and only the small Schur
+complement is LU-factorised, in one compiled call; otherwise LAPACK ``getrf``/``getrs`` are
+called directly, the routines behind ``scipy.linalg.lu_factor``/``lu_solve``.
 
 The results agree with SciPy's to rounding: elementwise operations are the same, but sums
-(the RMS norms, the difference-array products) are accumulated in a different order, so
-the two solvers' trajectories differ by a few ulps per step, far below the tolerances
+(the RMS norms, the difference-array products, the block elimination) are accumulated in a
+different order, so the two solvers' states differ by rounding, far below the tolerances
 (``tests/test_bdf.py`` checks step sequences, counts and solutions against SciPy's BDF).
 ``SimulationOptions(method="scipy-BDF")`` runs SciPy's own class for comparison.
 
@@ -44,6 +48,23 @@ MAX_FACTOR = 10.0
 # outcomes of one Newton iteration (_newton_update)
 _CONTINUE, _CONVERGED, _DIVERGING = 0, 1, 2
 
+#: Smallest trailing diagonal block of the Jacobian that is eliminated (see _factor).
+_MIN_DIAGONAL_TAIL = 16
+# outcomes of _schur_factor besides LAPACK's info (0, or the 1-based zero pivot)
+_NOT_FINITE, _SMALL_TAIL_PIVOT = -1, -2
+#: A trailing pivot ``1 - c J_ii`` below this (in magnitude) is left to the dense LU.
+_TAIL_PIVOT_FLOOR = 1e-8
+
+#: Dense LU ``(factors, pivots)`` or the block elimination ``(S, piv, a22, W, A12)``.
+_Factors = tuple[Array, ...]
+
+
+def _warn_singular(info: int) -> None:
+    """SciPy's warning for an exactly zero pivot."""
+    warnings.warn(
+        f"Diagonal number {info} is exactly zero. Singular matrix.", LinAlgWarning, stacklevel=4
+    )
+
 
 class CompiledBDF(integrate.BDF):
     """:class:`scipy.integrate.BDF` with compiled step arithmetic (same algorithm).
@@ -74,23 +95,47 @@ class CompiledBDF(integrate.BDF):
         self._error_const = [float(e) for e in self.error_const]
 
     # ------------------------------------------------------------------ linear algebra
-    def _factor(self, c: float, J: Array) -> tuple[Array, Array]:
-        """LU factors of ``I - c J`` (``lu_factor``'s checks, count and warning)."""
+    def _factor(self, c: float, J: Array) -> _Factors:
+        """Factors of ``I - c J`` (``lu_factor``'s checks, count and warning).
+
+        When the trailing block of ``J`` is diagonal (``n - k >= max(16, n / 4)`` states,
+        found by :func:`_diagonal_tail_start`; the adaptive weights of the paper's
+        controllers), that block is eliminated and only its ``k x k`` Schur complement is
+        LU-factorised: exact block elimination, about 10x cheaper than one dense LU of the
+        whole matrix. Otherwise one dense LAPACK ``getrf``.
+        """
         self.nlu += 1
+        n = self.n
+        k = _diagonal_tail_start(J)
+        if n - k >= max(_MIN_DIAGONAL_TAIL, n // 4):
+            m = n - k
+            S, piv = np.empty((k, k)), np.empty(k, dtype=np.int64)
+            a22, W, A12 = np.empty(m), np.empty((m, k)), np.empty((k, m))
+            info = _schur_factor(c, J, k, S, piv, a22, W, A12)
+            if info == _NOT_FINITE:
+                raise ValueError("array must not contain infs or NaNs")
+            if info != _SMALL_TAIL_PIVOT:
+                if info > 0:
+                    _warn_singular(info)
+                return S, piv, a22, W, A12
         if not _identity_minus(c, J, self._a):
             raise ValueError("array must not contain infs or NaNs")
         factors, pivots, info = _getrf(self._a, overwrite_a=True)
         if info > 0:
-            warnings.warn(
-                f"Diagonal number {info} is exactly zero. Singular matrix.",
-                LinAlgWarning,
-                stacklevel=3,
-            )
+            _warn_singular(info)
         return factors, pivots
+
+    def _solve(self, LU: _Factors, b: Array) -> Array:
+        """``(I - c J)^-1 b`` from :meth:`_factor` (overwrites ``b``)."""
+        if len(LU) == 2:
+            return _getrs(LU[0], LU[1], b, overwrite_b=True)[0]
+        x = np.empty(self.n)
+        _schur_solve(*LU, b, x)
+        return x
 
     # ------------------------------------------------------------------ one step
     def _solve_bdf_system(
-        self, t_new: float, y_predict: Array, c: float, psi: Array, LU: tuple[Array, Array],
+        self, t_new: float, y_predict: Array, c: float, psi: Array, LU: _Factors,
         scale: Array,
     ) -> tuple[bool, int, Array, Array]:  # fmt: skip
         """SciPy's ``solve_bdf_system``: simplified Newton iterations on the BDF equations."""
@@ -107,7 +152,7 @@ class CompiledBDF(integrate.BDF):
                 break
             if finite == 1:  # c f - psi - d overflowed: lu_solve would refuse it
                 raise ValueError("array must not contain infs or NaNs")
-            dy, _ = _getrs(LU[0], LU[1], b, overwrite_b=True)
+            dy = self._solve(LU, b)
             outcome, dy_norm = _newton_update(
                 dy, scale, y, d, dy_norm_old, float(NEWTON_MAXITER - k), self.newton_tol
             )
@@ -447,3 +492,127 @@ def _interpolate_rows(
             for j in range(order):
                 s += D[j + 1, i] * p[j]
             out[k, i] = s + D[0, i]
+
+
+@njit(cache=True)
+def _diagonal_tail_start(J: Array) -> int:  # pragma: no cover - compiled
+    """The smallest ``k`` with ``J[k:, k:]`` diagonal (a non-finite entry counts as nonzero)."""
+    n = J.shape[0]
+    k = 0
+    for i in range(n):
+        for j in range(n):
+            if i != j and J[i, j] != 0.0 and min(i, j) + 1 > k:
+                k = min(i, j) + 1
+    return k
+
+
+@njit(cache=True)
+def _schur_factor(
+    c: float, J: Array, k: int, S: Array, piv: Array, a22: Array, W: Array, A12: Array
+) -> int:  # pragma: no cover - compiled
+    """Block elimination of ``A = I - c J`` whose trailing block ``A22 = diag(a22)``.
+
+    Writes ``a22``, ``A12 = -c J[:k, k:]``, ``W = A22^-1 A21`` and the LU factors (partial
+    pivoting, LAPACK's convention: unit lower triangle below the diagonal, 0-based row
+    swaps in ``piv``) of the Schur complement ``S = A11 - A12 W``.
+
+    Returns:
+        0; or the 1-based index of an exactly zero pivot of ``S``; or ``_NOT_FINITE`` when
+        an entry of ``J`` is not finite; or ``_SMALL_TAIL_PIVOT`` when some
+        ``|a22_i| < _TAIL_PIVOT_FLOOR`` (the caller then factorises ``A`` densely).
+    """
+    n = J.shape[0]
+    m = n - k
+    check = 0.0  # x - x is 0 for finite x, NaN otherwise
+    for i in range(m):
+        v = 1.0 - c * J[k + i, k + i]
+        check += v - v
+        if abs(v) < _TAIL_PIVOT_FLOOR:
+            return _SMALL_TAIL_PIVOT
+        a22[i] = v
+    for i in range(m):
+        for j in range(k):
+            v = -c * J[k + i, j]
+            check += v - v
+            W[i, j] = v / a22[i]
+    for i in range(k):
+        for j in range(m):
+            v = -c * J[i, k + j]
+            check += v - v
+            A12[i, j] = v
+    for i in range(k):
+        for j in range(k):
+            v = (1.0 if i == j else 0.0) - c * J[i, j]
+            check += v - v
+            S[i, j] = v
+    if check != 0.0:
+        return _NOT_FINITE
+    for i in range(k):  # S -= A12 W
+        for l in range(m):
+            a = A12[i, l]
+            if a != 0.0:
+                for j in range(k):
+                    S[i, j] -= a * W[l, j]
+    info = 0
+    for col in range(k):  # LU with partial pivoting (getrf's algorithm, unblocked)
+        p = col
+        big = abs(S[col, col])
+        for r in range(col + 1, k):
+            if abs(S[r, col]) > big:
+                big, p = abs(S[r, col]), r
+        piv[col] = p
+        if p != col:
+            for j in range(k):
+                S[col, j], S[p, j] = S[p, j], S[col, j]
+        pivot = S[col, col]
+        if pivot == 0.0:
+            if info == 0:
+                info = col + 1
+            continue
+        for r in range(col + 1, k):
+            S[r, col] /= pivot
+            f = S[r, col]
+            if f != 0.0:
+                for j in range(col + 1, k):
+                    S[r, j] -= f * S[col, j]
+    return info
+
+
+@njit(cache=True)
+def _schur_solve(
+    S: Array, piv: Array, a22: Array, W: Array, A12: Array, b: Array, x: Array
+) -> None:  # pragma: no cover - compiled
+    """``x = A^-1 b`` from :func:`_schur_factor`'s factors (``b`` is overwritten).
+
+    ``x2 = A22^-1 b2 - W x1`` with ``S x1 = b1 - A12 A22^-1 b2``.
+    """
+    k = S.shape[0]
+    m = a22.shape[0]
+    for i in range(m):
+        x[k + i] = b[k + i] / a22[i]
+    for i in range(k):
+        s = b[i]
+        for j in range(m):
+            s -= A12[i, j] * x[k + j]
+        b[i] = s
+    for i in range(k):  # row swaps, then the unit lower and the upper triangle
+        p = piv[i]
+        if p != i:
+            b[i], b[p] = b[p], b[i]
+    for i in range(k):
+        s = b[i]
+        for j in range(i):
+            s -= S[i, j] * b[j]
+        b[i] = s
+    for i in range(k - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, k):
+            s -= S[i, j] * b[j]
+        b[i] = s / S[i, i]
+    for i in range(k):
+        x[i] = b[i]
+    for i in range(m):
+        s = x[k + i]
+        for j in range(k):
+            s -= W[i, j] * x[j]
+        x[k + i] = s

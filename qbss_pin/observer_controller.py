@@ -22,6 +22,8 @@ tests show that the flipped sign tracks worse than no adaptation.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -104,12 +106,15 @@ class ObserverController(AdaptiveTaskSpaceController):
     def _signals(
         self, t: float, z: Array, meas: Measurements, u: Array, sigma_hat: Array, e_hat_dot: Array
     ) -> dict[str, Array]:
-        _, _, _, R, Z, _, _, _, _ = self._terms(t, z, meas)
-        W = self.adaptation_sign * np.outer(self.adaptation_gain * Z, R) + z[6:].reshape(-1, 3)
+        e = meas.x_o - self.reference(t)[0]
+        R = e + (e - z[:3])  # (69) with x_tilde = e - e_hat (45), as in _terms
+        Z, _ = self.regressor.evaluate(t, e, e_hat_dot)
+        # ||W_hat||_F with W_hat = s Gamma Z R^T + W_2, without forming W_hat
+        weight_norm = _weight_norm(float(self.adaptation_sign), self.adaptation_gain, Z, R, z[6:])
         return {
             "u": u,
             "sigma_hat": sigma_hat,
-            "weight_norm": np.array([np.linalg.norm(W)]),
+            "weight_norm": np.array([weight_norm]),
             "velocity_estimate": e_hat_dot,
         }
 
@@ -145,6 +150,20 @@ class ObserverController(AdaptiveTaskSpaceController):
         J[6:, :3] = block
         J[6:, 6:] = np.diag(np.repeat(-self.kappa * gain, 3))
         return dv, J
+
+
+@njit(cache=True)
+def _weight_norm(
+    sign: float, gain: Array, Z: Array, R: Array, W2: Array
+) -> float:  # pragma: no cover - compiled
+    """Frobenius norm of ``W_hat = sign (gain * Z) R^T + W_2`` (``W_2`` flattened row-major)."""
+    total = 0.0
+    for i in range(Z.shape[0]):
+        a = sign * (gain[i] * Z[i])
+        for j in range(3):
+            w = a * R[j] + W2[3 * i + j]
+            total += w * w
+    return math.sqrt(total)
 
 
 @njit(cache=True)

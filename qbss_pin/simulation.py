@@ -315,18 +315,21 @@ class _Loop:
         which reads the currents and the wrist forces ``F_I``, is differenced: with the
         readings moved as one finite-difference step of the current would move them.
         """
-        eps = math.sqrt(np.finfo(float).eps)
+        eps = _SQRT_EPS
         plant = self.plant
-        rows = np.arange(CURRENT.start, N_STATES)
         J[TWIST, CURRENT] = dxdd_dI
-        J[rows, rows] = -plant.resistance / plant.inductance
+        diagonal = -plant.resistance / plant.inductance
+        z = Y[N_STATES:]
+        evaluate = self.controller.evaluate
+        t_m, x_o, xd_o, q, qd, F_I, currents0, J_arm = meas
         for j in range(6):
             k = CURRENT.start + j
+            J[k, k] = diagonal[j]
             h = eps * max(abs(Y[k]), 1e-3)
-            currents = meas.currents.copy()
+            currents = currents0.copy()
             currents[j] += h
-            moved = meas._replace(F_I=meas.F_I + h * dFI_dI[:, j], currents=currents)
-            vk, dzk = self.controller.evaluate(t, Y[N_STATES:], moved)
+            moved = Measurements(t_m, x_o, xd_o, q, qd, F_I + h * dFI_dI[:, j], currents, J_arm)
+            vk, dzk = evaluate(t, z, moved)
             J[CURRENT, k] += gain * (vk - v0_cmd) / h
             if self.nz:
                 J[N_STATES:, k] = (dzk - dz0) / h
@@ -700,6 +703,9 @@ def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
         f"the {loop.options.method} solver failed at t = {t:.6g} s: {message}", t, "solver"
     )
 
+
+#: Relative finite-difference step of the structured Jacobian.
+_SQRT_EPS = math.sqrt(np.finfo(float).eps)
 
 #: Right-hand-side evaluations :meth:`_Loop._rhs_at` remembers (SciPy BDF's NEWTON_MAXITER).
 _RECENT_RHS = 4

@@ -297,20 +297,23 @@ def _order_factor(error_norm: float, exponent: int) -> float:
 
 
 class CompiledBdfDenseOutput(DenseOutput):
-    """The BDF interpolating polynomial of one step (SciPy's ``BdfDenseOutput``), compiled."""
+    """The BDF interpolating polynomial of one step (SciPy's ``BdfDenseOutput``), compiled.
+
+    ``y(t) = D_0 + sum_j D_{j+1} prod_{l<=j} (t - (t_n - l h)) / ((l + 1) h)``.
+    """
 
     def __init__(self, t_old: float, t: float, h: float, order: int, D: Array) -> None:
-        super().__init__(t_old, t)
+        self.t_old, self.t = t_old, t  # DenseOutput.__init__'s fields, without its checks
+        self.t_min, self.t_max = min(t, t_old), max(t, t_old)
+        self.h = h
         self.order = order
-        self.t_shift = self.t - h * np.arange(self.order)
-        self.denom = h * (1 + np.arange(self.order))
         self.D = D
 
     def rows(self, times: Array) -> Array:
         """The state at each of ``times`` (m,), one row each: (m, n)."""
         times = np.ascontiguousarray(times, dtype=float)
         out = np.empty((times.shape[0], self.D.shape[1]))
-        _interpolate_rows(times, self.t_shift, self.denom, self.D, out)
+        _interpolate_rows(times, self.t, self.h, self.D, out)
         return out
 
     def _call_impl(self, t: Array) -> Array:
@@ -476,16 +479,20 @@ def _change_differences(D: Array, order: int, factor: float) -> None:  # pragma:
 
 @njit(cache=True)
 def _interpolate_rows(
-    times: Array, t_shift: Array, denom: Array, D: Array, out: Array
+    times: Array, t: float, h: float, D: Array, out: Array
 ) -> None:  # pragma: no cover - compiled
-    """``out[k] = D_0 + sum_j D_{j+1} prod_{l<=j} (t_k - t_shift_l) / denom_l``."""
-    order = t_shift.shape[0]
+    """``out[k] = D_0 + sum_j D_{j+1} prod_{l<=j} (t_k - (t - l h)) / ((l + 1) h)``.
+
+    The order is ``D.shape[0] - 1``; the shifts and denominators are SciPy's
+    ``t - h * arange(order)`` and ``h * (1 + arange(order))``.
+    """
+    order = D.shape[0] - 1
     n = D.shape[1]
     p = np.empty(order)
     for k in range(times.shape[0]):
         prod = 1.0
         for j in range(order):
-            prod *= (times[k] - t_shift[j]) / denom[j]
+            prod *= (times[k] - (t - h * j)) / (h * (1 + j))
             p[j] = prod
         for i in range(n):
             s = 0.0

@@ -632,6 +632,7 @@ def _state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pr
     return total, np.hypot(Y[3], Y[4]), abs(Y[5]), current, controller_state
 
 
+_NO_STATES = np.zeros(0)
 _NAN3 = np.full(3, np.nan)
 _NAN3.setflags(write=False)
 
@@ -712,12 +713,16 @@ _RECENT_RHS = 4
 
 
 def _rk4_plant(
-    plant: CooperativePlant, t: float, y: Array, v: Array, h: float, steps: int
-) -> Array:
-    """Integrate the plant with voltages ``v`` held, ``steps`` RK4 steps of ``h`` [s]."""
+    plant: CooperativePlant, t: float, y: Array, v: Array, h: float, steps: int,
+    k1_first: Array | None = None,
+) -> Array:  # fmt: skip
+    """Integrate the plant with voltages ``v`` held, ``steps`` RK4 steps of ``h`` [s].
+
+    ``k1_first``, when given, is ``dy/dt`` at ``(t, y)`` (the first stage of the first step).
+    """
     f = plant.state_derivative
-    for _ in range(steps):
-        k1 = f(t, y, v)
+    for step in range(steps):
+        k1 = k1_first if step == 0 and k1_first is not None else f(t, y, v)
         k2 = f(t + 0.5 * h, _axpy(0.5 * h, k1, y), v)
         k3 = f(t + 0.5 * h, _axpy(0.5 * h, k2, y), v)
         k4 = f(t + h, _axpy(h, k3, y), v)
@@ -786,7 +791,7 @@ def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
     y, z = Y[:N_STATES], Y[N_STATES:]
-    _, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
+    mech, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
     v = np.asarray(v, dtype=float)
     dz = np.asarray(dz, dtype=float)
     regular = v.ndim == 1 and dz.ndim == 1
@@ -797,8 +802,14 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
             else ("controller state derivative")
         )
         raise NonFiniteStateError(f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity)
-    y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps)
-    loop.n_rhs += 4 * substeps
+    # the first RK4 stage is dy/dt at (t, y), whose mechanics the measurements came from:
+    # the same kernels on the same inputs as state_derivative, so bitwise the same k1
+    k1 = None
+    if regular and v.shape == (6,):
+        k1 = np.empty(N_STATES)
+        loop_rate_into(y, mech.xdd_o, mech.qd, v, _NO_STATES, loop._motor_table, k1)
+    y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps, k1)
+    loop.n_rhs += 4 * substeps - (k1 is not None)
     if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
         return np.concatenate([y_next, z + period * dz])
     return _euler_state(y_next, z, period, dz)

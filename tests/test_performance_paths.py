@@ -19,6 +19,7 @@ from qbss_pin.closed_chain_kernel import (
     current_sensitivity,
     internal_force,
 )
+from qbss_pin.disturbance import PaperDisturbance
 from qbss_pin.pd_controller import TaskSpacePID
 from qbss_pin.plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
 from qbss_pin.qbss import QBSSBasis
@@ -29,6 +30,8 @@ from qbss_pin.simulation import (
     _axpy,
     _Loop,
     _rk4_combine,
+    _rk4_plant,
+    _sample_map,
     _state_extremes,
 )
 from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
@@ -363,6 +366,33 @@ def test_state_extremes_against_numpy():
         assert controller == (np.abs(Y[12:]).max() if n > 12 else 0.0)
     Y[40] = np.nan
     assert not np.isfinite(_state_extremes(Y)[0])
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize(("saturated", "substeps"), [(False, 1), (True, 3)])
+def test_sample_map_reuses_the_first_stage_bitwise(name, saturated, substeps):
+    """The sample map takes RK4's first stage from the controller's mechanics: the same
+    next state, bit for bit, as RK4 evaluating every stage itself (also with saturated
+    voltages and several RK4 steps per sample)."""
+    scenario, cell, _ = paper()
+    controller = build_controller(name, scenario, cell)
+    plant = CooperativePlant(cell, PaperDisturbance())
+    Y = loop_state(plant, controller, seed=3)
+    t, period = 0.37, 1e-3
+    y, z = Y[:N_STATES], Y[N_STATES:]
+    if saturated:  # half the largest commanded voltage: some motors saturate
+        limit = 0.5 * np.max(np.abs(_Loop(plant, controller, SimulationOptions()).evaluate(
+            t, y, z)[2]))  # fmt: skip
+        plant = CooperativePlant(cell, PaperDisturbance(), voltage_limit=limit)
+    loop = _Loop(plant, controller, SimulationOptions(mode="sampled", rate=1000.0))
+    _, _, v_cmd, v, dz = loop.evaluate(t, y, z)
+    assert saturated == (not np.array_equal(v, v_cmd))
+    y_next = _rk4_plant(plant, t, y.copy(), np.asarray(v, float), period / substeps, substeps)
+    n = loop.n_rhs
+    Y_next = _sample_map(loop, t, Y, period, substeps)
+    np.testing.assert_array_equal(Y_next[:N_STATES], y_next)
+    np.testing.assert_array_equal(Y_next[N_STATES:], z + period * dz)
+    assert loop.n_rhs - n == 4 * substeps - 1  # one stage came from the measurements
 
 
 def test_rk4_kernels_equal_numpy_bitwise():

@@ -282,10 +282,13 @@ class CooperativePlant:
         The last value is reused while ``t`` repeats (an implicit solver and its Jacobian
         evaluate many states at one time; the disturbance is a function of time only).
         """
-        if t != self._tau_d_t or self.disturbance is not self._tau_d_source:
-            tau_d = np.array(self.disturbance(t), dtype=float)
+        source = self.disturbance
+        if t != self._tau_d_t or source is not self._tau_d_source:
+            tau_d = source(t)
+            if not getattr(type(source), "returns_fresh_arrays", False):
+                tau_d = np.array(tau_d, dtype=float)  # a copy: the caller's stays writable
             tau_d.setflags(write=False)
-            self._tau_d_t, self._tau_d, self._tau_d_source = t, tau_d, self.disturbance
+            self._tau_d_t, self._tau_d, self._tau_d_source = t, tau_d, source
         return self._tau_d
 
     def state_derivative(self, t: float, y: Array, v: Array) -> Array:

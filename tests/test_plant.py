@@ -437,3 +437,30 @@ def test_invalid_voltage_limit_raises(cell, limit):
 def test_cell_without_motors_raises():
     with pytest.raises(ParameterError, match="motors"):
         CooperativePlant(CooperativeCell.default(motors=False))
+
+
+def test_disturbance_values_are_read_only_and_a_users_array_is_copied(cell):
+    """The plant keeps tau_d read-only; a user's disturbance array is copied, so it stays
+    writable and later changes to it do not leak into the kept value."""
+    held = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+
+    def user(t: float) -> np.ndarray:
+        return held  # the same array on every call
+
+    plant = CooperativePlant(cell, user)
+    tau_d = plant.disturbance_at(0.5)
+    np.testing.assert_array_equal(tau_d, held)
+    assert tau_d is not held and held.flags.writeable and not tau_d.flags.writeable
+    held[0] = 9.0
+    assert plant.disturbance_at(0.5)[0] == 0.1  # the kept value, not the caller's array
+    assert plant.disturbance_at(0.6)[0] == 9.0  # a new time asks the disturbance again
+
+    paper = CooperativePlant(cell, PaperDisturbance(2.0))
+    t = 1.3
+    expected = 2.0 * np.array(
+        [0.4 * math.cos(2 * t), 0.1 * math.sin(t) + math.cos(2 * t), 0.2 * math.sin(t)] * 2
+    )  # (84)
+    value = paper.disturbance_at(t)
+    np.testing.assert_allclose(value, expected, rtol=1e-15)
+    assert not value.flags.writeable
+    assert PaperDisturbance(2.0)(t) is not PaperDisturbance(2.0)(t)  # fresh arrays: no copy

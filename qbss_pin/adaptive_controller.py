@@ -218,7 +218,8 @@ class WeightStateController(AdaptiveTaskSpaceController):
         """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
         u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
         v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
-        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([np.linalg.norm(z)])}
+        weight_norm = math.sqrt(float(z @ z))  # ||W_hat||_F, as np.linalg.norm computes it
+        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([weight_norm])}
 
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from scipy import integrate
 
 from .bdf import CompiledBDF
-from .closed_chain_kernel import condition_numbers, internal_force, loop_rate_into
+from .closed_chain_kernel import condition_numbers, loop_rate_into
 from .controller import Controller
 from .errors import (
     DivergenceError,
@@ -54,7 +54,15 @@ from .errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from .plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, Measurements
+from .plant import (
+    CURRENT,
+    N_STATES,
+    POSE,
+    TWIST,
+    CooperativePlant,
+    Measurements,
+    _mechanics_buffers,
+)
 from .result import ARRAY_FIELDS, SimulationResult, package_versions
 
 Array = NDArray[np.float64]
@@ -339,9 +347,10 @@ class _Loop:
         """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
         y, z = Y[:N_STATES], Y[N_STATES:]
         self.check_state(t, Y)
+        buffers = _mechanics_buffers()  # fresh: the record keeps these arrays
         try:
-            mech = self.plant.mechanics(t, y)
-            meas = self.plant.measure(t, y, mech)
+            mech = self.plant._mechanics(t, y, buffers)
+            meas = self.plant._measure(t, y, mech, buffers.F_I)
             v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
             v = self.plant.saturate(v_cmd)
         except UnreachablePoseError as exc:
@@ -388,10 +397,10 @@ class _Loop:
                 "tau": mech.tau,
                 "tau_d": mech.tau_d,
                 "F": mech.F,
-                "F_I": internal_force(mech.rho, mech.F),
+                "F_I": buffers.F_I,  # the true internal force (meas.F_I may be noisy)
                 "closure_residual": closure,
                 "controller_states": z.copy(),
-                "signals": {k: np.atleast_1d(np.array(s, dtype=float)) for k, s in signals.items()},
+                "signals": {k: np.array(s, dtype=float, ndmin=1) for k, s in signals.items()},
             }
         )
 

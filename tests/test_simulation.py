@@ -87,6 +87,27 @@ def test_default_tolerances_agree_with_tight_tolerances(cell, plant, y0):
     assert np.abs(default.F_I - tight.F_I).max() < 1e-3  # [N]
 
 
+@pytest.mark.parametrize("structured_jacobian", [True, False])
+def test_compiled_bdf_agrees_with_scipys_bdf(cell, plant, y0, structured_jacobian):
+    """method "BDF" (CompiledBDF) against "scipy-BDF" (SciPy's class) on a driven run: the
+    same samples and, to rounding, the same solution (measured: 2e-13 m and 4e-11 A with
+    the structured Jacobian, 4e-11 m and 1e-8 A with SciPy's finite differences)."""
+    runs = [
+        simulate(plant, pid(cell), y0, SimulationOptions(
+            t_final=1.0, method=method, structured_jacobian=structured_jacobian))
+        for method in ("BDF", "scipy-BDF")
+    ]  # fmt: skip
+    compiled, scipy = runs
+    assert compiled.completed and scipy.completed
+    assert compiled.metadata["options"]["method"] == "BDF"
+    np.testing.assert_array_equal(compiled.t, scipy.t)
+    assert np.abs(compiled.x_o - scipy.x_o).max() < 1e-9
+    assert np.abs(compiled.currents - scipy.currents).max() < 1e-6
+    # the step sequences differ by rounding only: within a few percent in the counts
+    n_c, n_s = compiled.metadata["rhs_evaluations"], scipy.metadata["rhs_evaluations"]
+    assert abs(n_c - n_s) <= 0.05 * n_s
+
+
 def test_sampled_data_converges_to_continuous_at_first_order(cell, plant, y0):
     """Zero-order hold: the error halves per doubling of the rate (6.8e-4, 3.3e-4, 1.6e-4 m)."""
     t_final = 1.0

@@ -46,7 +46,7 @@ metrics = ["rms_position_error_last_half_m", "peak_voltage_after_1s_V"]
 """
 TARGET_SPEEDUP = 1.8
 #: Interleaved repeats of the three sweeps; the best wall time of each is reported.
-REPEATS = 2
+REPEATS = 3
 
 
 def _dask_sweep(spec: SweepSpec, out: Path) -> tuple[float, float] | None:

@@ -5,8 +5,10 @@
 others:
 
 - ``workers=1``: one after the other in this process;
-- ``workers=N``: on ``N`` local processes (:class:`concurrent.futures.ProcessPoolExecutor`,
-  ``spawn`` start method: each worker imports the package once and then takes run after run);
+- ``workers=N``: on ``N`` local workers, this process and ``N - 1`` spawned processes
+  (:class:`concurrent.futures.ProcessPoolExecutor`, ``spawn`` start method: each imports the
+  package once and then takes run after run); this process runs its share between
+  recording the others' rows, so the spawned workers' start-up overlaps work;
 - ``scheduler=ADDRESS``: on a Dask distributed cluster (``tcp://host:8786``), or
   ``scheduler="local"``: on a Dask ``LocalCluster`` of ``workers`` processes started here.
   Needs the ``dask`` extra (``pip install "qbss_pin[dask]"``).
@@ -32,6 +34,7 @@ the runs that are missing. ``retry_failed`` reruns the runs recorded as ``failed
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import multiprocessing
@@ -41,7 +44,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,22 +177,45 @@ def _warm_worker() -> None:
 
 
 def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> Iterator[Outcome]:
+    """``workers`` local workers: this process and ``workers - 1`` spawned ones.
+
+    This process runs a task whenever no spawned worker's result is waiting to be recorded,
+    so the spawned workers' start-up (imports and the first loads of the compiled kernels,
+    about a second each) overlaps useful work instead of delaying the sweep, and no core
+    sits idle. Each spawned worker has at most two tasks queued.
+    """
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_warm_worker)
+    spawned = workers - 1
+    pool = ProcessPoolExecutor(spawned, mp_context=context, initializer=_warm_worker)
+    pending = collections.deque(tasks)
+    in_flight: set[Future] = set()
     try:
-        futures = [pool.submit(job, task) for task in tasks]
-        for future in as_completed(futures):
-            try:
-                outcome = future.result()
-            except BrokenProcessPool as exc:
-                raise SweepError(
-                    f"a worker process died ({exc}); the finished runs are kept: run the same "
-                    "command again to resume (a run that kills its worker, e.g. by exhausting "
-                    "memory, shows up again as the one that stops the pool)"
-                ) from exc
-            yield outcome
+        while pending or in_flight:
+            while pending and len(in_flight) < 2 * spawned:
+                in_flight.add(pool.submit(job, pending.popleft()))
+            finished = {future for future in in_flight if future.done()}
+            if not finished and pending:
+                yield job(pending.popleft())  # this process's share
+                continue
+            if not finished:
+                finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            in_flight -= finished
+            for future in finished:
+                yield _pool_result(future)
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _pool_result(future: Future) -> Outcome:
+    """A spawned worker's outcome; a dead worker stops the sweep (finished rows are kept)."""
+    try:
+        return future.result()
+    except BrokenProcessPool as exc:
+        raise SweepError(
+            f"a worker process died ({exc}); the finished runs are kept: run the same "
+            "command again to resume (a run that kills its worker, e.g. by exhausting "
+            "memory, shows up again as the one that stops the pool)"
+        ) from exc
 
 
 def _require_distributed() -> None:

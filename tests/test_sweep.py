@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -96,6 +97,9 @@ def test_local_processes_and_dask_localcluster_give_identical_tables(spec, refer
     assert _text(tmp_path / "dask") == _text(reference[0])
     workers = {t["worker"] for t in read_rows(tmp_path / "dask" / "timing.csv")}
     assert len(workers) == 2  # both LocalCluster workers took runs
+    # two local workers: this process and one spawned process both took runs
+    local = {t["worker"] for t in read_rows(tmp_path / "processes" / "timing.csv")}
+    assert len(local) == 2 and f"{platform.node()}:{os.getpid()}" in local
 
 
 def test_resume_after_a_crash_redoes_nothing(spec, reference, tmp_path):

@@ -8,8 +8,8 @@ interleaved, and the best wall time of each is reported (this is a shared virtua
 - ``--workers 2`` (two spawned local processes; their start-up is included);
 - ``--scheduler local --workers 2`` (a Dask LocalCluster of two single-threaded worker
   processes with the settings of ``qbss-pin sweep --scheduler local``; the cluster is
-  started before the clock starts, as a cluster is in use, and its start-up time is
-  printed apart).
+  started before the clock starts, with the package imported and its compiled kernels
+  loaded on every worker, as on a cluster in use; its start-up time is printed apart).
 
 It prints wall time, runs per second and the speed-up over one worker (target on this
 2-core machine: at least 1.8x on two workers), and checks that the three tables are
@@ -60,7 +60,7 @@ def _dask_sweep(spec: SweepSpec, out: Path) -> tuple[float, float] | None:
     with dask.config.set(LOCAL_CLUSTER_CONFIG), LocalCluster(
         n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
     ) as cluster, Client(cluster) as client:  # fmt: skip
-        client.run(_warm_worker)  # import the package on every worker
+        client.run(_warm_worker)  # import the package and load its kernels on every worker
         startup = time.perf_counter() - start
         outcome = run_sweep(
             spec, out, workers=2, scheduler=cluster.scheduler_address, progress=False,

@@ -172,8 +172,23 @@ def _serial(tasks: Sequence[RunTask], job: RunFunction) -> Iterator[Outcome]:
 
 
 def _warm_worker() -> None:
-    """Process-pool initializer: import the simulation stack once per worker."""
-    import qbss_pin.study  # noqa: F401
+    """Worker start-up: import the simulation stack and load its compiled kernels.
+
+    A 10 ms run of each controller on the paper scenario loads the kernels of the
+    continuous-time hot path from Numba's cache (about 0.3-0.4 s, once per process), which
+    the worker's first run would otherwise pay. Never raises: it is only a warm-up.
+    """
+    from .scenario import CONTROLLERS, load_scenario, with_horizon
+    from .study import run_controller
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            scenario = with_horizon(load_scenario("paper"), 0.01)
+            for name in CONTROLLERS:
+                run_controller(scenario, name, progress=False)
+        except Exception:  # a failed warm-up costs only speed
+            return
 
 
 def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> Iterator[Outcome]:

@@ -10,6 +10,8 @@ the same formulas and against Pinocchio's ``constraintDynamics`` on the full mod
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -782,3 +784,98 @@ def loop_rate_into(
     for k in range(out.shape[0]):
         total += out[k]
     return total
+
+
+# ---------------------------------------------------------------------- packed hot path
+# Numba unboxes every array argument of a call (about 80 ns each); the hot path passes the
+# velocity-level outputs and the mechanics outputs as one flat block each, whose named
+# views the caller made once (:class:`VelocityBuffers`, ``plant._MechanicsBuffers``).
+
+#: Layout of the velocity block: J (2, 3, 3), J_inv (2, 3, 3), A (2, 3, 3), qd (6,), rho (2, 2).
+VELOCITY_BLOCK = 64
+#: Layout of the mechanics block: tau (6,), xdd (3,), F (6,), F_I (6,).
+MECHANICS_BLOCK = 21
+
+
+class VelocityBuffers(NamedTuple):
+    """Outputs of :func:`closed_chain_velocity_into` as views of one block (reused)."""
+
+    block: np.ndarray  # (VELOCITY_BLOCK,)
+    J: np.ndarray  # (2, 3, 3) planar Jacobian blocks
+    J_inv: np.ndarray  # (2, 3, 3) their inverses
+    A: np.ndarray  # (2, 3, 3) blocks of J_e^-1 J_o
+    qd: np.ndarray  # (6,) joint rates [rad/s]
+    rho: np.ndarray  # (2, 2) grasp points [m]
+
+
+def velocity_buffers() -> VelocityBuffers:
+    """A zeroed velocity block and its named views."""
+    block = np.zeros(VELOCITY_BLOCK)
+    return VelocityBuffers(
+        block,
+        block[0:18].reshape(2, 3, 3),
+        block[18:36].reshape(2, 3, 3),
+        block[36:54].reshape(2, 3, 3),
+        block[54:60],
+        block[60:64].reshape(2, 2),
+    )
+
+
+@njit(cache=True)
+def closed_chain_velocity_block(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    phi: float,
+    grasp_offsets: np.ndarray,
+    xd: np.ndarray,
+    block: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_velocity_into` writing into a velocity block (see VELOCITY_BLOCK)."""
+    return closed_chain_velocity_into(
+        J1_full, J2_full, phi, grasp_offsets, xd, block[0:18].reshape(2, 3, 3),
+        block[18:36].reshape(2, 3, 3), block[36:54].reshape(2, 3, 3), block[54:60],
+        block[60:64].reshape(2, 2),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def plant_state_rate_block(
+    velocity: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    y: np.ndarray,
+    voltages: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`plant_state_rate` from a velocity block and the plant state ``y`` (12,)."""
+    plant_state_rate(
+        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
+        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[3:6], y[6:12], voltages, tau_d,
+        constants, motors, out,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def plant_mechanics_block(
+    velocity: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    y: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`plant_mechanics_into` from a velocity block and ``y`` into a mechanics block."""
+    plant_mechanics_into(
+        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
+        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[5], y[6:12], tau_d, constants, motors,
+        out[0:6], out[6:9], out[9:15], out[15:21],
+    )  # fmt: skip

@@ -42,12 +42,14 @@ from numpy.typing import ArrayLike, NDArray
 from . import planar
 from .arm_model import PlanarArm, Pose2
 from .closed_chain_kernel import (
+    VelocityBuffers,
     closed_chain_acceleration,
     closed_chain_ik,
-    closed_chain_velocity_into,
+    closed_chain_velocity_block,
     closure_errors,
     frame_condition_numbers,
     task_space_voltages_from_jacobians,
+    velocity_buffers,
 )
 from .errors import ParameterError, SingularConfigurationError
 from .motor import DCMotor
@@ -437,7 +439,7 @@ class CooperativeCell:
         q: Array,
         phi: float,
         xd_o: Array,
-        out: tuple[Array, Array, Array, Array, Array] | None = None,
+        out: VelocityBuffers | None = None,
     ) -> tuple[Array, ...]:
         """The nine Pinocchio calls of the closed-chain dynamics at ``(q, xd_o)`` (hot path).
 
@@ -445,9 +447,9 @@ class CooperativeCell:
             q: Joint angles (6,) [rad], float64.
             phi: Object orientation [rad].
             xd_o: Object twist (3,) [m/s, m/s, rad/s], float64.
-            out: Arrays ``(J, J_inv, A, qd, rho)`` to write the velocity-level terms into
-                (scratch buffers of a caller that does not let them escape); fresh arrays
-                if omitted.
+            out: :class:`~qbss_pin.closed_chain_kernel.VelocityBuffers` to write the
+                velocity-level terms into (scratch buffers of a caller that does not let
+                them escape); fresh ones if omitted.
 
         Returns:
             ``(J, J_inv, A, qd, rho, M, h, bias1, bias2)``: planar Jacobian blocks and their
@@ -461,11 +463,11 @@ class CooperativeCell:
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
         pin.computeJointJacobians(model, data, q)
-        J_arm, J_inv, A, qd, rho = _velocity_outputs() if out is None else out
-        singular = closed_chain_velocity_into(
+        block, J_arm, J_inv, A, qd, rho = velocity_buffers() if out is None else out
+        singular = closed_chain_velocity_block(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            phi, self.grasp_offsets, xd_o, J_arm, J_inv, A, qd, rho,
+            phi, self.grasp_offsets, xd_o, block,
         )  # fmt: skip
         if singular:
             _raise_singular(J_arm, singular, q)
@@ -580,29 +582,15 @@ class CooperativeCell:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         f1, f2 = self.ee_frame_ids
-        J_arm, J_inv, A, qd, rho = _velocity_outputs()
-        singular = closed_chain_velocity_into(
+        block, J_arm, J_inv, A, qd, rho = velocity_buffers()
+        singular = closed_chain_velocity_block(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            float(phi),
-            self.grasp_offsets,
-            xd,
-            J_arm, J_inv, A, qd, rho,
+            float(phi), self.grasp_offsets, xd, block,
         )  # fmt: skip
         if singular:
             _raise_singular(J_arm, singular, q)
         return _Kinematics(J_arm, J_inv, A, qd, rho)
-
-
-def _velocity_outputs() -> tuple[Array, Array, Array, Array, Array]:
-    """Fresh output arrays of :func:`closed_chain_velocity_into`: J, J_inv, A, qd, rho."""
-    return (
-        np.empty((2, 3, 3)),
-        np.zeros((2, 3, 3)),
-        np.zeros((2, 3, 3)),
-        np.empty(6),
-        np.empty((2, 2)),
-    )
 
 
 def _raise_singular(J_arm: Array, arm: int, q: Array) -> None:

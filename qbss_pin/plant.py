@@ -26,11 +26,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .closed_chain_kernel import (
+    MECHANICS_BLOCK,
+    VelocityBuffers,
     closed_chain_ik_into,
     current_sensitivity,
     internal_force,
-    plant_mechanics_into,
-    plant_state_rate,
+    plant_mechanics_block,
+    plant_state_rate_block,
+    velocity_buffers,
 )
 from .cooperative_cell import CooperativeCell
 from .disturbance import NoDisturbance
@@ -130,11 +133,15 @@ class MechanicalState(NamedTuple):
 
 
 class _MechanicsBuffers(NamedTuple):
-    """Output arrays of one evaluation of the mechanics (internal)."""
+    """Output arrays of one evaluation of the mechanics (internal).
+
+    ``tau``, ``xdd``, ``F`` and ``F_I`` are views of ``block`` (one kernel argument).
+    """
 
     q: Array  # (6,) joint angles
     cos_beta: Array  # (2,) cosines of the elbow angles
-    velocity: tuple[Array, Array, Array, Array, Array]  # J, J_inv, A, qd, rho
+    velocity: VelocityBuffers  # J, J_inv, A, qd, rho
+    block: Array  # (MECHANICS_BLOCK,) = tau, xdd, F, F_I
     tau: Array  # (6,) motor torques
     xdd: Array  # (3,) object acceleration
     F: Array  # (6,) grasp wrenches
@@ -143,15 +150,10 @@ class _MechanicsBuffers(NamedTuple):
 
 def _mechanics_buffers() -> _MechanicsBuffers:
     """Fresh :class:`_MechanicsBuffers`."""
+    block = np.empty(MECHANICS_BLOCK)
     return _MechanicsBuffers(
-        np.zeros(6),
-        np.empty(2),
-        (np.empty((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.empty(6),
-         np.empty((2, 2))),
-        np.empty(6),
-        np.empty(3),
-        np.empty(6),
-        np.empty(6),
+        np.zeros(6), np.empty(2), velocity_buffers(), block, block[0:6], block[6:9],
+        block[9:15], block[15:21],
     )  # fmt: skip
 
 
@@ -256,15 +258,14 @@ class CooperativePlant:
         if not closed_chain_ik_into(x, self._ik_table, q, buffers.cos_beta):
             cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
         tau_d = self.disturbance_at(t)
-        J_arm, J_inv, A, qd, rho, M, h, bias1, bias2 = cell.chain_terms(
+        J_arm, _, _, qd, rho, M, h, bias1, bias2 = cell.chain_terms(
             q, float(x[2]), xd, buffers.velocity
         )
-        tau, xdd, F = buffers.tau, buffers.xdd, buffers.F
-        plant_mechanics_into(
-            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd[2]), y[CURRENT], tau_d,
-            self._constants, self._motor_table, tau, xdd, F, buffers.F_I,
+        plant_mechanics_block(
+            buffers.velocity.block, M, h, bias1, bias2, y, tau_d, self._constants,
+            self._motor_table, buffers.block,
         )  # fmt: skip
-        return MechanicalState(q, qd, xdd, F, tau, tau_d, rho, J_arm)
+        return MechanicalState(q, qd, buffers.xdd, buffers.F, buffers.tau, tau_d, rho, J_arm)
 
     def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:
         """Mechanics and measurements in the plant's scratch buffers (the ODE hot path).
@@ -301,13 +302,12 @@ class CooperativePlant:
         q = scratch.q
         if not closed_chain_ik_into(x, self._ik_table, q, scratch.cos_beta):
             self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
-        _, J_inv, A, qd, rho, M, h, bias1, bias2 = self.cell.chain_terms(
-            q, float(x[2]), xd, scratch.velocity
-        )
+        velocity = scratch.velocity
+        M, h, bias1, bias2 = self.cell.chain_terms(q, float(x[2]), xd, velocity)[5:]
         out = np.empty(N_STATES)
-        plant_state_rate(
-            J_inv, A, qd, M, h, bias1, bias2, rho, xd, y[CURRENT], v, self.disturbance_at(t),
-            self._constants, self._motor_table, out,
+        plant_state_rate_block(
+            velocity.block, M, h, bias1, bias2, y, v, self.disturbance_at(t), self._constants,
+            self._motor_table, out,
         )  # fmt: skip
         return out
 

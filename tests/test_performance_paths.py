@@ -14,10 +14,16 @@ import numpy as np
 import pytest
 
 from qbss_pin.closed_chain_kernel import (
+    closed_chain_velocity_block,
     closed_chain_velocity_into,
     condition_numbers,
     current_sensitivity,
     internal_force,
+    plant_mechanics_block,
+    plant_mechanics_into,
+    plant_state_rate,
+    plant_state_rate_block,
+    velocity_buffers,
 )
 from qbss_pin.disturbance import PaperDisturbance
 from qbss_pin.pd_controller import TaskSpacePID
@@ -144,7 +150,7 @@ def test_velocity_kernel_against_numpy():
     _, cell, _ = paper()
     import pinocchio as pin
 
-    from qbss_pin.cooperative_cell import _LWA, _velocity_outputs
+    from qbss_pin.cooperative_cell import _LWA
 
     for _ in range(20):
         x = np.array([RNG.uniform(-0.3, 0.3), RNG.uniform(1.5, 1.8), RNG.uniform(-0.2, 0.2)])
@@ -152,14 +158,18 @@ def test_velocity_kernel_against_numpy():
         q = cell.ik(x)
         pin.computeJointJacobians(cell.model, cell.data, q)
         f1, f2 = cell.ee_frame_ids
-        out = _velocity_outputs()
-        singular = closed_chain_velocity_into(
-            pin.getFrameJacobian(cell.model, cell.data, f1, _LWA),
-            pin.getFrameJacobian(cell.model, cell.data, f2, _LWA),
-            float(x[2]), cell.grasp_offsets, xd, *out,
-        )  # fmt: skip
+        J1 = pin.getFrameJacobian(cell.model, cell.data, f1, _LWA)
+        J2 = pin.getFrameJacobian(cell.model, cell.data, f2, _LWA)
+        out = (np.empty((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.empty(6),
+               np.empty((2, 2)))  # fmt: skip
+        singular = closed_chain_velocity_into(J1, J2, float(x[2]), cell.grasp_offsets, xd, *out)
         J, J_inv, A, qd, rho = out
         assert singular == 0
+        packed = velocity_buffers()  # the packed variant of the hot path: the same values
+        assert closed_chain_velocity_block(J1, J2, float(x[2]), cell.grasp_offsets, xd,
+                                           packed.block) == 0  # fmt: skip
+        for view, array in zip(packed[1:], out, strict=True):
+            np.testing.assert_array_equal(view, array)
         J_e = cell.jacobian_ee_in_world(q)
         np.testing.assert_array_equal(J[0], J_e[:3, :3])
         np.testing.assert_array_equal(J[1], J_e[3:, 3:])
@@ -168,6 +178,30 @@ def test_velocity_kernel_against_numpy():
         np.testing.assert_allclose(A.reshape(6, 3), A_np, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(qd, A_np @ xd, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(rho, cell._rho(x[2]), rtol=0, atol=1e-15)
+
+
+def test_packed_plant_kernels_equal_the_unpacked_ones_bitwise():
+    """plant_state_rate_block and plant_mechanics_block (one block argument each) compute
+    exactly what plant_state_rate and plant_mechanics_into compute from separate arrays."""
+    _, cell, plant = paper()
+    for seed in range(5):
+        y = loop_state(plant, build_controller("full", *paper()[:2]), seed)[:N_STATES]
+        q = cell.ik(y[:3])
+        velocity = velocity_buffers()
+        _, J_inv, A, qd, rho, M, h, b1, b2 = cell.chain_terms(q, float(y[2]), y[3:6], velocity)
+        v, tau_d = RNG.normal(size=6), RNG.normal(size=6)
+        consts, motors = plant._constants, plant._motor_table
+        packed, unpacked = np.empty(12), np.empty(12)
+        plant_state_rate_block(velocity.block, M, h, b1, b2, y, v, tau_d, consts, motors, packed)
+        plant_state_rate(J_inv, A, qd, M, h, b1, b2, rho, y[3:6], y[6:12], v, tau_d, consts,
+                         motors, unpacked)  # fmt: skip
+        np.testing.assert_array_equal(packed, unpacked)
+        block = np.empty(21)
+        plant_mechanics_block(velocity.block, M, h, b1, b2, y, tau_d, consts, motors, block)
+        outs = [np.empty(6), np.empty(3), np.empty(6), np.empty(6)]
+        plant_mechanics_into(J_inv, A, qd, M, h, b1, b2, rho, float(y[5]), y[6:12], tau_d,
+                             consts, motors, *outs)  # fmt: skip
+        np.testing.assert_array_equal(block, np.concatenate(outs))
 
 
 def test_singular_arm_is_named_by_the_velocity_kernel():

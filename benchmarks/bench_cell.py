@@ -1,7 +1,7 @@
 """Benchmark: the cell's dynamics and the simulation right-hand sides against Pinocchio.
 
 Prints the time per call and its ratio to the bare Pinocchio calls each function makes,
-timed in the same run (the "Pinocchio-call floor", :mod:`pinocchio_floor`). Targets:
+timed in the same run, interleaved (the "Pinocchio-call floor", :mod:`pinocchio_floor`). Targets:
 forward_dynamics given q within 3x its floor (issue 2); the plant right-hand side
 (``CooperativePlant.state_derivative``) and the closed-loop right-hand side (plant + task-
 space PID, ``_Loop.rhs``) within 2x the floor of ``chain_terms`` (issue 8). The closed loop
@@ -12,11 +12,9 @@ Run: ``python benchmarks/bench_cell.py`` (or ``make bench``).
 
 from __future__ import annotations
 
-import timeit
-
 import numpy as np
 import pinocchio as pin
-from pinocchio_floor import forward_dynamics_floor
+from pinocchio_floor import forward_dynamics_floor, interleaved_best_times
 
 from qbss_pin import CooperativeCell
 from qbss_pin.disturbance import PaperDisturbance
@@ -26,12 +24,6 @@ from qbss_pin.simulation import SimulationOptions, _Loop
 from qbss_pin.trajectories import Lemniscate
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-def best_time(fn, number: int = 5000, repeat: int = 7) -> float:
-    """Best-of-``repeat`` mean time per call [s]."""
-    fn()
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
 
 
 def main() -> dict[str, float]:
@@ -65,18 +57,21 @@ def main() -> dict[str, float]:
     Y[3:6] = xd
     v = plant.resistance * Y[6:12]
 
-    results = {
-        "plant_rhs_us": best_time(lambda: plant.state_derivative(0.3, Y[:12], v)) * 1e6,
-        "loop_rhs_us": best_time(lambda: loop.rhs(0.3, Y)) * 1e6,
-        "forward_dynamics_us": best_time(lambda: cell.forward_dynamics(x, xd, tau, q=q)) * 1e6,
-        "forward_dynamics_floor_us": best_time(floor_forward_dynamics) * 1e6,
-        "object_space_dynamics_us": best_time(lambda: cell.object_space_dynamics(x, xd, q)) * 1e6,
-        "object_space_dynamics_floor_us": best_time(floor_object_space_dynamics) * 1e6,
-        "ik_us": best_time(lambda: cell.ik(x)) * 1e6,
-    }
+    times = interleaved_best_times(
+        {
+            "plant_rhs_us": lambda: plant.state_derivative(0.3, Y[:12], v),
+            "loop_rhs_us": lambda: loop.rhs(0.3, Y),
+            "forward_dynamics_us": lambda: cell.forward_dynamics(x, xd, tau, q=q),
+            "forward_dynamics_floor_us": floor_forward_dynamics,
+            "object_space_dynamics_us": lambda: cell.object_space_dynamics(x, xd, q),
+            "object_space_dynamics_floor_us": floor_object_space_dynamics,
+            "ik_us": lambda: cell.ik(x),
+        }
+    )
+    results = {name: seconds * 1e6 for name, seconds in times.items()}
     fd_ratio = results["forward_dynamics_us"] / results["forward_dynamics_floor_us"]
     osd_ratio = results["object_space_dynamics_us"] / results["object_space_dynamics_floor_us"]
-    print("cell benchmark (default cell, motors on, one state, best of 7)")
+    print("cell benchmark (default cell, motors on, one state, best of 9 interleaved rounds)")
     print(
         f"  forward_dynamics (given q) : {results['forward_dynamics_us']:7.2f} us/call, "
         f"floor {results['forward_dynamics_floor_us']:6.2f} us, ratio {fd_ratio:4.2f}x "

@@ -14,10 +14,8 @@ Run: ``python benchmarks/bench_simulation.py`` (or ``make bench``).
 
 from __future__ import annotations
 
-import timeit
-
 import numpy as np
-from pinocchio_floor import forward_dynamics_floor
+from pinocchio_floor import forward_dynamics_floor, interleaved_best_times
 
 from qbss_pin import CooperativeCell
 from qbss_pin.disturbance import PaperDisturbance
@@ -27,11 +25,6 @@ from qbss_pin.simulation import SimulationOptions, _Loop, simulate
 from qbss_pin.trajectories import Lemniscate
 
 HORIZON = 20.0
-
-
-def best_time(fn, number: int = 3000, repeat: int = 5) -> float:
-    fn()
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
 
 
 def main() -> dict[str, float]:
@@ -87,10 +80,14 @@ def main() -> dict[str, float]:
     qd = cell.joint_velocities(Y[:3], Y[3:6], q)
     v = plant.resistance * y0[6:12]
 
-    floor = forward_dynamics_floor(cell, q, qd)
-    t_floor = best_time(floor)
-    t_plant = best_time(lambda: plant.state_derivative(0.3, Y[:12], v))
-    t_loop = best_time(lambda: loop.rhs(0.3, Y))
+    times = interleaved_best_times(
+        {
+            "floor": forward_dynamics_floor(cell, q, qd),
+            "plant": lambda: plant.state_derivative(0.3, Y[:12], v),
+            "loop": lambda: loop.rhs(0.3, Y),
+        }
+    )
+    t_floor, t_plant, t_loop = times["floor"], times["plant"], times["loop"]
     print(f"  Pinocchio-call floor            : {t_floor * 1e6:6.2f} us")
     print(
         f"  plant right-hand side           : {t_plant * 1e6:6.2f} us = "

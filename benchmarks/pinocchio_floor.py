@@ -1,11 +1,13 @@
 """The Pinocchio-call floor of the closed-chain dynamics, shared by the benchmarks.
 
 The nine bare Pinocchio calls :meth:`CooperativeCell.chain_terms` makes per evaluation, at one
-state; a benchmark times them in the same run as the code it compares with them.
+state; a benchmark times them in the same run as the code it compares with them, interleaved
+(:func:`interleaved_best_times`), so that a slow spell of the shared host hits both.
 """
 
 from __future__ import annotations
 
+import timeit
 from collections.abc import Callable
 
 import numpy as np
@@ -35,3 +37,20 @@ def forward_dynamics_floor(
         pin.nonLinearEffects(model, data, q, qd)
 
     return floor
+
+
+def interleaved_best_times(
+    functions: dict[str, Callable[[], object]], number: int = 2000, rounds: int = 9
+) -> dict[str, float]:
+    """Best mean time per call [s] of each function, timed in alternation.
+
+    Each round times every function once (``number`` calls); the best round of each is kept.
+    A ratio of two of them is then measured under the same conditions of the host.
+    """
+    for fn in functions.values():
+        fn()  # warm-up
+    best = dict.fromkeys(functions, float("inf"))
+    for _ in range(rounds):
+        for name, fn in functions.items():
+            best[name] = min(best[name], timeit.timeit(fn, number=number) / number)
+    return best

@@ -403,21 +403,25 @@ def test_state_extremes_against_numpy():
 
 
 @pytest.mark.parametrize("name", CONTROLLERS)
-@pytest.mark.parametrize(("saturated", "substeps"), [(False, 1), (True, 3)])
-def test_sample_map_reuses_the_first_stage_bitwise(name, saturated, substeps):
+@pytest.mark.parametrize(
+    ("saturated", "substeps", "noisy"), [(False, 1, False), (True, 3, False), (False, 1, True)]
+)
+def test_sample_map_reuses_the_first_stage_bitwise(name, saturated, substeps, noisy):
     """The sample map takes RK4's first stage from the controller's mechanics: the same
     next state, bit for bit, as RK4 evaluating every stage itself (also with saturated
-    voltages and several RK4 steps per sample)."""
+    voltages, several RK4 steps per sample, and noisy sensors: the measurements are noisy,
+    the mechanics they came from are not)."""
     scenario, cell, _ = paper()
     controller = build_controller(name, scenario, cell)
-    plant = CooperativePlant(cell, PaperDisturbance())
+    noise = SensorNoise(joint_angle_std=1e-3, twist_std=1e-2, force_std=0.5) if noisy else None
+    plant = CooperativePlant(cell, PaperDisturbance(), sensor_noise=noise)
     Y = loop_state(plant, controller, seed=3)
     t, period = 0.37, 1e-3
     y, z = Y[:N_STATES], Y[N_STATES:]
     if saturated:  # half the largest commanded voltage: some motors saturate
         limit = 0.5 * np.max(np.abs(_Loop(plant, controller, SimulationOptions()).evaluate(
             t, y, z)[2]))  # fmt: skip
-        plant = CooperativePlant(cell, PaperDisturbance(), voltage_limit=limit)
+        plant = CooperativePlant(cell, PaperDisturbance(), voltage_limit=limit, sensor_noise=noise)
     loop = _Loop(plant, controller, SimulationOptions(mode="sampled", rate=1000.0))
     _, _, v_cmd, v, dz = loop.evaluate(t, y, z)
     assert saturated == (not np.array_equal(v, v_cmd))

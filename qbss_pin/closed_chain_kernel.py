@@ -343,6 +343,9 @@ def closed_chain_ik_into(
 ) -> bool:  # pragma: no cover - compiled
     """:func:`closed_chain_ik` writing ``q`` (6,) and ``cos_beta`` (2,) into outputs.
 
+    Only ``x_o[0:3]`` is read: a longer array that starts with the pose (the plant state)
+    will do.
+
     Returns:
         Whether both arms reach (``-1 <= cos_beta <= 1``, false also for NaN); where an arm
         is out of reach its three entries of ``q`` are left as they were.
@@ -825,14 +828,17 @@ def velocity_buffers() -> VelocityBuffers:
 def closed_chain_velocity_block(
     J1_full: np.ndarray,
     J2_full: np.ndarray,
-    phi: float,
+    state: np.ndarray,
     grasp_offsets: np.ndarray,
-    xd: np.ndarray,
     block: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """:func:`closed_chain_velocity_into` writing into a velocity block (see VELOCITY_BLOCK)."""
+    """:func:`closed_chain_velocity_into` writing into a velocity block (see VELOCITY_BLOCK).
+
+    ``state`` starts with the object pose and twist (the plant state ``y`` will do): the
+    orientation is ``state[2]``, the twist ``state[3:6]``.
+    """
     return closed_chain_velocity_into(
-        J1_full, J2_full, phi, grasp_offsets, xd, block[0:18].reshape(2, 3, 3),
+        J1_full, J2_full, state[2], grasp_offsets, state[3:6], block[0:18].reshape(2, 3, 3),
         block[18:36].reshape(2, 3, 3), block[36:54].reshape(2, 3, 3), block[54:60],
         block[60:64].reshape(2, 2),
     )  # fmt: skip

@@ -428,7 +428,9 @@ class CooperativeCell:
         Returns:
             Object acceleration, grasp wrenches on the object, joint rates and grasp points.
         """
-        J_arm, J_inv, A, qd, rho, M, h, bias1, bias2 = self.chain_terms(q, float(x_o[2]), xd_o)
+        velocity = velocity_buffers()  # fresh: the result keeps qd, rho and J
+        M, h, bias1, bias2 = self._chain_terms(q, np.concatenate((x_o, xd_o)), velocity)
+        _, J_arm, J_inv, A, qd, rho = velocity
         xdd, F = closed_chain_acceleration(
             J_inv, A, qd, M, h, bias1, bias2, rho, float(xd_o[2]), tau_net, self._constants
         )
@@ -460,23 +462,42 @@ class CooperativeCell:
         Raises:
             SingularConfigurationError: An arm Jacobian is singular at ``q``.
         """
+        velocity = velocity_buffers() if out is None else out
+        state = np.array([0.0, 0.0, phi, xd_o[0], xd_o[1], xd_o[2]])
+        M, h, bias1, bias2 = self._chain_terms(q, state, velocity)
+        return (velocity.J, velocity.J_inv, velocity.A, velocity.qd, velocity.rho, M, h, bias1,
+                bias2)  # fmt: skip
+
+    def _chain_terms(
+        self, q: Array, state: Array, velocity: VelocityBuffers
+    ) -> tuple[Array, Array, Array, Array]:
+        """:meth:`chain_terms` at the plant state (the ODE hot path; internal).
+
+        Args:
+            q: Joint angles (6,) [rad], float64.
+            state: Starts with the object pose and twist (the plant state ``y``), float64.
+            velocity: Buffers that receive the velocity-level terms.
+
+        Returns:
+            ``(M, h, bias1, bias2)``; the velocity-level terms are in ``velocity``.
+        """
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
         pin.computeJointJacobians(model, data, q)
-        block, J_arm, J_inv, A, qd, rho = velocity_buffers() if out is None else out
         singular = closed_chain_velocity_block(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            phi, self.grasp_offsets, xd_o, block,
+            state, self.grasp_offsets, velocity.block,
         )  # fmt: skip
         if singular:
-            _raise_singular(J_arm, singular, q)
+            _raise_singular(velocity.J, singular, q)
+        qd = velocity.qd
         pin.forwardKinematics(model, data, q, qd, self._zeros6)
         bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
         bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, qd)  # C qd + G
-        return J_arm, J_inv, A, qd, rho, M, h, bias1, bias2
+        return M, h, bias1, bias2
 
     # ------------------------------------------------------------------ energy and statics
     def mechanical_energy(
@@ -586,7 +607,8 @@ class CooperativeCell:
         singular = closed_chain_velocity_block(
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
-            float(phi), self.grasp_offsets, xd, block,
+            np.array([0.0, 0.0, phi, xd[0], xd[1], xd[2]], dtype=float), self.grasp_offsets,
+            block,
         )  # fmt: skip
         if singular:
             _raise_singular(J_arm, singular, q)

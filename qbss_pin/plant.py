@@ -252,20 +252,19 @@ class CooperativePlant:
 
         Also leaves the true internal force ``F_I`` in ``buffers.F_I``.
         """
-        cell = self.cell
-        x, xd = y[POSE], y[TWIST]
         q = buffers.q
-        if not closed_chain_ik_into(x, self._ik_table, q, buffers.cos_beta):
-            cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
+        if not closed_chain_ik_into(y, self._ik_table, q, buffers.cos_beta):  # reads y[:3]
+            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
         tau_d = self.disturbance_at(t)
-        J_arm, _, _, qd, rho, M, h, bias1, bias2 = cell.chain_terms(
-            q, float(x[2]), xd, buffers.velocity
-        )
+        velocity = buffers.velocity
+        M, h, bias1, bias2 = self.cell._chain_terms(q, y, velocity)
         plant_mechanics_block(
-            buffers.velocity.block, M, h, bias1, bias2, y, tau_d, self._constants,
-            self._motor_table, buffers.block,
+            velocity.block, M, h, bias1, bias2, y, tau_d, self._constants, self._motor_table,
+            buffers.block,
         )  # fmt: skip
-        return MechanicalState(q, qd, buffers.xdd, buffers.F, buffers.tau, tau_d, rho, J_arm)
+        return MechanicalState(
+            q, velocity.qd, buffers.xdd, buffers.F, buffers.tau, tau_d, velocity.rho, velocity.J
+        )
 
     def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:
         """Mechanics and measurements in the plant's scratch buffers (the ODE hot path).
@@ -297,13 +296,12 @@ class CooperativePlant:
 
         Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
         """
-        x, xd = y[POSE], y[TWIST]
         scratch = self._scratch_sampled
         q = scratch.q
-        if not closed_chain_ik_into(x, self._ik_table, q, scratch.cos_beta):
-            self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
+        if not closed_chain_ik_into(y, self._ik_table, q, scratch.cos_beta):  # reads y[:3]
+            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
         velocity = scratch.velocity
-        M, h, bias1, bias2 = self.cell.chain_terms(q, float(x[2]), xd, velocity)[5:]
+        M, h, bias1, bias2 = self.cell._chain_terms(q, y, velocity)
         out = np.empty(N_STATES)
         plant_state_rate_block(
             velocity.block, M, h, bias1, bias2, y, v, self.disturbance_at(t), self._constants,

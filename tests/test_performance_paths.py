@@ -166,8 +166,8 @@ def test_velocity_kernel_against_numpy():
         J, J_inv, A, qd, rho = out
         assert singular == 0
         packed = velocity_buffers()  # the packed variant of the hot path: the same values
-        assert closed_chain_velocity_block(J1, J2, float(x[2]), cell.grasp_offsets, xd,
-                                           packed.block) == 0  # fmt: skip
+        state = np.concatenate([x, xd])  # the pose and twist, as the plant state starts
+        assert closed_chain_velocity_block(J1, J2, state, cell.grasp_offsets, packed.block) == 0
         for view, array in zip(packed[1:], out, strict=True):
             np.testing.assert_array_equal(view, array)
         J_e = cell.jacobian_ee_in_world(q)

@@ -443,7 +443,9 @@ class CooperativeCell:
         xd_o: Array,
         out: VelocityBuffers | None = None,
     ) -> tuple[Array, ...]:
-        """The nine Pinocchio calls of the closed-chain dynamics at ``(q, xd_o)`` (hot path).
+        """The nine Pinocchio calls of the closed-chain dynamics at ``(q, xd_o)``.
+
+        The simulation's hot path calls :meth:`_chain_terms` with the plant state instead.
 
         Args:
             q: Joint angles (6,) [rad], float64.

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from .controller import Controller
@@ -189,19 +190,35 @@ class AdaptiveTaskSpaceController(Controller):
 class WeightStateController(AdaptiveTaskSpaceController):
     """An adaptive controller whose state is the weights ``W_hat`` alone.
 
-    ``full`` and ``full-filtered``.
+    ``full`` and ``full-filtered``. Both run control (11) = (36) with the measured error rate,
+    the approximation (15), the internal-force command (18) and the adaptation
 
-    A subclass provides ``_law(t, z, meas) -> (u, sigma_hat, F_Ic, W_hat_dot)``, one compiled
-    evaluation of its control and adaptation laws; the voltages (17), the recorded signals
-    and the state Jacobian (the law is linear in ``W_hat``) follow from it here.
+        ``W_hat_dot = Gamma^-1 (Z r^T - kappa W_hat)``,   ``r = C [e; e_dot]``,
+
+    and differ only in the weighting ``C`` (3x6) of the error: ``(E B)^T`` for (19), ``[mu I, I]``
+    for (68) with ``R = e``. A subclass sets ``_weighting``; the law is one compiled call
+    (:func:`_weight_state_law`), and the voltages (17), the recorded signals and the state
+    Jacobian (the law is linear in ``W_hat``) follow from it here.
     """
+
+    #: ``C`` (3x6, C-contiguous) of the adaptation signal ``r = C [e; e_dot]``.
+    _weighting: Array
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.n_states = self.n_weights
 
     def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
-        raise NotImplementedError
+        """``(u, sigma_hat, F_Ic, W_hat_dot)`` at ``t``, one compiled call."""
+        x_d, xd_d, xdd_d = self.reference(t)
+        Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
+        u, sigma_hat, F_Ic = np.empty(3), np.empty(3), np.empty(6)
+        dz = np.empty(self.n_states)
+        _weight_state_law(
+            meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, Z, z, self._weighting, self.adaptation_gain,
+            self._law_parameters, meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
+        )  # fmt: skip
+        return u, sigma_hat, F_Ic, dz
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
@@ -262,3 +279,68 @@ def system_matrix(gains: ControlGains) -> Array:
 
 
 INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])  # B of (13)
+
+
+@njit(cache=True)
+def _weight_state_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    Z: Array,
+    z: Array,
+    C: Array,
+    gain: Array,
+    params: Array,
+    F_I: Array,
+    F_Id: Array,
+    u: Array,
+    sigma_hat: Array,
+    F_Ic: Array,
+    W_dot: Array,
+) -> None:  # pragma: no cover - compiled
+    """Control (11)/(36), approximation (15), internal-force command (18) and adaptation.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist [m/s, m/s, rad/s].
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        Z: Regressor (n,), ``n = 3 n_terms``.
+        z: Weights ``W_hat`` (n x 3, row-major, flattened).
+        C: Weighting (3x6) of the adaptation signal ``r = C [e; e_dot]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, ...)``.
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        u: Output (3,): ``xdd_d - K_v e_dot - K_p e - sigma_hat``.
+        sigma_hat: Output (3,): ``W_hat^T Z`` (15).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+        W_dot: Output (3 n,): ``Gamma^-1 (sign Z r^T - kappa W_hat)``, flattened like ``z``.
+    """
+    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
+    n = Z.shape[0]
+    e = np.empty(3)
+    e_dot = np.empty(3)
+    for j in range(3):
+        e[j] = x_o[j] - x_d[j]
+        e_dot[j] = xd_o[j] - xd_d[j]
+    for j in range(3):
+        s = 0.0
+        for i in range(n):
+            s += z[3 * i + j] * Z[i]
+        sigma_hat[j] = s  # (15)
+        u[j] = xdd_d[j] - K_v * e_dot[j] - K_p * e[j] - s  # (11), (36) with the measured e_dot
+    r = np.empty(3)
+    for j in range(3):
+        r[j] = (
+            C[j, 0] * e[0] + C[j, 1] * e[1] + C[j, 2] * e[2]
+            + (C[j, 3] * e_dot[0] + C[j, 4] * e_dot[1] + C[j, 5] * e_dot[2])
+        )  # fmt: skip
+    for i in range(n):  # (19) or (68)
+        for j in range(3):
+            W_dot[3 * i + j] = gain[i] * (sign * (Z[i] * r[j]) - kappa * z[3 * i + j])
+    for k in range(6):  # (18)
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]

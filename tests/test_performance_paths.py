@@ -222,25 +222,18 @@ def numpy_law(ctrl, t, z, meas):
     g = ctrl.gains
     x_d, xd_d, xdd_d = ctrl.trajectory.evaluate(t)
     F_Ic = g.k_internal * (ctrl.F_Id - meas.F_I) + ctrl.F_Id if hasattr(ctrl, "gains") else None
-    if ctrl.name == "full":
+    if ctrl.name in ("full", "full-filtered"):
         e, e_dot = meas.x_o - x_d, meas.xd_o - xd_d
         Z, _ = ctrl.regressor.evaluate(t, e, e_dot)
         W = z.reshape(-1, 3)
         sigma_hat = W.T @ Z
         u = xdd_d - g.K_v * e_dot - g.K_p * e - sigma_hat
-        weighted = ctrl.EB[:3].T @ e + ctrl.EB[3:].T @ e_dot
+        if ctrl.name == "full":  # (19): x^T E B
+            weighted = ctrl.EB[:3].T @ e + ctrl.EB[3:].T @ e_dot
+        else:  # (68) with R = e
+            weighted = e_dot + g.mu * e
         W_dot = ctrl.adaptation_gain[:, None] * (
             ctrl.adaptation_sign * np.outer(Z, weighted) - ctrl.kappa * W
-        )
-        dz, signals = W_dot.reshape(-1), {"u": u, "sigma_hat": sigma_hat}
-    elif ctrl.name == "full-filtered":
-        e, e_dot = meas.x_o - x_d, meas.xd_o - xd_d
-        Z, _ = ctrl.regressor.evaluate(t, e, e_dot)
-        W = z.reshape(-1, 3)
-        sigma_hat = W.T @ Z
-        u = xdd_d - g.K_v * e_dot - g.K_p * e - sigma_hat
-        W_dot = ctrl.adaptation_gain[:, None] * (
-            ctrl.adaptation_sign * np.outer(Z, e_dot + g.mu * e) - ctrl.kappa * W
         )
         dz, signals = W_dot.reshape(-1), {"u": u, "sigma_hat": sigma_hat}
     else:  # observer
@@ -289,14 +282,15 @@ def test_compiled_laws_equal_the_numpy_formulation(name, sign, kappa, basis_inpu
         np.testing.assert_allclose(signals[key], value, rtol=1e-13, atol=1e-13, err_msg=key)
 
 
-def test_law_parameters_follow_attribute_changes():
+@pytest.mark.parametrize("name", ["full", "full-filtered"])
+def test_law_parameters_follow_attribute_changes(name):
     scenario, cell, plant = paper()
-    ctrl = build_controller("full", scenario, cell)
+    ctrl = build_controller(name, scenario, cell)
     Y = loop_state(plant, ctrl, seed=4)
     meas = plant.measure(1.0, Y[:N_STATES], plant.mechanics(1.0, Y[:N_STATES]))
     z = Y[N_STATES:]
     ctrl.kappa, ctrl.adaptation_sign = 0.3, -1
-    ctrl.gains = dataclasses.replace(ctrl.gains, k_v=7.0, k_internal=3.0)
+    ctrl.gains = dataclasses.replace(ctrl.gains, k_v=7.0, k_internal=3.0, mu=4.0)
     v, dz = ctrl.evaluate(1.0, z, meas)
     v_ref, dz_ref, _ = numpy_law(ctrl, 1.0, z, meas)
     np.testing.assert_allclose(v, v_ref, rtol=1e-13, atol=1e-12 * np.abs(v_ref).max())

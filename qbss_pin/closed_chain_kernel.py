@@ -47,6 +47,17 @@ def _inv3(a: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compil
 
 
 @njit(cache=True)
+def _matvec3(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out = a x`` for a 3x3 ``a``, summed left to right (``out`` may not alias ``x``).
+
+    In place of ``a @ x``, which Numba hands to BLAS: a call costs about 70 ns here, and its
+    rounding depends on the BLAS kernel the machine picks.
+    """
+    for r in range(3):
+        out[r] = a[r, 0] * x[0] + a[r, 1] * x[1] + a[r, 2] * x[2]
+
+
+@njit(cache=True)
 def _grasp_points(phi: float, grasp_offsets: np.ndarray) -> np.ndarray:  # pragma: no cover
     """``rho_i = R(phi) r_i`` (2, 2) [m]: grasp points relative to the object origin."""
     c, s = np.cos(phi), np.sin(phi)
@@ -223,8 +234,10 @@ def closed_chain_acceleration_into(
     J_r = constants[12:18]
     B_r = constants[18:24]
     w2 = omega * omega
-    b = np.empty(6)
-    qdd0 = np.empty(6)
+    # every temporary is a view of one scratch array (one allocation instead of twenty)
+    work = np.empty(69)
+    b = work[0:6]
+    qdd0 = work[6:12]
     for i in range(2):
         bias = bias1 if i == 0 else bias2
         # Jdot_oi xd_o - Jdot_i qd_i
@@ -236,17 +249,24 @@ def closed_chain_acceleration_into(
             qdd0[k] = J_inv[i, r, 0] * w0 + J_inv[i, r, 1] * w1 + J_inv[i, r, 2] * w5
             b[k] = tau[k] - h[k] - B_r[k] * qd[k]
     # Mbar blocks
-    Mb = np.empty((2, 3, 3))
+    Mb = work[12:30].reshape(2, 3, 3)
     for i in range(2):
         for r in range(3):
             for c in range(3):
                 Mb[i, r, c] = M[3 * i + r, 3 * i + c]
             Mb[i, r, r] += J_r[3 * i + r]
-    M_c = M_o.copy()
-    rhs = -G_o.copy()
+    M_c = work[30:39].reshape(3, 3)
+    rhs = work[39:42]
+    for r in range(3):
+        rhs[r] = -G_o[r]
+        for c in range(3):
+            M_c[r, c] = M_o[r, c]
+    MA = work[42:51].reshape(3, 3)
+    y = work[51:54]
     for i in range(2):
-        MA = np.zeros((3, 3))
-        y = np.empty(3)
+        for r in range(3):
+            for c in range(3):
+                MA[r, c] = 0.0
         for r in range(3):
             acc = b[3 * i + r]
             for c in range(3):
@@ -264,16 +284,16 @@ def closed_chain_acceleration_into(
             for k in range(3):
                 s += A[i, k, r] * y[k]
             rhs[r] += s
-    M_c_inv = np.empty((3, 3))
+    M_c_inv = work[54:63].reshape(3, 3)
     _inv3(M_c, M_c_inv)
-    xdd[:] = M_c_inv @ rhs
+    _matvec3(M_c_inv, rhs, xdd)
+    qdd = work[63:66]
+    z = work[66:69]
     for i in range(2):
-        qdd = np.empty(3)
         for r in range(3):
             qdd[r] = (
                 qdd0[3 * i + r] + A[i, r, 0] * xdd[0] + A[i, r, 1] * xdd[1] + A[i, r, 2] * xdd[2]
             )
-        z = np.empty(3)
         for r in range(3):
             s = b[3 * i + r]
             for c in range(3):
@@ -387,9 +407,20 @@ def closed_chain_ik_into(
 @njit(cache=True)
 def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no cover
     """``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` for grasp points ``rho`` (2, 2) [m], ``F`` (6,)."""
+    out = np.empty(6)
+    internal_force_into(rho, F, out)
+    return out
+
+
+@njit(cache=True)
+def internal_force_into(
+    rho: np.ndarray, F: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`internal_force` writing ``F_I`` (6,) into ``out`` (which may not alias ``F``)."""
     # J_o^T J_o = [[2, 0, -sum rho_y], [0, 2, sum rho_x], [-sum rho_y, sum rho_x, 2 + sum |rho|^2]]
-    G = np.zeros((3, 3))
-    y = np.zeros(3)
+    work = np.zeros(21)  # G (3x3), y (3), G_inv (3x3)
+    G = work[0:9].reshape(3, 3)
+    y = work[9:12]
     for i in range(2):
         rx, ry = rho[i, 0], rho[i, 1]
         fx, fy, mz = F[3 * i], F[3 * i + 1], F[3 * i + 2]
@@ -403,16 +434,17 @@ def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no 
         y[2] += -ry * fx + rx * fy + mz
     G[2, 0] = G[0, 2]
     G[2, 1] = G[1, 2]
-    G_inv = np.empty((3, 3))
+    G_inv = work[12:21].reshape(3, 3)
     _inv3(G, G_inv)
-    s = G_inv @ y  # the object-moving part, as an object wrench distributed by pinv(J_o^T)
-    out = F.copy()
+    s = work[0:3]  # G is no longer needed
+    _matvec3(G_inv, y, s)  # the object-moving part, as an object wrench distributed by pinv(J_o^T)
+    for k in range(6):
+        out[k] = F[k]
     for i in range(2):
         rx, ry = rho[i, 0], rho[i, 1]
         out[3 * i] -= s[0] - ry * s[2]
         out[3 * i + 1] -= s[1] + rx * s[2]
         out[3 * i + 2] -= s[2]
-    return out
 
 
 @njit(cache=True)
@@ -601,7 +633,8 @@ def task_space_voltages_from_jacobians(
     orientation ``phi`` [rad] and grasp offsets ``r_i`` (2, 2) [m].
     """
     rho = _grasp_points(phi, grasp_offsets)
-    w = _grasp_gram_inverse(rho) @ u
+    w = np.empty(3)
+    _matvec3(_grasp_gram_inverse(rho), u, w)
     v = np.empty(6)
     for i in range(2):
         rx, ry = rho[i, 0], rho[i, 1]
@@ -664,7 +697,7 @@ def plant_mechanics_into(
     closed_chain_acceleration_into(
         J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau_net, constants, xdd, F
     )
-    F_I[:] = internal_force(rho, F)
+    internal_force_into(rho, F, F_I)
 
 
 @njit(cache=True)

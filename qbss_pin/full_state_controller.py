@@ -29,14 +29,21 @@ class FullStateController(WeightStateController):
         **kwargs: As :class:`AdaptiveTaskSpaceController`.
 
     Attributes:
-        E: The Lyapunov solution of (22) (6x6).
+        Q: The ``Q`` of (22), as given.
+        E: The Lyapunov solution of (22) (6x6) for the current gains (recomputed when
+            ``gains`` is set).
         EB: ``E B`` (6x3), so that the adaptation weights the error by ``(E B)^T x``.
     """
 
     name = "full"
 
     def __init__(self, *args, Q: ArrayLike | float = 1.0, **kwargs) -> None:
+        self.Q = Q
         super().__init__(*args, **kwargs)
-        self.E = lyapunov_solution(self.gains, Q)
+
+    def _refresh_law_parameters(self) -> None:
+        """The law parameters and ``E`` (22) of the current gains: ``r = (E B)^T x`` (19)."""
+        super()._refresh_law_parameters()
+        self.E = lyapunov_solution(self._gains, self.Q)
         self.EB = self.E @ INPUT_MATRIX
-        self._weighting = np.ascontiguousarray(self.EB.T)  # r = (E B)^T x in (19)
+        self._weighting = np.ascontiguousarray(self.EB.T)

@@ -13,6 +13,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from qbss_pin.adaptive_controller import INPUT_MATRIX, lyapunov_solution
 from qbss_pin.closed_chain_kernel import (
     closed_chain_velocity_block,
     closed_chain_velocity_into,
@@ -295,6 +296,25 @@ def test_law_parameters_follow_attribute_changes(name):
     v_ref, dz_ref, _ = numpy_law(ctrl, 1.0, z, meas)
     np.testing.assert_allclose(v, v_ref, rtol=1e-13, atol=1e-12 * np.abs(v_ref).max())
     np.testing.assert_allclose(dz, dz_ref, rtol=1e-13, atol=1e-12 * np.abs(dz_ref).max())
+
+
+def test_full_recomputes_its_lyapunov_solution_when_the_gains_change():
+    scenario, cell, _ = paper()
+    controller = build_controller("full", scenario, cell)
+    gains = dataclasses.replace(controller.gains, k_v=7.0, gamma=30.0)
+    controller.gains = gains
+    E = lyapunov_solution(gains, controller.Q)
+    np.testing.assert_array_equal(controller.E, E)
+    # E solves (22) for the new error dynamics: A^T E + E A + Q = 0
+    K_p, K_v = gains.K_p, gains.K_v
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-K_p * np.eye(3), -K_v * np.eye(3)]])
+    np.testing.assert_allclose(A.T @ E + E @ A + np.eye(6), 0.0, atol=1e-10)
+    # the law weights the error by (E B)^T of the new gains, as a controller built with them
+    fresh = build_controller("full", scenario, cell)
+    assert not np.allclose(fresh._weighting, controller._weighting)
+    fresh.gains = gains
+    np.testing.assert_array_equal(controller._weighting, fresh._weighting)
+    np.testing.assert_array_equal(controller._weighting, (E @ INPUT_MATRIX).T)
 
 
 def test_pid_law_equals_numpy_and_follows_gain_changes():

@@ -28,6 +28,7 @@ from .controller import Controller
 from .cooperative_cell import CooperativeCell
 from .errors import ParameterError
 from .gains import ControlGains
+from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
 from .plant import Measurements
 from .regressor import Regressor
 from .trajectories import Trajectory
@@ -220,6 +221,32 @@ class WeightStateController(AdaptiveTaskSpaceController):
         )  # fmt: skip
         return u, sigma_hat, F_Ic, dz
 
+    def _loop_law(self) -> LoopLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.loop_kernel`).
+
+        For the time and phase inputs (the regressor then depends on time only). Workspace:
+        reference (9), ``Z`` (n), ``C`` (18), ``Gamma^-1`` (n), the law parameters (8),
+        ``F_Id`` (6); the parameters as they are when the run starts.
+        """
+        names = ("evaluate", "_law", "reference", "_regressor_values")
+        if self.regressor.basis_input == "error" or not uses_definitions_of(
+            self, WeightStateController, names
+        ):
+            return None
+        n = self.regressor.size
+        workspace = np.concatenate(
+            [np.zeros(9 + n), self._weighting.ravel(), self.adaptation_gain,
+             self._law_parameters, self.F_Id]
+        )  # fmt: skip
+        zeros = self._zeros3
+
+        def at_time(t: float) -> None:
+            x_d, xd_d, xdd_d = self.reference(t)
+            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
+            workspace[9 : 9 + n] = self.regressor.evaluate(t, zeros, zeros)[0]
+
+        return LoopLaw(_weight_state_loop_rate, workspace, at_time)
+
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
         u, _, F_Ic, dz = self._law(t, z, meas)
@@ -344,3 +371,29 @@ def _weight_state_law(
             W_dot[3 * i + j] = gain[i] * (sign * (Z[i] * r[j]) - kappa * z[3 * i + j])
     for k in range(6):  # (18)
         F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def _weight_state_loop_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + ``full``/``full-filtered`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
+    n = (Y.shape[0] - 12) // 3
+    xdd, F_I = np.empty(3), np.empty(6)
+    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
+    u, sigma_hat, F_Ic = np.empty(3), np.empty(3), np.empty(6)
+    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6)
+    _weight_state_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
+        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],
+        F_I, law[c + 26 + n : c + 32 + n], u, sigma_hat, F_Ic, out[12:],
+    )  # fmt: skip
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

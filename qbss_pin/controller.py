@@ -14,6 +14,7 @@ import abc
 import numpy as np
 from numpy.typing import NDArray
 
+from .loop_kernel import LoopLaw
 from .plant import Measurements
 
 Array = NDArray[np.float64]
@@ -73,6 +74,17 @@ class Controller(abc.ABC):
 
         The engine uses it for the implicit solvers' Jacobian; ``None`` (the default) makes it
         difference the controller instead.
+        """
+        return None
+
+    def _loop_law(self) -> LoopLaw | None:
+        """The law as one compiled right-hand side, if this controller has one (internal).
+
+        The engine calls it once per run and, when it gets a
+        :class:`~qbss_pin.loop_kernel.LoopLaw`, evaluates plant + controller in one compiled
+        call that must equal :meth:`evaluate` bit for bit; ``None`` (the default) keeps the
+        general path through :meth:`evaluate`. A shipped controller returns ``None`` when a
+        subclass overrides what its law reproduces.
         """
         return None
 

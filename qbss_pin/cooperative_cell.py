@@ -58,6 +58,13 @@ from .rigid_object import RigidObject
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+# the Pinocchio functions of the ODE hot path (_chain_terms), looked up once
+_joint_jacobians = pin.computeJointJacobians
+_frame_jacobian = pin.getFrameJacobian
+_forward_kinematics = pin.forwardKinematics
+_classical_acceleration = pin.getFrameClassicalAcceleration
+_crba = pin.crba
+_nonlinear_effects = pin.nonLinearEffects
 _ROWS = planar.PLANAR_ROWS
 
 
@@ -485,21 +492,24 @@ class CooperativeCell:
         """
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
-        pin.computeJointJacobians(model, data, q)
+        _joint_jacobians(model, data, q)
         singular = closed_chain_velocity_block(
-            pin.getFrameJacobian(model, data, f1, _LWA),
-            pin.getFrameJacobian(model, data, f2, _LWA),
+            _frame_jacobian(model, data, f1, _LWA),
+            _frame_jacobian(model, data, f2, _LWA),
             state, self.grasp_offsets, velocity.block,
         )  # fmt: skip
         if singular:
             _raise_singular(velocity.J, singular, q)
         qd = velocity.qd
-        pin.forwardKinematics(model, data, q, qd, self._zeros6)
-        bias1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA).vector
-        bias2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA).vector
-        M = pin.crba(model, data, q)
-        h = pin.nonLinearEffects(model, data, q, qd)  # C qd + G
-        return M, h, bias1, bias2
+        _forward_kinematics(model, data, q, qd, self._zeros6)
+        bias1 = _classical_acceleration(model, data, f1, _LWA).vector
+        bias2 = _classical_acceleration(model, data, f2, _LWA).vector
+        return (
+            _crba(model, data, q),
+            _nonlinear_effects(model, data, q, qd),
+            bias1,
+            bias2,
+        )  # h = C qd + G
 
     # ------------------------------------------------------------------ energy and statics
     def mechanical_energy(

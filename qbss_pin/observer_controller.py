@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from .adaptive_controller import AdaptiveTaskSpaceController, Array
+from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
 from .plant import Measurements
 
 
@@ -85,6 +86,31 @@ class ObserverController(AdaptiveTaskSpaceController):
             self.F_Id, u, sigma_hat, e_hat_dot, F_Ic, dz,
         )  # fmt: skip
         return u, sigma_hat, e_hat_dot, F_Ic, dz
+
+    def _loop_law(self) -> LoopLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.loop_kernel`).
+
+        For the time and phase inputs (the regressor then depends on time only). Workspace:
+        reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the law parameters (8),
+        ``F_Id`` (6); the parameters as they are when the run starts.
+        """
+        if self.regressor.basis_input == "error" or not uses_definitions_of(
+            self, ObserverController, ("evaluate", "_law", "reference")
+        ):
+            return None
+        n = self.regressor.size
+        workspace = np.concatenate(
+            [np.zeros(9 + 2 * n), self.adaptation_gain, self._law_parameters, self.F_Id]
+        )
+        zeros = self._zeros3
+
+        def at_time(t: float) -> None:
+            x_d, xd_d, xdd_d = self.reference(t)
+            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
+            Z, Z_dot = self.regressor.evaluate(t, zeros, zeros)
+            workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n] = Z, Z_dot
+
+        return LoopLaw(_observer_loop_rate, workspace, at_time)
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
@@ -238,3 +264,29 @@ def _observer_law(
             dz[6 + 3 * i + j] = w2_dot
     for k in range(6):  # (18)
         F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def _observer_loop_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + ``observer`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
+    n = (Y.shape[0] - 18) // 3
+    xdd, F_I = np.empty(3), np.empty(6)
+    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
+    u, sigma_hat, e_hat_dot, F_Ic = np.empty(3), np.empty(3), np.empty(3), np.empty(6)
+    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6)
+    _observer_law(
+        Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
+        law[g + n : g + n + 8], F_I, law[g + n + 8 : g + n + 14], u, sigma_hat, e_hat_dot,
+        F_Ic, out[12:],
+    )  # fmt: skip
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

@@ -18,6 +18,7 @@ from numba import njit
 from .controller import Array, Controller
 from .cooperative_cell import CooperativeCell
 from .errors import ParameterError
+from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
 from .plant import Measurements
 from .trajectories import Trajectory
 
@@ -57,6 +58,8 @@ class TaskSpacePID(Controller):
             raise ParameterError(f"k_internal = {k_internal!r}: must be finite and >= 0")
         self.k_internal = float(k_internal)
         self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
+        if self.F_Id.shape != (6,):
+            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
         self._voltage_map = cell.task_space_voltages_from_jacobians
         self._reference_t: float | None = None
         self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
@@ -79,6 +82,24 @@ class TaskSpacePID(Controller):
             self.F_Id, self.k_internal, u, error, F_Ic,
         )  # fmt: skip
         return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), error  # (17)
+
+    def _loop_law(self) -> LoopLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.loop_kernel`).
+
+        Workspace: reference ``x_d, xd_d, xdd_d`` (9), ``kp, kd, ki`` (9), ``F_Id`` (6),
+        ``K_I``; the gains as they are when the run starts.
+        """
+        if not uses_definitions_of(self, TaskSpacePID, ("evaluate", "reference")):
+            return None
+        workspace = np.concatenate(
+            [np.zeros(9), self.kp, self.kd, self.ki, self.F_Id, [self.k_internal]]
+        )
+
+        def at_time(t: float) -> None:
+            x_d, xd_d, xdd_d = self.reference(t)
+            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
+
+        return LoopLaw(_pid_loop_rate, workspace, at_time)
 
 
 @njit(cache=True)
@@ -130,3 +151,26 @@ def _gain(name: str, value: float | Array) -> Array:
     if not np.all(np.isfinite(gain)) or np.any(gain < 0):
         raise ParameterError(f"{name} = {value!r}: gains must be finite and >= 0")
     return gain
+
+
+@njit(cache=True)
+def _pid_loop_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + PID ``dY/dt`` in one call (:class:`~qbss_pin.loop_kernel.LoopLaw` ``rate``)."""
+    xdd, F_I = np.empty(3), np.empty(6)
+    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
+    u, F_Ic = np.empty(3), np.empty(6)
+    _pid_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], Y[12:15], law[9:12], law[12:15],
+        law[15:18], F_I, law[18:24], law[24], u, out[12:15], F_Ic,
+    )  # fmt: skip
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

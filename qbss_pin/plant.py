@@ -38,6 +38,7 @@ from .closed_chain_kernel import (
 from .cooperative_cell import CooperativeCell
 from .disturbance import NoDisturbance
 from .errors import ParameterError
+from .loop_kernel import plant_workspace
 
 Array = NDArray[np.float64]
 
@@ -200,6 +201,7 @@ class CooperativePlant:
         )
         # hot-path handles (mechanics, state_derivative)
         self._ik_table = cell._ik_table
+        self._chain_terms = cell._chain_terms
         self._constants = cell._constants
         self._tau_d_t: float | None = None
         self._tau_d: Array = np.zeros(6)
@@ -252,18 +254,39 @@ class CooperativePlant:
 
         Also leaves the true internal force ``F_I`` in ``buffers.F_I``.
         """
-        q = buffers.q
-        if not closed_chain_ik_into(y, self._ik_table, q, buffers.cos_beta):  # reads y[:3]
-            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
+        M, h, bias1, bias2 = self._chain_inputs(y, buffers)
         tau_d = self.disturbance_at(t)
         velocity = buffers.velocity
-        M, h, bias1, bias2 = self.cell._chain_terms(q, y, velocity)
+        q = buffers.q
         plant_mechanics_block(
             velocity.block, M, h, bias1, bias2, y, tau_d, self._constants, self._motor_table,
             buffers.block,
         )  # fmt: skip
         return MechanicalState(
             q, velocity.qd, buffers.xdd, buffers.F, buffers.tau, tau_d, velocity.rho, velocity.J
+        )
+
+    def _chain_inputs(
+        self, y: Array, buffers: _MechanicsBuffers
+    ) -> tuple[Array, Array, Array, Array]:
+        """IK and the Pinocchio terms at ``y``: ``(M, h, bias1, bias2)`` (internal).
+
+        The joint angles go to ``buffers.q``, the velocity-level terms to
+        ``buffers.velocity`` (:meth:`CooperativeCell._chain_terms`).
+
+        Raises:
+            UnreachablePoseError: The object pose left an arm's workspace.
+            SingularConfigurationError: An arm Jacobian is singular.
+        """
+        q = buffers.q
+        if not closed_chain_ik_into(y, self._ik_table, q, buffers.cos_beta):  # reads y[:3]
+            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
+        return self._chain_terms(q, y, buffers.velocity)
+
+    def _loop_workspace(self) -> Array:
+        """The plant workspace of a compiled loop law (:func:`~.loop_kernel.plant_workspace`)."""
+        return plant_workspace(
+            self._motor_table, self.cell.grasp_offsets, self.voltage_limit, self._constants
         )
 
     def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:

@@ -28,9 +28,11 @@ that says what and when, and carries the partial :class:`~qbss_pin.result.Simula
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time as _time
 import warnings
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -54,6 +56,7 @@ from .errors import (
     SingularityError,
     UnreachablePoseError,
 )
+from .loop_kernel import TAU_D, LoopLaw, uses_definitions_of
 from .plant import (
     CURRENT,
     N_STATES,
@@ -80,6 +83,13 @@ UNSTABLE_GROWTH_RATE = 10.0
 
 class SampledDataWarning(UserWarning):
     """The sampled-data loop is predicted to be unstable at the chosen rate."""
+
+
+class CompiledLawWarning(UserWarning):
+    """A controller's compiled right-hand side disagreed with its ``evaluate``; not used."""
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
 @dataclass(frozen=True)
@@ -194,8 +204,36 @@ class _Loop:
         self.n_jac = 0
         self.records: list[dict[str, Any]] = []
         self.signal_names: list[str] | None = None
-        self._recent_rhs: list[tuple[float, Array, Array]] = []  # (t, Y, f), newest last
+        # (t, Y, f) of the first evaluation at each of the last _RECENT_RHS times
+        self._recent_rhs: deque[tuple[float, Array, Array]] = deque(maxlen=_RECENT_RHS)
+        self._recent_t: float | None = None
         self._motor_table = plant._motor_table
+        # the compiled path of the right-hand side (loop_kernel), when it reproduces this one
+        law = self._law = self._compiled_law(plant, controller)
+        self._law_t: float | None = None
+        # the first call checks the compiled law against the general path (_first_rate)
+        self._rate = None if law is None else self._first_rate
+        if law is not None:  # handles of the compiled path, looked up once
+            self._law_workspace = law.workspace
+            self._plant_workspace = plant._loop_workspace()
+            self._scratch = plant._scratch
+            self._velocity_block = plant._scratch.velocity.block
+            self._chain_inputs = plant._chain_inputs
+
+    @staticmethod
+    def _compiled_law(plant: CooperativePlant, controller: Controller) -> LoopLaw | None:
+        """The controller's :class:`LoopLaw` when it equals the general path here, else None.
+
+        It does when the sensors are ideal (the measurements are the true state) and the plant
+        is a :class:`CooperativePlant` whose mechanics, measurements, limit and disturbance
+        are its own (no subclass overrides them); the controller checks its own side.
+        """
+        names = ("_mechanics", "_measure", "_loop_readings", "_chain_inputs", "saturate",
+                 "disturbance_at", "_loop_workspace")  # fmt: skip
+        if plant.sensor_noise.enabled or not uses_definitions_of(plant, CooperativePlant, names):
+            return None
+        law = getattr(controller, "_loop_law", None)
+        return law() if law is not None else None
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array, scratch: bool = False):
@@ -213,8 +251,72 @@ class _Loop:
         return mech, meas, v_cmd, self.plant.saturate(v_cmd), dz
 
     def rhs(self, t: float, Y: Array) -> Array:
-        """ODE right-hand side of plant + controller; NaN where the plant cannot be evaluated."""
+        """ODE right-hand side of plant + controller; NaN where the plant cannot be evaluated.
+
+        With a :class:`LoopLaw` (see :meth:`_compiled_law`), one compiled call after the
+        Pinocchio calls; otherwise through the plant's and the controller's methods
+        (:meth:`_evaluated_rate`). Both give the same numbers, bit for bit.
+        """
         self.n_rhs += 1
+        rate = self._rate
+        if rate is None:
+            out = self._evaluated_rate(t, Y)
+        else:
+            if t != self._law_t:  # values of time only: disturbance, reference, regressor
+                self._at_new_time(t)
+            try:
+                M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+            except (UnreachablePoseError, SingularConfigurationError) as exc:
+                self.last_failure = (t, exc)
+                return np.full(self.n, np.nan)
+            out = np.empty(self.n)
+            total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
+                         self._law_workspace, out)  # fmt: skip
+            if not math.isfinite(total):  # the general path names the non-finite quantity
+                out = self._evaluated_rate(t, Y)
+        if t != self._recent_t:  # the first evaluation at a new time (see _rhs_at)
+            self._recent_t = t
+            self._recent_rhs.append((t, Y.copy(), out))
+        return out
+
+    def _first_rate(
+        self, velocity: Array, M: Array, h: Array, bias1: Array, bias2: Array, Y: Array,
+        plant_ws: Array, law_ws: Array, out: Array,
+    ) -> float:  # fmt: skip
+        """The law's ``rate``, checked once against :meth:`_evaluated_rate` at this state.
+
+        They must agree bit for bit. Numba's cache does not notice when a kernel that a
+        cached kernel calls changes in another file, so a stale ``__pycache__`` could give
+        a compiled law with old physics; then this run takes the general path and says so.
+        """
+        law = self._law
+        total = law.rate(velocity, M, h, bias1, bias2, Y, plant_ws, law_ws, out)
+        t = self._law_t
+        reference = self._evaluated_rate(t, Y)
+        if np.array_equal(out, reference, equal_nan=True):
+            self._rate = law.rate
+            return total
+        self._rate = None
+        difference = float(np.nanmax(np.abs(out - reference), initial=0.0))
+        warnings.warn(
+            f"the compiled right-hand side of controller {self.controller.name!r} differs from "
+            f"its evaluate() at t = {t:.6g} s (largest difference {difference:.3g}); this run "
+            f"uses evaluate(). A stale Numba cache is the likely cause: delete the "
+            f"__pycache__ folders of qbss_pin ({_PACKAGE_DIR}) and run again.",
+            CompiledLawWarning,
+            stacklevel=2,
+        )
+        out[:] = reference
+        return float(reference.sum())
+
+    def _at_new_time(self, t: float) -> None:
+        """Write the values of time only into the compiled path's workspaces."""
+        self._plant_workspace[TAU_D] = self.plant.disturbance_at(t)
+        self._law.at_time(t)
+        self._law_t = t
+
+    def _evaluated_rate(self, t: float, Y: Array) -> Array:
+        """The right-hand side through the plant's and the controller's methods."""
         y, z = Y[:N_STATES], Y[N_STATES:]
         try:
             mech, _, _, v, dz = self.evaluate(t, y, z, scratch=True)
@@ -239,19 +341,16 @@ class _Loop:
             total = float(out.sum())
         if not math.isfinite(total):
             self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.xdd_o, out))
-        recent = self._recent_rhs
-        recent.append((t, Y.copy(), out))
-        if len(recent) > _RECENT_RHS:
-            del recent[0]
         return out
 
     def _rhs_at(self, t: float, Y: Array) -> Array:
         """:meth:`rhs` at ``(t, Y)``, reusing a recent evaluation at that very point.
 
         BDF asks for the Jacobian at ``(t_new, y_predict)`` after a Newton iteration that
-        started there (at most ``NEWTON_MAXITER = 4`` evaluations earlier); the right-hand
-        side is a function of ``(t, Y)`` only, so the stored value is the one a new
-        evaluation would give, bit for bit.
+        started there: the first evaluation at ``t_new``, which :meth:`rhs` keeps (one copy
+        of ``Y`` per new time, not per call; the iterations and the Jacobian's columns repeat
+        the time). The right-hand side is a function of ``(t, Y)`` only, so a stored value
+        is the one a new evaluation would give, bit for bit; any other point is evaluated.
         """
         for t_k, Y_k, f_k in reversed(self._recent_rhs):
             if t_k == t and np.array_equal(Y_k, Y):
@@ -717,7 +816,7 @@ def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
 #: Relative finite-difference step of the structured Jacobian.
 _SQRT_EPS = math.sqrt(np.finfo(float).eps)
 
-#: Right-hand-side evaluations :meth:`_Loop._rhs_at` remembers (SciPy BDF's NEWTON_MAXITER).
+#: New times whose first right-hand side :meth:`_Loop._rhs_at` remembers.
 _RECENT_RHS = 4
 
 

@@ -516,3 +516,11 @@ def test_jacobian_reuses_the_last_rhs_only_at_the_same_point():
     assert loop.n_rhs == n + 6  # the six pose and twist columns only: f0 was reused
     loop._recent_rhs.clear()
     np.testing.assert_array_equal(loop.jacobian(0.2, Y), J_reused)
+    # only the first evaluation at a new time is kept (the Newton iterations repeat the time)
+    loop.rhs(0.4, Y)
+    loop.rhs(0.4, other)
+    n = loop.n_rhs
+    loop._rhs_at(0.4, Y)
+    assert loop.n_rhs == n
+    loop._rhs_at(0.4, other)
+    assert loop.n_rhs == n + 1

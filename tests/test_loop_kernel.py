@@ -1,0 +1,192 @@
+"""The compiled closed-loop right-hand side (loop_kernel) against the general path.
+
+The general path (the plant's mechanics and measurements, the controller's ``evaluate``, the
+voltage limit, the assembly) is the reference: the compiled law must give the same numbers bit
+for bit, for every shipped controller and setting, and must stand aside whenever it would not
+reproduce that path (noisy sensors, state-dependent regressors, subclasses).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from qbss_pin.disturbance import PaperDisturbance
+from qbss_pin.errors import NonFiniteStateError
+from qbss_pin.pd_controller import TaskSpacePID
+from qbss_pin.plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.scenario import load_scenario
+from qbss_pin.simulation import CompiledLawWarning, SimulationOptions, _Loop, simulate
+from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
+from qbss_pin.trajectories import Lemniscate
+
+CONTROLLERS = ("pid", "full", "observer", "full-filtered")
+
+
+def setup(name, voltage_limit=None, **changes):
+    """Plant and controller of the paper scenario; ``changes`` go to the adaptation section."""
+    scenario = load_scenario("paper")
+    basis_input = changes.pop("basis_input", None)
+    if changes:
+        scenario = dataclasses.replace(
+            scenario, adaptation=dataclasses.replace(scenario.adaptation, **changes)
+        )
+    if basis_input is not None:
+        scenario = dataclasses.replace(
+            scenario,
+            approximator=dataclasses.replace(scenario.approximator, basis_input=basis_input),
+        )
+    cell = build_cell(scenario)
+    plant = build_plant(scenario, cell)
+    if voltage_limit is not None:
+        plant = CooperativePlant(cell, plant.disturbance, voltage_limit=voltage_limit)
+    if name == "pid":
+        controller = TaskSpacePID(cell, Lemniscate(), k_internal=100.0, F_Id=[1, -2, 0.1, 0, 3, 0])
+    else:
+        controller = build_controller(name, scenario, cell)
+    return scenario, plant, controller
+
+
+def states(scenario, plant, controller, count, seed):
+    """Loop states around the start: moving object, perturbed currents and controller."""
+    rng = np.random.default_rng(seed)
+    y0 = initial_plant_state(scenario, plant)
+    z0 = controller.initial_state(plant.measure(0.0, y0, plant.mechanics(0.0, y0)))
+    for _ in range(count):
+        Y = np.concatenate([y0, z0])
+        Y[POSE] += rng.normal(scale=[0.01, 0.01, 0.02])
+        Y[TWIST] = rng.normal(scale=[0.2, 0.2, 0.3])
+        Y[CURRENT] += rng.normal(scale=0.5, size=6)
+        Y[N_STATES:] += rng.normal(scale=0.05, size=len(z0))
+        yield Y
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"voltage_limit": 2.0},
+        {"kappa": 0.4},
+        {"basis_input": "phase"},
+        {"enabled": False},
+    ],
+    ids=["default", "saturated", "kappa", "phase", "no-adaptation"],
+)
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_compiled_rhs_equals_the_general_path_bitwise(name, settings):
+    scenario, plant, controller = setup(name, **dict(settings))
+    loop = _Loop(plant, controller, SimulationOptions())
+    assert loop._law is not None
+    saturated = 0
+    for k, Y in enumerate(states(scenario, plant, controller, 12, seed=len(settings))):
+        t = 0.37 * k if k % 3 else 0.37 * (k - 1)  # new times and repeated ones
+        compiled = loop.rhs(t, Y)
+        general = loop._evaluated_rate(t, Y)
+        np.testing.assert_array_equal(compiled, general)
+        v = loop.evaluate(t, Y[:N_STATES], Y[N_STATES:])[2]
+        saturated += int(np.any(np.abs(v) >= 2.0))
+    assert loop._rate is loop._law.rate  # the first-call check passed
+    if "voltage_limit" in settings:
+        assert saturated > 0  # the limit was active in some states
+
+
+def test_a_whole_run_is_bitwise_the_same_with_and_without_the_compiled_law(monkeypatch):
+    scenario, plant, controller = setup("observer", voltage_limit=20.0)
+    y0 = initial_plant_state(scenario, plant)
+    options = SimulationOptions(t_final=0.3)
+    compiled = simulate(plant, controller, y0, options)
+    monkeypatch.setattr(_Loop, "_compiled_law", staticmethod(lambda plant, controller: None))
+    general = simulate(plant, controller, y0, options)
+    assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"]
+    for key in ("t", "x_o", "xd_o", "currents", "voltages", "F_I", "controller_states"):
+        np.testing.assert_array_equal(getattr(compiled, key), getattr(general, key), err_msg=key)
+
+
+class Offset(TaskSpacePID):
+    """A subclass that changes the law: the compiled PID must not be used for it."""
+
+    def evaluate(self, t, z, meas):
+        v, dz = super().evaluate(t, z, meas)
+        return v + 0.5, dz
+
+
+class ShiftedReference(TaskSpacePID):
+    def reference(self, t):
+        x, xd, xdd = super().reference(t)
+        return x + 0.001, xd, xdd
+
+
+class BiasedSensors(CooperativePlant):
+    def _measure(self, t, y, mech, F_I):
+        return super()._measure(t, y, mech, F_I + 1.0)
+
+
+def test_the_compiled_law_stands_aside_where_it_would_not_reproduce_the_general_path():
+    scenario, plant, pid = setup("pid")
+    cell = plant.cell
+    # noisy sensors: the measurements are not the true state
+    noisy = CooperativePlant(cell, PaperDisturbance(), sensor_noise=SensorNoise(force_std=0.1))
+    assert _Loop(noisy, pid, SimulationOptions())._law is None
+    # controllers and plants whose subclasses override what the law reproduces
+    for controller in (Offset(cell, Lemniscate()), ShiftedReference(cell, Lemniscate())):
+        assert _Loop(plant, controller, SimulationOptions())._law is None
+    assert _Loop(BiasedSensors(cell, PaperDisturbance()), pid, SimulationOptions())._law is None
+    # a regressor of the tracking error depends on the state, not on time alone
+    for name in ("full", "observer", "full-filtered"):
+        _, plant_e, controller = setup(name, basis_input="error")
+        assert _Loop(plant_e, controller, SimulationOptions())._law is None
+    # and the general path still runs those: the offset shows in the voltages
+    y = initial_plant_state(scenario, plant)
+    Y = np.concatenate([y, np.zeros(3)])
+    a = _Loop(plant, Offset(cell, Lemniscate()), SimulationOptions()).rhs(0.0, Y)
+    b = _Loop(plant, TaskSpacePID(cell, Lemniscate()), SimulationOptions()).rhs(0.0, Y)
+    np.testing.assert_allclose(a[CURRENT] - b[CURRENT], 0.5 / plant.inductance, rtol=1e-9)
+
+
+def test_an_unreachable_pose_gives_nan_and_the_failure():
+    scenario, plant, controller = setup("full")
+    loop = _Loop(plant, controller, SimulationOptions())
+    Y = next(states(scenario, plant, controller, 1, seed=1))
+    Y[0] += 5.0  # far outside both workspaces
+    out = loop.rhs(0.1, Y)
+    assert out.shape == (loop.n,) and np.all(np.isnan(out))
+    assert loop.last_failure is not None and loop.last_failure[0] == 0.1
+    assert "arm" in str(loop.last_failure[1])
+
+
+def test_a_non_finite_rate_is_named_by_the_general_path():
+    scenario, plant, _ = setup("pid")
+    controller = TaskSpacePID(plant.cell, Lemniscate(), F_Id=[np.nan, 0, 0, 0, 0, 0])
+    loop = _Loop(plant, controller, SimulationOptions())
+    Y = np.concatenate([initial_plant_state(scenario, plant), np.zeros(3)])
+    out = loop.rhs(0.0, Y)
+    assert np.isnan(out[CURRENT]).any()
+    assert loop.last_nonfinite == (0.0, "voltages (controller output)")
+    with pytest.raises(NonFiniteStateError):
+        simulate(plant, controller, Y[:N_STATES], SimulationOptions(t_final=0.01))
+
+
+def test_a_compiled_law_that_disagrees_is_dropped_with_a_warning():
+    """What a stale Numba cache (old physics in a cached kernel) would look like."""
+    scenario, plant, controller = setup("full")
+    loop = _Loop(plant, controller, SimulationOptions())
+    law = loop._law
+    good = law.rate
+
+    def stale(*args):
+        total = good(*args)
+        args[-1][3] += 1e-9  # one object acceleration off
+        return total + 1e-9
+
+    loop._law = law._replace(rate=stale)
+    Y = next(states(scenario, plant, controller, 1, seed=2))
+    with pytest.warns(CompiledLawWarning, match=r"controller 'full' differs .*__pycache__"):
+        out = loop.rhs(0.2, Y)
+    np.testing.assert_array_equal(out, loop._evaluated_rate(0.2, Y))
+    assert loop._rate is None  # the rest of the run takes the general path
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(loop.rhs(0.3, Y), loop._evaluated_rate(0.3, Y))

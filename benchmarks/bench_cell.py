@@ -3,9 +3,11 @@
 Prints the time per call and its ratio to the bare Pinocchio calls each function makes,
 timed in the same run, interleaved (the "Pinocchio-call floor", :mod:`pinocchio_floor`). Targets:
 forward_dynamics given q within 3x its floor (issue 2); the plant right-hand side
-(``CooperativePlant.state_derivative``) and the closed-loop right-hand side (plant + task-
-space PID, ``_Loop.rhs``) within 2x the floor of ``chain_terms`` (issue 8). The closed loop
-adds the measurements, the controller and the voltage map to the plant.
+(``CooperativePlant.state_derivative``) and the closed-loop right-hand sides (``_Loop.rhs``:
+plant + task-space PID, and plant + each of the paper's controllers) within 2x the floor of
+``chain_terms`` (issue 8). The closed loop adds the controller law, the voltage map (17) and
+the armature circuits to the plant; the shipped controllers run it as one compiled call
+(:mod:`qbss_pin.loop_kernel`), and the general path through ``evaluate`` is printed beside it.
 
 Run: ``python benchmarks/bench_cell.py`` (or ``make bench``).
 """
@@ -20,10 +22,13 @@ from qbss_pin import CooperativeCell
 from qbss_pin.disturbance import PaperDisturbance
 from qbss_pin.pd_controller import TaskSpacePID
 from qbss_pin.plant import CooperativePlant
+from qbss_pin.scenario import load_scenario
 from qbss_pin.simulation import SimulationOptions, _Loop
+from qbss_pin.study import build_controller
 from qbss_pin.trajectories import Lemniscate
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+PAPER_CONTROLLERS = ("full", "observer", "full-filtered")
 
 
 def main() -> dict[str, float]:
@@ -57,10 +62,24 @@ def main() -> dict[str, float]:
     Y[3:6] = xd
     v = plant.resistance * Y[6:12]
 
+    # the paper's controllers (paper scenario) at the same plant state, weights off zero
+    paper_loops = {}
+    rng = np.random.default_rng(0)
+    for name in PAPER_CONTROLLERS:
+        adaptive = build_controller(name, load_scenario("paper"), cell)
+        Y_a = np.concatenate([Y[:12], rng.normal(scale=0.05, size=adaptive.n_states)])
+        paper_loops[name] = (_Loop(plant, adaptive, SimulationOptions()), Y_a)
+    loop_functions = {
+        f"loop_rhs_{name}_us": (lambda lp=lp, Ya=Ya: lp.rhs(0.3, Ya))
+        for name, (lp, Ya) in paper_loops.items()
+    }
+
     times = interleaved_best_times(
         {
             "plant_rhs_us": lambda: plant.state_derivative(0.3, Y[:12], v),
             "loop_rhs_us": lambda: loop.rhs(0.3, Y),
+            "loop_rhs_general_us": lambda: loop._evaluated_rate(0.3, Y),
+            **loop_functions,
             "forward_dynamics_us": lambda: cell.forward_dynamics(x, xd, tau, q=q),
             "forward_dynamics_floor_us": floor_forward_dynamics,
             "object_space_dynamics_us": lambda: cell.object_space_dynamics(x, xd, q),
@@ -83,16 +102,22 @@ def main() -> dict[str, float]:
     )
     print(f"  ik (both arms, closed form): {results['ik_us']:7.2f} us/call")
     floor = results["forward_dynamics_floor_us"]
-    for key, label in (
-        ("plant_rhs_us", "plant right-hand side     "),
-        ("loop_rhs_us", "plant + PID right-hand side"),
-    ):
+    rows = [
+        ("plant_rhs_us", "plant right-hand side", True),
+        ("loop_rhs_us", "plant + PID right-hand side", True),
+        ("loop_rhs_general_us", "plant + PID, general path", False),
+    ]
+    rows += [(f"loop_rhs_{n}_us", f"plant + {n} right-hand side", True) for n in paper_loops]
+    for key, label, targeted in rows:
         ratio = results[key] / floor
         results[key.replace("_us", "_ratio")] = ratio
+        verdict = f" (target <= 2x: {'met' if ratio <= 2 else 'NOT met'})" if targeted else ""
         print(
-            f"  {label}: {results[key]:7.2f} us/call, floor {floor:6.2f} us, ratio "
-            f"{ratio:4.2f}x (target <= 2x: {'met' if ratio <= 2 else 'NOT met'})"
+            f"  {label:33s}: {results[key]:7.2f} us/call, floor {floor:6.2f} us, ratio "
+            f"{ratio:4.2f}x{verdict}"
         )
+    compiled = all(lp._rate is not None for lp, _ in paper_loops.values()) and loop._rate
+    print(f"  (compiled loop laws in use: {'yes' if compiled else 'NO'})")
     return results
 
 

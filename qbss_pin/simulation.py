@@ -268,12 +268,13 @@ class _Loop:
                 M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
             except (UnreachablePoseError, SingularConfigurationError) as exc:
                 self.last_failure = (t, exc)
-                return np.full(self.n, np.nan)
-            out = np.empty(self.n)
-            total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
-                         self._law_workspace, out)  # fmt: skip
-            if not math.isfinite(total):  # the general path names the non-finite quantity
-                out = self._evaluated_rate(t, Y)
+                out = np.full(self.n, np.nan)  # as the general path gives
+            else:
+                out = np.empty(self.n)
+                total = rate(self._velocity_block, M, h, bias1, bias2, Y,
+                             self._plant_workspace, self._law_workspace, out)  # fmt: skip
+                if not math.isfinite(total):  # the general path names the non-finite quantity
+                    out = self._evaluated_rate(t, Y)
         if t != self._recent_t:  # the first evaluation at a new time (see _rhs_at)
             self._recent_t = t
             self._recent_rhs.append((t, Y.copy(), out))

@@ -155,6 +155,12 @@ def test_an_unreachable_pose_gives_nan_and_the_failure():
     assert out.shape == (loop.n,) and np.all(np.isnan(out))
     assert loop.last_failure is not None and loop.last_failure[0] == 0.1
     assert "arm" in str(loop.last_failure[1])
+    # as the general path: the same failure, and the NaN kept for the Jacobian's reuse
+    general = _Loop(plant, controller, SimulationOptions())
+    general._rate = None
+    np.testing.assert_array_equal(general.rhs(0.1, Y), out)
+    assert str(general.last_failure[1]) == str(loop.last_failure[1])
+    assert [t for t, _, _ in general._recent_rhs] == [t for t, _, _ in loop._recent_rhs]
 
 
 def test_a_non_finite_rate_is_named_by_the_general_path():

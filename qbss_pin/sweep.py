@@ -67,9 +67,16 @@ STATUSES = ("completed", "diverged", "failed")
 #: system at almost every free (the simulation allocates many small arrays), and the worker's
 #: statistical profiler samples the running thread's stack every 10 ms; with both, a run
 #: took 10-20 % longer in a worker than in a plain process (benchmarks/bench_sweep.py).
+#: The health checks run every 20 ms (event-loop tick), 100 ms (nanny memory monitor) and
+#: 500 ms (system monitor) in the scheduler, the nannies and the workers: an idle 2-worker
+#: cluster took 0.91 s of CPU per 10 s, taken from the runs on a machine whose cores the
+#: workers fill; at 1 s, 1 s and 5 s it takes 0.13 s.
 LOCAL_CLUSTER_CONFIG = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
 }
 #: Version of the output folder layout (``sweep.json``).
 LAYOUT_VERSION = 1

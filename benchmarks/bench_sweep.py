@@ -14,13 +14,17 @@ interleaved, and the best wall time of each is reported (this is a shared virtua
 It prints wall time, runs per second and the speed-up over one worker (target on this
 2-core machine: at least 1.8x on two workers), and checks that the three tables are
 identical. The host does not always give two processes two full cores (a pure CPU loop in
-two processes measured 1.56x to 1.84x over one in the same hour), hence the repeats.
+two processes measured 1.56x to 1.84x over one in the same hour), hence the repeats, and the
+benchmark measures that too: before each repeat, a fixed pure-Python loop runs in one
+process and then in two at once, and the best ratio is printed as the host's capacity for two
+processes at the time, the most any two-worker sweep could reach then.
 
 Run: ``python benchmarks/bench_sweep.py`` (or ``make bench``).
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import tempfile
 import time
 from pathlib import Path
@@ -69,13 +73,41 @@ def _dask_sweep(spec: SweepSpec, out: Path) -> tuple[float, float] | None:
     return outcome.wall_time_s, startup
 
 
+#: Iterations of the host-capacity loop (about 0.5 s in one process here).
+CAPACITY_LOOP = 6_000_000
+
+
+def _cpu_loop(n: int) -> float:
+    """A fixed amount of pure-Python arithmetic (no memory traffic to speak of)."""
+    x = 0.0
+    for k in range(n):
+        x += (k % 7) * 0.5
+    return x
+
+
+def _host_capacity() -> float:
+    """Wall time of the loop in one process over that of two processes running it at once."""
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(2) as pool:
+        pool.map(_cpu_loop, [1000, 1000])  # start-up outside the clock
+        start = time.perf_counter()
+        pool.apply(_cpu_loop, (CAPACITY_LOOP,))
+        one = time.perf_counter() - start
+        start = time.perf_counter()
+        pool.map(_cpu_loop, [CAPACITY_LOOP, CAPACITY_LOOP], chunksize=1)
+        two = time.perf_counter() - start
+    return 2.0 * one / two
+
+
 def main() -> dict[str, float]:
     spec = sweep_from_text(SPEC, "bench_sweep.py")
     walls: dict[str, list[float]] = {"1 local worker": [], "2 local workers": []}
     startups: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        capacities = []
         for _ in range(REPEATS):  # interleaved, so that a slow spell of the host hits all three
+            capacities.append(_host_capacity())
             for label, workers, folder in (
                 ("1 local worker", 1, "w1"),
                 ("2 local workers", 2, "w2"),
@@ -111,6 +143,11 @@ def main() -> dict[str, float]:
         figures[f"{label} runs_per_s"] = spec.n_runs / wall
     if startups:
         print(f"  (LocalCluster start-up, not in its wall time: {min(startups):.1f} s)")
+    print(
+        f"  (host capacity for two processes, a pure CPU loop: "
+        f"{', '.join(f'{c:.2f}x' for c in capacities)}; the ceiling of any 2-worker speed-up)"
+    )
+    figures["host_capacity_2_processes"] = max(capacities)
     same = len(set(tables.values())) == 1
     print(f"  tables identical on every backend: {'yes' if same else 'NO'}")
     return figures

@@ -113,7 +113,7 @@ def main() -> dict[str, float]:
         results[key.replace("_us", "_ratio")] = ratio
         verdict = f" (target <= 2x: {'met' if ratio <= 2 else 'NOT met'})" if targeted else ""
         print(
-            f"  {label:33s}: {results[key]:7.2f} us/call, floor {floor:6.2f} us, ratio "
+            f"  {label:38s}: {results[key]:7.2f} us/call, floor {floor:6.2f} us, ratio "
             f"{ratio:4.2f}x{verdict}"
         )
     compiled = all(lp._rate is not None for lp, _ in paper_loops.values()) and loop._rate

@@ -13,6 +13,8 @@ Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 
 from __future__ import annotations
 
+import warnings
+
 from qbss_pin.metrics import run_metrics
 from qbss_pin.scenario import CONTROLLERS, load_scenario, with_horizon
 from qbss_pin.study import run_controller
@@ -36,7 +38,11 @@ def main() -> dict[str, float]:
     for scenario_name in ("paper", "paper-sampled-1khz"):
         scenario = load_scenario(scenario_name)
         for name in CONTROLLERS:  # warm-up: load each controller's compiled kernels
-            run_controller(with_horizon(scenario, 0.05), name, progress=False)
+            with warnings.catch_warnings():
+                # a 0.05 s horizon is also the basis input's T_f (s = t / T_f): a regressor
+                # 400 times faster, which the 1 kHz loop check rightly calls unstable
+                warnings.simplefilter("ignore")
+                run_controller(with_horizon(scenario, 0.05), name, progress=False)
         horizon = scenario.simulation.horizon
         mode = scenario.simulation.mode
         print(f"{scenario_name} study ({horizon:g} s, {mode}, best of {REPEATS})")

@@ -29,10 +29,11 @@ from qbss_pin.errors import (
     SingularityError,
 )
 from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CooperativePlant, Measurements
+from qbss_pin.plant import CooperativePlant, Measurements, SensorNoise
 from qbss_pin.result import ARRAY_FIELDS, SimulationResult
 from qbss_pin.simulation import (
     SampledDataWarning,
+    SensorNoiseWarning,
     SimulationOptions,
     sampled_data_warnings,
     sampled_loop_spectral_radius,
@@ -147,6 +148,29 @@ def test_sampled_loop_spectral_radius_predicts_stability(cell, y0, plant, k_inte
     Y0 = np.concatenate([y0, np.zeros(3)])
     radius = sampled_loop_spectral_radius(plant, pid(cell, k_internal), Y0, rate)
     assert (radius < 1.0) == stable, radius
+
+
+def test_sensor_noise_in_continuous_time_is_announced_with_its_cost(cell, y0):
+    noisy = CooperativePlant(
+        cell, PaperDisturbance(), sensor_noise=SensorNoise(force_std=0.1, rate=500.0)
+    )
+    with pytest.warns(SensorNoiseWarning) as caught:
+        result = simulate(noisy, pid(cell, 0.3), y0, SimulationOptions(t_final=0.02))
+    (text,) = [str(w.message) for w in caught if issubclass(w.category, SensorNoiseWarning)]
+    assert "jump 10 times" in text and "every 2 ms" in text and "rate = 500" in text
+    assert result.metadata["warnings"] == [text]
+    # sampled data, or no noise: nothing to announce
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SensorNoiseWarning)
+        sampled = SimulationOptions(t_final=0.02, mode="sampled", rate=1000.0)
+        assert simulate(noisy, pid(cell, 0.3), y0, sampled).metadata["warnings"] == []
+        clean = CooperativePlant(cell, PaperDisturbance())
+        assert (
+            simulate(clean, pid(cell, 0.3), y0, SimulationOptions(t_final=0.02)).metadata[
+                "warnings"
+            ]
+            == []
+        )
 
 
 def test_sampled_data_instability_is_reported_before_the_run(cell, plant, y0):

@@ -8,11 +8,17 @@ plant + task-space PID, and plant + each of the paper's controllers) within 2x t
 ``chain_terms`` (issue 8). The closed loop adds the controller law, the voltage map (17) and
 the armature circuits to the plant; the shipped controllers run it as one compiled call
 (:mod:`qbss_pin.loop_kernel`), and the general path through ``evaluate`` is printed beside it.
+The targets are for one evaluation at a time the run has seen (how about three quarters of a
+paper run's evaluations come: Newton iterations and Jacobian columns repeat a time); the cost
+at a new time, where the reference, the regressor and the disturbance are evaluated as well,
+is printed after them.
 
 Run: ``python benchmarks/bench_cell.py`` (or ``make bench``).
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import pinocchio as pin
@@ -73,6 +79,14 @@ def main() -> dict[str, float]:
         f"loop_rhs_{name}_us": (lambda lp=lp, Ya=Ya: lp.rhs(0.3, Ya))
         for name, (lp, Ya) in paper_loops.items()
     }
+    # at a new time the reference, the regressor and the disturbance are evaluated too
+    # (26-28 % of the evaluations of a paper run; the others repeat a time)
+    new_times = itertools.count()
+    lp_full, Y_full = paper_loops["full"]
+    loop_functions["loop_rhs_full_new_time_us"] = lambda: lp_full.rhs(
+        0.3 + 1e-9 * next(new_times), Y_full
+    )
+    loop_functions["loop_rhs_new_time_us"] = lambda: loop.rhs(0.3 + 1e-9 * next(new_times), Y)
 
     times = interleaved_best_times(
         {
@@ -108,6 +122,10 @@ def main() -> dict[str, float]:
         ("loop_rhs_general_us", "plant + PID, general path", False),
     ]
     rows += [(f"loop_rhs_{n}_us", f"plant + {n} right-hand side", True) for n in paper_loops]
+    rows += [
+        ("loop_rhs_new_time_us", "plant + PID, at a new time", False),
+        ("loop_rhs_full_new_time_us", "plant + full, at a new time", False),
+    ]
     for key, label, targeted in rows:
         ratio = results[key] / floor
         results[key.replace("_us", "_ratio")] = ratio

@@ -14,6 +14,7 @@ def main() -> int:
         spec = importlib.util.spec_from_file_location(path.stem, path)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
+        sys.modules[path.stem] = module  # importable by name (spawned processes pickle by it)
         spec.loader.exec_module(module)
         print(f"== {path.name}")
         module.main()

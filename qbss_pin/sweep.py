@@ -5,10 +5,13 @@
 others:
 
 - ``workers=1``: one after the other in this process;
-- ``workers=N``: on ``N`` local workers, this process and ``N - 1`` spawned processes
-  (:class:`concurrent.futures.ProcessPoolExecutor`, ``spawn`` start method: each imports the
-  package once and then takes run after run); this process runs its share between
-  recording the others' rows, so the spawned workers' start-up overlaps work;
+- ``workers=N``: on ``N`` local workers, this process and ``N - 1`` child processes
+  (:class:`concurrent.futures.ProcessPoolExecutor`; each takes run after run); this process
+  runs its share between recording the others' rows. On Linux, when this process runs no
+  other thread, the children are forked from it once it has loaded the simulation stack
+  (they start in milliseconds, warm); otherwise (macOS, Windows, a Jupyter kernel, any
+  other thread) they are spawned, and each imports the package and loads the compiled
+  kernels (one to two seconds) while this process works (:func:`_start_method`);
 - ``scheduler=ADDRESS``: on a Dask distributed cluster (``tcp://host:8786``), or
   ``scheduler="local"``: on a Dask ``LocalCluster`` of ``workers`` processes started here.
   Needs the ``dask`` extra (``pip install "qbss_pin[dask]"``).
@@ -40,11 +43,13 @@ import json
 import multiprocessing
 import os
 import platform
+import queue
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -198,34 +203,115 @@ def _warm_worker() -> None:
             return
 
 
-def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> Iterator[Outcome]:
-    """``workers`` local workers: this process and ``workers - 1`` spawned ones.
+def _start_method() -> str:
+    """How local workers start: ``"fork"`` where that is safe, ``"spawn"`` elsewhere.
 
-    This process runs a task whenever no spawned worker's result is waiting to be recorded,
-    so the spawned workers' start-up (imports and the first loads of the compiled kernels,
-    about a second each) overlaps useful work instead of delaying the sweep, and no core
-    sits idle. Each spawned worker has at most two tasks queued.
+    A forked child is a copy of this process with the package imported and its compiled
+    kernels loaded: it starts in about 10 ms instead of the 1-2 s a spawned one spends
+    importing Pinocchio, SciPy and Numba and loading the kernels from Numba's cache (on 48
+    ten-second runs on two workers, that start-up was 5-10 % of the wall time). Forking is
+    safe only from a process with a single thread (a lock held by another thread at the
+    fork stays locked forever in the child) and on Linux (macOS system libraries do not
+    support it); anywhere else, or when this process runs any other thread (a Jupyter
+    kernel, a Meshcat server, a progress monitor), children are spawned. Both give the same
+    table: a run depends only on its task.
     """
-    context = multiprocessing.get_context("spawn")
-    spawned = workers - 1
-    pool = ProcessPoolExecutor(spawned, mp_context=context, initializer=_warm_worker)
-    pending = collections.deque(tasks)
-    in_flight: set[Future] = set()
+    linux = sys.platform.startswith("linux")
+    if linux and "fork" in multiprocessing.get_all_start_methods():
+        if threading.active_count() == 1:
+            return "fork"
+    return "spawn"
+
+
+def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> _PoolOutcomes:
+    """``workers`` local workers: this process and ``workers - 1`` child processes.
+
+    This process loads the simulation stack, then starts the children before the first
+    outcome is asked for (so before any progress bar's thread exists): forked from it, or
+    spawned (:func:`_start_method`). Each child holds one task at a time and gets the next
+    the moment it hands in the last (:class:`_PoolOutcomes`); this process runs the other
+    tasks between recording the children's rows, so no core sits idle, a spawned child's
+    start-up overlaps work, and the sweep ends at most one run after its last task starts.
+    """
+    _warm_worker()  # this process's share needs it anyway; forked children inherit it
+    method = _start_method()
+    pool = ProcessPoolExecutor(
+        workers - 1,
+        mp_context=multiprocessing.get_context(method),
+        initializer=None if method == "fork" else _warm_worker,
+    )
+    outcomes = _PoolOutcomes(pool, tasks, job)
     try:
-        while pending or in_flight:
-            while pending and len(in_flight) < 2 * spawned:
-                in_flight.add(pool.submit(job, pending.popleft()))
-            finished = {future for future in in_flight if future.done()}
-            if not finished and pending:
-                yield job(pending.popleft())  # this process's share
-                continue
-            if not finished:
-                finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            in_flight -= finished
-            for future in finished:
+        for _ in range(workers - 1):  # a fork pool forks all its children at its first task
+            outcomes.feed()
+    except BaseException:
+        outcomes.close()
+        raise
+    return outcomes
+
+
+class _PoolOutcomes:
+    """The outcomes of a pool's children and of this process's share, as they finish.
+
+    The tasks wait in one queue. A child's task, when done, puts the next one in the pool
+    from the pool's own thread (a done-callback), so a child never waits for this process
+    to finish its own run; this process takes a task whenever no child's outcome is waiting
+    to be recorded. Iterate for the outcomes; :meth:`close` (also when the iteration never
+    began) cancels what the pool holds and lets the children go.
+    """
+
+    def __init__(self, pool: ProcessPoolExecutor, tasks: Sequence[RunTask], job: RunFunction):
+        self._pool = pool
+        self._job = job
+        self._pending = collections.deque(tasks)
+        self._remaining = len(tasks)  # outcomes not yet handed out
+        self._lock = threading.Lock()  # the pending queue and the closed flag
+        self._closed = False
+        self._done: queue.SimpleQueue[Future] = queue.SimpleQueue()
+
+    def _take(self) -> RunTask | None:
+        with self._lock:
+            return None if self._closed or not self._pending else self._pending.popleft()
+
+    def feed(self) -> None:
+        """Put the next pending task (if any) in the pool."""
+        task = self._take()
+        if task is None:
+            return
+        try:
+            future = self._pool.submit(self._job, task)
+        except RuntimeError:  # the pool was shut down meanwhile (close)
+            return
+        future.add_done_callback(self._handed_in)
+
+    def _handed_in(self, future: Future) -> None:
+        """Done-callback (the pool's thread): queue the outcome, give the child its next."""
+        self._done.put(future)
+        if not future.cancelled():
+            self.feed()
+
+    def __iter__(self) -> Iterator[Outcome]:
+        try:
+            while self._remaining:
+                try:
+                    future = self._done.get_nowait()
+                except queue.Empty:
+                    task = self._take()
+                    if task is not None:
+                        self._remaining -= 1
+                        yield self._job(task)  # this process's share
+                        continue
+                    future = self._done.get()  # nothing left to take: wait for a child
+                self._remaining -= 1
                 yield _pool_result(future)
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Cancel the tasks the pool holds and let the children exit (idempotent)."""
+        with self._lock:
+            self._closed = True
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _pool_result(future: Future) -> Outcome:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from qbss_pin import sweep as sweep_module
 from qbss_pin.cli import main
 from qbss_pin.sweep import run_sweep, table_columns
 from qbss_pin.sweep_spec import SweepError, sweep_from_text
@@ -100,6 +101,36 @@ def test_local_processes_and_dask_localcluster_give_identical_tables(spec, refer
     # two local workers: this process and one spawned process both took runs
     local = {t["worker"] for t in read_rows(tmp_path / "processes" / "timing.csv")}
     assert len(local) == 2 and f"{platform.node()}:{os.getpid()}" in local
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_forked_and_spawned_local_workers_give_the_serial_table(
+    spec, reference, tmp_path, monkeypatch, method
+):
+    if method not in __import__("multiprocessing").get_all_start_methods():
+        pytest.skip(f"no {method} start method here")
+    monkeypatch.setattr(sweep_module, "_start_method", lambda: method)
+    out = tmp_path / method
+    outcome = run_sweep(spec, out, workers=2, progress=False)
+    assert outcome.executed == spec.n_runs
+    assert _text(out) == _text(reference[0])
+    workers = {t["worker"] for t in read_rows(out / "timing.csv")}
+    assert len(workers) == 2  # the child took runs too
+
+
+def test_local_workers_fork_only_from_a_single_threaded_process():
+    import threading
+
+    expected = "fork" if sys.platform.startswith("linux") else "spawn"
+    assert threading.active_count() > 1 or sweep_module._start_method() == expected
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)  # as a Jupyter kernel's would
+    other.start()
+    try:
+        assert sweep_module._start_method() == "spawn"
+    finally:
+        stop.set()
+        other.join()
 
 
 def test_resume_after_a_crash_redoes_nothing(spec, reference, tmp_path):
@@ -214,7 +245,9 @@ def test_cli_sweep_and_summary(tmp_path, capsys):
     assert "cell.object_mass" in capsys.readouterr().out
 
 
-def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path, workers):
+    """Ctrl-C as a terminal sends it: SIGINT to the sweep and to its worker processes."""
     text = SPEC.replace('"simulation.horizon" = 0.3', '"simulation.horizon" = 1.0')
     expected = tmp_path / "expected"
     run_sweep(sweep_from_text(text), expected, progress=False, summary=False)
@@ -222,12 +255,13 @@ def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path):
     path.write_text(text)
     out = tmp_path / "interrupted"
     command = [sys.executable, "-m", "qbss_pin.cli", "sweep", str(path), "--out", str(out),
-               "--no-progress"]  # fmt: skip
+               "--no-progress", "--workers", str(workers)]  # fmt: skip
     process = subprocess.Popen(
         command,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
         # a shell running this suite in the background ignores SIGINT, and children inherit it
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
@@ -238,7 +272,7 @@ def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path):
             break
         time.sleep(0.05)
     assert process.poll() is None, process.communicate()
-    process.send_signal(signal.SIGINT)
+    os.killpg(process.pid, signal.SIGINT)  # the sweep and its workers, as Ctrl-C does
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     assert "run the same command again to resume" in err

@@ -66,6 +66,13 @@ def test_wheel_contains_urdfs(installed_wheel: Path) -> None:
     assert shipped == sorted(p.name for p in (REPO / "urdf").glob("*.urdf"))
 
 
+@pytest.mark.parametrize("folder", ["cells", "scenarios", "sweeps"])
+def test_wheel_contains_the_shipped_toml_files(installed_wheel: Path, folder: str) -> None:
+    shipped = sorted(p.name for p in (installed_wheel / "qbss_pin" / folder).glob("*.toml"))
+    assert shipped == sorted(p.name for p in (REPO / "qbss_pin" / folder).glob("*.toml"))
+    assert shipped  # the folder is not empty in the repository either
+
+
 def test_installed_package_loads_default_cell_outside_repo(
     installed_wheel: Path, tmp_path: Path
 ) -> None:

@@ -5,7 +5,8 @@ three controllers, 16 samples: 48 runs) is run on three backends, each ``REPEATS
 interleaved, and the best wall time of each is reported (this is a shared virtual machine):
 
 - ``--workers 1`` (in this process);
-- ``--workers 2`` (two spawned local processes; their start-up is included);
+- ``--workers 2`` (this process and one child, forked or spawned as
+  ``qbss_pin.sweep._start_method`` decides; its start-up is included);
 - ``--scheduler local --workers 2`` (a Dask LocalCluster of two single-threaded worker
   processes with the settings of ``qbss-pin sweep --scheduler local``; the cluster is
   started before the clock starts, with the package imported and its compiled kernels
@@ -17,7 +18,11 @@ identical. The host does not always give two processes two full cores (a pure CP
 two processes measured 1.56x to 1.84x over one in the same hour), hence the repeats, and the
 benchmark measures that too: before each repeat, a fixed pure-Python loop runs in one
 process and then in two at once, and the best ratio is printed as the host's capacity for two
-processes at the time, the most any two-worker sweep could reach then.
+processes at the time, the most any two-worker sweep could reach then. For each backend's best
+sweep it also prints, from its ``timing.csv``, how busy the workers were (the runs' summed
+wall time over workers times the sweep's wall time: what scheduling, start-up and the last
+run's tail leave idle) and how much longer a run took than on one worker (what the host's
+sharing of its cores costs): the speed-up is about two times the first over the second.
 
 Run: ``python benchmarks/bench_sweep.py`` (or ``make bench``).
 """
@@ -27,10 +32,12 @@ from __future__ import annotations
 import multiprocessing
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from qbss_pin.sweep import LOCAL_CLUSTER_CONFIG, _warm_worker, run_sweep
-from qbss_pin.sweep_spec import SweepSpec, sweep_from_text
+from qbss_pin.sweep import LOCAL_CLUSTER_CONFIG, _start_method, _warm_worker, run_sweep
+from qbss_pin.sweep_spec import sweep_from_text
+from qbss_pin.sweep_table import read_rows
 
 SPEC = """
 name = "bench-sweep"
@@ -53,13 +60,20 @@ TARGET_SPEEDUP = 1.8
 REPEATS = 3
 
 
-def _dask_sweep(spec: SweepSpec, out: Path) -> tuple[float, float] | None:
-    """Wall time of the sweep on a fresh 2-worker LocalCluster, and the cluster's start-up."""
+def _dask_sweep(out: Path) -> tuple[float, float] | None:
+    """Wall time of the sweep on a fresh 2-worker LocalCluster, and the cluster's start-up.
+
+    Run in a process of its own, as ``qbss-pin sweep --scheduler local`` is: Dask leaves a
+    thread behind in the process that ran a cluster, and local workers are then spawned
+    instead of forked (``qbss_pin.sweep._start_method``), which would slow the next
+    local-process sweeps of this benchmark.
+    """
     try:
         import dask
         from distributed import Client, LocalCluster
     except ImportError:
         return None
+    spec = sweep_from_text(SPEC, "bench_sweep.py")
     start = time.perf_counter()
     with dask.config.set(LOCAL_CLUSTER_CONFIG), LocalCluster(
         n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=40
@@ -99,10 +113,17 @@ def _host_capacity() -> float:
     return 2.0 * one / two
 
 
+def _run_seconds(out: Path) -> float:
+    """Summed wall time of the runs of the sweep in ``out`` (its ``timing.csv``) [s]."""
+    return sum(float(row["wall_time_s"]) for row in read_rows(out / "timing.csv"))
+
+
 def main() -> dict[str, float]:
     spec = sweep_from_text(SPEC, "bench_sweep.py")
     walls: dict[str, list[float]] = {"1 local worker": [], "2 local workers": []}
+    busy: dict[str, list[float]] = {label: [] for label in walls}  # summed run time [s]
     startups: list[float] = []
+    methods: set[str] = set()  # how the local children started (forked, or spawned)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         capacities = []
@@ -112,14 +133,21 @@ def main() -> dict[str, float]:
                 ("1 local worker", 1, "w1"),
                 ("2 local workers", 2, "w2"),
             ):
+                if workers > 1:
+                    methods.add(_start_method())
                 outcome = run_sweep(spec, root / folder, workers=workers, progress=False,
                                     summary=False, force=True)  # fmt: skip
                 walls[label].append(outcome.wall_time_s)
-            on_dask = _dask_sweep(spec, root / "dask")
+                busy[label].append(_run_seconds(root / folder))
+            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as own:
+                on_dask = own.submit(_dask_sweep, root / "dask").result()
             if on_dask is None:
                 print("  (dask distributed not installed: pip install 'qbss_pin[dask]')")
             else:
                 walls.setdefault("2-worker Dask LocalCluster", []).append(on_dask[0])
+                busy.setdefault("2-worker Dask LocalCluster", []).append(
+                    _run_seconds(root / "dask")
+                )
                 startups.append(on_dask[1])
         tables = {p: (root / p / "results.csv").read_text() for p in ("w1", "w2", "dask")
                   if (root / p / "results.csv").exists()}  # fmt: skip
@@ -128,7 +156,9 @@ def main() -> dict[str, float]:
         f"best of {REPEATS}"
     )
     base = min(walls["1 local worker"])
+    base_runs = busy["1 local worker"][walls["1 local worker"].index(base)]
     figures: dict[str, float] = {}
+    split = []
     for label, times in walls.items():
         wall = min(times)
         speedup = base / wall
@@ -136,11 +166,18 @@ def main() -> dict[str, float]:
         if label != "1 local worker":
             met = "met" if speedup >= TARGET_SPEEDUP else "NOT met"
             verdict = f" (target >= {TARGET_SPEEDUP}x: {met})"
+            runs = busy[label][times.index(wall)]
+            split.append(
+                f"  ({label}: workers busy {runs / (2 * wall):.1%} of the wall, a run "
+                f"{runs / base_runs:.2f}x as long as on one worker)"
+            )
         print(
             f"  {label:27s}: wall {wall:6.1f} s (runs: {', '.join(f'{t:.1f}' for t in times)}), "
             f"{spec.n_runs / wall:5.2f} runs/s, speed-up {speedup:4.2f}x{verdict}"
         )
         figures[f"{label} runs_per_s"] = spec.n_runs / wall
+    print("\n".join(split))
+    print(f"  (local children started by: {', '.join(sorted(methods))})")
     if startups:
         print(f"  (LocalCluster start-up, not in its wall time: {min(startups):.1f} s)")
     print(

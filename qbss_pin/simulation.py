@@ -1042,9 +1042,9 @@ class _Progress:
             enabled = sys.stderr.isatty()
         self.bar = None
         if enabled:
-            from tqdm import tqdm
+            from .progress_bar import progress_bar
 
-            self.bar = tqdm(
+            self.bar = progress_bar(
                 total=options.t_final,
                 unit="s",
                 unit_scale=False,

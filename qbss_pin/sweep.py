@@ -188,8 +188,12 @@ def _warm_worker() -> None:
 
     A 10 ms run of each controller on the paper scenario loads the kernels of the
     continuous-time hot path from Numba's cache (about 0.3-0.4 s, once per process), which
-    the worker's first run would otherwise pay. Never raises: it is only a warm-up.
+    the worker's first run would otherwise pay. Once per process (a forked child inherits
+    it). Never raises: it is only a warm-up.
     """
+    global _warmed
+    if _warmed:
+        return
     from .scenario import CONTROLLERS, load_scenario, with_horizon
     from .study import run_controller
 
@@ -201,6 +205,11 @@ def _warm_worker() -> None:
                 run_controller(scenario, name, progress=False)
         except Exception:  # a failed warm-up costs only speed
             return
+    _warmed = True
+
+
+#: Whether :func:`_warm_worker` has run in this process.
+_warmed = False
 
 
 def _start_method() -> str:
@@ -563,10 +572,10 @@ def _counts(rows: Sequence[dict[str, str]]) -> dict[str, int]:
 
 
 def _progress_bar(spec: SweepSpec, initial: int, progress: bool | None) -> Any:
-    from tqdm import tqdm
+    from .progress_bar import progress_bar
 
     enabled = sys.stderr.isatty() if progress is None else progress
-    return tqdm(
+    return progress_bar(
         total=spec.n_runs,
         initial=initial,
         unit="run",

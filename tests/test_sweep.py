@@ -133,6 +133,23 @@ def test_local_workers_fork_only_from_a_single_threaded_process():
         other.join()
 
 
+@pytest.mark.parametrize(
+    ("factory", "threads"), [("tqdm.tqdm", 2), ("qbss_pin.progress_bar.progress_bar", 1)]
+)
+def test_the_package_progress_bars_start_no_thread(factory, threads):
+    """tqdm's monitor thread would make the next sweep spawn its workers instead of forking."""
+    module, name = factory.rsplit(".", 1)
+    code = (
+        f"import io, threading\nfrom {module} import {name} as bar\n"
+        "for disable in (True, False):\n"
+        "    bar(total=2, disable=disable, file=io.StringIO()).close()\n"
+        "print(threading.active_count())\n"
+    )
+    printed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True).stdout  # fmt: skip
+    assert int(printed) == threads
+
+
 def test_resume_after_a_crash_redoes_nothing(spec, reference, tmp_path):
     out = tmp_path / "resumed"
     first = run_sweep(spec, out, max_runs=3, progress=False)

@@ -6,7 +6,10 @@ the targets of issue 8 (this 2-core machine): continuous, at least 20x for ``ful
 for ``observer`` (``full-filtered``: the 5x of issue 4); sampled data at 1 kHz, at least 8x
 for every controller. Each controller is warmed up first (a 0.05 s run loads its compiled
 kernels from Numba's cache, a one-time cost per process); the best of ``REPEATS`` runs is
-reported, since the machine is shared and single runs are noisy.
+reported, since the machine is shared and single runs are noisy. The host's Pinocchio-call
+floor (``pinocchio_floor.host_floor_us``) is printed before and after: the real-time factors
+scale about inversely with it, and it was 5.0 us when docs/performance.md's round-3 figures
+were taken.
 
 Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 """
@@ -14,6 +17,8 @@ Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 from __future__ import annotations
 
 import warnings
+
+from pinocchio_floor import REFERENCE_FLOOR_US, host_floor_us
 
 from qbss_pin.metrics import run_metrics
 from qbss_pin.scenario import CONTROLLERS, load_scenario, with_horizon
@@ -33,8 +38,17 @@ TARGETS = {
 }
 
 
+def _print_floor(when: str) -> float:
+    floor = host_floor_us()
+    print(
+        f"  (host, {when}: Pinocchio-call floor {floor:.2f} us, {floor / REFERENCE_FLOOR_US:.2f}x "
+        f"the {REFERENCE_FLOOR_US:g} us of docs/performance.md's round-3 figures)"
+    )
+    return floor
+
+
 def main() -> dict[str, float]:
-    results: dict[str, float] = {}
+    results: dict[str, float] = {"floor_before_us": _print_floor("before")}
     for scenario_name in ("paper", "paper-sampled-1khz"):
         scenario = load_scenario(scenario_name)
         for name in CONTROLLERS:  # warm-up: load each controller's compiled kernels
@@ -61,6 +75,7 @@ def main() -> dict[str, float]:
                 f"{(m['rms_position_error_last_half_m'] or float('nan')) * 1e3:.2f} mm"
             )
             results[f"{scenario_name}/{name}_real_time_factor"] = rtf
+    results["floor_after_us"] = _print_floor("after")
     return results
 
 

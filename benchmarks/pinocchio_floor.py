@@ -54,3 +54,19 @@ def interleaved_best_times(
         for name, fn in functions.items():
             best[name] = min(best[name], timeit.timeit(fn, number=number) / number)
     return best
+
+
+#: The floor on the day of docs/performance.md's round-3 ``make bench`` (2026-12-13) [us].
+REFERENCE_FLOOR_US = 5.0
+
+
+def host_floor_us() -> float:
+    """The floor on this host now [us]: best of 9 rounds at the default cell's start pose.
+
+    The real-time factors of a run scale about inversely with it, so a benchmark prints it
+    beside them to tell a slower host from slower code.
+    """
+    cell = CooperativeCell.default()
+    q = cell.ik(np.array([0.0, 1.65, 0.0]))
+    floor = forward_dynamics_floor(cell, q, np.full(6, 0.1))
+    return interleaved_best_times({"floor": floor})["floor"] * 1e6

@@ -44,6 +44,7 @@ import multiprocessing
 import os
 import platform
 import queue
+import signal
 import sys
 import threading
 import time
@@ -212,6 +213,16 @@ def _warm_worker() -> None:
 _warmed = False
 
 
+def _forked_child() -> None:
+    """Start of a forked worker: SIGTERM back to its default, as in a spawned worker.
+
+    The child inherits this process's handlers, and ``qbss-pin sweep`` turns SIGTERM into
+    ``KeyboardInterrupt``; a worker should just end instead (the sweep process records
+    what it was told and stops the others).
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _start_method() -> str:
     """How local workers start: ``"fork"`` where that is safe, ``"spawn"`` elsewhere.
 
@@ -247,7 +258,7 @@ def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> _Poo
     pool = ProcessPoolExecutor(
         workers - 1,
         mp_context=multiprocessing.get_context(method),
-        initializer=None if method == "fork" else _warm_worker,
+        initializer=_forked_child if method == "fork" else _warm_worker,
     )
     outcomes = _PoolOutcomes(pool, tasks, job)
     try:

@@ -262,9 +262,14 @@ def test_cli_sweep_and_summary(tmp_path, capsys):
     assert "cell.object_mass" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path, workers):
-    """Ctrl-C as a terminal sends it: SIGINT to the sweep and to its worker processes."""
+@pytest.mark.parametrize(
+    ("workers", "signum"),
+    [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)],
+    ids=["ctrl-c", "ctrl-c-2-workers", "sigterm-2-workers"],
+)
+def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path, workers, signum):
+    """Ctrl-C as a terminal sends it (SIGINT to the sweep and its worker processes), or a
+    batch system's SIGTERM to the whole job."""
     text = SPEC.replace('"simulation.horizon" = 0.3', '"simulation.horizon" = 1.0')
     expected = tmp_path / "expected"
     run_sweep(sweep_from_text(text), expected, progress=False, summary=False)
@@ -289,7 +294,7 @@ def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path, worke
             break
         time.sleep(0.05)
     assert process.poll() is None, process.communicate()
-    os.killpg(process.pid, signal.SIGINT)  # the sweep and its workers, as Ctrl-C does
+    os.killpg(process.pid, signum)  # the sweep and its workers, as Ctrl-C or a batch system
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     assert "run the same command again to resume" in err

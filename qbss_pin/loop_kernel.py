@@ -17,7 +17,9 @@ subclass takes the general path, unchanged.
 
 Plant workspace layout (:func:`plant_workspace`): ``tau_d`` (6) at :data:`TAU_D`, the motor
 table (4 x 6: ``K_t``, ``R``, ``L``, ``K_e``), the grasp offsets (2 x 2) [m], the voltage limit
-[V] (``inf`` for none), then the cell's kernel constants.
+[V] (``inf`` for none), the applied voltages of the last ``rate`` call (6) [V] at
+:data:`APPLIED` (an output: the sampled-data loop holds them over the sample), then the cell's
+kernel constants.
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ TAU_D = slice(0, 6)
 _MOTORS = 6  # (4, 6) motor table
 _OFFSETS = 30  # (2, 2) grasp offsets [m]
 _LIMIT = 34  # voltage limit [V]
-_CONSTANTS = 35  # the cell's kernel constants (see closed_chain_acceleration)
+#: Slice of the applied (limited) voltages (6,) [V] of the last ``rate`` call (an output).
+APPLIED = slice(35, 41)
+_CONSTANTS = 41  # the cell's kernel constants (see closed_chain_acceleration)
 
 
 class LoopLaw(NamedTuple):
@@ -75,8 +79,9 @@ def plant_workspace(
     """
     limit = np.inf if voltage_limit is None else float(voltage_limit)
     return np.concatenate(
-        [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], np.ravel(constants)]
-    )
+        [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], np.zeros(6),
+         np.ravel(constants)]
+    )  # fmt: skip
 
 
 def uses_definitions_of(obj: object, owner: type, names: tuple[str, ...]) -> bool:
@@ -127,7 +132,8 @@ def loop_assembly(
 
     ``v = J_e^T (pinv(J_o^T) u + F_Ic)`` at the plant's Jacobians and orientation, clipped to
     the limit as ``numpy.clip`` clips (a NaN stays NaN), then ``L dI/dt = v - R I - K_e qd``.
-    ``out[12:]`` holds the controller's ``dz/dt`` already (the law wrote it).
+    ``out[12:]`` holds the controller's ``dz/dt`` already (the law wrote it). The applied
+    voltages go to ``plant_ws[APPLIED]``.
 
     Returns:
         A sum of ``out``, in four interleaved parts (non-finite when any entry is).
@@ -147,6 +153,7 @@ def loop_assembly(
             vk = -limit
         elif vk > limit:
             vk = limit
+        plant_ws[35 + k] = vk  # APPLIED
         out[6 + k] = (vk - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
     # four running sums, not one: only the finiteness is used, and a single chain of 100+
     # dependent additions would cost more than the rest of the assembly

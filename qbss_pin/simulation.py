@@ -56,7 +56,7 @@ from .errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from .loop_kernel import TAU_D, LoopLaw, uses_definitions_of
+from .loop_kernel import APPLIED, TAU_D, LoopLaw, uses_definitions_of
 from .plant import (
     CURRENT,
     N_STATES,
@@ -313,6 +313,29 @@ class _Loop:
         )
         out[:] = reference
         return float(reference.sum())
+
+    def compiled_sample(self, t: float, Y: Array) -> tuple[Array, Array, Array] | None:
+        """``(k1, v, dz)`` of a controller sample at ``(t, Y)`` through the compiled law.
+
+        ``k1`` is the plant's ``dy/dt`` (12,), ``v`` the applied voltages (6,) [V] that the
+        zero-order hold keeps over the sample, ``dz`` the controller's rate: bit for bit
+        what the general path gives (``tests/test_loop_kernel.py``). None when this run has
+        no compiled law (or dropped it at its first-call check), or when the rate is not
+        finite: the general path then names the quantity. Raises as :meth:`evaluate` does
+        at an unreachable or singular pose.
+        """
+        rate = self._rate
+        if rate is None:
+            return None
+        if t != self._law_t:
+            self._at_new_time(t)
+        M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+        out = np.empty(self.n)
+        total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
+                     self._law_workspace, out)  # fmt: skip
+        if self._rate is None or not math.isfinite(total):
+            return None
+        return out[:N_STATES], self._plant_workspace[APPLIED].copy(), out[N_STATES:]
 
     def _at_new_time(self, t: float) -> None:
         """Write the values of time only into the compiled path's workspaces."""
@@ -908,6 +931,12 @@ def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
     y, z = Y[:N_STATES], Y[N_STATES:]
+    compiled = loop.compiled_sample(t, Y)
+    if compiled is not None:  # the controller's law in one compiled call (bitwise the same)
+        k1, v, dz = compiled
+        y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps, k1)
+        loop.n_rhs += 4 * substeps - 1
+        return _euler_state(y_next, z, period, dz)
     mech, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
     v = np.asarray(v, dtype=float)
     dz = np.asarray(dz, dtype=float)

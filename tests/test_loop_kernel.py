@@ -20,7 +20,13 @@ from qbss_pin.pd_controller import TaskSpacePID
 from qbss_pin.plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, SensorNoise
 from qbss_pin.scenario import load_scenario
 from qbss_pin.simulation import CompiledLawWarning, SimulationOptions, _Loop, simulate
-from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
+from qbss_pin.study import (
+    build_cell,
+    build_controller,
+    build_plant,
+    initial_plant_state,
+    simulation_options,
+)
 from qbss_pin.trajectories import Lemniscate
 
 CONTROLLERS = ("pid", "full", "observer", "full-filtered")
@@ -86,7 +92,10 @@ def test_compiled_rhs_equals_the_general_path_bitwise(name, settings):
         compiled = loop.rhs(t, Y)
         general = loop._evaluated_rate(t, Y)
         np.testing.assert_array_equal(compiled, general)
-        v = loop.evaluate(t, Y[:N_STATES], Y[N_STATES:])[2]
+        v = loop.evaluate(t, Y[:N_STATES], Y[N_STATES:])[3]  # applied (limited) voltages
+        k1, v_held, dz = loop.compiled_sample(t, Y)  # what the sampled-data loop takes
+        np.testing.assert_array_equal(v_held, v)
+        np.testing.assert_array_equal(np.concatenate([k1, dz]), general)
         saturated += int(np.any(np.abs(v) >= 2.0))
     assert loop._rate is loop._law.rate  # the first-call check passed
     if "voltage_limit" in settings:
@@ -101,6 +110,31 @@ def test_a_whole_run_is_bitwise_the_same_with_and_without_the_compiled_law(monke
     monkeypatch.setattr(_Loop, "_compiled_law", staticmethod(lambda plant, controller: None))
     general = simulate(plant, controller, y0, options)
     assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"]
+    for key in ("t", "x_o", "xd_o", "currents", "voltages", "F_I", "controller_states"):
+        np.testing.assert_array_equal(getattr(compiled, key), getattr(general, key), err_msg=key)
+
+
+@pytest.mark.parametrize("name", ["full", "observer", "full-filtered"])
+def test_a_sampled_run_is_bitwise_the_same_with_and_without_the_compiled_law(name, monkeypatch):
+    """The 1 kHz study's sample map takes the controller's law from the compiled call."""
+    scenario = load_scenario("paper-sampled-1khz")
+    cell = build_cell(scenario)
+    plant = CooperativePlant(cell, build_plant(scenario, cell).disturbance, voltage_limit=20.0)
+    controller = build_controller(name, scenario, cell)
+    y0 = initial_plant_state(scenario, plant)
+    options = dataclasses.replace(simulation_options(scenario), t_final=0.2)
+    calls = []
+    original = _Loop.compiled_sample
+    monkeypatch.setattr(
+        _Loop, "compiled_sample", lambda self, t, Y: calls.append(t) or original(self, t, Y)
+    )
+    compiled = simulate(plant, controller, y0, options)
+    assert compiled.completed
+    # every sample's controller evaluation (and the start's stability check) was compiled
+    assert sorted(set(calls)) == [k * (1.0 / 1000.0) for k in range(200)]
+    monkeypatch.setattr(_Loop, "_compiled_law", staticmethod(lambda plant, controller: None))
+    general = simulate(plant, controller, y0, options)
+    assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"] == 600
     for key in ("t", "x_o", "xd_o", "currents", "voltages", "F_I", "controller_states"):
         np.testing.assert_array_equal(getattr(compiled, key), getattr(general, key), err_msg=key)
 

@@ -40,9 +40,10 @@ TAU_D = slice(0, 6)
 _MOTORS = 6  # (4, 6) motor table
 _OFFSETS = 30  # (2, 2) grasp offsets [m]
 _LIMIT = 34  # voltage limit [V]
+_APPLIED = 35  # (6,) applied voltages [V] of the last ``rate`` call (an output)
 #: Slice of the applied (limited) voltages (6,) [V] of the last ``rate`` call (an output).
-APPLIED = slice(35, 41)
-_CONSTANTS = 41  # the cell's kernel constants (see closed_chain_acceleration)
+APPLIED = slice(_APPLIED, _APPLIED + 6)
+_CONSTANTS = _APPLIED + 6  # the cell's kernel constants (see closed_chain_acceleration)
 
 
 class LoopLaw(NamedTuple):
@@ -153,7 +154,7 @@ def loop_assembly(
             vk = -limit
         elif vk > limit:
             vk = limit
-        plant_ws[35 + k] = vk  # APPLIED
+        plant_ws[_APPLIED + k] = vk
         out[6 + k] = (vk - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
     # four running sums, not one: only the finiteness is used, and a single chain of 100+
     # dependent additions would cost more than the rest of the assembly

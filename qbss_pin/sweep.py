@@ -236,11 +236,10 @@ def _start_method() -> str:
     kernel, a Meshcat server, a progress monitor), children are spawned. Both give the same
     table: a run depends only on its task.
     """
-    linux = sys.platform.startswith("linux")
-    if linux and "fork" in multiprocessing.get_all_start_methods():
-        if threading.active_count() == 1:
-            return "fork"
-    return "spawn"
+    forkable = (
+        sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+    )
+    return "fork" if forkable and threading.active_count() == 1 else "spawn"
 
 
 def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> _PoolOutcomes:

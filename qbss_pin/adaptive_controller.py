@@ -226,7 +226,8 @@ class WeightStateController(AdaptiveTaskSpaceController):
 
         For the time and phase inputs (the regressor then depends on time only). Workspace:
         reference (9), ``Z`` (n), ``C`` (18), ``Gamma^-1`` (n), the law parameters (8),
-        ``F_Id`` (6); the parameters as they are when the run starts.
+        ``F_Id`` (6), then the outputs ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6) of the last
+        call; the parameters as they are when the run starts.
         """
         names = ("evaluate", "_law", "reference", "_regressor_values")
         if self.regressor.basis_input == "error" or not uses_definitions_of(
@@ -236,16 +237,23 @@ class WeightStateController(AdaptiveTaskSpaceController):
         n = self.regressor.size
         workspace = np.concatenate(
             [np.zeros(9 + n), self._weighting.ravel(), self.adaptation_gain,
-             self._law_parameters, self.F_Id]
+             self._law_parameters, self.F_Id, np.zeros(12)]
         )  # fmt: skip
         zeros = self._zeros3
+        outputs = workspace[-12:]
 
         def at_time(t: float) -> None:
             x_d, xd_d, xdd_d = self.reference(t)
             workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
             workspace[9 : 9 + n] = self.regressor.evaluate(t, zeros, zeros)[0]
 
-        return LoopLaw(_weight_state_loop_rate, workspace, at_time)
+        def signals(t: float, Y: Array) -> dict[str, Array]:
+            return self._signals(Y[12:], outputs[0:3], outputs[3:6])
+
+        recorded = uses_definitions_of(
+            self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
+        )
+        return LoopLaw(_weight_state_loop_rate, workspace, at_time, signals if recorded else None)
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
@@ -262,8 +270,13 @@ class WeightStateController(AdaptiveTaskSpaceController):
         """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
         u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
         v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, self._signals(z, u, sigma_hat)
+
+    @staticmethod
+    def _signals(z: Array, u: Array, sigma_hat: Array) -> dict[str, Array]:
+        """The recorded signals, given the law's ``u`` and ``sigma_hat``."""
         weight_norm = math.sqrt(float(z @ z))  # ||W_hat||_F, as np.linalg.norm computes it
-        return v, dz, {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([weight_norm])}
+        return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([weight_norm])}
 
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
@@ -387,10 +400,10 @@ def _weight_state_loop_rate(
 ) -> float:  # pragma: no cover - compiled
     """Plant + ``full``/``full-filtered`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
     n = (Y.shape[0] - 12) // 3
-    xdd, F_I = np.empty(3), np.empty(6)
-    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
-    u, sigma_hat, F_Ic = np.empty(3), np.empty(3), np.empty(6)
-    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6)
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6), the outputs (12)
+    o = c + 32 + n
+    u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
     _weight_state_law(
         Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
         law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],

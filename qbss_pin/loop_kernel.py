@@ -17,9 +17,10 @@ subclass takes the general path, unchanged.
 
 Plant workspace layout (:func:`plant_workspace`): ``tau_d`` (6) at :data:`TAU_D`, the motor
 table (4 x 6: ``K_t``, ``R``, ``L``, ``K_e``), the grasp offsets (2 x 2) [m], the voltage limit
-[V] (``inf`` for none), the applied voltages of the last ``rate`` call (6) [V] at
-:data:`APPLIED` (an output: the sampled-data loop holds them over the sample), then the cell's
-kernel constants.
+[V] (``inf`` for none), then the outputs of the last ``rate`` call: the applied voltages (6)
+[V] at :data:`APPLIED` (the sampled-data loop holds them over the sample), the mechanics
+``tau, xdd_o, F, F_I`` (21) at :data:`MECHANICS` and the commanded voltages (6) [V] at
+:data:`COMMANDS` (a recorded sample reads them), then the cell's kernel constants.
 """
 
 from __future__ import annotations
@@ -31,7 +32,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .closed_chain_kernel import plant_mechanics_into, task_space_voltages_from_jacobians
+from .closed_chain_kernel import (
+    MECHANICS_BLOCK,
+    plant_mechanics_into,
+    task_space_voltages_from_jacobians,
+)
 
 Array = NDArray[np.float64]
 
@@ -43,7 +48,16 @@ _LIMIT = 34  # voltage limit [V]
 _APPLIED = 35  # (6,) applied voltages [V] of the last ``rate`` call (an output)
 #: Slice of the applied (limited) voltages (6,) [V] of the last ``rate`` call (an output).
 APPLIED = slice(_APPLIED, _APPLIED + 6)
-_CONSTANTS = _APPLIED + 6  # the cell's kernel constants (see closed_chain_acceleration)
+_MECHANICS = _APPLIED + 6  # tau (6), xdd_o (3), F (6), F_I (6) of the last ``rate`` call
+#: Slice of the last ``rate`` call's mechanics (an output), laid out as the mechanics block
+#: (:data:`~qbss_pin.closed_chain_kernel.MECHANICS_BLOCK`): motor torques ``tau`` (6) [N m],
+#: object acceleration ``xdd_o`` (3), grasp wrenches ``F`` (6) and their internal part
+#: ``F_I`` (6) [N, N, N m].
+MECHANICS = slice(_MECHANICS, _MECHANICS + MECHANICS_BLOCK)
+_COMMANDS = _MECHANICS + MECHANICS_BLOCK
+#: Slice of the commanded voltages (6,) [V] of the last ``rate`` call, before the limit.
+COMMANDS = slice(_COMMANDS, _COMMANDS + 6)
+_CONSTANTS = _COMMANDS + 6  # the cell's kernel constants (see closed_chain_acceleration)
 
 
 class LoopLaw(NamedTuple):
@@ -60,11 +74,17 @@ class LoopLaw(NamedTuple):
             the run starts; the engine passes it to ``rate``.
         at_time: Writes the values that depend on time only (reference, regressor) for
             ``t`` [s] into ``workspace``; the engine calls it at each new time.
+        signals: ``signals(t, Y)``: the controller's recorded signals (what its
+            ``evaluate_recorded`` returns) after a ``rate`` call at ``(t, Y)``, from the
+            law's outputs in ``workspace`` (arrays may be views of it: the engine copies
+            them). ``None`` when the controller records through its own methods (a subclass
+            overrides them); the engine then records through ``evaluate_recorded``.
     """
 
     rate: Callable[..., float]
     workspace: Array
     at_time: Callable[[float], None]
+    signals: Callable[[float, Array], dict[str, Array]] | None = None
 
 
 def plant_workspace(
@@ -79,8 +99,9 @@ def plant_workspace(
         constants: The cell's kernel constants.
     """
     limit = np.inf if voltage_limit is None else float(voltage_limit)
+    outputs = np.zeros(6 + MECHANICS_BLOCK + 6)  # applied voltages, mechanics, commands
     return np.concatenate(
-        [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], np.zeros(6),
+        [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], outputs,
          np.ravel(constants)]
     )  # fmt: skip
 
@@ -100,10 +121,11 @@ def loop_mechanics(
     bias2: Array,
     y: Array,
     plant_ws: Array,
-    xdd: Array,
-    F_I: Array,
-) -> None:  # pragma: no cover - compiled
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
     """The plant's mechanics at ``y``: ``plant_mechanics_block`` on the workspaces.
+
+    Writes ``tau, xdd_o, F, F_I`` into ``plant_ws[MECHANICS]`` and returns the views
+    ``(xdd_o, F_I)`` that the law reads.
 
     Args:
         velocity: The velocity block of the plant state.
@@ -113,16 +135,20 @@ def loop_mechanics(
         bias2: Same for end effector 2.
         y: Starts with the plant state ``[x_o, xd_o, I]`` (12,).
         plant_ws: The plant workspace.
-        xdd: Output (3,): object acceleration [m/s^2, m/s^2, rad/s^2].
-        F_I: Output (6,): internal part of the grasp wrenches [N, N, N m].
+
+    Returns:
+        ``xdd_o`` (3,) [m/s^2, m/s^2, rad/s^2] and the internal part ``F_I`` (6,) of the
+        grasp wrenches [N, N, N m].
     """
-    tau = np.empty(6)
-    F = np.empty(6)
+    m = _MECHANICS
+    tau, xdd = plant_ws[m : m + 6], plant_ws[m + 6 : m + 9]  # the mechanics block's layout
+    F, F_I = plant_ws[m + 9 : m + 15], plant_ws[m + 15 : m + 21]
     plant_mechanics_into(
         velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
         h, bias1, bias2, velocity[60:64].reshape(2, 2), y[5], y[6:12], plant_ws[0:6],
         plant_ws[_CONSTANTS:], plant_ws[_MOTORS:_OFFSETS].reshape(4, 6), tau, xdd, F, F_I,
     )  # fmt: skip
+    return xdd, F_I
 
 
 @njit(cache=True)
@@ -133,8 +159,8 @@ def loop_assembly(
 
     ``v = J_e^T (pinv(J_o^T) u + F_Ic)`` at the plant's Jacobians and orientation, clipped to
     the limit as ``numpy.clip`` clips (a NaN stays NaN), then ``L dI/dt = v - R I - K_e qd``.
-    ``out[12:]`` holds the controller's ``dz/dt`` already (the law wrote it). The applied
-    voltages go to ``plant_ws[APPLIED]``.
+    ``out[12:]`` holds the controller's ``dz/dt`` already (the law wrote it). The commanded
+    voltages go to ``plant_ws[COMMANDS]``, the applied ones to ``plant_ws[APPLIED]``.
 
     Returns:
         A sum of ``out``, in four interleaved parts (non-finite when any entry is).
@@ -150,6 +176,7 @@ def loop_assembly(
         out[3 + k] = xdd[k]
     for k in range(6):
         vk = v[k]
+        plant_ws[_COMMANDS + k] = vk
         if vk < -limit:
             vk = -limit
         elif vk > limit:

@@ -92,7 +92,8 @@ class ObserverController(AdaptiveTaskSpaceController):
 
         For the time and phase inputs (the regressor then depends on time only). Workspace:
         reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the law parameters (8),
-        ``F_Id`` (6); the parameters as they are when the run starts.
+        ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each) and
+        ``F_Ic`` (6) of the last call; the parameters as they are when the run starts.
         """
         if self.regressor.basis_input == "error" or not uses_definitions_of(
             self, ObserverController, ("evaluate", "_law", "reference")
@@ -100,9 +101,11 @@ class ObserverController(AdaptiveTaskSpaceController):
             return None
         n = self.regressor.size
         workspace = np.concatenate(
-            [np.zeros(9 + 2 * n), self.adaptation_gain, self._law_parameters, self.F_Id]
-        )
+            [np.zeros(9 + 2 * n), self.adaptation_gain, self._law_parameters, self.F_Id,
+             np.zeros(15)]
+        )  # fmt: skip
         zeros = self._zeros3
+        outputs = workspace[-15:]
 
         def at_time(t: float) -> None:
             x_d, xd_d, xdd_d = self.reference(t)
@@ -110,7 +113,13 @@ class ObserverController(AdaptiveTaskSpaceController):
             Z, Z_dot = self.regressor.evaluate(t, zeros, zeros)
             workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n] = Z, Z_dot
 
-        return LoopLaw(_observer_loop_rate, workspace, at_time)
+        def signals(t: float, Y: Array) -> dict[str, Array]:
+            return self._signals(t, Y[12:], Y[0:3], outputs[0:3], outputs[3:6], outputs[6:9])
+
+        recorded = uses_definitions_of(
+            self, ObserverController, ("evaluate_recorded", "signals", "_signals")
+        )
+        return LoopLaw(_observer_loop_rate, workspace, at_time, signals if recorded else None)
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
@@ -127,12 +136,13 @@ class ObserverController(AdaptiveTaskSpaceController):
         """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
         u, sigma_hat, e_hat_dot, F_Ic, dz = self._law(t, z, meas)
         v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
-        return v, dz, self._signals(t, z, meas, u, sigma_hat, e_hat_dot)
+        return v, dz, self._signals(t, z, meas.x_o, u, sigma_hat, e_hat_dot)
 
     def _signals(
-        self, t: float, z: Array, meas: Measurements, u: Array, sigma_hat: Array, e_hat_dot: Array
+        self, t: float, z: Array, x_o: Array, u: Array, sigma_hat: Array, e_hat_dot: Array
     ) -> dict[str, Array]:
-        e = meas.x_o - self.reference(t)[0]
+        """The recorded signals at ``t``, given the measured pose and the law's outputs."""
+        e = x_o - self.reference(t)[0]
         R = e + (e - z[:3])  # (69) with x_tilde = e - e_hat (45), as in _terms
         Z, _ = self.regressor.evaluate(t, e, e_hat_dot)
         # ||W_hat||_F with W_hat = s Gamma Z R^T + W_2, without forming W_hat
@@ -280,10 +290,11 @@ def _observer_loop_rate(
 ) -> float:  # pragma: no cover - compiled
     """Plant + ``observer`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
     n = (Y.shape[0] - 18) // 3
-    xdd, F_I = np.empty(3), np.empty(6)
-    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
-    u, sigma_hat, e_hat_dot, F_Ic = np.empty(3), np.empty(3), np.empty(3), np.empty(6)
-    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6)
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6), the outputs (15)
+    o = g + n + 14
+    u, sigma_hat, e_hat_dot = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 9]
+    F_Ic = law[o + 9 : o + 15]
     _observer_law(
         Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
         law[g + n : g + n + 8], F_I, law[g + n + 8 : g + n + 14], u, sigma_hat, e_hat_dot,

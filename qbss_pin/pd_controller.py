@@ -99,7 +99,13 @@ class TaskSpacePID(Controller):
             x_d, xd_d, xdd_d = self.reference(t)
             workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
 
-        return LoopLaw(_pid_loop_rate, workspace, at_time)
+        recorded = uses_definitions_of(self, TaskSpacePID, ("evaluate_recorded", "signals"))
+        return LoopLaw(_pid_loop_rate, workspace, at_time, _no_signals if recorded else None)
+
+
+def _no_signals(t: float, Y: Array) -> dict[str, Array]:
+    """The PID records no signals (:meth:`Controller.signals`)."""
+    return {}
 
 
 @njit(cache=True)
@@ -166,8 +172,7 @@ def _pid_loop_rate(
     out: Array,
 ) -> float:  # pragma: no cover - compiled
     """Plant + PID ``dY/dt`` in one call (:class:`~qbss_pin.loop_kernel.LoopLaw` ``rate``)."""
-    xdd, F_I = np.empty(3), np.empty(6)
-    loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws, xdd, F_I)
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
     u, F_Ic = np.empty(3), np.empty(6)
     _pid_law(
         Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], Y[12:15], law[9:12], law[12:15],

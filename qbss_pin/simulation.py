@@ -56,7 +56,7 @@ from .errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from .loop_kernel import APPLIED, TAU_D, LoopLaw, uses_definitions_of
+from .loop_kernel import APPLIED, COMMANDS, MECHANICS, TAU_D, LoopLaw, uses_definitions_of
 from .plant import (
     CURRENT,
     N_STATES,
@@ -66,7 +66,8 @@ from .plant import (
     Measurements,
     _mechanics_buffers,
 )
-from .result import ARRAY_FIELDS, SimulationResult, package_versions
+from .record_table import RecordTable
+from .result import SimulationResult, package_versions
 
 Array = NDArray[np.float64]
 
@@ -206,8 +207,8 @@ class _Loop:
         self.smallest_step = math.inf
         self.n_rhs = 0
         self.n_jac = 0
-        self.records: list[dict[str, Any]] = []
-        self.signal_names: list[str] | None = None
+        self.table = RecordTable(self.nz, controller.name, _expected_records(options))
+        self._record_buffers = _mechanics_buffers()  # the table copies what it records
         # (t, Y, f) of the first evaluation at each of the last _RECENT_RHS times
         self._recent_rhs: deque[tuple[float, Array, Array]] = deque(maxlen=_RECENT_RHS)
         self._recent_t: float | None = None
@@ -217,12 +218,20 @@ class _Loop:
         self._law_t: float | None = None
         # the first call checks the compiled law against the general path (_first_rate)
         self._rate = None if law is None else self._first_rate
+        # the compiled path of a recorded sample, and the last one's (t, Y, dY/dt, v)
+        self._record_signals = None if law is None else law.signals
+        self._recorded_sample: tuple[float, Array, Array, Array] | None = None
         if law is not None:  # handles of the compiled path, looked up once
             self._law_workspace = law.workspace
             self._plant_workspace = plant._loop_workspace()
             self._scratch = plant._scratch
             self._velocity_block = plant._scratch.velocity.block
             self._chain_inputs = plant._chain_inputs
+            ws = self._plant_workspace  # what a recorded sample reads after the rate call
+            mechanics = ws[MECHANICS]  # tau, xdd_o, F, F_I
+            self._recorded_outputs = (mechanics[6:9], ws[APPLIED], ws[COMMANDS], mechanics[0:6],
+                                      ws[TAU_D], mechanics[9:15], mechanics[15:21])  # fmt: skip
+        self._share_samples = options.mode == "sampled"
 
     @staticmethod
     def _compiled_law(plant: CooperativePlant, controller: Controller) -> LoopLaw | None:
@@ -323,10 +332,17 @@ class _Loop:
         no compiled law (or dropped it at its first-call check), or when the rate is not
         finite: the general path then names the quantity. Raises as :meth:`evaluate` does
         at an unreachable or singular pose.
+
+        A sample that was just recorded (:meth:`record` at this ``t`` and this very array
+        ``Y``, which the engine does not change) takes the record's evaluation.
         """
         rate = self._rate
         if rate is None:
             return None
+        recorded, self._recorded_sample = self._recorded_sample, None
+        if recorded is not None and recorded[0] == t and recorded[1] is Y:
+            out, applied = recorded[2], recorded[3]
+            return out[:N_STATES], applied, out[N_STATES:]
         if t != self._law_t:
             self._at_new_time(t)
         M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
@@ -471,65 +487,78 @@ class _Loop:
 
     # ------------------------------------------------------------------ recording
     def record(self, t: float, Y: Array) -> None:
-        """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
-        y, z = Y[:N_STATES], Y[N_STATES:]
+        """Evaluate and store every recorded quantity at (t, Y); check the bounds.
+
+        Through the compiled law when this run has one whose signals it can record
+        (:attr:`LoopLaw.signals`): the same numbers as the controller's and the plant's
+        methods give, bit for bit (``tests/test_loop_kernel.py``), in a third of the time.
+        """
         self.check_state(t, Y)
-        buffers = _mechanics_buffers()  # fresh: the record keeps these arrays
+        if not (self._record_signals is not None and self._compiled_record(t, Y)):
+            self._evaluated_record(t, Y)
+
+    def _evaluated_record(self, t: float, Y: Array) -> None:
+        """:meth:`record` through the plant's and the controller's methods."""
+        y, z = Y[:N_STATES], Y[N_STATES:]
+        buffers = self._record_buffers
         try:
             mech = self.plant._mechanics(t, y, buffers)
             meas = self.plant._measure(t, y, mech, buffers.F_I)
             v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
             v = self.plant.saturate(v_cmd)
-        except UnreachablePoseError as exc:
-            raise LoopClosureError(
-                f"loop closure lost at t = {t:.6g} s: {exc}", t, f"arm {exc.arm} reach"
-            ) from exc
-        except SingularConfigurationError as exc:
-            raise SingularityError(
-                f"arm {exc.arm} reached a singular configuration at t = {t:.6g} s: {exc}",
-                t,
-                f"arm {exc.arm} Jacobian",
-            ) from exc
-        cell = self.plant.cell
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            raise _recording_failure(t, exc) from exc
         self._check_condition(t, condition_numbers(mech.J))
-        limits = self.options.limits
-        closure = cell.closure_residual(mech.q, y[POSE])
-        if not closure <= limits.max_closure_residual:
+        closure = self.plant.cell.closure_residual(mech.q, y[POSE])
+        self._check_closure(t, closure)
+        # the true internal force (meas.F_I may be noisy); the table copies every value
+        self.table.append(t, Y, mech.xdd_o, self.controller.reference(t), mech.q, mech.qd, v,
+                          v_cmd, mech.tau, mech.tau_d, mech.F, buffers.F_I, closure,
+                          signals)  # fmt: skip
+
+    def _compiled_record(self, t: float, Y: Array) -> bool:
+        """:meth:`record` through the compiled law; False (nothing stored) if it cannot.
+
+        It cannot when the law was dropped at its first-call check or when the rate is not
+        finite (the general path then records what the methods give). The evaluation is
+        kept for the sampled-data loop's next sample at this very ``(t, Y)``
+        (:meth:`compiled_sample`).
+        """
+        rate = self._rate
+        if rate is None:
+            return False
+        if t != self._law_t:
+            self._at_new_time(t)
+        try:
+            M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            raise _recording_failure(t, exc) from exc
+        out = np.empty(self.n)
+        total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
+                     self._law_workspace, out)  # fmt: skip
+        if self._rate is None or not math.isfinite(total):
+            return False
+        scratch = self._scratch
+        self._check_condition(t, condition_numbers(scratch.velocity.J))
+        closure = self.plant.cell.closure_residual(scratch.q, Y[POSE])
+        self._check_closure(t, closure)
+        xdd, applied, commands, tau, tau_d, F, F_I = self._recorded_outputs
+        self.table._append(t, Y, xdd, self.controller.reference(t), scratch.q, scratch.velocity.qd,
+                           applied, commands, tau, tau_d, F, F_I, closure,
+                           self._record_signals(t, Y))  # fmt: skip
+        if self._share_samples:
+            self._recorded_sample = (t, Y, out, applied.copy())
+        return True
+
+    def _check_closure(self, t: float, closure: float) -> None:
+        """Raise LoopClosureError if the loop-closure residual is beyond the limit."""
+        bound = self.options.limits.max_closure_residual
+        if not closure <= bound:
             raise LoopClosureError(
-                f"loop-closure residual {closure:.3g} exceeds {limits.max_closure_residual:.3g} "
-                f"at t = {t:.6g} s",
+                f"loop-closure residual {closure:.3g} exceeds {bound:.3g} at t = {t:.6g} s",
                 t,
                 "closure residual",
             )
-        reference = self.controller.reference(t)
-        if self.signal_names is None:
-            self.signal_names = list(signals)
-        nan3 = _NAN3
-        # the arrays of ``mech`` are fresh for this evaluation (``tau_d`` is read-only);
-        # views of the state and what the controller returned are copied
-        self.records.append(
-            {
-                "t": t,
-                "x_o": y[POSE].copy(),
-                "xd_o": y[TWIST].copy(),
-                "xdd_o": mech.xdd_o,
-                "x_d": reference[0] if reference else nan3,
-                "xd_d": reference[1] if reference else nan3,
-                "xdd_d": reference[2] if reference else nan3,
-                "q": mech.q,
-                "qd": mech.qd,
-                "currents": y[CURRENT].copy(),
-                "voltages": np.array(v, dtype=float),
-                "voltage_commands": np.array(v_cmd, dtype=float),
-                "tau": mech.tau,
-                "tau_d": mech.tau_d,
-                "F": mech.F,
-                "F_I": buffers.F_I,  # the true internal force (meas.F_I may be noisy)
-                "closure_residual": closure,
-                "controller_states": z.copy(),
-                "signals": {k: np.array(s, dtype=float, ndmin=1) for k, s in signals.items()},
-            }
-        )
 
     def _check_condition(self, t: float, cond: Array) -> None:
         """Raise SingularityError if an arm Jacobian's condition number is beyond the limit."""
@@ -599,24 +628,11 @@ class _Loop:
 
     def result(self, metadata: dict[str, Any]) -> SimulationResult:
         """Assemble the recorded samples into a :class:`SimulationResult`."""
-        rec = self.records
-        n = len(rec)
-        arrays: dict[str, Array] = {"t": np.array([r["t"] for r in rec], dtype=float)}
-        for name, shape in ARRAY_FIELDS.items():
-            arrays[name] = (
-                np.array([r[name] for r in rec], dtype=float) if n else np.zeros((0, *shape))
-            )
-        if n:
+        arrays, states, signals = self.table.arrays()
+        if len(self.table):
             arrays["q"] = np.unwrap(arrays["q"], axis=0)
-        states = np.array([r["controller_states"] for r in rec]) if n else np.zeros((0, self.nz))
-        signals = {
-            name: np.array([r["signals"][name] for r in rec]) for name in (self.signal_names or [])
-        }
         return SimulationResult(
-            **arrays,
-            controller_states=states.reshape(n, self.nz),
-            signals=signals,
-            metadata=metadata,
+            **arrays, controller_states=states, signals=signals, metadata=metadata
         )
 
 
@@ -722,6 +738,60 @@ def _run_continuous(
         kwargs["jac"] = loop.jacobian
     solver = solver_class(loop.rhs, 0.0, Y0, t_final, **kwargs)
     loop.record(0.0, Y0)
+    pending = _PendingRecords(loop)
+    failure: SimulationError | None = None
+    try:
+        _integrate(loop, solver, grid, options, progress, pending)
+    except SimulationError as exc:
+        failure = exc
+    # the samples before the failure first: one of them may fail earlier, and so stop the run
+    pending.flush()
+    if failure is not None:
+        raise failure
+
+
+class _PendingRecords:
+    """Recorded samples of the continuous mode, evaluated in batches of :data:`_BATCH`.
+
+    A record between solver steps costs more than the same record among others: the solver's
+    and the record's code and data evict each other from the processor's caches. Taken in
+    batches, the records and the steps each run warm (about 15 % of a run; see
+    docs/performance.md). The results are the same: each sample is evaluated at its own
+    ``(t, Y)``, in order, and a run that fails flushes the batch before it stops, so a failure
+    at an earlier sample still stops the run there, with the same partial result.
+    """
+
+    def __init__(self, loop: _Loop) -> None:
+        self.loop = loop
+        self.samples: list[tuple[float, Array]] = []
+
+    def add(self, t: float, Y: Array) -> None:
+        """Record ``(t, Y)`` (``Y`` is kept, not copied) with the next batch."""
+        self.samples.append((t, Y))
+        if len(self.samples) >= _BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Record the samples of this batch, in order (raises as :meth:`_Loop.record`)."""
+        samples, self.samples = self.samples, []
+        record = self.loop.record
+        for t, Y in samples:
+            record(t, Y)
+
+
+#: Recorded samples per batch in continuous mode (0.5 s of a 200 Hz recording).
+_BATCH = 100
+
+
+def _integrate(
+    loop: _Loop,
+    solver: integrate.OdeSolver,
+    grid: Array,
+    options: SimulationOptions,
+    progress: _Progress,
+    pending: _PendingRecords,
+) -> None:
+    """Step ``solver`` to its end, checking each step; the output times go to ``pending``."""
     tiny_steps = 0
     next_index = 1
     while solver.status == "running":
@@ -746,8 +816,8 @@ def _run_continuous(
             # one evaluation of the step's interpolant at all its output times, one row each
             dense = solver.dense_output()
             rows = dense.rows(times) if hasattr(dense, "rows") else dense(times).T
-            for t_rec, Y_rec in zip(times, rows, strict=True):
-                loop.record(float(t_rec), solver.y if t_rec == solver.t else Y_rec)
+            for t_rec, Y_rec in zip(times, rows, strict=True):  # rows: a fresh array
+                pending.add(float(t_rec), solver.y.copy() if t_rec == solver.t else Y_rec)
             next_index = stop
         progress.update(solver.t)
 
@@ -773,8 +843,31 @@ def _state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pr
 
 
 _NO_STATES = np.zeros(0)
-_NAN3 = np.full(3, np.nan)
-_NAN3.setflags(write=False)
+
+
+def _recording_failure(
+    t: float, exc: UnreachablePoseError | SingularConfigurationError
+) -> SimulationError:
+    """The run's error for a plant that cannot be evaluated at a recorded sample at ``t``."""
+    if isinstance(exc, UnreachablePoseError):
+        return LoopClosureError(
+            f"loop closure lost at t = {t:.6g} s: {exc}", t, f"arm {exc.arm} reach"
+        )
+    return SingularityError(
+        f"arm {exc.arm} reached a singular configuration at t = {t:.6g} s: {exc}",
+        t,
+        f"arm {exc.arm} Jacobian",
+    )
+
+
+def _expected_records(options: SimulationOptions) -> int:
+    """Rows to reserve: the samples a run of ``options`` records, at most 8192 (it grows)."""
+    if options.mode == "continuous" or options.rate is None:
+        expected = options.t_final * options.output_rate + 1
+    else:
+        every = max(1, round(options.rate / options.output_rate))
+        expected = options.t_final * options.rate / every + 2
+    return int(min(expected, 8192))
 
 
 def _solver_class(method: str) -> type[integrate.OdeSolver]:

@@ -18,6 +18,7 @@ from qbss_pin.disturbance import PaperDisturbance
 from qbss_pin.errors import NonFiniteStateError
 from qbss_pin.pd_controller import TaskSpacePID
 from qbss_pin.plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.result import ARRAY_FIELDS
 from qbss_pin.scenario import load_scenario
 from qbss_pin.simulation import CompiledLawWarning, SimulationOptions, _Loop, simulate
 from qbss_pin.study import (
@@ -102,16 +103,74 @@ def test_compiled_rhs_equals_the_general_path_bitwise(name, settings):
         assert saturated > 0  # the limit was active in some states
 
 
-def test_a_whole_run_is_bitwise_the_same_with_and_without_the_compiled_law(monkeypatch):
-    scenario, plant, controller = setup("observer", voltage_limit=20.0)
+@pytest.mark.parametrize(
+    "settings",
+    [{}, {"voltage_limit": 2.0}, {"kappa": 0.4}, {"basis_input": "phase"}],
+    ids=["default", "saturated", "kappa", "phase"],
+)
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_a_compiled_record_equals_the_general_record_bitwise(name, settings):
+    """Every recorded field and signal, through the compiled law and through the methods."""
+    scenario, plant, controller = setup(name, **dict(settings))
+    compiled = _Loop(plant, controller, SimulationOptions())
+    general = _Loop(plant, controller, SimulationOptions())
+    assert compiled._record_signals is not None
+    general._record_signals = None  # the methods: plant._mechanics, evaluate_recorded, ...
+    compiled._evaluated_record = lambda t, Y: pytest.fail(f"general record at t = {t}")
+    for k, Y in enumerate(states(scenario, plant, controller, 10, seed=7 + len(settings))):
+        t = 0.29 * k if k % 4 else 0.29 * (k - 1)  # new times and repeated ones
+        compiled.rhs(t + 0.001, Y)  # the workspaces hold another evaluation before the record
+        compiled.record(t, Y)
+        general.record(t, Y)
+    assert compiled._rate is compiled._law.rate  # no fallback on the way
+    a, b = compiled.result({}), general.result({})
+    assert len(a) == len(b) == 10
+    for key in ("t", *ARRAY_FIELDS, "controller_states"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert list(a.signals) == list(b.signals) and (name == "pid") == (not a.signals)
+    for key in a.signals:
+        np.testing.assert_array_equal(a.signals[key], b.signals[key], err_msg=key)
+
+
+def test_a_recorded_sample_lends_its_evaluation_to_the_sample_that_follows():
+    """The sampled-data loop records, then runs the controller at the same (t, Y): one call."""
+    scenario, plant, controller = setup("full", voltage_limit=3.0)
+    loop = _Loop(plant, controller, simulation_options(load_scenario("paper-sampled-1khz")))
+    Y = next(states(scenario, plant, controller, 1, seed=3))
+    fresh = loop.compiled_sample(0.2, Y)
+    loop.record(0.2, Y)
+    recorded = loop._recorded_sample[2]
+    shared = loop.compiled_sample(0.2, Y)
+    assert np.shares_memory(shared[0], recorded)  # the record's dY/dt
+    for a, b in zip(fresh, shared, strict=True):
+        np.testing.assert_array_equal(a, b)
+    again = loop.compiled_sample(0.2, Y)  # taken once: the next call evaluates
+    assert not np.shares_memory(again[0], shared[0])
+    other = loop.compiled_sample(0.2, Y.copy())  # another array: evaluated, not lent
+    for a, b in zip(fresh, other, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_a_whole_run_is_bitwise_the_same_with_and_without_the_compiled_law(name, monkeypatch):
+    scenario, plant, controller = setup(name, voltage_limit=20.0)
     y0 = initial_plant_state(scenario, plant)
     options = SimulationOptions(t_final=0.3)
     compiled = simulate(plant, controller, y0, options)
     monkeypatch.setattr(_Loop, "_compiled_law", staticmethod(lambda plant, controller: None))
     general = simulate(plant, controller, y0, options)
     assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"]
-    for key in ("t", "x_o", "xd_o", "currents", "voltages", "F_I", "controller_states"):
-        np.testing.assert_array_equal(getattr(compiled, key), getattr(general, key), err_msg=key)
+    assert_same_results(compiled, general)
+
+
+def assert_same_results(a, b):
+    """Every recorded array of two results, bit for bit."""
+    assert len(a) == len(b)
+    for key in ("t", *ARRAY_FIELDS, "controller_states"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert list(a.signals) == list(b.signals)
+    for key in a.signals:
+        np.testing.assert_array_equal(a.signals[key], b.signals[key], err_msg=key)
 
 
 @pytest.mark.parametrize("name", ["full", "observer", "full-filtered"])
@@ -135,8 +194,7 @@ def test_a_sampled_run_is_bitwise_the_same_with_and_without_the_compiled_law(nam
     monkeypatch.setattr(_Loop, "_compiled_law", staticmethod(lambda plant, controller: None))
     general = simulate(plant, controller, y0, options)
     assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"] == 600
-    for key in ("t", "x_o", "xd_o", "currents", "voltages", "F_I", "controller_states"):
-        np.testing.assert_array_equal(getattr(compiled, key), getattr(general, key), err_msg=key)
+    assert_same_results(compiled, general)
 
 
 class Offset(TaskSpacePID):

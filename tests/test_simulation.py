@@ -384,6 +384,45 @@ def test_absurd_gain_diverges_in_the_currents(cell, plant, y0, tmp_path):
     check_failure(err, tmp_path)
 
 
+def test_batched_records_equal_records_taken_one_at_a_time(cell, plant, y0, monkeypatch):
+    """Continuous mode records its samples in batches; each is still its own (t, Y)."""
+    options = SimulationOptions(t_final=0.6)  # 121 samples: a full batch and a partial one
+    batched = simulate(plant, pid(cell), y0, options)
+    monkeypatch.setattr(simulation_module, "_BATCH", 1)
+    single = simulate(plant, pid(cell), y0, options)
+    assert len(batched) == len(single) == 121
+    for name in ("t", *ARRAY_FIELDS, "controller_states"):
+        np.testing.assert_array_equal(getattr(batched, name), getattr(single, name), err_msg=name)
+
+
+@pytest.mark.parametrize("batch", [1, 100], ids=["one-at-a-time", "batched"])
+def test_a_failure_at_a_recorded_sample_stops_the_run_there(cell, plant, y0, monkeypatch, batch):
+    """Even when a solver step fails later, before the batch of samples is recorded."""
+    monkeypatch.setattr(simulation_module, "_BATCH", batch)
+    loop_class = simulation_module._Loop
+    record, check_reach = loop_class.record, loop_class.check_reach
+
+    def failing_record(self, t, Y):
+        if t >= 0.1:
+            raise LoopClosureError(f"a test failure at t = {t:.6g} s", t, "closure residual")
+        record(self, t, Y)
+
+    def failing_check_reach(self, t, Y):
+        if t > 0.2:
+            raise SingularityError(f"a later failure at t = {t:.6g} s", t, "arm 1 Jacobian")
+        check_reach(self, t, Y)
+
+    monkeypatch.setattr(loop_class, "record", failing_record)
+    monkeypatch.setattr(loop_class, "check_reach", failing_check_reach)
+    with pytest.raises(LoopClosureError) as info:
+        simulate(plant, pid(cell), y0, SimulationOptions(t_final=1.0))
+    err = info.value
+    assert err.time == pytest.approx(0.1) and err.quantity == "closure residual"
+    assert len(err.result) == 20  # 0, 5 ms, ..., 95 ms: every sample before the failure
+    assert err.result.t[-1] == pytest.approx(0.095)
+    assert err.result.metadata["failure"]["time_s"] == err.time
+
+
 # ---------------------------------------------------------------------- options
 
 

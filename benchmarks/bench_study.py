@@ -9,7 +9,10 @@ kernels from Numba's cache, a one-time cost per process); the best of ``REPEATS`
 reported, since the machine is shared and single runs are noisy. The host's Pinocchio-call
 floor (``pinocchio_floor.host_floor_us``) is printed before and after: the real-time factors
 scale about inversely with it, and it was 5.0 us when docs/performance.md's round-3 figures
-were taken.
+were taken. Each controller's line also gives its real-time factor scaled to that 5 us
+floor: the best run's factor times the best floor measured just before each of its runs
+(both the fastest spell of the same window). It estimates the figure on a host as fast as
+that day's, to tell slower code from a slower host; the verdict is on the measured figure.
 
 Run: ``python benchmarks/bench_study.py`` (or ``make bench``).
 """
@@ -61,7 +64,11 @@ def main() -> dict[str, float]:
         mode = scenario.simulation.mode
         print(f"{scenario_name} study ({horizon:g} s, {mode}, best of {REPEATS})")
         for name in CONTROLLERS:
-            runs = [run_controller(scenario, name, progress=False) for _ in range(REPEATS)]
+            floors, runs = [], []
+            for _ in range(REPEATS):
+                floors.append(host_floor_us())
+                runs.append(run_controller(scenario, name, progress=False))
+            floor = min(floors)
             result = min(runs, key=lambda r: r.metadata["wall_time_s"])
             m = run_metrics(result)
             wall = result.metadata["wall_time_s"]
@@ -69,12 +76,16 @@ def main() -> dict[str, float]:
             target = TARGETS.get((mode, name), 5.0)
             print(
                 f"  {name:13s}: wall {wall:6.2f} s, real-time factor {rtf:5.1f}x "
-                f"(target >= {target:g}x: {'met' if rtf >= target else 'NOT met'}), "
-                f"{result.metadata['rhs_evaluations']} right-hand sides, "
-                f"{result.metadata['jacobian_evaluations']} Jacobians, RMS error last half "
+                f"(target >= {target:g}x: {'met' if rtf >= target else 'NOT met'}; "
+                f"{rtf * floor / REFERENCE_FLOOR_US:5.1f}x at the {REFERENCE_FLOOR_US:g} us floor, "
+                f"best floor {floor:.2f} us), {result.metadata['rhs_evaluations']} right-hand "
+                f"sides, {result.metadata['jacobian_evaluations']} Jacobians, RMS error last half "
                 f"{(m['rms_position_error_last_half_m'] or float('nan')) * 1e3:.2f} mm"
             )
             results[f"{scenario_name}/{name}_real_time_factor"] = rtf
+            results[f"{scenario_name}/{name}_real_time_factor_at_reference_floor"] = (
+                rtf * floor / REFERENCE_FLOOR_US
+            )
     results["floor_after_us"] = _print_floor("after")
     return results
 

@@ -28,7 +28,14 @@ from .controller import Controller
 from .cooperative_cell import CooperativeCell
 from .errors import ParameterError
 from .gains import ControlGains
-from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
+from .loop_kernel import (
+    LoopLaw,
+    loop_assembly,
+    loop_mechanics,
+    reference_writer,
+    regressor_writer,
+    uses_definitions_of,
+)
 from .plant import Measurements
 from .regressor import Regressor
 from .trajectories import Trajectory
@@ -239,13 +246,14 @@ class WeightStateController(AdaptiveTaskSpaceController):
             [np.zeros(9 + n), self._weighting.ravel(), self.adaptation_gain,
              self._law_parameters, self.F_Id, np.zeros(12)]
         )  # fmt: skip
-        zeros = self._zeros3
         outputs = workspace[-12:]
+        write_reference = reference_writer(self, workspace)
+        write_regressor = regressor_writer(self.regressor)
+        Z, Z_dot = workspace[9 : 9 + n], np.empty(n)  # this law does not read Z_dot
 
         def at_time(t: float) -> None:
-            x_d, xd_d, xdd_d = self.reference(t)
-            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
-            workspace[9 : 9 + n] = self.regressor.evaluate(t, zeros, zeros)[0]
+            write_reference(t)
+            write_regressor(t, Z, Z_dot)
 
         def signals(t: float, Y: Array) -> dict[str, Array]:
             return self._signals(Y[12:], outputs[0:3], outputs[3:6])
@@ -253,7 +261,8 @@ class WeightStateController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(_weight_state_loop_rate, workspace, at_time, signals if recorded else None)
+        return LoopLaw(_weight_state_loop_rate, workspace, at_time, signals if recorded else None,
+                       workspace[0:9].reshape(3, 3))  # fmt: skip
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""

@@ -5,7 +5,10 @@ A disturbance is any callable ``t -> tau_d`` returning the six joint torques [N 
 
 The plant copies what a disturbance returns (it keeps the value, read-only, while ``t``
 repeats) unless the disturbance's class sets ``returns_fresh_arrays = True``: a promise that
-every call returns a new float64 array of shape (6,), as the shipped ones do.
+every call returns a new float64 array of shape (6,), as the shipped ones do. A disturbance
+may also have ``write_into(t, out)``, writing the same values into ``out`` (6,) (the shipped
+ones do): the compiled closed loop (:mod:`qbss_pin.loop_kernel`) then writes them straight
+into its workspace.
 """
 
 from __future__ import annotations
@@ -47,8 +50,12 @@ class PaperDisturbance:
     def __call__(self, t: float) -> NDArray[np.float64]:
         """Joint disturbance torques (6,) [N m] at time ``t`` [s]."""
         out = np.empty(6)
-        _paper_disturbance_into(float(t), float(self.scale), out)
+        self.write_into(t, out)
         return out
+
+    def write_into(self, t: float, out: NDArray[np.float64]) -> None:
+        """:meth:`__call__` at ``t`` [s] written into ``out`` (6,) [N m]."""
+        _paper_disturbance_into(float(t), float(self.scale), out)
 
 
 @dataclass(frozen=True)
@@ -61,6 +68,10 @@ class NoDisturbance:
     def __call__(self, t: float) -> NDArray[np.float64]:
         """Zero torques (6,) [N m]."""
         return np.zeros(6)
+
+    def write_into(self, t: float, out: NDArray[np.float64]) -> None:
+        """Zero torques written into ``out`` (6,) [N m]."""
+        out.fill(0.0)
 
 
 @njit(cache=True)

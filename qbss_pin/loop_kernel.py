@@ -37,6 +37,7 @@ from .closed_chain_kernel import (
     plant_mechanics_into,
     task_space_voltages_from_jacobians,
 )
+from .regressor import Regressor
 
 Array = NDArray[np.float64]
 
@@ -79,12 +80,16 @@ class LoopLaw(NamedTuple):
             law's outputs in ``workspace`` (arrays may be views of it: the engine copies
             them). ``None`` when the controller records through its own methods (a subclass
             overrides them); the engine then records through ``evaluate_recorded``.
+        reference: A (3, 3) view of ``workspace`` whose rows are the controller's
+            ``reference(t)`` (``x_d``, ``xd_d``, ``xdd_d``) at the last ``at_time``, which a
+            recorded sample reads; ``None``: the engine calls ``reference(t)``.
     """
 
     rate: Callable[..., float]
     workspace: Array
     at_time: Callable[[float], None]
     signals: Callable[[float, Array], dict[str, Array]] | None = None
+    reference: Array | None = None
 
 
 def plant_workspace(
@@ -104,6 +109,43 @@ def plant_workspace(
         [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], outputs,
          np.ravel(constants)]
     )  # fmt: skip
+
+
+def reference_writer(controller: object, workspace: Array) -> Callable[[float], None]:
+    """``at_time``'s first part: ``controller.reference(t)`` into ``workspace[0:9]``.
+
+    Straight from the trajectory's ``write_into`` (the shipped paths have one) when the
+    controller's ``reference`` is the base one, ``trajectory.evaluate(t)`` (the caller
+    checks); otherwise through ``reference``.
+    """
+    into = getattr(getattr(controller, "trajectory", None), "write_into", None)
+    rows = workspace[0:9].reshape(3, 3)
+    if into is not None:
+        return lambda t: into(t, rows)
+    reference = controller.reference  # type: ignore[attr-defined]
+
+    def write(t: float) -> None:
+        x_d, xd_d, xdd_d = reference(t)
+        rows[0], rows[1], rows[2] = x_d, xd_d, xdd_d
+
+    return write
+
+
+def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]:
+    """``at_time``'s second part: ``write(t, Z, Z_dot)``, the regressor at ``t`` into them.
+
+    The regressor's ``write_into`` when it is a :class:`~qbss_pin.regressor.Regressor` with
+    its own ``evaluate`` (whose time and phase inputs are ``write_into``); otherwise through
+    ``evaluate(t, 0, 0)``. For the time and phase inputs (the compiled laws' domain).
+    """
+    if uses_definitions_of(regressor, Regressor, ("evaluate", "write_into", "_time_input")):
+        return regressor.write_into  # type: ignore[attr-defined]
+    zeros = np.zeros(3)
+
+    def write(t: float, Z: Array, Z_dot: Array) -> None:
+        Z[:], Z_dot[:] = regressor.evaluate(t, zeros, zeros)  # type: ignore[attr-defined]
+
+    return write
 
 
 def uses_definitions_of(obj: object, owner: type, names: tuple[str, ...]) -> bool:

@@ -28,7 +28,14 @@ import numpy as np
 from numba import njit
 
 from .adaptive_controller import AdaptiveTaskSpaceController, Array
-from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
+from .loop_kernel import (
+    LoopLaw,
+    loop_assembly,
+    loop_mechanics,
+    reference_writer,
+    regressor_writer,
+    uses_definitions_of,
+)
 from .plant import Measurements
 
 
@@ -104,14 +111,14 @@ class ObserverController(AdaptiveTaskSpaceController):
             [np.zeros(9 + 2 * n), self.adaptation_gain, self._law_parameters, self.F_Id,
              np.zeros(15)]
         )  # fmt: skip
-        zeros = self._zeros3
         outputs = workspace[-15:]
+        write_reference = reference_writer(self, workspace)
+        write_regressor = regressor_writer(self.regressor)
+        Z, Z_dot = workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n]
 
         def at_time(t: float) -> None:
-            x_d, xd_d, xdd_d = self.reference(t)
-            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
-            Z, Z_dot = self.regressor.evaluate(t, zeros, zeros)
-            workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n] = Z, Z_dot
+            write_reference(t)
+            write_regressor(t, Z, Z_dot)
 
         def signals(t: float, Y: Array) -> dict[str, Array]:
             return self._signals(t, Y[12:], Y[0:3], outputs[0:3], outputs[3:6], outputs[6:9])
@@ -119,7 +126,8 @@ class ObserverController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, ObserverController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(_observer_loop_rate, workspace, at_time, signals if recorded else None)
+        return LoopLaw(_observer_loop_rate, workspace, at_time, signals if recorded else None,
+                       workspace[0:9].reshape(3, 3))  # fmt: skip
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""

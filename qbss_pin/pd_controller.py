@@ -18,7 +18,13 @@ from numba import njit
 from .controller import Array, Controller
 from .cooperative_cell import CooperativeCell
 from .errors import ParameterError
-from .loop_kernel import LoopLaw, loop_assembly, loop_mechanics, uses_definitions_of
+from .loop_kernel import (
+    LoopLaw,
+    loop_assembly,
+    loop_mechanics,
+    reference_writer,
+    uses_definitions_of,
+)
 from .plant import Measurements
 from .trajectories import Trajectory
 
@@ -95,12 +101,9 @@ class TaskSpacePID(Controller):
             [np.zeros(9), self.kp, self.kd, self.ki, self.F_Id, [self.k_internal]]
         )
 
-        def at_time(t: float) -> None:
-            x_d, xd_d, xdd_d = self.reference(t)
-            workspace[0:3], workspace[3:6], workspace[6:9] = x_d, xd_d, xdd_d
-
         recorded = uses_definitions_of(self, TaskSpacePID, ("evaluate_recorded", "signals"))
-        return LoopLaw(_pid_loop_rate, workspace, at_time, _no_signals if recorded else None)
+        return LoopLaw(_pid_loop_rate, workspace, reference_writer(self, workspace),
+                       _no_signals if recorded else None, workspace[0:9].reshape(3, 3))  # fmt: skip
 
 
 def _no_signals(t: float, Y: Array) -> dict[str, Array]:

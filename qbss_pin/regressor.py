@@ -125,6 +125,19 @@ class Regressor:
             return xi.reshape(-1), (dxi * s_dot[:, None]).reshape(-1)
         if t == self._cache_t and self._cache is not None:
             return self._cache
+        result = (np.empty(self.size), np.empty(self.size))
+        self.write_into(t, result[0], result[1])
+        self._cache_t, self._cache = t, result
+        return result
+
+    def write_into(self, t: float, Z: Array, Z_dot: Array) -> None:
+        """:meth:`evaluate` at time ``t`` [s] for the time and phase inputs, into ``Z``, ``Z_dot``.
+
+        Args:
+            t: Time [s].
+            Z: Output (3 n_terms,).
+            Z_dot: Output (3 n_terms,) [1/s].
+        """
         s, s_dot = self._time_input(t)
         at = self._values_and_derivatives_at
         # same input on every axis; the compiled scalar path of the basis when it has one
@@ -133,11 +146,12 @@ class Regressor:
         else:
             xi, dxi = (np.ascontiguousarray(a, dtype=float).reshape(-1)
                        for a in self.basis.values_and_derivatives(s))  # fmt: skip
-        n = xi.shape[0]
-        result = (np.empty(3 * n), np.empty(3 * n))
-        _stack_three(xi, dxi, float(s_dot), result[0], result[1])
-        self._cache_t, self._cache = t, result
-        return result
+        if xi.shape != (self.n_terms,) or dxi.shape != (self.n_terms,):
+            raise ParameterError(
+                f"the basis returned {xi.shape} values and {dxi.shape} derivatives at one input; "
+                f"expected ({self.n_terms},) each (its n_terms)"
+            )
+        _stack_three(xi, dxi, float(s_dot), Z, Z_dot)
 
 
 @njit(cache=True)

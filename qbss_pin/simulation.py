@@ -231,6 +231,15 @@ class _Loop:
             mechanics = ws[MECHANICS]  # tau, xdd_o, F, F_I
             self._recorded_outputs = (mechanics[6:9], ws[APPLIED], ws[COMMANDS], mechanics[0:6],
                                       ws[TAU_D], mechanics[9:15], mechanics[15:21])  # fmt: skip
+            rows = law.reference
+            self._law_reference = None if rows is None else (rows[0], rows[1], rows[2])
+            # the disturbance straight into the workspace, when the plant's is its source's
+            into = getattr(plant.disturbance, "write_into", None)
+            tau_d = ws[TAU_D]
+            self._write_disturbance = (
+                (lambda t: into(t, tau_d)) if into is not None
+                else (lambda t: tau_d.__setitem__(Ellipsis, plant.disturbance_at(t)))
+            )  # fmt: skip
         self._share_samples = options.mode == "sampled"
 
     @staticmethod
@@ -355,7 +364,7 @@ class _Loop:
 
     def _at_new_time(self, t: float) -> None:
         """Write the values of time only into the compiled path's workspaces."""
-        self._plant_workspace[TAU_D] = self.plant.disturbance_at(t)
+        self._write_disturbance(t)
         self._law.at_time(t)
         self._law_t = t
 
@@ -543,7 +552,8 @@ class _Loop:
         closure = self.plant.cell.closure_residual(scratch.q, Y[POSE])
         self._check_closure(t, closure)
         xdd, applied, commands, tau, tau_d, F, F_I = self._recorded_outputs
-        self.table._append(t, Y, xdd, self.controller.reference(t), scratch.q, scratch.velocity.qd,
+        reference = self._law_reference or self.controller.reference(t)
+        self.table._append(t, Y, xdd, reference, scratch.q, scratch.velocity.qd,
                            applied, commands, tau, tau_d, F, F_I, closure,
                            self._record_signals(t, Y))  # fmt: skip
         if self._share_samples:

@@ -9,7 +9,9 @@ A trajectory is any object with ``evaluate(t) -> (x_d, xd_d, xdd_d)``, three arr
   ``y_d = 1.65 + 0.5 sin t cos t / (1 + sin(t + 4) sin t)``.
 
 Both have ``x_d = 0.5 cos(t + 4) / (1 + sin(t)^2)`` and ``phi_d = 0``; the centre and the
-amplitudes are fields, so a user can move or scale them.
+amplitudes are fields, so a user can move or scale them. Both also have ``write_into(t,
+out)``, the same values written into the rows of ``out`` (3, 3): the compiled closed loop
+(:mod:`qbss_pin.loop_kernel`) writes them straight into its workspace.
 """
 
 from __future__ import annotations
@@ -87,6 +89,16 @@ def _figure_eight(
     return out[0], out[1], out[2]
 
 
+def _write_figure_eight(
+    t: float, phase: float, printed: bool, center: tuple[float, float],
+    amplitude: tuple[float, float], out: Array,
+) -> None:  # fmt: skip
+    """:func:`_figure_eight` written into the rows of ``out`` (3, 3)."""
+    _figure_eight_into(
+        float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
+    )
+
+
 @dataclass(frozen=True)
 class Lemniscate:
     """Figure-eight lemniscate: (85) with the y denominator read as ``1 + sin(t)^2`` (default).
@@ -112,6 +124,10 @@ class Lemniscate:
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
         return _figure_eight(t, self.phase, False, self.center, self.amplitude)
+
+    def write_into(self, t: float, out: Array) -> None:
+        """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
+        _write_figure_eight(t, self.phase, False, self.center, self.amplitude, out)
 
 
 @dataclass(frozen=True)
@@ -140,6 +156,10 @@ class PaperPrintedPath:
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
         return _figure_eight(t, self.phase, True, self.center, self.amplitude)
+
+    def write_into(self, t: float, out: Array) -> None:
+        """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
+        _write_figure_eight(t, self.phase, True, self.center, self.amplitude, out)
 
 
 @dataclass(frozen=True)

@@ -9,15 +9,17 @@ reproduce that path (noisy sensors, state-dependent regressors, subclasses).
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 
 import numpy as np
 import pytest
 
-from qbss_pin.disturbance import PaperDisturbance
+from qbss_pin.disturbance import NoDisturbance, PaperDisturbance
 from qbss_pin.errors import NonFiniteStateError
 from qbss_pin.pd_controller import TaskSpacePID
 from qbss_pin.plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.regressor import Regressor
 from qbss_pin.result import ARRAY_FIELDS
 from qbss_pin.scenario import load_scenario
 from qbss_pin.simulation import CompiledLawWarning, SimulationOptions, _Loop, simulate
@@ -28,7 +30,7 @@ from qbss_pin.study import (
     initial_plant_state,
     simulation_options,
 )
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.trajectories import ConstantPose, Lemniscate, PaperPrintedPath
 
 CONTROLLERS = ("pid", "full", "observer", "full-filtered")
 
@@ -195,6 +197,68 @@ def test_a_sampled_run_is_bitwise_the_same_with_and_without_the_compiled_law(nam
     general = simulate(plant, controller, y0, options)
     assert compiled.metadata["rhs_evaluations"] == general.metadata["rhs_evaluations"] == 600
     assert_same_results(compiled, general)
+
+
+class DoubledRegressor(Regressor):
+    """A regressor subclass: the compiled law must take it through its ``evaluate``."""
+
+    def evaluate(self, t, e, e_dot):
+        Z, Z_dot = super().evaluate(t, e, e_dot)
+        return 2.0 * Z, 2.0 * Z_dot
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_the_time_inputs_without_a_writer_go_through_their_own_methods(name):
+    """A trajectory and a disturbance without ``write_into``, a regressor subclass."""
+    scenario, plant, controller = setup(name)
+    plant = CooperativePlant(plant.cell, lambda t: np.full(6, 0.3 * math.sin(3.0 * t)))
+    controller.trajectory = ConstantPose((0.02, 1.6, 0.05))
+    if name != "pid":
+        r = controller.regressor
+        controller.regressor = DoubledRegressor(r.basis, r.basis_input, r.horizon)
+    compiled = _Loop(plant, controller, SimulationOptions())
+    general = _Loop(plant, controller, SimulationOptions())
+    general._rate = general._record_signals = None
+    for k, Y in enumerate(states(scenario, plant, controller, 6, seed=11)):
+        t = 0.41 * k
+        np.testing.assert_array_equal(compiled.rhs(t, Y), general.rhs(t, Y))
+        compiled.record(t, Y)
+        general.record(t, Y)
+    assert compiled._rate is compiled._law.rate
+    assert_same_results(compiled.result({}), general.result({}))
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        PaperDisturbance(),
+        PaperDisturbance(scale=-2.5),
+        NoDisturbance(),
+        Lemniscate(),
+        PaperPrintedPath(center=(0.1, 1.5), amplitude=(0.3, 0.2), phase=1.0),
+    ],
+    ids=["paper", "scaled", "none", "lemniscate", "printed"],
+)
+def test_write_into_writes_what_a_call_returns(source):
+    for t in (0.0, 0.37, 2.0, 19.99):
+        if hasattr(source, "evaluate"):
+            expected, out = np.stack(source.evaluate(t)), np.full((3, 3), np.nan)
+        else:
+            expected, out = source(t), np.full(6, np.nan)
+        source.write_into(t, out)
+        np.testing.assert_array_equal(out, expected)
+
+
+@pytest.mark.parametrize("basis_input", ["time", "phase"])
+def test_a_regressor_writes_what_it_evaluates(basis_input):
+    _, _, controller = setup("observer", basis_input=basis_input)
+    regressor = controller.regressor
+    Z, Z_dot = np.full(regressor.size, np.nan), np.full(regressor.size, np.nan)
+    for t in (0.0, 0.37, 7.5, 20.0, 25.0):
+        regressor.write_into(t, Z, Z_dot)
+        expected = regressor.evaluate(t, np.zeros(3), np.zeros(3))
+        np.testing.assert_array_equal(Z, expected[0])
+        np.testing.assert_array_equal(Z_dot, expected[1])
 
 
 class Offset(TaskSpacePID):

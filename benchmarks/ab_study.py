@@ -4,7 +4,8 @@ On a shared machine the speed of the host drifts by tens of percent within minut
 benchmark passes taken one after the other compare the host as much as the code. This runs
 one controller's study alternately under each tree (``PYTHONPATH=TREE``, a fresh process
 each time: warm-up, then ``--repeats`` runs, the best kept), ``--rounds`` times, and prints
-each tree's best and median of those bests, and their ratio:
+each tree's best and median of those bests, their ratio, and the median of the two trees'
+ratio within a round (the two processes of a round ran seconds apart):
 
     git worktree add /tmp/base HEAD      # the tree to compare against
     .venv/bin/python benchmarks/ab_study.py /tmp/base . --controller full --rounds 6
@@ -80,8 +81,14 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         figures[f"{label}_best_s"], figures[f"{label}_median_s"] = best, median
         print(f"  {label} ({tree}): best {best:.3f} s, median {median:.3f} s")
     ratio = figures["A_median_s"] / figures["B_median_s"]
+    paired = [a / b for a, b in zip(bests["A"], bests["B"], strict=True)]
+    faster = sum(r > 1.0 for r in paired)
     print(f"  median A / median B = {ratio:.3f} (above 1: B is faster)")
-    figures["ratio"] = ratio
+    print(
+        f"  A / B within a round: median {statistics.median(paired):.3f}, "
+        f"B faster in {faster} of {len(paired)} rounds"
+    )
+    figures["ratio"], figures["paired_ratio"] = ratio, statistics.median(paired)
     return figures
 
 

@@ -50,7 +50,7 @@ class PaperDisturbance:
     def __call__(self, t: float) -> NDArray[np.float64]:
         """Joint disturbance torques (6,) [N m] at time ``t`` [s]."""
         out = np.empty(6)
-        self.write_into(t, out)
+        _paper_disturbance_into(float(t), float(self.scale), out)
         return out
 
     def write_into(self, t: float, out: NDArray[np.float64]) -> None:

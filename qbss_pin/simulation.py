@@ -33,6 +33,7 @@ import sys
 import time as _time
 import warnings
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -233,13 +234,7 @@ class _Loop:
                                       ws[TAU_D], mechanics[9:15], mechanics[15:21])  # fmt: skip
             rows = law.reference
             self._law_reference = None if rows is None else (rows[0], rows[1], rows[2])
-            # the disturbance straight into the workspace, when the plant's is its source's
-            into = getattr(plant.disturbance, "write_into", None)
-            tau_d = ws[TAU_D]
-            self._write_disturbance = (
-                (lambda t: into(t, tau_d)) if into is not None
-                else (lambda t: tau_d.__setitem__(Ellipsis, plant.disturbance_at(t)))
-            )  # fmt: skip
+            self._write_disturbance = _disturbance_writer(plant, ws[TAU_D])
         self._share_samples = options.mode == "sampled"
 
     @staticmethod
@@ -500,7 +495,7 @@ class _Loop:
 
         Through the compiled law when this run has one whose signals it can record
         (:attr:`LoopLaw.signals`): the same numbers as the controller's and the plant's
-        methods give, bit for bit (``tests/test_loop_kernel.py``), in a third of the time.
+        methods give, bit for bit (``tests/test_loop_kernel.py``), for less of the time.
         """
         self.check_state(t, Y)
         if not (self._record_signals is not None and self._compiled_record(t, Y)):
@@ -765,7 +760,7 @@ class _PendingRecords:
 
     A record between solver steps costs more than the same record among others: the solver's
     and the record's code and data evict each other from the processor's caches. Taken in
-    batches, the records and the steps each run warm (about 15 % of a run; see
+    batches, the records and the steps each run warm (about a tenth of a run; see
     docs/performance.md). The results are the same: each sample is evaluated at its own
     ``(t, Y)``, in order, and a run that fails flushes the batch before it stops, so a failure
     at an earlier sample still stops the run there, with the same partial result.
@@ -853,6 +848,22 @@ def _state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pr
 
 
 _NO_STATES = np.zeros(0)
+
+
+def _disturbance_writer(plant: CooperativePlant, tau_d: Array) -> Callable[[float], None]:
+    """``write(t)``: the plant's disturbance at ``t`` into ``tau_d`` (6,) [N m].
+
+    Straight from the disturbance's ``write_into`` when it has one (the shipped ones do),
+    else through :meth:`CooperativePlant.disturbance_at`.
+    """
+    into = getattr(plant.disturbance, "write_into", None)
+    if into is not None:
+        return lambda t: into(t, tau_d)
+
+    def write(t: float) -> None:
+        tau_d[:] = plant.disturbance_at(t)
+
+    return write
 
 
 def _recording_failure(

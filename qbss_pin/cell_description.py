@@ -51,6 +51,7 @@ from .errors import CellDescriptionError, ModelError, ParameterError
 from .motor import DCMotor
 from .resources import shipped_urdfs, urdf_directory
 from .rigid_object import RigidObject
+from .text_file import read_text_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -196,10 +197,7 @@ def load_cell_description(name_or_path: str | Path) -> CellDescription:
             or out-of-range value, unresolvable URDF (the message names file and key).
     """
     path = cell_path(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CellDescriptionError(f"cannot read cell file {path}: {exc}") from exc
+    text = read_text_file(path, CellDescriptionError, "cell")
     return cell_description_from_text(text, str(path), base_dir=path.parent)
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ParameterError, QbssPinError
+from .text_file import read_text_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -419,10 +420,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
             message names the file and the key).
     """
     path = scenario_path(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"cannot read scenario file {path}: {exc}") from exc
+    text = read_text_file(path, ScenarioError, "scenario")
     return scenario_from_text(text, str(path), overrides, base_dir=path.parent)
 
 

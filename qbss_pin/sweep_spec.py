@@ -68,6 +68,7 @@ from .scenario import (
     scenario_to_toml,
     with_values,
 )
+from .text_file import read_text_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -360,10 +361,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
             message names the file and the key).
     """
     path = sweep_path(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"cannot read sweep file {path}: {exc}") from exc
+    text = read_text_file(path, SweepError, "sweep")
     return sweep_from_text(text, str(path), base_dir=path.parent)
 
 

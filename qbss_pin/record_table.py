@@ -112,7 +112,6 @@ class RecordTable:
         self.controller = controller
         self._data = np.empty((max(1, capacity), STATES + n_states))
         self._rows = 0
-        self.signal_names: list[str] | None = None
         self._signals: dict[str, list[Array]] = {}
         self._signal_shapes: dict[str, tuple[int, ...]] = {}
 
@@ -189,7 +188,6 @@ class RecordTable:
     def _first_signals(self, signals: dict[str, Any]) -> None:
         """The first sample's signals set the names and the shapes."""
         values = {k: np.array(s, dtype=float, ndmin=1) for k, s in signals.items()}
-        self.signal_names = list(values)
         self._signal_shapes = {k: v.shape for k, v in values.items()}
         self._signals = {k: [v] for k, v in values.items()}
 

@@ -340,13 +340,26 @@ class _Loop:
         A sample that was just recorded (:meth:`record` at this ``t`` and this very array
         ``Y``, which the engine does not change) takes the record's evaluation.
         """
-        rate = self._rate
-        if rate is None:
-            return None
         recorded, self._recorded_sample = self._recorded_sample, None
         if recorded is not None and recorded[0] == t and recorded[1] is Y:
             out, applied = recorded[2], recorded[3]
             return out[:N_STATES], applied, out[N_STATES:]
+        out = self._compiled_rate(t, Y)
+        if out is None:
+            return None
+        return out[:N_STATES], self._plant_workspace[APPLIED].copy(), out[N_STATES:]
+
+    def _compiled_rate(self, t: float, Y: Array) -> Array | None:
+        """``dY/dt`` at ``(t, Y)`` through the compiled law, its outputs left in the workspaces.
+
+        None when this run has no compiled law (or dropped it at its first-call check), or
+        when the rate is not finite. Raises ``UnreachablePoseError`` or
+        ``SingularConfigurationError`` as the plant does. (:meth:`rhs` keeps its own copy of
+        these lines: it is the solver's hot path, and it handles those errors otherwise.)
+        """
+        rate = self._rate
+        if rate is None:
+            return None
         if t != self._law_t:
             self._at_new_time(t)
         M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
@@ -355,7 +368,7 @@ class _Loop:
                      self._law_workspace, out)  # fmt: skip
         if self._rate is None or not math.isfinite(total):
             return None
-        return out[:N_STATES], self._plant_workspace[APPLIED].copy(), out[N_STATES:]
+        return out
 
     def _at_new_time(self, t: float) -> None:
         """Write the values of time only into the compiled path's workspaces."""
@@ -528,19 +541,11 @@ class _Loop:
         kept for the sampled-data loop's next sample at this very ``(t, Y)``
         (:meth:`compiled_sample`).
         """
-        rate = self._rate
-        if rate is None:
-            return False
-        if t != self._law_t:
-            self._at_new_time(t)
         try:
-            M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+            out = self._compiled_rate(t, Y)
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _recording_failure(t, exc) from exc
-        out = np.empty(self.n)
-        total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
-                     self._law_workspace, out)  # fmt: skip
-        if self._rate is None or not math.isfinite(total):
+        if out is None:
             return False
         scratch = self._scratch
         self._check_condition(t, condition_numbers(scratch.velocity.J))

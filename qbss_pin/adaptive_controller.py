@@ -247,7 +247,7 @@ class WeightStateController(AdaptiveTaskSpaceController):
              self._law_parameters, self.F_Id, np.zeros(12)]
         )  # fmt: skip
         outputs = workspace[-12:]
-        write_reference = reference_writer(self, workspace)
+        write_reference, reference = reference_writer(self, workspace)
         write_regressor = regressor_writer(self.regressor)
         Z, Z_dot = workspace[9 : 9 + n], np.empty(n)  # this law does not read Z_dot
 
@@ -261,8 +261,9 @@ class WeightStateController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(_weight_state_loop_rate, workspace, at_time, signals if recorded else None,
-                       workspace[0:9].reshape(3, 3))  # fmt: skip
+        return LoopLaw(
+            _weight_state_loop_rate, workspace, at_time, signals if recorded else None, reference
+        )
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""

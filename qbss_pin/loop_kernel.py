@@ -111,24 +111,27 @@ def plant_workspace(
     )  # fmt: skip
 
 
-def reference_writer(controller: object, workspace: Array) -> Callable[[float], None]:
-    """``at_time``'s first part: ``controller.reference(t)`` into ``workspace[0:9]``.
+def reference_writer(controller: object, workspace: Array) -> tuple[Callable[[float], None], Array]:
+    """``at_time``'s first part, ``controller.reference(t)`` into ``workspace[0:9]``.
 
-    Straight from the trajectory's ``write_into`` (the shipped paths have one) when the
-    controller's ``reference`` is the base one, ``trajectory.evaluate(t)`` (the caller
-    checks); otherwise through ``reference``.
+    Returns:
+        ``(write, rows)``: ``write(t)`` and the (3, 3) view ``rows`` it writes (``x_d``,
+        ``xd_d``, ``xdd_d``), the :attr:`LoopLaw.reference` of the law. ``write`` goes
+        straight through the trajectory's ``write_into`` (the shipped paths have one) when
+        the controller's ``reference`` is the base one, ``trajectory.evaluate(t)`` (the
+        caller checks); otherwise through ``reference``.
     """
     into = getattr(getattr(controller, "trajectory", None), "write_into", None)
     rows = workspace[0:9].reshape(3, 3)
     if into is not None:
-        return lambda t: into(t, rows)
+        return (lambda t: into(t, rows)), rows
     reference = controller.reference  # type: ignore[attr-defined]
 
     def write(t: float) -> None:
         x_d, xd_d, xdd_d = reference(t)
         rows[0], rows[1], rows[2] = x_d, xd_d, xdd_d
 
-    return write
+    return write, rows
 
 
 def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]:

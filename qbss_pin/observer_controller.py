@@ -112,7 +112,7 @@ class ObserverController(AdaptiveTaskSpaceController):
              np.zeros(15)]
         )  # fmt: skip
         outputs = workspace[-15:]
-        write_reference = reference_writer(self, workspace)
+        write_reference, reference = reference_writer(self, workspace)
         write_regressor = regressor_writer(self.regressor)
         Z, Z_dot = workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n]
 
@@ -126,8 +126,9 @@ class ObserverController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, ObserverController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(_observer_loop_rate, workspace, at_time, signals if recorded else None,
-                       workspace[0:9].reshape(3, 3))  # fmt: skip
+        return LoopLaw(
+            _observer_loop_rate, workspace, at_time, signals if recorded else None, reference
+        )
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""

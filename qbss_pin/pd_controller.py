@@ -101,9 +101,10 @@ class TaskSpacePID(Controller):
             [np.zeros(9), self.kp, self.kd, self.ki, self.F_Id, [self.k_internal]]
         )
 
+        write_reference, reference = reference_writer(self, workspace)
         recorded = uses_definitions_of(self, TaskSpacePID, ("evaluate_recorded", "signals"))
-        return LoopLaw(_pid_loop_rate, workspace, reference_writer(self, workspace),
-                       _no_signals if recorded else None, workspace[0:9].reshape(3, 3))  # fmt: skip
+        return LoopLaw(_pid_loop_rate, workspace, write_reference,
+                       _no_signals if recorded else None, reference)  # fmt: skip
 
 
 def _no_signals(t: float, Y: Array) -> dict[str, Array]:

@@ -27,8 +27,8 @@ from pathlib import Path
 CHILD = """
 import sys, warnings
 warnings.simplefilter("ignore")
-from qbss_pin.scenario import load_scenario, with_horizon
-from qbss_pin.study import run_controller
+from qbss_pin.studies.scenario import load_scenario, with_horizon
+from qbss_pin.studies.study import run_controller
 scenario_name, name, repeats = sys.argv[1], sys.argv[2], int(sys.argv[3])
 scenario = load_scenario(scenario_name)
 run_controller(with_horizon(scenario, 0.05), name, progress=False)

@@ -7,7 +7,7 @@ forward_dynamics given q within 3x its floor (issue 2); the plant right-hand sid
 plant + task-space PID, and plant + each of the paper's controllers) within 2x the floor of
 ``chain_terms`` (issue 8). The closed loop adds the controller law, the voltage map (17) and
 the armature circuits to the plant; the shipped controllers run it as one compiled call
-(:mod:`qbss_pin.loop_kernel`), and the general path through ``evaluate`` is printed beside it.
+(:mod:`qbss_pin.simulation.kernels.loop`), and the general path through ``evaluate`` is printed beside it.
 The targets are for one evaluation at a time the run has seen (how about three quarters of a
 paper run's evaluations come: Newton iterations and Jacobian columns repeat a time); the cost
 at a new time, where the reference, the regressor and the disturbance are evaluated as well,
@@ -25,13 +25,13 @@ import pinocchio as pin
 from pinocchio_floor import forward_dynamics_floor, interleaved_best_times
 
 from qbss_pin import CooperativeCell
-from qbss_pin.disturbance import PaperDisturbance
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CooperativePlant
-from qbss_pin.scenario import load_scenario
-from qbss_pin.simulation import SimulationOptions, _Loop
-from qbss_pin.study import build_controller
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
+from qbss_pin.plant.cooperative_plant import CooperativePlant
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation.engine import SimulationOptions, _Loop
+from qbss_pin.studies.scenario import load_scenario
+from qbss_pin.studies.study import build_controller
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 PAPER_CONTROLLERS = ("full", "observer", "full-filtered")

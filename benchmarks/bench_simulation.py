@@ -18,11 +18,11 @@ import numpy as np
 from pinocchio_floor import forward_dynamics_floor, interleaved_best_times
 
 from qbss_pin import CooperativeCell
-from qbss_pin.disturbance import PaperDisturbance
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CooperativePlant
-from qbss_pin.simulation import SimulationOptions, _Loop, simulate
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
+from qbss_pin.plant.cooperative_plant import CooperativePlant
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation.engine import SimulationOptions, _Loop, simulate
 
 HORIZON = 20.0
 

@@ -23,9 +23,9 @@ import warnings
 
 from pinocchio_floor import REFERENCE_FLOOR_US, host_floor_us
 
-from qbss_pin.metrics import run_metrics
-from qbss_pin.scenario import CONTROLLERS, load_scenario, with_horizon
-from qbss_pin.study import run_controller
+from qbss_pin.studies.metrics import run_metrics
+from qbss_pin.studies.scenario import CONTROLLERS, load_scenario, with_horizon
+from qbss_pin.studies.study import run_controller
 
 #: Runs per controller; the best (smallest) wall time is reported.
 REPEATS = 3

@@ -6,7 +6,7 @@ interleaved, and the best wall time of each is reported (this is a shared virtua
 
 - ``--workers 1`` (in this process);
 - ``--workers 2`` (this process and one child, forked or spawned as
-  ``qbss_pin.sweep._start_method`` decides; its start-up is included);
+  ``qbss_pin.sweeps.runner._start_method`` decides; its start-up is included);
 - ``--scheduler local --workers 2`` (a Dask LocalCluster of two single-threaded worker
   processes with the settings of ``qbss-pin sweep --scheduler local``; the cluster is
   started before the clock starts, with the package imported and its compiled kernels
@@ -35,9 +35,9 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from qbss_pin.sweep import LOCAL_CLUSTER_CONFIG, _start_method, _warm_worker, run_sweep
-from qbss_pin.sweep_spec import sweep_from_text
-from qbss_pin.sweep_table import read_rows
+from qbss_pin.sweeps.runner import LOCAL_CLUSTER_CONFIG, _start_method, _warm_worker, run_sweep
+from qbss_pin.sweeps.spec import sweep_from_text
+from qbss_pin.sweeps.table import read_rows
 
 SPEC = """
 name = "bench-sweep"
@@ -65,7 +65,7 @@ def _dask_sweep(out: Path) -> tuple[float, float] | None:
 
     Run in a process of its own, as ``qbss-pin sweep --scheduler local`` is: Dask leaves a
     thread behind in the process that ran a cluster, and local workers are then spawned
-    instead of forked (``qbss_pin.sweep._start_method``), which would slow the next
+    instead of forked (``qbss_pin.sweeps.runner._start_method``), which would slow the next
     local-process sweeps of this benchmark.
     """
     try:

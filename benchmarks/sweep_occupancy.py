@@ -27,9 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sweep import SPEC
 
 import qbss_pin
-from qbss_pin.sweep import run_sweep
-from qbss_pin.sweep_spec import sweep_from_text
-from qbss_pin.sweep_table import read_rows
+from qbss_pin.sweeps.runner import run_sweep
+from qbss_pin.sweeps.spec import sweep_from_text
+from qbss_pin.sweeps.table import read_rows
 
 
 def main() -> dict[str, float]:

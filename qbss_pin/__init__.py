@@ -14,24 +14,18 @@ Main entry points:
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
-from .cooperative_cell import CooperativeCell, ObjectSpaceDynamics
-from .errors import (
+from qbss_pin._version import __version__
+from qbss_pin.approximation.qbss import QBSSBasis, QBSSParameters
+from qbss_pin.errors import (
     ModelError,
     ParameterError,
     QbssPinError,
     SingularConfigurationError,
     UnreachablePoseError,
 )
-from .motor import DCMotor
-from .qbss import QBSSBasis, QBSSParameters
-from .rigid_object import RigidObject
-
-try:
-    __version__ = version("qbss_pin")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+source"
+from qbss_pin.model.cooperative_cell import CooperativeCell, ObjectSpaceDynamics
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.model.rigid_object import RigidObject
 
 __all__ = [
     "CooperativeCell",

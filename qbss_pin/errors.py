@@ -81,7 +81,7 @@ class SimulationError(QbssPinError):
     Attributes:
         time: Simulated time at which the failure was detected [s].
         quantity: The quantity that failed (e.g. ``"currents"``, ``"object twist"``).
-        result: The partial :class:`~qbss_pin.result.SimulationResult` up to the failure
+        result: The partial :class:`~qbss_pin.simulation.result.SimulationResult` up to the failure
             (saveable), or ``None`` if nothing was recorded.
     """
 
@@ -101,7 +101,7 @@ class NonFiniteStateError(SimulationError):
 
 
 class DivergenceError(SimulationError):
-    """A state left the bounds of :class:`~qbss_pin.simulation.DivergenceLimits`."""
+    """A state left the bounds of :class:`~qbss_pin.simulation.engine.DivergenceLimits`."""
 
     kind = "divergence"
 

@@ -15,10 +15,10 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
-from qbss_pin.atomic_io import write_text_atomic
-from qbss_pin.metrics import run_metrics
-from qbss_pin.scenario import CONTROLLERS, LearningRates, load_scenario, with_horizon
-from qbss_pin.study import run_controller
+from qbss_pin.studies.metrics import run_metrics
+from qbss_pin.studies.scenario import CONTROLLERS, LearningRates, load_scenario, with_horizon
+from qbss_pin.studies.study import run_controller
+from qbss_pin.utils.atomic_io import write_text_atomic
 
 GAINS = (0.0, 1e3, 3e3, 1e4, 3e4, 1e5)
 

@@ -1,4 +1,4 @@
-"""Defining properties of every approximator of qbss_pin.approximators (issue 7)."""
+"""Defining properties of every approximator of qbss_pin.approximation.approximators (issue 7)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from qbss_pin.approximators import (
+from qbss_pin.approximation.approximators import (
     APPROXIMATOR_NAMES,
     APPROXIMATORS,
     Approximator,
@@ -23,8 +23,8 @@ from qbss_pin.approximators import (
     make_approximator,
 )
 from qbss_pin.errors import ParameterError
-from qbss_pin.scenario import ApproximatorSettings, ScenarioError, load_scenario
-from qbss_pin.study import build_regressor
+from qbss_pin.studies.scenario import ApproximatorSettings, ScenarioError, load_scenario
+from qbss_pin.studies.study import build_regressor
 
 SIZES = (2, 5, 11, 21)
 S = np.linspace(0.0, 1.0, 101)
@@ -137,7 +137,7 @@ def test_bernstein_and_qbss_reproduce_linear_functions_through_their_nodes(n: in
                                    atol=1e-13)  # fmt: skip
     q = QBSSBasis(N=max(n, 2), p=1, alpha=0.2, beta=0.5, q=0.8)
     m, N = q.params.m, q.params.N
-    from qbss_pin.qcalculus import q_integer
+    from qbss_pin.approximation.qcalculus import q_integer
 
     expected = (q_integer(m, 0.8) * S + 0.2) / (q_integer(N, 0.8) + 0.5)  # S(e_1)
     np.testing.assert_allclose(q.values(S) @ q.nodes, expected, atol=1e-12)
@@ -270,8 +270,8 @@ def test_scenario_refuses_bad_approximator_settings(overrides, fragments) -> Non
 
 @pytest.mark.parametrize("name", APPROXIMATOR_NAMES)
 def test_every_controller_runs_with_every_approximator(name: str) -> None:
-    from qbss_pin.metrics import run_metrics
-    from qbss_pin.study import run_controller
+    from qbss_pin.studies.metrics import run_metrics
+    from qbss_pin.studies.study import run_controller
 
     s = load_scenario(
         "paper",

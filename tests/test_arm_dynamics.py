@@ -21,8 +21,8 @@ import pinocchio as pin
 import pytest
 from poses import reachable_poses
 
-from qbss_pin.cooperative_cell import CooperativeCell
 from qbss_pin.errors import UnreachablePoseError
+from qbss_pin.model.cooperative_cell import CooperativeCell
 
 # ---------------------------------------------------------------- DESIGN section 3 values
 LENGTHS = np.array([1.4, 1.2, 0.4])  # [m]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.atomic_io import atomic_path, write_text_atomic
+from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 
 def test_failed_write_keeps_previous_content(tmp_path: Path) -> None:

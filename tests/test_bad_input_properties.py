@@ -14,11 +14,11 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qbss_pin.arm_model import PlanarArm
-from qbss_pin.cell_description import CellDescription, cell_description_from_text
 from qbss_pin.errors import QbssPinError
-from qbss_pin.scenario import _RULES, _SECTIONS, Scenario, scenario_from_text
-from qbss_pin.urdf_writer import planar_arm_urdf
+from qbss_pin.model.cell_description import CellDescription, cell_description_from_text
+from qbss_pin.model.planar_arm import PlanarArm
+from qbss_pin.model.urdf_writer import planar_arm_urdf
+from qbss_pin.studies.scenario import _RULES, _SECTIONS, Scenario, scenario_from_text
 
 # derandomize: CI sees the same 300 examples every run (a failure is reproducible)
 SETTINGS = settings(

@@ -14,15 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbss_pin.arm_model import PlanarArm
-from qbss_pin.cell_description import (
-    cell_description_from_text,
-    load_cell,
-    load_cell_description,
-    shipped_cells,
-)
-from qbss_pin.cli import main
-from qbss_pin.cooperative_cell import CooperativeCell
+from qbss_pin.cli.main import main
 from qbss_pin.errors import (
     CellDescriptionError,
     ModelError,
@@ -30,9 +22,17 @@ from qbss_pin.errors import (
     UnreachablePoseError,
     WorkspaceError,
 )
-from qbss_pin.scenario import ScenarioError, load_scenario, scenario_from_text
-from qbss_pin.study import build_cell, build_trajectory, check_workspace, run_controller
-from qbss_pin.urdf_writer import planar_arm_urdf
+from qbss_pin.model.cell_description import (
+    cell_description_from_text,
+    load_cell,
+    load_cell_description,
+    shipped_cells,
+)
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.planar_arm import PlanarArm
+from qbss_pin.model.urdf_writer import planar_arm_urdf
+from qbss_pin.studies.scenario import ScenarioError, load_scenario, scenario_from_text
+from qbss_pin.studies.study import build_cell, build_trajectory, check_workspace, run_controller
 
 ERD_ROBOTS = (
     Path(__import__("pinocchio").__file__).resolve().parents[4]  # .../cmeel.prefix
@@ -384,7 +384,7 @@ def test_study_refuses_uncovered_path_before_any_output(tmp_path, capsys):
 
 
 def test_near_singular_path_warns(tmp_path):
-    from qbss_pin.study import NearSingularPathWarning
+    from qbss_pin.studies.study import NearSingularPathWarning
 
     scenario = load_scenario("paper-light")
     with pytest.warns(NearSingularPathWarning, match=r"arm \d.*condition number"):

@@ -6,11 +6,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qbss_pin.cell_description import load_cell, load_cell_description
-from qbss_pin.cell_variation import CellVariation, scaled_urdf
-from qbss_pin.cooperative_cell import CooperativeCell
 from qbss_pin.errors import ParameterError
-from qbss_pin.resources import urdf_path
+from qbss_pin.model.cell_description import load_cell, load_cell_description
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.resources import urdf_path
+from qbss_pin.sweeps.cell_variation import CellVariation, scaled_urdf
 
 X_O = np.array([0.3, 1.6, 0.1])
 RNG = np.random.default_rng(3)

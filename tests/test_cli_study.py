@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.cli import main
-from qbss_pin.result import SimulationResult
-from qbss_pin.scenario import shipped_scenarios_directory
+from qbss_pin.cli.main import main
+from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.studies.scenario import shipped_scenarios_directory
 
 SHIPPED = ("paper", "paper-exact", "paper-printed-path", "paper-sampled-1khz")
 TRAJECTORIES = ("lemniscate", "paper-printed", "constant")

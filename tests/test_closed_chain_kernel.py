@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qbss_pin import CooperativeCell
-from qbss_pin.closed_chain_kernel import internal_force
+from qbss_pin.model.kernels import internal_force
 
 RNG = np.random.default_rng(7)
 POSES = [

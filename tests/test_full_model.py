@@ -1,7 +1,7 @@
 """The reduced object-space model against the full 9-coordinate model with two welds.
 
 :meth:`CooperativeCell.forward_dynamics` eliminates the joint accelerations and grasp wrenches
-by hand; :func:`qbss_pin.full_model.constrained_forward_dynamics` lets Pinocchio's
+by hand; :func:`qbss_pin.model.full_model.constrained_forward_dynamics` lets Pinocchio's
 ``constraintDynamics`` solve the whole closed chain. The two must agree (DESIGN section 7).
 The sign and frame conventions of the full model (``lambda_c``, the planar joint's local
 velocity) are pinned by tests that use only Pinocchio and physics, not the reduced model.
@@ -16,9 +16,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qbss_pin.cooperative_cell import CooperativeCell
 from qbss_pin.errors import ParameterError, UnreachablePoseError
-from qbss_pin.full_model import (
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.full_model import (
     FullModel,
     build_full_model,
     constrained_forward_dynamics,

@@ -15,22 +15,29 @@ import warnings
 import numpy as np
 import pytest
 
-from qbss_pin.disturbance import NoDisturbance, PaperDisturbance
+from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import ConstantPose, Lemniscate, PaperPrintedPath
 from qbss_pin.errors import NonFiniteStateError
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant, SensorNoise
-from qbss_pin.regressor import Regressor
-from qbss_pin.result import ARRAY_FIELDS
-from qbss_pin.scenario import load_scenario
-from qbss_pin.simulation import CompiledLawWarning, SimulationOptions, _Loop, simulate
-from qbss_pin.study import (
+from qbss_pin.plant.cooperative_plant import (
+    CURRENT,
+    N_STATES,
+    POSE,
+    TWIST,
+    CooperativePlant,
+    SensorNoise,
+)
+from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
+from qbss_pin.simulation.engine import CompiledLawWarning, SimulationOptions, _Loop, simulate
+from qbss_pin.simulation.result import ARRAY_FIELDS
+from qbss_pin.studies.scenario import load_scenario
+from qbss_pin.studies.study import (
     build_cell,
     build_controller,
     build_plant,
     initial_plant_state,
     simulation_options,
 )
-from qbss_pin.trajectories import ConstantPose, Lemniscate, PaperPrintedPath
 
 CONTROLLERS = ("pid", "full", "observer", "full-filtered")
 

@@ -17,11 +17,11 @@ import pinocchio as pin
 import pytest
 from poses import reachable_poses
 
-from qbss_pin.cooperative_cell import CooperativeCell
 from qbss_pin.errors import ParameterError
-from qbss_pin.motor import DCMotor
-from qbss_pin.resources import urdf_path
-from qbss_pin.rigid_object import RigidObject
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.model.resources import urdf_path
+from qbss_pin.model.rigid_object import RigidObject
 
 # DESIGN section 3
 OBJECT_MASS = 1.0  # [kg]

@@ -62,11 +62,13 @@ def installed_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_wheel_contains_urdfs(installed_wheel: Path) -> None:
-    shipped = sorted(p.name for p in (installed_wheel / "qbss_pin" / "urdf").glob("*.urdf"))
+    shipped = sorted(
+        p.name for p in (installed_wheel / "qbss_pin" / "model" / "urdf").glob("*.urdf")
+    )
     assert shipped == sorted(p.name for p in (REPO / "urdf").glob("*.urdf"))
 
 
-@pytest.mark.parametrize("folder", ["cells", "scenarios", "sweeps"])
+@pytest.mark.parametrize("folder", ["model/cells", "studies/scenarios", "sweeps/specs"])
 def test_wheel_contains_the_shipped_toml_files(installed_wheel: Path, folder: str) -> None:
     shipped = sorted(p.name for p in (installed_wheel / "qbss_pin" / folder).glob("*.toml"))
     assert shipped == sorted(p.name for p in (REPO / "qbss_pin" / folder).glob("*.toml"))
@@ -78,7 +80,7 @@ def test_installed_package_loads_default_cell_outside_repo(
 ) -> None:
     code = (
         "import qbss_pin, numpy as np\n"
-        "from qbss_pin.resources import urdf_directory\n"
+        "from qbss_pin.model.resources import urdf_directory\n"
         "print(qbss_pin.__file__)\n"
         "print(urdf_directory())\n"
         "cell = qbss_pin.CooperativeCell.default()\n"

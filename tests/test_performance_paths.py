@@ -13,8 +13,12 @@ from functools import cache
 import numpy as np
 import pytest
 
-from qbss_pin.adaptive_controller import INPUT_MATRIX, lyapunov_solution
-from qbss_pin.closed_chain_kernel import (
+from qbss_pin.approximation.qbss import QBSSBasis
+from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.adaptive_controller import INPUT_MATRIX, lyapunov_solution
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
+from qbss_pin.model.kernels import (
     closed_chain_velocity_block,
     closed_chain_velocity_into,
     condition_numbers,
@@ -26,13 +30,9 @@ from qbss_pin.closed_chain_kernel import (
     plant_state_rate_block,
     velocity_buffers,
 )
-from qbss_pin.disturbance import PaperDisturbance
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
-from qbss_pin.qbss import QBSSBasis
-from qbss_pin.regressor import Regressor
-from qbss_pin.scenario import load_scenario
-from qbss_pin.simulation import (
+from qbss_pin.plant.cooperative_plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation.engine import (
     SimulationOptions,
     _axpy,
     _Loop,
@@ -41,8 +41,8 @@ from qbss_pin.simulation import (
     _sample_map,
     _state_extremes,
 )
-from qbss_pin.study import build_cell, build_controller, build_plant, initial_plant_state
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.studies.scenario import load_scenario
+from qbss_pin.studies.study import build_cell, build_controller, build_plant, initial_plant_state
 
 CONTROLLERS = ("full", "observer", "full-filtered")
 RNG = np.random.default_rng(8)
@@ -151,7 +151,7 @@ def test_velocity_kernel_against_numpy():
     _, cell, _ = paper()
     import pinocchio as pin
 
-    from qbss_pin.cooperative_cell import _LWA
+    from qbss_pin.model.cooperative_cell import _LWA
 
     for _ in range(20):
         x = np.array([RNG.uniform(-0.3, 0.3), RNG.uniform(1.5, 1.8), RNG.uniform(-0.2, 0.2)])
@@ -459,7 +459,7 @@ def test_rk4_kernels_equal_numpy_bitwise():
 def test_sampled_and_continuous_runs_complete_with_the_fast_paths():
     """A short run of each mode records finite, closed-loop samples (smoke test)."""
     scenario, cell, plant = paper()
-    from qbss_pin.simulation import simulate
+    from qbss_pin.simulation.engine import simulate
 
     y0 = initial_plant_state(scenario, plant)
     for options in (
@@ -478,7 +478,7 @@ def test_sampled_and_continuous_runs_complete_with_the_fast_paths():
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_evaluate_recorded_equals_evaluate_and_signals(name):
     """The one-evaluation path of the recording against the two separate calls."""
-    from qbss_pin.controller import Controller
+    from qbss_pin.control.controller import Controller
 
     scenario, cell, plant = paper()
     ctrl = build_controller(name, scenario, cell)

@@ -16,17 +16,17 @@ import math
 import numpy as np
 import pytest
 
-from qbss_pin.closed_chain_kernel import internal_force
-from qbss_pin.cooperative_cell import CooperativeCell
-from qbss_pin.disturbance import PaperDisturbance
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.errors import ParameterError, UnreachablePoseError
-from qbss_pin.motor import DCMotor
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CURRENT, POSE, TWIST, CooperativePlant, SensorNoise
-from qbss_pin.resources import urdf_path
-from qbss_pin.rigid_object import RigidObject
-from qbss_pin.simulation import SimulationOptions, simulate
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.kernels import internal_force
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.model.resources import urdf_path
+from qbss_pin.model.rigid_object import RigidObject
+from qbss_pin.plant.cooperative_plant import CURRENT, POSE, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation.engine import SimulationOptions, simulate
 
 POWER_REL_TOL = 1e-6  # acceptance: |residual| / |v . I|
 

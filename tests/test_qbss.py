@@ -1,4 +1,4 @@
-"""Tests of qbss_pin.qbss: the q-BSS basis (7) and operator (1), (5), (6).
+"""Tests of qbss_pin.approximation.qbss: the q-BSS basis (7) and operator (1), (5), (6).
 
 Each test compares against something independent of the implementation: exact rational
 arithmetic (``fractions.Fraction``), the classical Bernstein-Schurer-Stancu operator
@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from qbss_pin.approximation.qbss import QBSSBasis, QBSSParameters
 from qbss_pin.errors import ParameterError
-from qbss_pin.qbss import QBSSBasis, QBSSParameters
 
 # ---------------------------------------------------------------------------------------
 # Exact references

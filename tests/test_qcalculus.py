@@ -1,4 +1,4 @@
-"""Tests of qbss_pin.qcalculus against exact rational arithmetic and classical identities.
+"""Tests of qbss_pin.approximation.qcalculus against exact rational arithmetic and classical identities.
 
 The float functions receive a float ``q``; the exact references use
 ``Fraction(float(q))``, the exact rational value of that double, so a difference measures
@@ -14,8 +14,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from qbss_pin.approximation.qcalculus import q_binomial, q_factorial, q_integer, q_pochhammer
 from qbss_pin.errors import ParameterError
-from qbss_pin.qcalculus import q_binomial, q_factorial, q_integer, q_pochhammer
 
 # Rational q values; 1 - 1e-6 checks that [k]_q does not cancel as q -> 1 (the naive
 # (1 - q**k) / (1 - q) is wrong there in the 11th digit).

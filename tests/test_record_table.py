@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from qbss_pin.errors import ParameterError
-from qbss_pin.record_table import COLUMNS, STATES, RecordTable
-from qbss_pin.result import ARRAY_FIELDS
+from qbss_pin.simulation.record_table import COLUMNS, STATES, RecordTable
+from qbss_pin.simulation.result import ARRAY_FIELDS
 
 N_STATES = 4
 

@@ -13,13 +13,13 @@ import pytest
 import scipy
 
 import qbss_pin
-from qbss_pin.cooperative_cell import CooperativeCell
-from qbss_pin.disturbance import PaperDisturbance
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CooperativePlant
-from qbss_pin.result import ARRAY_FIELDS, ResultFileError, SimulationResult
-from qbss_pin.simulation import SimulationOptions, simulate
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.plant.cooperative_plant import CooperativePlant
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation.engine import SimulationOptions, simulate
+from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult
 
 ARRAYS = ("t", *ARRAY_FIELDS, "controller_states")
 

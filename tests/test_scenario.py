@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.scenario import (
+from qbss_pin.studies.scenario import (
     Scenario,
     ScenarioError,
     load_scenario,

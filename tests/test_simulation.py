@@ -16,10 +16,9 @@ import warnings
 import numpy as np
 import pytest
 
-from qbss_pin import simulation as simulation_module
-from qbss_pin.controller import Controller
-from qbss_pin.cooperative_cell import CooperativeCell
-from qbss_pin.disturbance import PaperDisturbance
+from qbss_pin.control.controller import Controller
+from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.errors import (
     DivergenceError,
     LoopClosureError,
@@ -28,10 +27,11 @@ from qbss_pin.errors import (
     SimulationError,
     SingularityError,
 )
-from qbss_pin.pd_controller import TaskSpacePID
-from qbss_pin.plant import CooperativePlant, Measurements, SensorNoise
-from qbss_pin.result import ARRAY_FIELDS, SimulationResult
-from qbss_pin.simulation import (
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.plant.cooperative_plant import CooperativePlant, Measurements, SensorNoise
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation import engine as simulation_module
+from qbss_pin.simulation.engine import (
     SampledDataWarning,
     SensorNoiseWarning,
     SimulationOptions,
@@ -39,7 +39,7 @@ from qbss_pin.simulation import (
     sampled_loop_spectral_radius,
     simulate,
 )
-from qbss_pin.trajectories import Lemniscate
+from qbss_pin.simulation.result import ARRAY_FIELDS, SimulationResult
 
 PLANT_QUANTITIES = ("object pose", "object twist", "currents")
 #: What a NaN controller output may be reported as (its own name, or the plant state it spoiled).
@@ -335,7 +335,7 @@ def test_nan_voltages_continuous(cell, plant, y0, tmp_path):
     check_failure(err, tmp_path)
 
 
-@pytest.mark.filterwarnings("ignore::qbss_pin.simulation.SampledDataWarning")
+@pytest.mark.filterwarnings("ignore::qbss_pin.simulation.engine.SampledDataWarning")
 def test_nan_voltages_sampled(cell, plant, y0, tmp_path):
     options = SimulationOptions(t_final=0.5, mode="sampled", rate=1000.0)
     err = run_to_failure(plant, NaNAfter(cell, Lemniscate(), k_internal=0.3), y0, options)
@@ -347,7 +347,7 @@ def test_nan_voltages_sampled(cell, plant, y0, tmp_path):
     check_failure(err, tmp_path)
 
 
-@pytest.mark.filterwarnings("ignore::qbss_pin.simulation.SampledDataWarning")
+@pytest.mark.filterwarnings("ignore::qbss_pin.simulation.engine.SampledDataWarning")
 @pytest.mark.parametrize(
     ("mode", "disturbed"),
     [("sampled", True), ("sampled", False), ("continuous", False), ("continuous", True)],

@@ -7,8 +7,8 @@ import argparse
 import numpy as np
 import pytest
 
-from qbss_pin.scenario import load_scenario
-from qbss_pin.stability import (
+from qbss_pin.studies.scenario import load_scenario
+from qbss_pin.studies.stability import (
     StabilityError,
     _short_run,
     adaptation_run_is_stable,

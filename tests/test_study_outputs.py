@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbss_pin.figures import CONTROLLER_STYLES, FIGURE_CAPTIONS, plot_study
-from qbss_pin.metrics import METRIC_KEYS, run_metrics, study_metrics
-from qbss_pin.report import format_number, write_report
-from qbss_pin.result import ARRAY_FIELDS, SimulationResult
+from qbss_pin.simulation.result import ARRAY_FIELDS, SimulationResult
+from qbss_pin.studies.figures import CONTROLLER_STYLES, FIGURE_CAPTIONS, plot_study
+from qbss_pin.studies.metrics import METRIC_KEYS, run_metrics, study_metrics
+from qbss_pin.studies.report import format_number, write_report
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 T_FINAL = 10.0

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin import sweep as sweep_module
-from qbss_pin.cli import main
-from qbss_pin.sweep import run_sweep, table_columns
-from qbss_pin.sweep_spec import SweepError, sweep_from_text
-from qbss_pin.sweep_summary import load_table, success_table, write_summary
-from qbss_pin.sweep_table import read_rows
+from qbss_pin.cli.main import main
+from qbss_pin.sweeps import runner as sweep_module
+from qbss_pin.sweeps.runner import run_sweep, table_columns
+from qbss_pin.sweeps.spec import SweepError, sweep_from_text
+from qbss_pin.sweeps.summary import load_table, success_table, write_summary
+from qbss_pin.sweeps.table import read_rows
 
 SPEC = """
 name = "tiny"
@@ -134,7 +134,7 @@ def test_local_workers_fork_only_from_a_single_threaded_process():
 
 
 @pytest.mark.parametrize(
-    ("factory", "threads"), [("tqdm.tqdm", 2), ("qbss_pin.progress_bar.progress_bar", 1)]
+    ("factory", "threads"), [("tqdm.tqdm", 2), ("qbss_pin.utils.progress_bar.progress_bar", 1)]
 )
 def test_the_package_progress_bars_start_no_thread(factory, threads):
     """tqdm's monitor thread would make the next sweep spawn its workers instead of forking."""

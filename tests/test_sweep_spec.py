@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from qbss_pin.scenario import load_scenario
-from qbss_pin.sweep_spec import (
+from qbss_pin.studies.scenario import load_scenario
+from qbss_pin.sweeps.spec import (
     DEFAULT_METRICS,
     TRACKING_METRIC,
     SweepError,
@@ -189,7 +189,7 @@ def test_shipped_sweeps_load(name):
 
 
 def test_sensor_noise_in_continuous_time_warns():
-    from qbss_pin.sweep_spec import SweepWarning
+    from qbss_pin.sweeps.spec import SweepWarning
 
     with pytest.warns(SweepWarning, match="plant.noise.twist_std"):
         spec('[grid]\n"plant.noise.twist_std" = [0.0, 0.001]\n')

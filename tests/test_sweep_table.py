@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qbss_pin.scenario import ScenarioError, load_scenario, with_values
-from qbss_pin.sweep_table import AppendOnlyTable, format_value, parse_float, read_rows
+from qbss_pin.studies.scenario import ScenarioError, load_scenario, with_values
+from qbss_pin.sweeps.table import AppendOnlyTable, format_value, parse_float, read_rows
 
 
 @settings(derandomize=True, max_examples=300)

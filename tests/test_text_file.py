@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import pytest
 
-from qbss_pin.cell_description import load_cell_description
 from qbss_pin.errors import CellDescriptionError
-from qbss_pin.scenario import ScenarioError, load_scenario
-from qbss_pin.sweep_spec import SweepError, load_sweep
+from qbss_pin.model.cell_description import load_cell_description
+from qbss_pin.studies.scenario import ScenarioError, load_scenario
+from qbss_pin.sweeps.spec import SweepError, load_sweep
 
 LOADERS = [
     (load_scenario, ScenarioError, "scenario"),

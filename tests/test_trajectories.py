@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from qbss_pin.errors import ParameterError
-from qbss_pin.trajectories import (
+from qbss_pin.control.trajectories import (
     ConstantPose,
     Lemniscate,
     PaperPrintedPath,
     trajectory_by_name,
 )
+from qbss_pin.errors import ParameterError
 
 TIMES = np.linspace(-2.0, 4.0 * math.pi, 157)
 H = 1e-5  # [s], central differences (error about h^2 / 6 times the next derivative)

@@ -10,10 +10,10 @@ import pinocchio as pin
 import pytest
 
 import qbss_pin
-from qbss_pin.arm_model import PlanarArm
 from qbss_pin.errors import ModelError, ParameterError
-from qbss_pin.resources import shipped_urdfs, urdf_directory, urdf_path
-from qbss_pin.urdf_writer import default_files, planar_arm_urdf
+from qbss_pin.model.planar_arm import PlanarArm
+from qbss_pin.model.resources import shipped_urdfs, urdf_directory, urdf_path
+from qbss_pin.model.urdf_writer import default_files, planar_arm_urdf
 
 # DESIGN section 3
 LENGTHS = (1.4, 1.2, 0.4)
@@ -30,8 +30,8 @@ def test_shipped_files_equal_generator_output(folder):
     assert sorted(p.name for p in folder.glob("*.urdf")) == sorted(expected)
     for name, text in expected.items():
         assert (folder / name).read_text() == text, (
-            f"{folder / name} is out of sync with qbss_pin.urdf_writer.default_files(); "
-            "run `python -m qbss_pin.urdf_writer`"
+            f"{folder / name} is out of sync with qbss_pin.model.urdf_writer.default_files(); "
+            "run `python -m qbss_pin.model.urdf_writer`"
         )
 
 
@@ -78,7 +78,7 @@ def test_shipped_object_matches_design():
 
 
 def test_default_cell_uses_the_design_object():
-    from qbss_pin.cooperative_cell import CooperativeCell
+    from qbss_pin.model.cooperative_cell import CooperativeCell
 
     cell = CooperativeCell.default(motors=False)
     a, b, _ = OBJECT_SIZE

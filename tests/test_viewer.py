@@ -19,9 +19,9 @@ import pytest
 pytest.importorskip("meshcat")
 pytest.importorskip("pinocchio")
 
-from qbss_pin.scenario import load_scenario, with_horizon
-from qbss_pin.study import run_controller
-from qbss_pin.viewer import expected_frame_count, open_viewer, write_html
+from qbss_pin.studies.scenario import load_scenario, with_horizon
+from qbss_pin.studies.study import run_controller
+from qbss_pin.viewer.cell_viewer import expected_frame_count, open_viewer, write_html
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"

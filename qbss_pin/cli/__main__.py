@@ -1,0 +1,7 @@
+"""``python -m qbss_pin.cli``: the ``qbss-pin`` command."""
+
+import sys
+
+from qbss_pin.cli.main import main
+
+sys.exit(main())

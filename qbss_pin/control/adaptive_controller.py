@@ -1,0 +1,422 @@
+"""What the paper's adaptive task-space controllers share.
+
+Every controller computes a task-space input ``u`` (the paper's (11) or (36)), maps it to the
+six motor voltages with the internal-force loop (17)-(18)::
+
+    v = J_e^T(q) F_Ic + J_e^T(q) pinv(J_o^T(x_o)) u,     F_Ic = K_I (F_Id - F_I) + F_Id,
+
+and approximates the lumped uncertainty ``sigma`` of (9)-(10) by ``sigma_hat = W_hat^T Z`` (15)
+with the regressor of :mod:`qbss_pin.approximation.regressor`. It reads only :class:`Measurements` (encoder
+kinematics, wrist forces and, for full-state control, the object twist); it never calls the
+plant's dynamics.
+
+The adaptation gain is ``Gamma_sigma^-1``: the paper gives the learning matrix
+``Gamma_sigma = 1e-5 I_33``, i.e. an adaptation gain of 1e5. ``adaptation_sign = -1`` flips the
+sign of every adaptation law; it exists to show that the sign derived in docs/ is the one that
+works (a test runs both).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.controller import Controller
+from qbss_pin.control.gains import ControlGains
+from qbss_pin.control.trajectories import Trajectory
+from qbss_pin.errors import ParameterError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.simulation.kernels.loop import (
+    LoopLaw,
+    loop_assembly,
+    loop_mechanics,
+    reference_writer,
+    regressor_writer,
+    uses_definitions_of,
+)
+
+Array = NDArray[np.float64]
+
+
+class AdaptiveTaskSpaceController(Controller):
+    """Base of the three q-BSS adaptive controllers (``full``, ``observer``, ``full-filtered``).
+
+    Args:
+        cell: The cell's kinematics (Jacobians, grasp matrix); its dynamics are never used.
+        trajectory: Desired object trajectory.
+        regressor: The regressor ``Z_sigma``.
+        gains: The gains of (38)-(41) and ``K_I``.
+        adaptation_gain: ``Gamma_sigma^-1``: a scalar or one value per regressor entry (>= 0;
+            0 switches adaptation off).
+        kappa: Sigma-modification ``kappa >= 0`` (0 as in the paper's Result 1).
+        F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
+        adaptation_sign: +1 (the derived law) or -1 (flipped, for experiments).
+    """
+
+    def __init__(
+        self,
+        cell: CooperativeCell,
+        trajectory: Trajectory,
+        regressor: Regressor,
+        gains: ControlGains | None = None,
+        adaptation_gain: float | ArrayLike = 1e5,
+        kappa: float = 0.0,
+        F_Id: ArrayLike | None = None,
+        adaptation_sign: int = 1,
+    ) -> None:
+        self.cell = cell
+        self.trajectory = trajectory
+        self.regressor = regressor
+        self._gains = gains or ControlGains()
+        gain = np.broadcast_to(np.asarray(adaptation_gain, dtype=float), (regressor.size,))
+        if not np.all(np.isfinite(gain)) or np.any(gain < 0):
+            raise ParameterError(
+                f"adaptation_gain = {adaptation_gain!r}: must be finite and >= 0 "
+                f"(a scalar or {regressor.size} values)"
+            )
+        if not (math.isfinite(kappa) and kappa >= 0):
+            raise ParameterError(f"kappa = {kappa!r}: must be finite and >= 0")
+        if adaptation_sign not in (1, -1):
+            raise ParameterError(f"adaptation_sign = {adaptation_sign!r}: use +1 or -1")
+        self.adaptation_gain = gain.copy()
+        self._kappa = float(kappa)
+        self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
+        if self.F_Id.shape != (6,):
+            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
+        self._adaptation_sign = adaptation_sign
+        self.n_weights = regressor.size * 3
+        self._unit_u = np.eye(3)
+        self._reference_t: float | None = None
+        self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
+        self._zeros3 = np.zeros(3)
+        self._zeros6 = np.zeros(6)
+        #: The cell's voltage map (17), looked up once (the hot path calls it every time).
+        self._voltage_map = cell.task_space_voltages_from_jacobians
+        self._refresh_law_parameters()
+
+    # ------------------------------------------------------------------ parameters
+    # Properties, so that the compiled laws' parameter vector follows any change.
+    @property
+    def gains(self) -> ControlGains:
+        """The gains of (38)-(41) and ``K_I``."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, value: ControlGains) -> None:
+        self._gains = value
+        self._refresh_law_parameters()
+
+    @property
+    def kappa(self) -> float:
+        """Sigma-modification ``kappa >= 0``."""
+        return self._kappa
+
+    @kappa.setter
+    def kappa(self, value: float) -> None:
+        self._kappa = float(value)
+        self._refresh_law_parameters()
+
+    @property
+    def adaptation_sign(self) -> int:
+        """+1 (the derived adaptation law) or -1 (flipped)."""
+        return self._adaptation_sign
+
+    @adaptation_sign.setter
+    def adaptation_sign(self, value: int) -> None:
+        self._adaptation_sign = value
+        self._refresh_law_parameters()
+
+    def _refresh_law_parameters(self) -> None:
+        """``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)`` of the laws."""
+        g = self._gains
+        self._law_parameters = np.array(
+            [g.K_v, g.K_p, self._adaptation_sign, self._kappa, g.k_internal, g.mu, g.L_v, g.L_p],
+            dtype=float,
+        )
+
+    # ------------------------------------------------------------------ shared pieces
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Desired pose, twist and acceleration at ``t``.
+
+        The last value is reused while ``t`` repeats: treat the arrays as read-only.
+        """
+        if t != self._reference_t:
+            self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
+        return self._reference_value
+
+    def _regressor_values(
+        self, t: float, x_o: Array, x_d: Array, rate: Array, rate_d: Array
+    ) -> Array:
+        """``Z_sigma`` at ``t`` (the errors are formed only for the error input)."""
+        if self.regressor.basis_input == "error":
+            return self.regressor.evaluate(t, x_o - x_d, rate - rate_d)[0]
+        return self.regressor.evaluate(t, self._zeros3, self._zeros3)[0]
+
+    def voltages(self, meas: Measurements, u: Array) -> Array:
+        """(17)-(18): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` [V]."""
+        F_Ic = self.gains.k_internal * (self.F_Id - meas.F_I) + self.F_Id  # (18)
+        return self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+
+    def voltage_input_map(self, meas: Measurements) -> Array:
+        """``dv/du = J_e^T pinv(J_o^T)`` (6x3) at the measured configuration."""
+        cell, phi = self.cell, meas.x_o[2]
+        return np.column_stack(
+            [
+                cell.task_space_voltages_from_jacobians(meas.J, phi, self._unit_u[k], self._zeros6)
+                for k in range(3)
+            ]
+        )
+
+    def sampled_data_warnings(self, rate: float) -> list[str]:
+        """A plain warning when ``K_I`` is far too large for a zero-order hold at ``rate``."""
+        motors = self.cell.motors
+        if motors is None or self.gains.k_internal == 0:
+            return []
+        m = motors[0]
+        period = 1.0 / rate
+        loop_gain = (
+            self.gains.k_internal
+            * m.joint_torque_per_ampere
+            / m.resistance
+            * -math.expm1(-m.resistance * period / m.inductance)
+        )
+        if loop_gain < 2.0:
+            return []
+        return [
+            f"K_I = {self.gains.k_internal:g} is too large for sampled-data control at "
+            f"{rate:g} Hz: the internal-force loop gain per sample is about {loop_gain:.3g} "
+            f"(K_I (K_m/r)/R (1 - exp(-R T/L))), above the stability bound of about 2; lower "
+            f"K_I below {self.gains.k_internal * 2.0 / loop_gain:.3g} or raise the rate"
+        ]
+
+
+class WeightStateController(AdaptiveTaskSpaceController):
+    """An adaptive controller whose state is the weights ``W_hat`` alone.
+
+    ``full`` and ``full-filtered``. Both run control (11) = (36) with the measured error rate,
+    the approximation (15), the internal-force command (18) and the adaptation
+
+        ``W_hat_dot = Gamma^-1 (Z r^T - kappa W_hat)``,   ``r = C [e; e_dot]``,
+
+    and differ only in the weighting ``C`` (3x6) of the error: ``(E B)^T`` for (19), ``[mu I, I]``
+    for (68) with ``R = e``. A subclass sets ``_weighting``; the law is one compiled call
+    (:func:`_weight_state_law`), and the voltages (17), the recorded signals and the state
+    Jacobian (the law is linear in ``W_hat``) follow from it here.
+    """
+
+    #: ``C`` (3x6, C-contiguous) of the adaptation signal ``r = C [e; e_dot]``.
+    _weighting: Array
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.n_states = self.n_weights
+
+    def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
+        """``(u, sigma_hat, F_Ic, W_hat_dot)`` at ``t``, one compiled call."""
+        x_d, xd_d, xdd_d = self.reference(t)
+        Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
+        u, sigma_hat, F_Ic = np.empty(3), np.empty(3), np.empty(6)
+        dz = np.empty(self.n_states)
+        _weight_state_law(
+            meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, Z, z, self._weighting, self.adaptation_gain,
+            self._law_parameters, meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
+        )  # fmt: skip
+        return u, sigma_hat, F_Ic, dz
+
+    def _loop_law(self) -> LoopLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.simulation.kernels.loop`).
+
+        For the time and phase inputs (the regressor then depends on time only). Workspace:
+        reference (9), ``Z`` (n), ``C`` (18), ``Gamma^-1`` (n), the law parameters (8),
+        ``F_Id`` (6), then the outputs ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6) of the last
+        call; the parameters as they are when the run starts.
+        """
+        names = ("evaluate", "_law", "reference", "_regressor_values")
+        if self.regressor.basis_input == "error" or not uses_definitions_of(
+            self, WeightStateController, names
+        ):
+            return None
+        n = self.regressor.size
+        workspace = np.concatenate(
+            [np.zeros(9 + n), self._weighting.ravel(), self.adaptation_gain,
+             self._law_parameters, self.F_Id, np.zeros(12)]
+        )  # fmt: skip
+        outputs = workspace[-12:]
+        write_reference, reference = reference_writer(self, workspace)
+        write_regressor = regressor_writer(self.regressor)
+        Z, Z_dot = workspace[9 : 9 + n], np.empty(n)  # this law does not read Z_dot
+
+        def at_time(t: float) -> None:
+            write_reference(t)
+            write_regressor(t, Z, Z_dot)
+
+        def signals(t: float, Y: Array) -> dict[str, Array]:
+            return self._signals(Y[12:], outputs[0:3], outputs[3:6])
+
+        recorded = uses_definitions_of(
+            self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
+        )
+        return LoopLaw(
+            _weight_state_loop_rate, workspace, at_time, signals if recorded else None, reference
+        )
+
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
+        u, _, F_Ic, dz = self._law(t, z, meas)
+        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
+
+    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
+        """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
+        return self.evaluate_recorded(t, z, meas)[2]
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
+        u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        return v, dz, self._signals(z, u, sigma_hat)
+
+    @staticmethod
+    def _signals(z: Array, u: Array, sigma_hat: Array) -> dict[str, Array]:
+        """The recorded signals, given the law's ``u`` and ``sigma_hat``."""
+        weight_norm = math.sqrt(float(z @ z))  # ||W_hat||_F, as np.linalg.norm computes it
+        return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([weight_norm])}
+
+    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
+        x_d, xd_d, _ = self.reference(t)
+        Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
+        Mv = self.voltage_input_map(meas)  # dv/du
+        dv_dz = -(Mv[:, None, :] * Z[None, :, None]).reshape(6, -1)  # du_j/dW_ij = -Z_i
+        dzdot_dz = np.diag(np.repeat(-self.kappa * self.adaptation_gain, 3))
+        return dv_dz, dzdot_dz
+
+
+def lyapunov_solution(gains: ControlGains, Q: ArrayLike | float = 1.0) -> Array:
+    """``E`` (6x6) solving ``A^T E + E A + Q = 0`` (22) for ``A = [[0, I], [-K_p, -K_v]]`` (13).
+
+    Args:
+        gains: Provide ``K_p`` and ``K_v``.
+        Q: Symmetric positive definite 6x6, or a scalar ``c`` for ``c I_6``.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    A = system_matrix(gains)
+    Q_matrix = np.asarray(Q, dtype=float)
+    if Q_matrix.ndim == 0:
+        Q_matrix = float(Q_matrix) * np.eye(6)
+    if Q_matrix.shape != (6, 6) or not np.allclose(Q_matrix, Q_matrix.T):
+        raise ParameterError("Q must be a symmetric 6x6 matrix or a positive scalar")
+    if np.min(np.linalg.eigvalsh(Q_matrix)) <= 0:
+        raise ParameterError("Q must be positive definite")
+    # SciPy solves A X + X A^H = Q; with A -> A^T and Q -> -Q this is (22).
+    return solve_continuous_lyapunov(A.T, -Q_matrix)
+
+
+def system_matrix(gains: ControlGains) -> Array:
+    """``A = [[0, I_3], [-K_p I_3, -K_v I_3]]`` of (13)."""
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3:, :3] = -gains.K_p * np.eye(3)
+    A[3:, 3:] = -gains.K_v * np.eye(3)
+    return A
+
+
+INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])  # B of (13)
+
+
+@njit(cache=True)
+def _weight_state_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    Z: Array,
+    z: Array,
+    C: Array,
+    gain: Array,
+    params: Array,
+    F_I: Array,
+    F_Id: Array,
+    u: Array,
+    sigma_hat: Array,
+    F_Ic: Array,
+    W_dot: Array,
+) -> None:  # pragma: no cover - compiled
+    """Control (11)/(36), approximation (15), internal-force command (18) and adaptation.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist [m/s, m/s, rad/s].
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        Z: Regressor (n,), ``n = 3 n_terms``.
+        z: Weights ``W_hat`` (n x 3, row-major, flattened).
+        C: Weighting (3x6) of the adaptation signal ``r = C [e; e_dot]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, ...)``.
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        u: Output (3,): ``xdd_d - K_v e_dot - K_p e - sigma_hat``.
+        sigma_hat: Output (3,): ``W_hat^T Z`` (15).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+        W_dot: Output (3 n,): ``Gamma^-1 (sign Z r^T - kappa W_hat)``, flattened like ``z``.
+    """
+    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
+    n = Z.shape[0]
+    e = np.empty(3)
+    e_dot = np.empty(3)
+    for j in range(3):
+        e[j] = x_o[j] - x_d[j]
+        e_dot[j] = xd_o[j] - xd_d[j]
+    for j in range(3):
+        s = 0.0
+        for i in range(n):
+            s += z[3 * i + j] * Z[i]
+        sigma_hat[j] = s  # (15)
+        u[j] = xdd_d[j] - K_v * e_dot[j] - K_p * e[j] - s  # (11), (36) with the measured e_dot
+    r = np.empty(3)
+    for j in range(3):
+        r[j] = (
+            C[j, 0] * e[0] + C[j, 1] * e[1] + C[j, 2] * e[2]
+            + (C[j, 3] * e_dot[0] + C[j, 4] * e_dot[1] + C[j, 5] * e_dot[2])
+        )  # fmt: skip
+    for i in range(n):  # (19) or (68)
+        for j in range(3):
+            W_dot[3 * i + j] = gain[i] * (sign * (Z[i] * r[j]) - kappa * z[3 * i + j])
+    for k in range(6):  # (18)
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def _weight_state_loop_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + ``full``/``full-filtered`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
+    n = (Y.shape[0] - 12) // 3
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6), the outputs (12)
+    o = c + 32 + n
+    u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
+    _weight_state_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
+        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],
+        F_I, law[c + 26 + n : c + 32 + n], u, sigma_hat, F_Ic, out[12:],
+    )  # fmt: skip
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

@@ -1,0 +1,93 @@
+"""The controller interface of the simulation engine.
+
+A controller reads :class:`~qbss_pin.plant.cooperative_plant.Measurements` (never the plant's dynamics), may
+carry its own states ``z`` (observer states, adaptive weights, integrators), and returns the
+six motor voltages. The engine integrates ``z`` together with the plant in continuous time,
+or updates it once per sample (forward Euler on ``dz/dt``, what a digital controller runs) in
+sampled-data mode.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.simulation.kernels.loop import LoopLaw
+
+Array = NDArray[np.float64]
+
+
+class Controller(abc.ABC):
+    """Base class of every controller.
+
+    Attributes:
+        name: Short name used in results and reports.
+        n_states: Number of controller states.
+    """
+
+    name: str = "controller"
+    n_states: int = 0
+
+    def initial_state(self, meas: Measurements) -> Array:
+        """Controller state at the start of a run, given the first measurements."""
+        return np.zeros(self.n_states)
+
+    @abc.abstractmethod
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages and state derivative.
+
+        Args:
+            t: Time [s].
+            z: Controller state (n_states,).
+            meas: Sensor readings at ``t``. In the engine's right-hand side these arrays are
+                the plant's scratch buffers, overwritten by the next evaluation: copy what
+                must outlive the call (the returned arrays must not alias them either).
+
+        Returns:
+            ``(v, dz_dt)``: commanded voltages (6,) [V] and ``dz/dt`` (n_states,).
+        """
+
+    def reference(self, t: float) -> tuple[Array, Array, Array] | None:
+        """Desired object pose, twist and acceleration at ``t``, if the controller tracks one."""
+        return None
+
+    def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
+        """Internal signals to record at output times (e.g. ``sigma_hat``), by name."""
+        return {}
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: Measurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """``(v, dz_dt, signals)`` at a recorded sample: :meth:`evaluate` and :meth:`signals`.
+
+        A controller whose signals come out of the same computation as its voltages
+        overrides this to compute them once (the engine calls it at every output time).
+        """
+        v, dz = self.evaluate(t, z, meas)
+        return v, dz, self.signals(t, z, meas)
+
+    def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array] | None:
+        """Analytic ``(dv/dz (6 x n), d(dz/dt)/dz (n x n))`` at fixed measurements, if known.
+
+        The engine uses it for the implicit solvers' Jacobian; ``None`` (the default) makes it
+        difference the controller instead.
+        """
+        return None
+
+    def _loop_law(self) -> LoopLaw | None:
+        """The law as one compiled right-hand side, if this controller has one (internal).
+
+        The engine calls it once per run and, when it gets a
+        :class:`~qbss_pin.simulation.kernels.loop.LoopLaw`, evaluates plant + controller in one compiled
+        call that must equal :meth:`evaluate` bit for bit; ``None`` (the default) keeps the
+        general path through :meth:`evaluate`. A shipped controller returns ``None`` when a
+        subclass overrides what its law reproduces.
+        """
+        return None
+
+    def sampled_data_warnings(self, rate: float) -> list[str]:
+        """Known reasons why this controller's gains may be unstable at ``rate`` [Hz]."""
+        return []

@@ -1,0 +1,185 @@
+"""A model-free task-space PID on the motor voltages, with internal-force control.
+
+The baseline of the simulation engine's tests and benchmarks (not a controller of the paper):
+
+    u   = xdd_d + K_p (x_d - x_o) + K_d (xd_d - xd_o) + K_i int (x_d - x_o)
+    v   = J_e^T (pinv(J_o^T) u + K_I (F_Id - F_I) + F_Id)                      (as (17), (18))
+
+Because the back-EMF adds strong joint damping (``K_t K_e / R`` per joint) and the voltage acts
+roughly as a torque ``K_t / R v``, this loop is stable for a wide range of gains. The integral
+term carries the gravity load without a model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from qbss_pin.control.controller import Array, Controller
+from qbss_pin.control.trajectories import Trajectory
+from qbss_pin.errors import ParameterError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.simulation.kernels.loop import (
+    LoopLaw,
+    loop_assembly,
+    loop_mechanics,
+    reference_writer,
+    uses_definitions_of,
+)
+
+
+class TaskSpacePID(Controller):
+    """Task-space PID on voltages with the internal-force loop (17), (18).
+
+    Args:
+        cell: The cell's kinematics (Jacobians, grasp matrix); its dynamics are not used.
+        trajectory: Desired object trajectory.
+        kp: Proportional gains (3,) or scalar [V/m, V/rad in the sense of (17)].
+        kd: Derivative gains (3,) or scalar.
+        ki: Integral gains (3,) or scalar.
+        k_internal: Internal-force gain ``K_I`` (scalar, >= 0).
+        F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
+    """
+
+    name = "pid"
+    n_states = 3
+
+    def __init__(
+        self,
+        cell: CooperativeCell,
+        trajectory: Trajectory,
+        kp: float | Array = 5000.0,
+        kd: float | Array = 200.0,
+        ki: float | Array = 10000.0,
+        k_internal: float = 10.0,
+        F_Id: Array | None = None,
+    ) -> None:
+        self.cell = cell
+        self.trajectory = trajectory
+        self.kp = _gain("kp", kp)
+        self.kd = _gain("kd", kd)
+        self.ki = _gain("ki", ki)
+        if not (np.isfinite(k_internal) and k_internal >= 0):
+            raise ParameterError(f"k_internal = {k_internal!r}: must be finite and >= 0")
+        self.k_internal = float(k_internal)
+        self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
+        if self.F_Id.shape != (6,):
+            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
+        self._voltage_map = cell.task_space_voltages_from_jacobians
+        self._reference_t: float | None = None
+        self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)
+
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Desired pose, twist and acceleration at ``t``.
+
+        The last value is reused while ``t`` repeats: treat the arrays as read-only.
+        """
+        if t != self._reference_t:
+            self._reference_t, self._reference_value = t, self.trajectory.evaluate(t)
+        return self._reference_value
+
+    def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
+        """Voltages (6,) [V] and the integrator derivative ``x_d - x_o`` (3,)."""
+        x_d, xd_d, xdd_d = self.reference(t)
+        u, error, F_Ic = np.empty(3), np.empty(3), np.empty(6)
+        _pid_law(
+            meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, z, self.kp, self.kd, self.ki, meas.F_I,
+            self.F_Id, self.k_internal, u, error, F_Ic,
+        )  # fmt: skip
+        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), error  # (17)
+
+    def _loop_law(self) -> LoopLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.simulation.kernels.loop`).
+
+        Workspace: reference ``x_d, xd_d, xdd_d`` (9), ``kp, kd, ki`` (9), ``F_Id`` (6),
+        ``K_I``; the gains as they are when the run starts.
+        """
+        if not uses_definitions_of(self, TaskSpacePID, ("evaluate", "reference")):
+            return None
+        workspace = np.concatenate(
+            [np.zeros(9), self.kp, self.kd, self.ki, self.F_Id, [self.k_internal]]
+        )
+
+        write_reference, reference = reference_writer(self, workspace)
+        recorded = uses_definitions_of(self, TaskSpacePID, ("evaluate_recorded", "signals"))
+        return LoopLaw(_pid_loop_rate, workspace, write_reference,
+                       _no_signals if recorded else None, reference)  # fmt: skip
+
+
+def _no_signals(t: float, Y: Array) -> dict[str, Array]:
+    """The PID records no signals (:meth:`Controller.signals`)."""
+    return {}
+
+
+@njit(cache=True)
+def _pid_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    z: Array,
+    kp: Array,
+    kd: Array,
+    ki: Array,
+    F_I: Array,
+    F_Id: Array,
+    k_internal: float,
+    u: Array,
+    error: Array,
+    F_Ic: Array,
+) -> None:  # pragma: no cover - compiled
+    """The PID law and the internal-force command (18), in one compiled call.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist.
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        z: Integral of the pose error (3,).
+        kp: Proportional gains (3,).
+        kd: Derivative gains (3,).
+        ki: Integral gains (3,).
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        k_internal: ``K_I``.
+        u: Output (3,): ``xdd_d + K_p (x_d - x_o) + K_d (xd_d - xd_o) + K_i z``.
+        error: Output (3,): ``x_d - x_o`` (the integrator's derivative).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+    """
+    for j in range(3):
+        error[j] = x_d[j] - x_o[j]
+        u[j] = xdd_d[j] + kp[j] * error[j] + kd[j] * (xd_d[j] - xd_o[j]) + ki[j] * z[j]
+    for k in range(6):
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+def _gain(name: str, value: float | Array) -> Array:
+    gain = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    if not np.all(np.isfinite(gain)) or np.any(gain < 0):
+        raise ParameterError(f"{name} = {value!r}: gains must be finite and >= 0")
+    return gain
+
+
+@njit(cache=True)
+def _pid_loop_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + PID ``dY/dt`` in one call (:class:`~qbss_pin.simulation.kernels.loop.LoopLaw` ``rate``)."""
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    u, F_Ic = np.empty(3), np.empty(6)
+    _pid_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], Y[12:15], law[9:12], law[12:15],
+        law[15:18], F_I, law[18:24], law[24], u, out[12:15], F_Ic,
+    )  # fmt: skip
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

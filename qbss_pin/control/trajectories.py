@@ -1,0 +1,209 @@
+"""Desired object trajectories with exact analytic first and second derivatives.
+
+A trajectory is any object with ``evaluate(t) -> (x_d, xd_d, xdd_d)``, three arrays (3,)
+[m, m, rad], [m/s, m/s, rad/s], [m/s^2, m/s^2, rad/s^2]. Shipped:
+
+- :class:`Lemniscate` (``lemniscate``, the default): the paper's path (85) with the y
+  denominator read as ``1 + sin(t)^2`` (DESIGN section 4: almost surely a misprint);
+- :class:`PaperPrintedPath` (``paper-printed``): (85) exactly as printed,
+  ``y_d = 1.65 + 0.5 sin t cos t / (1 + sin(t + 4) sin t)``.
+
+Both have ``x_d = 0.5 cos(t + 4) / (1 + sin(t)^2)`` and ``phi_d = 0``; the centre and the
+amplitudes are fields, so a user can move or scale them. Both also have ``write_into(t,
+out)``, the same values written into the rows of ``out`` (3, 3): the compiled closed loop
+(:mod:`qbss_pin.simulation.kernels.loop`) writes them straight into its workspace.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from qbss_pin.errors import ParameterError
+
+Array = NDArray[np.float64]
+
+
+class Trajectory(Protocol):
+    """A desired object trajectory."""
+
+    name: str
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s]."""
+        ...
+
+
+@njit(cache=True)
+def _quotient(
+    n: float, dn: float, ddn: float, d: float, dd: float, ddd: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Value, first and second derivative of ``n / d`` from those of ``n`` and ``d``."""
+    f = n / d
+    df = (dn - f * dd) / d
+    ddf = (ddn - 2.0 * df * dd - f * ddd) / d
+    return f, df, ddf
+
+
+@njit(cache=True)
+def _figure_eight_into(
+    t: float, phase: float, printed: bool, cx: float, cy: float, ax: float, ay: float,
+    out: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The path (85) and its exact derivatives, as rows of ``out`` (3, 3).
+
+    ``x = cx + ax cos(t + phase) / (1 + sin^2 t)``, ``y = cy + ay sin t cos t / E``,
+    ``phi = 0``, with ``E = 1 + sin^2 t`` (:class:`Lemniscate`) or, ``printed``,
+    ``E = 1 + sin(t + phase) sin t`` (:class:`PaperPrintedPath`).
+
+    Rows: pose, twist and acceleration.
+    """
+    s, c = math.sin(t), math.cos(t)
+    cp, sp = math.cos(t + phase), math.sin(t + phase)
+    x, dx, ddx = _quotient(cp, -sp, -cp, 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))
+    if printed:  # 1 + sin(t + phase) sin t and its derivatives
+        e, de, dde = 1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s)
+    else:  # 1 + sin^2 t
+        e, de, dde = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
+    s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)  # sin t cos t = sin(2t) / 2
+    y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, e, de, dde)
+    out[0, 0], out[0, 1], out[0, 2] = cx + ax * x, cy + ay * y, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = ax * dx, ay * dy, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = ax * ddx, ay * ddy, 0.0
+
+
+def _figure_eight(
+    t: float, phase: float, printed: bool, center: tuple[float, float],
+    amplitude: tuple[float, float],
+) -> tuple[Array, Array, Array]:  # fmt: skip
+    """Pose, twist and acceleration (3,) each of the path (85) (see :func:`_figure_eight_into`)."""
+    out = np.empty((3, 3))
+    _figure_eight_into(
+        float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
+    )
+    return out[0], out[1], out[2]
+
+
+def _write_figure_eight(
+    t: float, phase: float, printed: bool, center: tuple[float, float],
+    amplitude: tuple[float, float], out: Array,
+) -> None:  # fmt: skip
+    """:func:`_figure_eight` written into the rows of ``out`` (3, 3)."""
+    _figure_eight_into(
+        float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
+    )
+
+
+@dataclass(frozen=True)
+class Lemniscate:
+    """Figure-eight lemniscate: (85) with the y denominator read as ``1 + sin(t)^2`` (default).
+
+    ``x_d = cx + ax cos(t + 4) / (1 + sin^2 t)``,
+    ``y_d = cy + ay sin t cos t / (1 + sin^2 t)``, ``phi_d = 0``.
+
+    Attributes:
+        center: ``(cx, cy)`` [m]; default (0, 1.65).
+        amplitude: ``(ax, ay)`` [m]; default (0.5, 0.5).
+        phase: The ``4`` in ``cos(t + 4)`` [rad].
+    """
+
+    center: tuple[float, float] = (0.0, 1.65)
+    amplitude: tuple[float, float] = (0.5, 0.5)
+    phase: float = 4.0
+    name: str = "lemniscate"
+
+    def __post_init__(self) -> None:
+        """Validate that every field is finite."""
+        _check_finite(self.name, [*self.center, *self.amplitude, self.phase])
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
+        return _figure_eight(t, self.phase, False, self.center, self.amplitude)
+
+    def write_into(self, t: float, out: Array) -> None:
+        """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
+        _write_figure_eight(t, self.phase, False, self.center, self.amplitude, out)
+
+
+@dataclass(frozen=True)
+class PaperPrintedPath:
+    """The desired path (85) exactly as printed in the paper.
+
+    ``x_d = cx + ax cos(t + 4) / (1 + sin^2 t)``,
+    ``y_d = cy + ay sin t cos t / (1 + sin(t + 4) sin t)``, ``phi_d = 0``. The y denominator
+    falls to about 0.17, so the path reaches y = 2.84 m at 3.2 m/s and 19 m/s^2.
+
+    Attributes:
+        center: ``(cx, cy)`` [m]; default (0, 1.65).
+        amplitude: ``(ax, ay)`` [m]; default (0.5, 0.5).
+        phase: The ``4`` in ``cos(t + 4)`` and ``sin(t + 4)`` [rad].
+    """
+
+    center: tuple[float, float] = (0.0, 1.65)
+    amplitude: tuple[float, float] = (0.5, 0.5)
+    phase: float = 4.0
+    name: str = "paper-printed"
+
+    def __post_init__(self) -> None:
+        """Validate that every field is finite."""
+        _check_finite(self.name, [*self.center, *self.amplitude, self.phase])
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s] (exact derivatives)."""
+        return _figure_eight(t, self.phase, True, self.center, self.amplitude)
+
+    def write_into(self, t: float, out: Array) -> None:
+        """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
+        _write_figure_eight(t, self.phase, True, self.center, self.amplitude, out)
+
+
+@dataclass(frozen=True)
+class ConstantPose:
+    """Hold one object pose (regulation): zero desired velocity and acceleration.
+
+    Attributes:
+        pose: ``(x, y, phi)`` [m, m, rad].
+    """
+
+    pose: tuple[float, float, float] = (0.0, 1.65, 0.0)
+    name: str = "constant"
+
+    def __post_init__(self) -> None:
+        """Validate that the pose is finite."""
+        _check_finite(self.name, list(self.pose))
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """Return ``(pose, 0, 0)``."""
+        return np.array(self.pose, dtype=float), np.zeros(3), np.zeros(3)
+
+
+#: Shipped trajectories by name.
+TRAJECTORIES: dict[str, type] = {
+    "lemniscate": Lemniscate,
+    "paper-printed": PaperPrintedPath,
+    "constant": ConstantPose,
+}
+
+
+def trajectory_by_name(name: str) -> Trajectory:
+    """Return a shipped trajectory with its default parameters.
+
+    Raises:
+        ParameterError: Unknown name (the message lists the shipped ones).
+    """
+    try:
+        return TRAJECTORIES[name]()
+    except KeyError:
+        raise ParameterError(
+            f"unknown trajectory {name!r}; shipped trajectories: {', '.join(TRAJECTORIES)}"
+        ) from None
+
+
+def _check_finite(name: str, values: list[float]) -> None:
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        raise ParameterError(f"trajectory {name!r}: every parameter must be a finite number")

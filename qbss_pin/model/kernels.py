@@ -1,0 +1,920 @@
+"""Compiled small-matrix algebra of the closed-chain forward dynamics.
+
+The cell gets every arm quantity from Pinocchio (Jacobians, ``crba``, nonlinear effects,
+bias accelerations); what is left is algebra on 3x3 blocks, where NumPy's per-call
+overhead (about 1-5 us per operation) would cost several times the Pinocchio calls.
+These two Numba kernels do that algebra in one call each. The equations are those of
+:mod:`qbss_pin.model.cooperative_cell`; the tests check the result against a NumPy version of
+the same formulas and against Pinocchio's ``constraintDynamics`` on the full model.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+#: Relative determinant below which a 3x3 arm Jacobian counts as singular.
+SINGULAR_DET = 1e-12
+
+
+@njit(cache=True)
+def _inv3(a: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compiled
+    """Invert the 3x3 matrix ``a`` into ``out`` by its adjugate; return det / |a|^3."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    scale = 0.0
+    for i in range(3):
+        for j in range(3):
+            scale = max(scale, abs(a[i, j]))
+    rel = det / scale**3 if scale > 0.0 else 0.0
+    if abs(rel) < SINGULAR_DET:
+        return rel
+    inv_det = 1.0 / det
+    out[0, 0] = c00 * inv_det
+    out[1, 0] = c01 * inv_det
+    out[2, 0] = c02 * inv_det
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv_det
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv_det
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv_det
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv_det
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv_det
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv_det
+    return rel
+
+
+@njit(cache=True)
+def _matvec3(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out = a x`` for a 3x3 ``a``, summed left to right (``out`` may not alias ``x``).
+
+    In place of ``a @ x``, which Numba hands to BLAS: a call costs about 70 ns here, and its
+    rounding depends on the BLAS kernel the machine picks.
+    """
+    for r in range(3):
+        out[r] = a[r, 0] * x[0] + a[r, 1] * x[1] + a[r, 2] * x[2]
+
+
+@njit(cache=True)
+def _grasp_points(phi: float, grasp_offsets: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """``rho_i = R(phi) r_i`` (2, 2) [m]: grasp points relative to the object origin."""
+    c, s = np.cos(phi), np.sin(phi)
+    rho = np.empty((2, 2))
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    return rho
+
+
+@njit(cache=True)
+def closed_chain_velocity(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    phi: float,
+    grasp_offsets: np.ndarray,
+    xd: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # pragma: no cover
+    """Planar Jacobians, their inverses, ``A = J_e^-1 J_o`` and ``qd = A xd_o``.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+        phi: Object orientation [rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        xd: Object twist (3,) [m/s, m/s, rad/s].
+
+    Returns:
+        ``(J, J_inv, A, qd, rho, singular)``: (2, 3, 3) planar blocks, inverses, ``A``
+        blocks, joint rates (6,) [rad/s], ``rho_i = R(phi) r_i`` (2, 2) [m], and 0 or the
+        arm (1 or 2) whose Jacobian is singular (then ``J_inv``, ``A`` and ``qd`` are not
+        valid).
+    """
+    J = np.empty((2, 3, 3))
+    J_inv = np.zeros((2, 3, 3))
+    A = np.zeros((2, 3, 3))
+    qd = np.zeros(6)
+    rho = np.empty((2, 2))
+    singular = closed_chain_velocity_into(
+        J1_full, J2_full, phi, grasp_offsets, xd, J, J_inv, A, qd, rho
+    )
+    return J, J_inv, A, qd, rho, singular
+
+
+@njit(cache=True)
+def closed_chain_velocity_into(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    phi: float,
+    grasp_offsets: np.ndarray,
+    xd: np.ndarray,
+    J: np.ndarray,
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    rho: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_velocity` writing into caller-owned arrays (the hot path).
+
+    Returning arrays from a compiled function costs about 0.4 us each (boxing them into
+    NumPy arrays); passing preallocated outputs costs about 0.05 us each.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+        phi: Object orientation [rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        xd: Object twist (3,) [m/s, m/s, rad/s].
+        J: Output (2, 3, 3): planar Jacobian blocks.
+        J_inv: Output (2, 3, 3): their inverses.
+        A: Output (2, 3, 3): blocks of ``A = J_e^-1 J_o``.
+        qd: Output (6,): joint rates ``qd = A xd_o`` [rad/s].
+        rho: Output (2, 2): grasp points ``rho_i = R(phi) r_i`` [m].
+
+    Returns:
+        0, or the arm (1 or 2) whose Jacobian is singular (then ``J_inv``, ``A`` and ``qd``
+        are not valid).
+    """
+    c, s = np.cos(phi), np.sin(phi)
+    for i in range(2):
+        rho[i, 0] = c * grasp_offsets[i, 0] - s * grasp_offsets[i, 1]
+        rho[i, 1] = s * grasp_offsets[i, 0] + c * grasp_offsets[i, 1]
+    for j in range(3):
+        J[0, 0, j] = J1_full[0, j]
+        J[0, 1, j] = J1_full[1, j]
+        J[0, 2, j] = J1_full[5, j]
+        J[1, 0, j] = J2_full[0, 3 + j]
+        J[1, 1, j] = J2_full[1, 3 + j]
+        J[1, 2, j] = J2_full[5, 3 + j]
+    singular = 0
+    for i in range(2):
+        rel = _inv3(J[i], J_inv[i])
+        if abs(rel) < SINGULAR_DET:
+            if singular == 0:
+                singular = i + 1
+            for r in range(3):
+                qd[3 * i + r] = 0.0
+            continue
+        # A_i = J_i^-1 J_oi with J_oi = [[1, 0, -rho_y], [0, 1, rho_x], [0, 0, 1]]
+        for r in range(3):
+            A[i, r, 0] = J_inv[i, r, 0]
+            A[i, r, 1] = J_inv[i, r, 1]
+            A[i, r, 2] = -J_inv[i, r, 0] * rho[i, 1] + J_inv[i, r, 1] * rho[i, 0] + J_inv[i, r, 2]
+            qd[3 * i + r] = A[i, r, 0] * xd[0] + A[i, r, 1] * xd[1] + A[i, r, 2] * xd[2]
+    return singular
+
+
+@njit(cache=True)
+def closed_chain_acceleration(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    tau: np.ndarray,
+    constants: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Object acceleration and grasp wrenches of the closed chain.
+
+    Solves ``M_c xdd = A^T (b - Mbar qdd_0) - G_o`` with ``b = tau - h - B_r qd``,
+    ``qdd_0 = J_e^-1 (Jdot_o xd_o - Jdot_e qd)``, then ``qdd = A xdd + qdd_0`` and
+    ``F = J_e^-T (b - Mbar qdd)``.
+
+    Args:
+        J_inv: Inverse planar Jacobian blocks (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        A: Blocks of ``J_e^-1 J_o`` (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        qd: Joint rates (6,) [rad/s], from :func:`closed_chain_velocity_into`.
+        M: 6x6 joint-space inertia from ``crba`` (block diagonal).
+        h: Nonlinear effects ``C qd + G`` (6,) [N m].
+        bias1: Spatial vector (6,) of end effector 1's classical acceleration at
+            ``qdd = 0``, world-aligned, linear part first [m/s^2, rad/s^2].
+        bias2: Same for end effector 2.
+        rho: (2, 2) grasp points relative to the object origin [m].
+        omega: Object angular rate [rad/s].
+        tau: Joint torques minus disturbance torques (6,) [N m].
+        constants: The cell's constants (24,): object inertia ``M_o`` (3x3, row-major)
+            [kg, kg m^2], object gravity wrench ``G_o`` (3,) [N, N, N m], reflected rotor
+            inertia ``J_r`` (6,) [kg m^2] and damping ``B_r`` (6,) [N m s/rad] per joint.
+
+    Returns:
+        ``(xdd_o, F)``: (3,) [m/s^2, m/s^2, rad/s^2] and (6,) [N, N, N m].
+    """
+    xdd = np.empty(3)
+    F = np.empty(6)
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau, constants, xdd, F
+    )
+    return xdd, F
+
+
+@njit(cache=True)
+def closed_chain_acceleration_into(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    tau: np.ndarray,
+    constants: np.ndarray,
+    xdd: np.ndarray,
+    F: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`closed_chain_acceleration` writing ``xdd_o`` (3,) and ``F`` (6,) into outputs."""
+    M_o = constants[0:9].reshape(3, 3)
+    G_o = constants[9:12]
+    J_r = constants[12:18]
+    B_r = constants[18:24]
+    w2 = omega * omega
+    # every temporary is a view of one scratch array (one allocation instead of twenty)
+    work = np.empty(69)
+    b = work[0:6]
+    qdd0 = work[6:12]
+    for i in range(2):
+        bias = bias1 if i == 0 else bias2
+        # Jdot_oi xd_o - Jdot_i qd_i
+        w0 = -w2 * rho[i, 0] - bias[0]
+        w1 = -w2 * rho[i, 1] - bias[1]
+        w5 = -bias[5]
+        for r in range(3):
+            k = 3 * i + r
+            qdd0[k] = J_inv[i, r, 0] * w0 + J_inv[i, r, 1] * w1 + J_inv[i, r, 2] * w5
+            b[k] = tau[k] - h[k] - B_r[k] * qd[k]
+    # Mbar blocks
+    Mb = work[12:30].reshape(2, 3, 3)
+    for i in range(2):
+        for r in range(3):
+            for c in range(3):
+                Mb[i, r, c] = M[3 * i + r, 3 * i + c]
+            Mb[i, r, r] += J_r[3 * i + r]
+    M_c = work[30:39].reshape(3, 3)
+    rhs = work[39:42]
+    for r in range(3):
+        rhs[r] = -G_o[r]
+        for c in range(3):
+            M_c[r, c] = M_o[r, c]
+    MA = work[42:51].reshape(3, 3)
+    y = work[51:54]
+    for i in range(2):
+        for r in range(3):
+            for c in range(3):
+                MA[r, c] = 0.0
+        for r in range(3):
+            acc = b[3 * i + r]
+            for c in range(3):
+                acc -= Mb[i, r, c] * qdd0[3 * i + c]
+                for k in range(3):
+                    MA[r, c] += Mb[i, r, k] * A[i, k, c]
+            y[r] = acc
+        for r in range(3):
+            for c in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += A[i, k, r] * MA[k, c]
+                M_c[r, c] += s
+            s = 0.0
+            for k in range(3):
+                s += A[i, k, r] * y[k]
+            rhs[r] += s
+    M_c_inv = work[54:63].reshape(3, 3)
+    _inv3(M_c, M_c_inv)
+    _matvec3(M_c_inv, rhs, xdd)
+    qdd = work[63:66]
+    z = work[66:69]
+    for i in range(2):
+        for r in range(3):
+            qdd[r] = (
+                qdd0[3 * i + r] + A[i, r, 0] * xdd[0] + A[i, r, 1] * xdd[1] + A[i, r, 2] * xdd[2]
+            )
+        for r in range(3):
+            s = b[3 * i + r]
+            for c in range(3):
+                s -= Mb[i, r, c] * qdd[c]
+            z[r] = s
+        for r in range(3):  # F_i = J_i^-T z
+            F[3 * i + r] = J_inv[i, 0, r] * z[0] + J_inv[i, 1, r] * z[1] + J_inv[i, 2, r] * z[2]
+
+
+#: Layout of one row of the IK parameter table built by :func:`ik_parameters`.
+IK_FIELDS = (
+    "p1x",
+    "p1y",
+    "p1th",
+    "t2x",
+    "t2y",
+    "t2th",
+    "t3x",
+    "t3y",
+    "t3th",
+    "eix",
+    "eiy",
+    "eith",
+    "a2",
+    "a3",
+    "alpha2",
+    "alpha3",
+    "elbow",
+    "rx",
+    "ry",
+    "psi",
+)
+
+
+@njit(cache=True)
+def _wrap(angle: float) -> float:  # pragma: no cover - compiled
+    wrapped = angle - 2.0 * np.pi * np.floor((angle + np.pi) / (2.0 * np.pi))
+    return np.pi if wrapped <= -np.pi else wrapped
+
+
+@njit(cache=True)
+def closed_chain_ik(
+    x_o: np.ndarray, table: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Closed-form inverse kinematics of both arms for object pose ``x_o``.
+
+    The same algorithm as :meth:`qbss_pin.model.planar_arm.PlanarArm.ik` (which is the readable
+    reference and produces the error messages), compiled for the simulation hot path.
+
+    Args:
+        x_o: Object pose (3,) [m, m, rad].
+        table: (2, 20) per-arm parameters in the order of :data:`IK_FIELDS`.
+
+    Returns:
+        ``(q, cos_beta)``: joint angles (6,) [rad] wrapped to ``(-pi, pi]``, and the cosine of
+        each elbow angle (2,); ``|cos_beta| > 1`` means the arm cannot reach (``q`` invalid).
+    """
+    q = np.zeros(6)
+    cos_betas = np.empty(2)
+    closed_chain_ik_into(x_o, table, q, cos_betas)
+    return q, cos_betas
+
+
+@njit(cache=True)
+def closed_chain_ik_into(
+    x_o: np.ndarray, table: np.ndarray, q: np.ndarray, cos_betas: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """:func:`closed_chain_ik` writing ``q`` (6,) and ``cos_beta`` (2,) into outputs.
+
+    Only ``x_o[0:3]`` is read: a longer array that starts with the pose (the plant state)
+    will do.
+
+    Returns:
+        Whether both arms reach (``-1 <= cos_beta <= 1``, false also for NaN); where an arm
+        is out of reach its three entries of ``q`` are left as they were.
+    """
+    reachable = True
+    c, s = np.cos(x_o[2]), np.sin(x_o[2])
+    for i in range(2):
+        p = table[i]
+        # grasp pose of end effector i
+        gx = x_o[0] + c * p[17] - s * p[18]
+        gy = x_o[1] + s * p[17] + c * p[18]
+        gth = x_o[2] + p[19]
+        # link-3 frame = grasp pose * ee_inverse
+        cg, sg = np.cos(gth), np.sin(gth)
+        fx = gx + cg * p[9] - sg * p[10]
+        fy = gy + sg * p[9] + cg * p[10]
+        fth = gth + p[11]
+        dx, dy = fx - p[0], fy - p[1]
+        a2, a3 = p[12], p[13]
+        cos_beta = (dx * dx + dy * dy - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+        cos_betas[i] = cos_beta
+        if not (-1.0 <= cos_beta <= 1.0):  # also NaN
+            reachable = False
+        if cos_beta < -1.0 or cos_beta > 1.0:
+            continue
+        beta = p[16] * np.arccos(cos_beta)
+        theta2 = p[5]
+        q2 = beta - theta2 - p[15] + p[14]
+        c2, s2 = np.cos(theta2 + q2), np.sin(theta2 + q2)
+        ux = p[3] + c2 * p[6] - s2 * p[7]
+        uy = p[4] + s2 * p[6] + c2 * p[7]
+        angle1 = np.arctan2(dy, dx) - np.arctan2(uy, ux)
+        q[3 * i] = _wrap(angle1 - p[2])
+        q[3 * i + 1] = _wrap(q2)
+        q[3 * i + 2] = _wrap(fth - angle1 - (theta2 + q2) - p[8])
+    return reachable
+
+
+@njit(cache=True)
+def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` for grasp points ``rho`` (2, 2) [m], ``F`` (6,)."""
+    out = np.empty(6)
+    internal_force_into(rho, F, out)
+    return out
+
+
+@njit(cache=True)
+def internal_force_into(
+    rho: np.ndarray, F: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`internal_force` writing ``F_I`` (6,) into ``out`` (which may not alias ``F``)."""
+    # J_o^T J_o = [[2, 0, -sum rho_y], [0, 2, sum rho_x], [-sum rho_y, sum rho_x, 2 + sum |rho|^2]]
+    work = np.zeros(21)  # G (3x3), y (3), G_inv (3x3)
+    G = work[0:9].reshape(3, 3)
+    y = work[9:12]
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        fx, fy, mz = F[3 * i], F[3 * i + 1], F[3 * i + 2]
+        G[0, 0] += 1.0
+        G[1, 1] += 1.0
+        G[0, 2] -= ry
+        G[1, 2] += rx
+        G[2, 2] += 1.0 + rx * rx + ry * ry
+        y[0] += fx
+        y[1] += fy
+        y[2] += -ry * fx + rx * fy + mz
+    G[2, 0] = G[0, 2]
+    G[2, 1] = G[1, 2]
+    G_inv = work[12:21].reshape(3, 3)
+    _inv3(G, G_inv)
+    s = work[0:3]  # G is no longer needed
+    _matvec3(G_inv, y, s)  # the object-moving part, as an object wrench distributed by pinv(J_o^T)
+    for k in range(6):
+        out[k] = F[k]
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        out[3 * i] -= s[0] - ry * s[2]
+        out[3 * i + 1] -= s[1] + rx * s[2]
+        out[3 * i + 2] -= s[2]
+
+
+@njit(cache=True)
+def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``(J_o^T J_o)^-1`` (3x3) for grasp points ``rho`` (2, 2) [m]."""
+    G = np.zeros((3, 3))
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        G[0, 0] += 1.0
+        G[1, 1] += 1.0
+        G[0, 2] -= ry
+        G[1, 2] += rx
+        G[2, 2] += 1.0 + rx * rx + ry * ry
+    G[2, 0] = G[0, 2]
+    G[2, 1] = G[1, 2]
+    G_inv = np.empty((3, 3))
+    _inv3(G, G_inv)
+    return G_inv
+
+
+@njit(cache=True)
+def _singular_values3(a: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Singular values (3,) of the 3x3 ``a``, largest first (one-sided Jacobi, Hestenes).
+
+    Plane rotations orthogonalise the columns until every pair is orthogonal to working
+    precision; the singular values are then the column norms. One-sided Jacobi computes
+    them to high relative accuracy, the small one included.
+    """
+    u = a.copy()
+    for _ in range(60):
+        rotated = False
+        for p in range(2):
+            for q in range(p + 1, 3):
+                alpha = u[0, p] * u[0, p] + u[1, p] * u[1, p] + u[2, p] * u[2, p]
+                beta = u[0, q] * u[0, q] + u[1, q] * u[1, q] + u[2, q] * u[2, q]
+                gamma = u[0, p] * u[0, q] + u[1, p] * u[1, q] + u[2, p] * u[2, q]
+                if abs(gamma) <= 2.2e-16 * np.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(3):
+                    up, uq = u[i, p], u[i, q]
+                    u[i, p] = c * up - s * uq
+                    u[i, q] = s * up + c * uq
+        if not rotated:
+            break
+    sv = np.empty(3)
+    for j in range(3):
+        sv[j] = np.sqrt(u[0, j] * u[0, j] + u[1, j] * u[1, j] + u[2, j] * u[2, j])
+    return np.sort(sv)[::-1]
+
+
+@njit(cache=True)
+def condition_numbers(J: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3) (inf if singular)."""
+    out = np.empty(2)
+    for i in range(2):
+        sv = _singular_values3(J[i])
+        out[i] = sv[0] / sv[2] if sv[2] > 0.0 else np.inf
+    return out
+
+
+@njit(cache=True)
+def frame_condition_numbers(
+    J1_full: np.ndarray, J2_full: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """:func:`condition_numbers` of the planar blocks of two 6x6 frame Jacobians.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+    """
+    J = np.empty((2, 3, 3))
+    for j in range(3):
+        J[0, 0, j] = J1_full[0, j]
+        J[0, 1, j] = J1_full[1, j]
+        J[0, 2, j] = J1_full[5, j]
+        J[1, 0, j] = J2_full[0, 3 + j]
+        J[1, 1, j] = J2_full[1, 3 + j]
+        J[1, 2, j] = J2_full[5, 3 + j]
+    return condition_numbers(J)
+
+
+@njit(cache=True)
+def closure_errors(
+    oMf1: np.ndarray,
+    oMf2: np.ndarray,
+    x_o: np.ndarray,
+    grasp_offsets: np.ndarray,
+    grasp_angles: np.ndarray,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Loop-closure errors between the end effectors and the grasp poses.
+
+    Args:
+        oMf1: 4x4 homogeneous placement of end effector 1 (Pinocchio forward kinematics).
+        oMf2: Same for end effector 2.
+        x_o: Object pose (3,) [m, m, rad].
+        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
+        grasp_angles: (2,) end-effector orientations ``psi_i`` relative to the object [rad].
+
+    Returns:
+        ``(max_i |p_ei - p_gi|, phi_e1 - phi_g1, phi_e2 - phi_g2)`` [m, rad, rad], the
+        angles not yet wrapped.
+    """
+    x, y, phi = x_o[0], x_o[1], x_o[2]
+    c, s = np.cos(phi), np.sin(phi)
+    distance = 0.0
+    angles = np.empty(2)
+    for i in range(2):
+        T = oMf1 if i == 0 else oMf2
+        rx, ry = grasp_offsets[i, 0], grasp_offsets[i, 1]
+        dx = T[0, 3] - (x + c * rx - s * ry)
+        dy = T[1, 3] - (y + s * rx + c * ry)
+        angles[i] = np.arctan2(T[1, 0], T[0, 0]) - phi - grasp_angles[i]
+        distance = max(distance, np.hypot(dx, dy))
+    return distance, angles[0], angles[1]
+
+
+@njit(cache=True)
+def plant_state_rate(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    xd: np.ndarray,
+    currents: np.ndarray,
+    voltages: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Derivative (12,) of the plant state ``[x_o, xd_o, I]`` under held voltages.
+
+    The mechanics of :func:`closed_chain_acceleration` with the motor torque ``K_t I`` and
+    the armature circuits ``L dI/dt = v - R I - K_e qd``, fused for the sampled-data hot path.
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        qd: From :func:`closed_chain_velocity_into` [rad/s].
+        M: Joint-space inertia from ``crba``.
+        h: Nonlinear effects ``C qd + G`` [N m].
+        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
+        bias2: Same for end effector 2.
+        rho: Grasp points (2, 2) [m].
+        xd: Object twist (3,).
+        currents: Armature currents (6,) [A].
+        voltages: Applied voltages (6,) [V].
+        tau_d: Disturbance torques (6,) [N m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        out: Output (12,): ``dy/dt``.
+    """
+    tau = np.empty(6)
+    for k in range(6):
+        tau[k] = motors[0, k] * currents[k] - tau_d[k]
+    xdd = np.empty(3)
+    F = np.empty(6)
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, xd[2], tau, constants, xdd, F
+    )
+    for k in range(3):
+        out[k] = xd[k]
+        out[3 + k] = xdd[k]
+    for k in range(6):
+        out[6 + k] = (voltages[k] - motors[1, k] * currents[k] - motors[3, k] * qd[k]) / motors[
+            2, k
+        ]
+
+
+@njit(cache=True)
+def task_space_voltages_from_jacobians(
+    J: np.ndarray, phi: float, grasp_offsets: np.ndarray, u: np.ndarray, F_Ic: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """The voltage map (17) from planar Jacobian blocks ``J`` (2, 3, 3).
+
+    ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` (6,) [V], with the grasp matrix at object
+    orientation ``phi`` [rad] and grasp offsets ``r_i`` (2, 2) [m].
+    """
+    rho = _grasp_points(phi, grasp_offsets)
+    w = np.empty(3)
+    _matvec3(_grasp_gram_inverse(rho), u, w)
+    v = np.empty(6)
+    for i in range(2):
+        rx, ry = rho[i, 0], rho[i, 1]
+        f0 = w[0] - ry * w[2] + F_Ic[3 * i]
+        f1 = w[1] + rx * w[2] + F_Ic[3 * i + 1]
+        f5 = w[2] + F_Ic[3 * i + 2]
+        for j in range(3):
+            v[3 * i + j] = J[i, 0, j] * f0 + J[i, 1, j] * f1 + J[i, 2, j] * f5
+    return v
+
+
+@njit(cache=True)
+def plant_mechanics_into(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    qd: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    currents: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    tau: np.ndarray,
+    xdd: np.ndarray,
+    F: np.ndarray,
+    F_I: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Motor torques ``tau = K_t I`` and the closed-chain mechanics under ``tau - tau_d``.
+
+    :func:`closed_chain_acceleration_into` with the motor torque and the internal force
+    (:func:`internal_force`) computed in the same call (the plant's hot path).
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        qd: From :func:`closed_chain_velocity_into` [rad/s].
+        M: Joint-space inertia from ``crba``.
+        h: Nonlinear effects ``C qd + G`` [N m].
+        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
+        bias2: Same for end effector 2.
+        rho: Grasp points (2, 2) [m].
+        omega: Object angular rate [rad/s].
+        currents: Armature currents (6,) [A].
+        tau_d: Disturbance torques (6,) [N m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        tau: Output (6,): motor torques at the joints ``K_t I`` [N m].
+        xdd: Output (3,): object acceleration [m/s^2, m/s^2, rad/s^2].
+        F: Output (6,): grasp wrenches on the object [N, N, N m].
+        F_I: Output (6,): their internal part ``(I_6 - pinv(J_o^T) J_o^T) F`` [N, N, N m].
+    """
+    tau_net = np.empty(6)
+    for k in range(6):
+        tau[k] = motors[0, k] * currents[k]
+        tau_net[k] = tau[k] - tau_d[k]
+    closed_chain_acceleration_into(
+        J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau_net, constants, xdd, F
+    )
+    internal_force_into(rho, F, F_I)
+
+
+@njit(cache=True)
+def current_sensitivity(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    M: np.ndarray,
+    rho: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Exact derivatives of ``xdd_o`` and of the internal force ``F_I`` by the currents.
+
+    The currents enter the mechanics only through ``tau = K_t I``, linearly: with
+    ``b = tau - h - B_r qd`` (so ``db/dI = diag(K_t)``) the equations of
+    :func:`closed_chain_acceleration` give ``M_c dxdd/dI = A^T diag(K_t)``,
+    ``dqdd/dI = A dxdd/dI``, ``dF_i/dI = J_i^-T (db_i/dI - Mbar_i dqdd_i/dI)`` and
+    ``dF_I/dI = (I_6 - pinv(J_o^T) J_o^T) dF/dI`` (the projector of :func:`internal_force`).
+
+    Args:
+        J_inv: From :func:`closed_chain_velocity_into`.
+        A: From :func:`closed_chain_velocity_into`.
+        M: Joint-space inertia from ``crba``.
+        rho: Grasp points (2, 2) [m].
+        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
+        motors: (4, 6) motor table (row 0: ``K_t`` [N m/A]).
+
+    Returns:
+        (9, 6): rows 0-2 ``dxdd_o/dI`` [m/(s^2 A), rad/(s^2 A)], rows 3-8 ``dF_I/dI``
+        [N/A, N m/A].
+    """
+    M_o = constants[0:9].reshape(3, 3)
+    J_r = constants[12:18]
+    Mb = np.empty((2, 3, 3))
+    for i in range(2):
+        for r in range(3):
+            for c in range(3):
+                Mb[i, r, c] = M[3 * i + r, 3 * i + c]
+            Mb[i, r, r] += J_r[3 * i + r]
+    M_c = M_o.copy()  # M_c = M_o + sum_i A_i^T Mbar_i A_i, as in the acceleration kernel
+    for i in range(2):
+        MA = np.zeros((3, 3))
+        for r in range(3):
+            for c in range(3):
+                for k in range(3):
+                    MA[r, c] += Mb[i, r, k] * A[i, k, c]
+        for r in range(3):
+            for c in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += A[i, k, r] * MA[k, c]
+                M_c[r, c] += s
+    M_c_inv = np.empty((3, 3))
+    _inv3(M_c, M_c_inv)
+    out = np.zeros((9, 6))
+    # d rhs / dI_k = A_i[r, :]^T K_t[k] for k = 3 i + r; dxdd/dI = M_c^-1 d rhs/dI
+    for i in range(2):
+        for r in range(3):
+            k = 3 * i + r
+            for a in range(3):
+                s = 0.0
+                for c in range(3):
+                    s += M_c_inv[a, c] * A[i, r, c]
+                out[a, k] = s * motors[0, k]
+    dF = np.zeros((6, 6))
+    for i in range(2):
+        for k in range(6):
+            dqdd = np.empty(3)
+            for r in range(3):
+                dqdd[r] = A[i, r, 0] * out[0, k] + A[i, r, 1] * out[1, k] + A[i, r, 2] * out[2, k]
+            dz = np.empty(3)
+            for r in range(3):
+                s = motors[0, k] if k == 3 * i + r else 0.0
+                for c in range(3):
+                    s -= Mb[i, r, c] * dqdd[c]
+                dz[r] = s
+            for r in range(3):  # dF_i = J_i^-T dz
+                dF[3 * i + r, k] = (
+                    J_inv[i, 0, r] * dz[0] + J_inv[i, 1, r] * dz[1] + J_inv[i, 2, r] * dz[2]
+                )
+    for k in range(6):
+        out[3:, k] = internal_force(rho, dF[:, k].copy())
+    return out
+
+
+@njit(cache=True)
+def loop_rate_into(
+    y: np.ndarray,
+    xdd: np.ndarray,
+    qd: np.ndarray,
+    v: np.ndarray,
+    dz: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> float:  # pragma: no cover - compiled
+    """Assemble the closed-loop state derivative ``[xd_o, xdd_o, dI/dt, dz/dt]``.
+
+    ``L dI/dt = v - R I - K_e qd`` (DESIGN section 2) for the applied voltages ``v``.
+
+    Args:
+        y: Plant state (12,) ``[x_o, xd_o, I]``.
+        xdd: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
+        qd: Joint rates (6,) [rad/s].
+        v: Applied voltages (6,) [V].
+        dz: Controller state derivative (n,).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        out: Output (12 + n,).
+
+    Returns:
+        The sum of ``out`` (non-finite when any entry is).
+    """
+    for k in range(3):
+        out[k] = y[3 + k]
+        out[3 + k] = xdd[k]
+    for k in range(6):
+        out[6 + k] = (v[k] - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
+    for k in range(dz.shape[0]):
+        out[12 + k] = dz[k]
+    total = 0.0
+    for k in range(out.shape[0]):
+        total += out[k]
+    return total
+
+
+# ---------------------------------------------------------------------- packed hot path
+# Numba unboxes every array argument of a call (about 80 ns each); the hot path passes the
+# velocity-level outputs and the mechanics outputs as one flat block each, whose named
+# views the caller made once (:class:`VelocityBuffers`, ``plant._MechanicsBuffers``).
+
+#: Layout of the velocity block: J (2, 3, 3), J_inv (2, 3, 3), A (2, 3, 3), qd (6,), rho (2, 2).
+VELOCITY_BLOCK = 64
+#: Layout of the mechanics block: tau (6,), xdd (3,), F (6,), F_I (6,).
+MECHANICS_BLOCK = 21
+
+
+class VelocityBuffers(NamedTuple):
+    """Outputs of :func:`closed_chain_velocity_into` as views of one block (reused)."""
+
+    block: np.ndarray  # (VELOCITY_BLOCK,)
+    J: np.ndarray  # (2, 3, 3) planar Jacobian blocks
+    J_inv: np.ndarray  # (2, 3, 3) their inverses
+    A: np.ndarray  # (2, 3, 3) blocks of J_e^-1 J_o
+    qd: np.ndarray  # (6,) joint rates [rad/s]
+    rho: np.ndarray  # (2, 2) grasp points [m]
+
+
+def velocity_buffers() -> VelocityBuffers:
+    """A zeroed velocity block and its named views."""
+    block = np.zeros(VELOCITY_BLOCK)
+    return VelocityBuffers(
+        block,
+        block[0:18].reshape(2, 3, 3),
+        block[18:36].reshape(2, 3, 3),
+        block[36:54].reshape(2, 3, 3),
+        block[54:60],
+        block[60:64].reshape(2, 2),
+    )
+
+
+@njit(cache=True)
+def closed_chain_velocity_block(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    state: np.ndarray,
+    grasp_offsets: np.ndarray,
+    block: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_velocity_into` writing into a velocity block (see VELOCITY_BLOCK).
+
+    ``state`` starts with the object pose and twist (the plant state ``y`` will do): the
+    orientation is ``state[2]``, the twist ``state[3:6]``.
+    """
+    return closed_chain_velocity_into(
+        J1_full, J2_full, state[2], grasp_offsets, state[3:6], block[0:18].reshape(2, 3, 3),
+        block[18:36].reshape(2, 3, 3), block[36:54].reshape(2, 3, 3), block[54:60],
+        block[60:64].reshape(2, 2),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def plant_state_rate_block(
+    velocity: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    y: np.ndarray,
+    voltages: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`plant_state_rate` from a velocity block and the plant state ``y`` (12,)."""
+    plant_state_rate(
+        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
+        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[3:6], y[6:12], voltages, tau_d,
+        constants, motors, out,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def plant_mechanics_block(
+    velocity: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    bias1: np.ndarray,
+    bias2: np.ndarray,
+    y: np.ndarray,
+    tau_d: np.ndarray,
+    constants: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`plant_mechanics_into` from a velocity block and ``y`` into a mechanics block."""
+    plant_mechanics_into(
+        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
+        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[5], y[6:12], tau_d, constants, motors,
+        out[0:6], out[6:9], out[9:15], out[15:21],
+    )  # fmt: skip

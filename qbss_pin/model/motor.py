@@ -1,0 +1,100 @@
+"""Permanent-magnet DC motor driving one joint through a gear.
+
+Model (DESIGN section 2), with the gear ``q = r theta_m``::
+
+    L dI/dt + R I + K_b theta_m_dot = v                (armature circuit)
+    J_m theta_m_ddot + B_m theta_m_dot + r tau = K_m I  (rotor)
+
+Seen from the joint, the motor therefore delivers the torque ``(K_m / r) I`` and adds the
+reflected rotor inertia ``J_m / r^2`` and damping ``B_m / r^2``; the back-EMF is
+``(K_b / r) q_dot``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from qbss_pin.errors import ParameterError
+
+
+@dataclass(frozen=True)
+class DCMotor:
+    """Parameters of one geared DC motor (defaults: DESIGN section 3).
+
+    Attributes:
+        resistance: Armature resistance ``R`` [ohm], > 0.
+        inductance: Armature inductance ``L`` [H], > 0.
+        back_emf_constant: ``K_b`` [V s/rad] at the rotor, > 0.
+        torque_constant: ``K_m`` [N m/A] at the rotor, > 0.
+        rotor_inertia: ``J_m`` [kg m^2], >= 0.
+        rotor_damping: Viscous friction ``B_m`` [N m s/rad] at the rotor, >= 0.
+        gear_ratio: ``r`` in ``q = r theta_m`` (dimensionless), > 0; 0.01 is a 100:1 reduction.
+    """
+
+    resistance: float = 1.6
+    inductance: float = 4.8e-3
+    back_emf_constant: float = 0.26
+    torque_constant: float = 0.26
+    rotor_inertia: float = 2e-4
+    rotor_damping: float = 1e-3
+    gear_ratio: float = 0.01
+
+    def __post_init__(self) -> None:
+        """Validate every field: finite, positive (inertia and damping may be zero)."""
+        may_be_zero = {"rotor_inertia", "rotor_damping"}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(
+                    f"DCMotor.{f.name} = {value!r} has the wrong type: expected a number"
+                )
+            valid = value >= 0 if f.name in may_be_zero else value > 0
+            if not (math.isfinite(value) and valid):
+                bound = ">= 0" if f.name in may_be_zero else "> 0"
+                raise ParameterError(
+                    f"DCMotor.{f.name} = {value!r} is out of range: must be finite and {bound}"
+                )
+
+    @property
+    def reflected_inertia(self) -> float:
+        """Rotor inertia seen at the joint, ``J_m / r^2`` [kg m^2]."""
+        return self.rotor_inertia / self.gear_ratio**2
+
+    @property
+    def reflected_damping(self) -> float:
+        """Rotor damping seen at the joint, ``B_m / r^2`` [N m s/rad]."""
+        return self.rotor_damping / self.gear_ratio**2
+
+    @property
+    def joint_torque_per_ampere(self) -> float:
+        """Joint torque per armature current, ``K_m / r`` [N m/A]."""
+        return self.torque_constant / self.gear_ratio
+
+    @property
+    def joint_back_emf_constant(self) -> float:
+        """Back-EMF per joint rate, ``K_b / r`` [V s/rad]."""
+        return self.back_emf_constant / self.gear_ratio
+
+    def current_rate(self, current: float, voltage: float, joint_rate: float) -> float:
+        """Armature current rate ``dI/dt = (v - R I - (K_b / r) qd) / L`` [A/s].
+
+        Args:
+            current: Armature current ``I`` [A].
+            voltage: Applied voltage ``v`` [V].
+            joint_rate: Joint rate ``qd`` [rad/s].
+        """
+        return (
+            voltage - self.resistance * current - self.joint_back_emf_constant * joint_rate
+        ) / self.inductance
+
+    def blocked_rotor_current(self, voltage: float, t: float) -> float:
+        """Current [A] after a voltage step at ``t = 0`` with the rotor held still.
+
+        ``I(t) = (v / R) (1 - exp(-R t / L))`` (analytic first-order response).
+
+        Args:
+            voltage: Step voltage ``v`` [V].
+            t: Time since the step [s].
+        """
+        return voltage / self.resistance * -math.expm1(-self.resistance * t / self.inductance)

@@ -1,0 +1,435 @@
+"""The electrically driven closed chain: cooperative cell + six DC motors.
+
+State ``y = [x_o (3), xd_o (3), I (6)]``: object pose [m, m, rad], object twist
+[m/s, m/s, rad/s] and armature currents [A]. The joint angles are not states: the closed-form
+inverse kinematics of the cell gives them from ``x_o`` on the fixed elbow branch, so the loop
+closes to rounding at every evaluation. Equations (DESIGN section 2):
+
+    joints:  Mbar qdd + C qd + B qd + G + tau_d = K_t I - J_e^T F,   K_t = K_m / r
+    object:  M_o xdd_o + G_o = J_o^T F
+    motors:  L dI/dt = v - R I - K_e qd,                             K_e = K_b / r
+
+with ``Mbar`` and ``B`` including the rotors' reflected inertia and damping. The inputs are the
+six voltages ``v`` [V] (optionally saturated) and the disturbance ``tau_d(t)``. A controller
+sees :class:`Measurements`: what encoders, wrist force sensors and (for full-state control) a
+velocity sensor give, optionally with noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.errors import ParameterError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.kernels import (
+    MECHANICS_BLOCK,
+    VelocityBuffers,
+    closed_chain_ik_into,
+    current_sensitivity,
+    internal_force,
+    plant_mechanics_block,
+    plant_state_rate_block,
+    velocity_buffers,
+)
+from qbss_pin.plant.disturbance import NoDisturbance
+from qbss_pin.simulation.kernels.loop import plant_workspace
+
+Array = NDArray[np.float64]
+
+#: Slices of the plant state vector.
+POSE, TWIST, CURRENT = slice(0, 3), slice(3, 6), slice(6, 12)
+N_STATES = 12
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Zero-mean Gaussian sensor noise, piecewise constant at ``rate`` (reproducible).
+
+    The noise sample ``k`` applies on ``[k / rate, (k + 1) / rate)`` and is drawn from a
+    generator seeded with ``seed``, so a run is repeatable and the ODE right-hand side stays a
+    deterministic function of time.
+
+    Attributes:
+        joint_angle_std: Encoder noise [rad] (the measured object pose is the forward
+            kinematics of the noisy encoders).
+        twist_std: Object-twist sensor noise [m/s, rad/s].
+        force_std: Wrist force/torque sensor noise [N, N m].
+        rate: Rate at which a new noise sample is drawn [Hz].
+        seed: Seed of the noise generator.
+    """
+
+    joint_angle_std: float = 0.0
+    twist_std: float = 0.0
+    force_std: float = 0.0
+    rate: float = 1000.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Validate the standard deviations and the rate."""
+        for name in ("joint_angle_std", "twist_std", "force_std"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ParameterError(f"SensorNoise.{name} = {value!r}: must be finite and >= 0")
+        if not (isinstance(self.rate, (int, float)) and math.isfinite(self.rate) and self.rate > 0):
+            raise ParameterError(f"SensorNoise.rate = {self.rate!r} [Hz]: must be finite and > 0")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any noise is applied."""
+        return self.joint_angle_std > 0 or self.twist_std > 0 or self.force_std > 0
+
+
+class Measurements(NamedTuple):
+    """What a controller may read at time ``t``.
+
+    Attributes:
+        t: Time [s].
+        x_o: Object pose from the forward kinematics of the encoders [m, m, rad].
+        xd_o: Object twist [m/s, m/s, rad/s] (only full-state controllers may use it).
+        q: Joint angles from the encoders [rad] (6,).
+        qd: Joint rates [rad/s] (6,).
+        F_I: Internal force from the wrist force sensors [N, N, N m] (6,).
+        currents: Armature currents [A] (6,).
+        J: Planar end-effector Jacobian blocks (2, 3, 3) at the measured joint angles (the
+            kinematics a controller computes from its encoders).
+    """
+
+    t: float
+    x_o: Array
+    xd_o: Array
+    q: Array
+    qd: Array
+    F_I: Array
+    currents: Array
+    J: Array
+
+
+class MechanicalState(NamedTuple):
+    """Everything the mechanics give at one state (no voltage needed).
+
+    Attributes:
+        q: Joint angles (6,) [rad]; qd: joint rates (6,) [rad/s].
+        xdd_o: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
+        F: Grasp wrenches the end effectors apply on the object (6,) [N, N, N m].
+        tau: Motor torques at the joints ``K_t I`` (6,) [N m].
+        tau_d: Disturbance torques (6,) [N m].
+        rho: Grasp points relative to the object origin (2, 2) [m].
+        J: Planar end-effector Jacobian blocks (2, 3, 3).
+    """
+
+    q: Array
+    qd: Array
+    xdd_o: Array
+    F: Array
+    tau: Array
+    tau_d: Array
+    rho: Array
+    J: Array
+
+
+class _MechanicsBuffers(NamedTuple):
+    """Output arrays of one evaluation of the mechanics (internal).
+
+    ``tau``, ``xdd``, ``F`` and ``F_I`` are views of ``block`` (one kernel argument).
+    """
+
+    q: Array  # (6,) joint angles
+    cos_beta: Array  # (2,) cosines of the elbow angles
+    velocity: VelocityBuffers  # J, J_inv, A, qd, rho
+    block: Array  # (MECHANICS_BLOCK,) = tau, xdd, F, F_I
+    tau: Array  # (6,) motor torques
+    xdd: Array  # (3,) object acceleration
+    F: Array  # (6,) grasp wrenches
+    F_I: Array  # (6,) internal force
+
+
+def _mechanics_buffers() -> _MechanicsBuffers:
+    """Fresh :class:`_MechanicsBuffers`."""
+    block = np.empty(MECHANICS_BLOCK)
+    return _MechanicsBuffers(
+        np.zeros(6), np.empty(2), velocity_buffers(), block, block[0:6], block[6:9],
+        block[9:15], block[15:21],
+    )  # fmt: skip
+
+
+class CooperativePlant:
+    """Cooperative cell driven by six DC motors through their voltages.
+
+    Args:
+        cell: The cell; it must have motors (``cell.motors`` not ``None``).
+        disturbance: ``t -> tau_d`` (6,) [N m]; none by default.
+        voltage_limit: Symmetric saturation of every motor voltage [V], or ``None``.
+        sensor_noise: Sensor noise, or ``None`` for exact measurements.
+
+    Raises:
+        ParameterError: The cell has no motors, or the voltage limit is not positive.
+    """
+
+    def __init__(
+        self,
+        cell: CooperativeCell,
+        disturbance: Callable[[float], Array] | None = None,
+        voltage_limit: float | None = None,
+        sensor_noise: SensorNoise | None = None,
+    ) -> None:
+        if cell.motors is None:
+            raise ParameterError(
+                "CooperativePlant needs a cell with motors: build it with motors=DCMotor() "
+                "(or a list of six)"
+            )
+        if voltage_limit is not None and not (math.isfinite(voltage_limit) and voltage_limit > 0):
+            raise ParameterError(
+                f"voltage_limit = {voltage_limit!r} [V]: must be None or finite and > 0"
+            )
+        self.cell = cell
+        self.disturbance = disturbance if disturbance is not None else NoDisturbance()
+        self.voltage_limit = voltage_limit
+        self.sensor_noise = sensor_noise if sensor_noise is not None else SensorNoise()
+        motors = cell.motors
+        self.resistance: Array = np.array([m.resistance for m in motors])
+        self.inductance: Array = np.array([m.inductance for m in motors])
+        self.torque_per_ampere: Array = np.array([m.joint_torque_per_ampere for m in motors])
+        self.back_emf: Array = np.array([m.joint_back_emf_constant for m in motors])
+        self._motor_table = np.array(
+            [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
+        )
+        # hot-path handles (mechanics, state_derivative)
+        self._ik_table = cell._ik_table
+        self._chain_terms = cell._chain_terms
+        self._constants = cell._constants
+        self._tau_d_t: float | None = None
+        self._tau_d: Array = np.zeros(6)
+        self._tau_d_source: Callable[[float], Array] | None = None
+        # scratch of state_derivative (never escapes it) and of _loop_readings
+        self._scratch_sampled = _mechanics_buffers()
+        self._scratch = _mechanics_buffers()
+        self._noise_table: Array | None = None
+        self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
+
+    n_states = N_STATES
+
+    # ------------------------------------------------------------------ initial state
+    def holding_currents(self, x_o: ArrayLike) -> Array:
+        """Currents (6,) [A] that hold the object at rest at ``x_o`` with zero internal force."""
+        return self.cell.holding_torques(x_o) / self.torque_per_ampere
+
+    def initial_state(
+        self, x_o: ArrayLike, xd_o: ArrayLike | None = None, currents: ArrayLike | None = None
+    ) -> Array:
+        """Plant state ``[x_o, xd_o, I]`` (12,).
+
+        Args:
+            x_o: Object pose [m, m, rad] (must be reachable by both arms).
+            xd_o: Object twist [m/s, m/s, rad/s]; at rest if omitted.
+            currents: Armature currents [A]; the holding currents of ``x_o`` (zero internal
+                force) if omitted (DESIGN section 4).
+        """
+        x = np.asarray(x_o, dtype=float)
+        self.cell.ik(x)  # raises UnreachablePoseError with the arm and the shortfall
+        y = np.zeros(N_STATES)
+        y[POSE] = x
+        if xd_o is not None:
+            y[TWIST] = np.asarray(xd_o, dtype=float)
+        y[CURRENT] = self.holding_currents(x) if currents is None else np.asarray(currents, float)
+        return y
+
+    # ------------------------------------------------------------------ dynamics
+    def mechanics(self, t: float, y: Array) -> MechanicalState:
+        """Closed-chain mechanics at state ``y``: accelerations, grasp wrenches, joint states.
+
+        Raises:
+            UnreachablePoseError: The object pose left an arm's workspace.
+            SingularConfigurationError: An arm Jacobian is singular.
+        """
+        return self._mechanics(t, y, _mechanics_buffers())
+
+    def _mechanics(self, t: float, y: Array, buffers: _MechanicsBuffers) -> MechanicalState:
+        """:meth:`mechanics` writing into ``buffers`` (fresh ones, or a caller's scratch).
+
+        Also leaves the true internal force ``F_I`` in ``buffers.F_I``.
+        """
+        M, h, bias1, bias2 = self._chain_inputs(y, buffers)
+        tau_d = self.disturbance_at(t)
+        velocity = buffers.velocity
+        q = buffers.q
+        plant_mechanics_block(
+            velocity.block, M, h, bias1, bias2, y, tau_d, self._constants, self._motor_table,
+            buffers.block,
+        )  # fmt: skip
+        return MechanicalState(
+            q, velocity.qd, buffers.xdd, buffers.F, buffers.tau, tau_d, velocity.rho, velocity.J
+        )
+
+    def _chain_inputs(
+        self, y: Array, buffers: _MechanicsBuffers
+    ) -> tuple[Array, Array, Array, Array]:
+        """IK and the Pinocchio terms at ``y``: ``(M, h, bias1, bias2)`` (internal).
+
+        The joint angles go to ``buffers.q``, the velocity-level terms to
+        ``buffers.velocity`` (:meth:`CooperativeCell._chain_terms`).
+
+        Raises:
+            UnreachablePoseError: The object pose left an arm's workspace.
+            SingularConfigurationError: An arm Jacobian is singular.
+        """
+        q = buffers.q
+        if not closed_chain_ik_into(y, self._ik_table, q, buffers.cos_beta):  # reads y[:3]
+            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
+        return self._chain_terms(q, y, buffers.velocity)
+
+    def _loop_workspace(self) -> Array:
+        """The plant workspace of a compiled loop law (:func:`~.loop_kernel.plant_workspace`)."""
+        return plant_workspace(
+            self._motor_table, self.cell.grasp_offsets, self.voltage_limit, self._constants
+        )
+
+    def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:
+        """Mechanics and measurements in the plant's scratch buffers (the ODE hot path).
+
+        The arrays are overwritten by the next call: for a caller that uses them before it
+        evaluates the plant again and keeps none of them (the engine's right-hand side).
+        """
+        buffers = self._scratch
+        mech = self._mechanics(t, y, buffers)
+        return mech, self._measure(t, y, mech, buffers.F_I)
+
+    def disturbance_at(self, t: float) -> Array:
+        """Disturbance torques ``tau_d(t)`` (6,) [N m], read-only.
+
+        The last value is reused while ``t`` repeats (an implicit solver and its Jacobian
+        evaluate many states at one time; the disturbance is a function of time only).
+        """
+        source = self.disturbance
+        if t != self._tau_d_t or source is not self._tau_d_source:
+            tau_d = source(t)
+            if not getattr(type(source), "returns_fresh_arrays", False):
+                tau_d = np.array(tau_d, dtype=float)  # a copy: the caller's stays writable
+            tau_d.setflags(write=False)
+            self._tau_d_t, self._tau_d, self._tau_d_source = t, tau_d, source
+        return self._tau_d
+
+    def state_derivative(self, t: float, y: Array, v: Array) -> Array:
+        """``dy/dt`` (12,) for held voltages ``v`` [V]: the fused hot path of sampled data.
+
+        Same equations as :meth:`derivatives`, without building :class:`MechanicalState`.
+        """
+        scratch = self._scratch_sampled
+        q = scratch.q
+        if not closed_chain_ik_into(y, self._ik_table, q, scratch.cos_beta):  # reads y[:3]
+            self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
+        velocity = scratch.velocity
+        M, h, bias1, bias2 = self.cell._chain_terms(q, y, velocity)
+        out = np.empty(N_STATES)
+        plant_state_rate_block(
+            velocity.block, M, h, bias1, bias2, y, v, self.disturbance_at(t), self._constants,
+            self._motor_table, out,
+        )  # fmt: skip
+        return out
+
+    def current_sensitivity(self, y: Array) -> tuple[Array, Array]:
+        """Exact ``dxdd_o/dI`` (3x6) and ``dF_I/dI`` (6x6) at state ``y``.
+
+        The currents enter the mechanics only through the motor torque ``K_t I``, linearly
+        (see :func:`~qbss_pin.model.kernels.current_sensitivity`).
+
+        Returns:
+            ``(dxdd_dI, dFI_dI)`` [m/(s^2 A), rad/(s^2 A)] and [N/A, N m/A].
+
+        Raises:
+            UnreachablePoseError: The object pose left an arm's workspace.
+            SingularConfigurationError: An arm Jacobian is singular.
+        """
+        x = y[POSE]
+        q = np.zeros(6)
+        if not closed_chain_ik_into(x, self._ik_table, q, np.empty(2)):
+            self.cell.ik(x)  # raises UnreachablePoseError naming the arm and the shortfall
+        _, J_inv, A, _, rho, M, _, _, _ = self.cell.chain_terms(q, float(x[2]), y[TWIST])
+        out = current_sensitivity(J_inv, A, M, rho, self._constants, self._motor_table)
+        return out[:3], out[3:]
+
+    def saturate(self, v: Array) -> Array:
+        """Apply the voltage limit (if any) to the commanded voltages (6,) [V]."""
+        if self.voltage_limit is None:
+            return v
+        return np.clip(v, -self.voltage_limit, self.voltage_limit)
+
+    def current_derivative(self, y: Array, qd: Array, v: Array) -> Array:
+        """``dI/dt = (v - R I - K_e qd) / L`` (6,) [A/s] for applied voltages ``v`` [V]."""
+        return (v - self.resistance * y[CURRENT] - self.back_emf * qd) / self.inductance
+
+    def derivatives(self, t: float, y: Array, v: Array) -> tuple[Array, MechanicalState]:
+        """State derivative ``dy/dt`` (12,) for applied (already saturated) voltages ``v``."""
+        mech = self.mechanics(t, y)
+        current_rate = (
+            v - self.resistance * y[CURRENT] - self.back_emf * mech.qd
+        ) / self.inductance
+        return np.concatenate((y[TWIST], mech.xdd_o, current_rate)), mech
+
+    # ------------------------------------------------------------------ sensors
+    def measure(self, t: float, y: Array, mech: MechanicalState) -> Measurements:
+        """Sensor readings at state ``y`` (the mechanics ``mech`` of the same state)."""
+        return self._measure(t, y, mech, internal_force(mech.rho, mech.F))
+
+    def _measure(self, t: float, y: Array, mech: MechanicalState, F_I: Array) -> Measurements:
+        """:meth:`measure` given the true internal force ``F_I`` of ``mech``."""
+        noise = self.sensor_noise
+        if not noise.enabled:
+            return Measurements(t, y[POSE], y[TWIST], mech.q, mech.qd, F_I, y[CURRENT], mech.J)
+        n = self._noise_sample(t)
+        q = mech.q + n[:6]
+        if noise.joint_angle_std > 0:
+            x_o = self.cell.object_pose(q)
+            J = self.cell.planar_jacobians(q)
+        else:
+            x_o, J = y[POSE], mech.J
+        return Measurements(t, x_o, y[TWIST] + n[6:9], q, mech.qd, F_I + n[9:15], y[CURRENT], J)
+
+    def _noise_sample(self, t: float) -> Array:
+        """The noise vector (15,) held on the sample interval containing ``t``."""
+        noise = self.sensor_noise
+        k = max(0, math.floor(t * noise.rate))
+        table = self._noise_table
+        if table is None or k >= len(table):
+            size = max(1024, 2 * (k + 1))
+            old = 0 if table is None else len(table)
+            scale = np.concatenate(
+                [
+                    np.full(6, noise.joint_angle_std),
+                    np.full(3, noise.twist_std),
+                    np.full(6, noise.force_std),
+                ]
+            )
+            fresh = self._noise_rng.normal(size=(size - old, 15)) * scale
+            table = fresh if table is None else np.vstack([table, fresh])
+            self._noise_table = table
+        return table[k]
+
+    # ------------------------------------------------------------------ energy bookkeeping
+    def power_terms(self, t: float, y: Array, v: Array) -> dict[str, float]:
+        """Instantaneous power flows [W] at state ``y`` under applied voltages ``v`` [V].
+
+        Returns:
+            ``electrical_in = v . I``, ``resistive = I^T R I``, ``magnetic_rate =
+            I^T L dI/dt``, ``electromechanical = K_e qd . I`` (what the back-EMF takes out,
+            equal to ``tau . qd`` when ``K_b = K_m``), ``mechanical_in = tau . qd``,
+            ``damping = qd^T B qd`` and ``disturbance = tau_d . qd``. The balance
+            ``mechanical_in = dE/dt + damping + disturbance``, with ``E`` from
+            :meth:`CooperativeCell.mechanical_energy`, is checked by the tests.
+        """
+        dy, mech = self.derivatives(t, y, v)
+        current = y[CURRENT]
+        return {
+            "electrical_in": float(v @ current),
+            "resistive": float(current @ (self.resistance * current)),
+            "magnetic_rate": float(current @ (self.inductance * dy[CURRENT])),
+            "electromechanical": float((self.back_emf * mech.qd) @ current),
+            "mechanical_in": float(mech.tau @ mech.qd),
+            "damping": float(mech.qd @ (self.cell.reflected_damping * mech.qd)),
+            "disturbance": float(mech.tau_d @ mech.qd),
+        }

@@ -1,0 +1,187 @@
+"""One simulation run: time series, controller signals and metadata; saved and loaded whole.
+
+A :class:`SimulationResult` is written as two files side by side: ``NAME.npz`` (the arrays,
+compressed) and ``NAME.json`` (the metadata: scenario, options, package versions, status and,
+for a failed run, what failed and when). Both are written atomically, the JSON last, so a
+reader that finds the JSON finds a complete pair.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import zipfile
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.errors import QbssPinError
+from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
+
+Array = NDArray[np.float64]
+
+#: Array fields and their shape per sample (excluding the time axis).
+ARRAY_FIELDS: dict[str, tuple[int, ...]] = {
+    "x_o": (3,),  # object pose [m, m, rad]
+    "xd_o": (3,),  # object twist [m/s, m/s, rad/s]
+    "xdd_o": (3,),  # object acceleration [m/s^2, m/s^2, rad/s^2]
+    "x_d": (3,),  # desired pose (NaN without a reference)
+    "xd_d": (3,),  # desired twist
+    "xdd_d": (3,),  # desired acceleration
+    "q": (6,),  # joint angles [rad] (unwrapped)
+    "qd": (6,),  # joint rates [rad/s]
+    "currents": (6,),  # armature currents [A]
+    "voltages": (6,),  # applied voltages after saturation [V]
+    "voltage_commands": (6,),  # controller output before saturation [V]
+    "tau": (6,),  # motor torques at the joints K_t I [N m]
+    "tau_d": (6,),  # disturbance torques [N m]
+    "F": (6,),  # grasp wrenches on the object [N, N, N m]
+    "F_I": (6,),  # internal force (true, not measured) [N, N, N m]
+    "closure_residual": (),  # loop-closure residual by Pinocchio forward kinematics [m | rad]
+}
+
+
+class ResultFileError(QbssPinError):
+    """A result file is missing, incomplete or not a qbss_pin result."""
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of qbss_pin and of the libraries that shape a result."""
+    import numba
+    import pinocchio
+    import scipy
+
+    from qbss_pin._version import __version__
+
+    return {
+        "qbss_pin": __version__,
+        "pinocchio": pinocchio.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+        "python": platform.python_version(),
+    }
+
+
+@dataclass
+class SimulationResult:
+    """Recorded run of a plant and a controller.
+
+    Attributes:
+        t: Sample times (n,) [s].
+        x_o ... closure_residual: see :data:`ARRAY_FIELDS` (each ``(n,) + shape``).
+        controller_states: Controller state at each sample (n, n_states).
+        signals: Controller signals by name, each (n, k) (e.g. ``sigma_hat``).
+        metadata: JSON-serialisable description: ``controller``, ``mode``, ``options``,
+            ``status`` ("completed" or "failed"), ``failure`` (``kind``, ``message``,
+            ``time_s``, ``quantity``) for a failed run, ``warnings``, ``versions``,
+            ``scenario`` (filled by the study), ``wall_time_s``.
+    """
+
+    t: Array
+    x_o: Array
+    xd_o: Array
+    xdd_o: Array
+    x_d: Array
+    xd_d: Array
+    xdd_d: Array
+    q: Array
+    qd: Array
+    currents: Array
+    voltages: Array
+    voltage_commands: Array
+    tau: Array
+    tau_d: Array
+    F: Array
+    F_I: Array
+    closure_residual: Array
+    controller_states: Array
+    signals: dict[str, Array] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ convenience
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached its final time."""
+        return self.metadata.get("status") == "completed"
+
+    @property
+    def failure(self) -> dict[str, Any] | None:
+        """What stopped a failed run (``kind``, ``message``, ``time_s``, ``quantity``)."""
+        return self.metadata.get("failure")
+
+    @property
+    def position_error(self) -> Array:
+        """Tracking error ``x_o - x_d`` (n, 3) [m, m, rad]."""
+        return self.x_o - self.x_d
+
+    def __len__(self) -> int:
+        """Number of samples."""
+        return len(self.t)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | Path) -> Path:
+        """Write ``path`` (``.npz``) and its ``.json`` metadata atomically; return the npz path.
+
+        Args:
+            path: Destination; the suffix ``.npz`` is added if missing.
+        """
+        npz = Path(path)
+        if npz.suffix != ".npz":
+            npz = npz.with_suffix(".npz")
+        arrays = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in ("signals", "metadata")
+        }
+        for name, value in self.signals.items():
+            arrays[f"signal__{name}"] = value
+        # Serialise the metadata first: a failure here must not touch an earlier result.
+        meta_text = json.dumps(self.metadata, indent=2, default=_json_default) + "\n"
+        with atomic_path(npz) as tmp:
+            with open(tmp, "wb") as handle:
+                np.savez_compressed(handle, **arrays)
+        write_text_atomic(npz.with_suffix(".json"), meta_text)
+        return npz
+
+    @classmethod
+    def load(cls, path: str | Path) -> SimulationResult:
+        """Read a result written by :meth:`save`.
+
+        Raises:
+            ResultFileError: A file is missing or does not hold a qbss_pin result.
+        """
+        npz = Path(path)
+        if npz.suffix != ".npz":
+            npz = npz.with_suffix(".npz")
+        meta_path = npz.with_suffix(".json")
+        for p in (npz, meta_path):
+            if not p.is_file():
+                raise ResultFileError(f"result file not found: {p}")
+        try:
+            metadata = json.loads(meta_path.read_text())
+            with np.load(npz) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+            raise ResultFileError(f"cannot read result {npz}: {exc}") from exc
+        names = [f.name for f in fields(cls) if f.name not in ("signals", "metadata")]
+        if "xdd_o" not in arrays and "x_o" in arrays:  # results written before 0.1 recorded it
+            arrays["xdd_o"] = np.full_like(arrays["x_o"], np.nan)
+        missing = [n for n in names if n not in arrays]
+        if missing:
+            raise ResultFileError(f"{npz} is not a qbss_pin result: missing {', '.join(missing)}")
+        signals = {k[len("signal__") :]: v for k, v in arrays.items() if k.startswith("signal__")}
+        return cls(**{n: arrays[n] for n in names}, signals=signals, metadata=metadata)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

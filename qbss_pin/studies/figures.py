@@ -1,0 +1,471 @@
+"""Figures of a study (the paper's Figs. 1-7 and two more), headless, written atomically.
+
+A study is a dictionary ``{controller_name: SimulationResult}``. :func:`plot_study` draws every
+figure the study has data for and writes each one, in each requested format, to
+``folder/<name>.<format>`` through :func:`~qbss_pin.utils.atomic_io.atomic_path` (an interrupted
+write leaves no partial file and keeps an earlier figure intact).
+
+Figures (file stem, what it shows, the paper's figure it regenerates):
+
+- ``fig1_xy_path``: object path in the XY plane, desired and each controller (Fig. 1);
+- ``fig2_voltages_arm1``, ``fig3_voltages_arm2``: motor voltages of each arm (Figs. 2, 3);
+- ``fig4_internal_force_arm1``, ``fig5_internal_force_arm2``: internal force ``F_I`` of each
+  arm against ``F_Id`` (Figs. 4, 5);
+- ``fig6_velocity_estimation_error``: observer error ``e_hat_dot - e_dot`` (Fig. 6; only for
+  runs with a ``"velocity_estimate"`` signal);
+- ``fig7_uncertainty_estimate``: ``sigma_hat`` against the true ``sigma = xdd_o - u`` (Fig. 7;
+  only for runs with ``xdd_o`` and the signals ``"u"``, ``"sigma_hat"``);
+- ``tracking_error``: tracking-error norm (log scale) and per-axis errors (not in the paper);
+- ``weights``: Frobenius norm of the adaptive weights (not in the paper).
+
+Each controller keeps its colour and line style across figures (:data:`CONTROLLER_STYLES`).
+A diverged run is drawn up to its failure, its last sample marked with a cross and its
+legend entry ending in "(diverged at t = ... s)"; when its values dwarf the completed runs',
+the y-range follows the completed runs and the axis says that the diverged run is clipped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.errors import ParameterError
+from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.studies.metrics import (
+    desired_internal_force,
+    signal_array,
+    tracking_error,
+    true_uncertainty,
+    velocity_estimation_error,
+)
+from qbss_pin.utils.atomic_io import atomic_path
+
+Array = NDArray[np.float64]
+
+#: Image formats :func:`plot_study` writes (by file suffix).
+FORMATS: tuple[str, ...] = ("png", "svg", "pdf")
+
+#: Figure stems in drawing order, with the caption used in reports.
+FIGURE_CAPTIONS: dict[str, str] = {
+    "fig1_xy_path": "Fig. 1: object trajectory tracking in the XY plane",
+    "fig2_voltages_arm1": "Fig. 2: motor voltages (control signals) of arm 1",
+    "fig3_voltages_arm2": "Fig. 3: motor voltages (control signals) of arm 2",
+    "fig4_internal_force_arm1": "Fig. 4: internal force of arm 1",
+    "fig5_internal_force_arm2": "Fig. 5: internal force of arm 2",
+    "fig6_velocity_estimation_error": "Fig. 6: velocity estimation error of the observer",
+    "fig7_uncertainty_estimate": "Fig. 7: estimate of the lumped uncertainty sigma(t)",
+    "tracking_error": "Tracking error (norm and per axis)",
+    "weights": "Norm of the adaptive weights",
+}
+
+#: Colour and line style of each known controller; others cycle through :data:`_EXTRA_STYLES`.
+CONTROLLER_STYLES: dict[str, dict[str, str]] = {
+    "full": {"color": "tab:blue", "linestyle": "-"},
+    "observer": {"color": "tab:red", "linestyle": "--"},
+    "full-filtered": {"color": "tab:green", "linestyle": "-."},
+}
+_EXTRA_STYLES: tuple[dict[str, str], ...] = (
+    {"color": "tab:orange", "linestyle": ":"},
+    {"color": "tab:purple", "linestyle": "-"},
+    {"color": "tab:brown", "linestyle": "--"},
+    {"color": "tab:pink", "linestyle": "-."},
+    {"color": "tab:gray", "linestyle": ":"},
+    {"color": "tab:olive", "linestyle": "-"},
+    {"color": "tab:cyan", "linestyle": "--"},
+)
+_DESIRED_STYLE: dict[str, Any] = {"color": "black", "linestyle": ":", "linewidth": 1.6}
+#: A diverged run is clipped when its range exceeds the completed runs' by this factor.
+_CLIP_FACTOR = 3.0
+_DPI = 120
+
+_POSE_AXES = ("x", "y", r"\phi")
+_TWIST_UNITS = ("m/s", "m/s", "rad/s")
+_ACCEL_UNITS = ("m/s$^2$", "m/s$^2$", "rad/s$^2$")
+_WRENCH = (("f_x", "N"), ("f_y", "N"), ("m_z", "N m"))
+
+
+def controller_style(name: str, names: Sequence[str] = ()) -> dict[str, str]:
+    """Colour and line style of controller ``name`` (stable across figures of one study).
+
+    Args:
+        name: Controller name (the study key).
+        names: All names of the study, in order; an unknown name gets the extra style at its
+            index among the unknown ones, so two unknown controllers never share a style.
+    """
+    if name in CONTROLLER_STYLES:
+        return dict(CONTROLLER_STYLES[name])
+    unknown = [n for n in names if n not in CONTROLLER_STYLES]
+    index = unknown.index(name) if name in unknown else 0
+    return dict(_EXTRA_STYLES[index % len(_EXTRA_STYLES)])
+
+
+def plot_study(
+    results: Mapping[str, SimulationResult],
+    folder: str | Path,
+    formats: Sequence[str] = ("png",),
+    only: Sequence[str] | None = None,
+) -> list[Path]:
+    """Draw every figure of a study and write it in each format.
+
+    Figures without data are skipped: ``fig6`` without a run with a velocity estimate,
+    ``fig7`` without a run with ``xdd_o``, ``u`` and ``sigma_hat``, ``weights`` without a run
+    with ``weight_norm``; runs without samples are left out of every figure.
+
+    Args:
+        results: Study ``{controller_name: SimulationResult}`` (completed or failed runs).
+        folder: Output folder (created if missing).
+        formats: Image formats, from :data:`FORMATS`.
+        only: Figure stems to draw (keys of :data:`FIGURE_CAPTIONS`); all by default.
+
+    Returns:
+        The paths written, figure by figure (in :data:`FIGURE_CAPTIONS` order), format by
+        format.
+
+    Raises:
+        ParameterError: An unknown format or figure name.
+    """
+    formats = tuple(str(f).lower().lstrip(".") for f in formats)
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise ParameterError(
+            f"unknown figure format(s) {bad or list(formats)}; valid: {', '.join(FORMATS)}"
+        )
+    wanted = list(FIGURE_CAPTIONS) if only is None else list(only)
+    unknown = [stem for stem in wanted if stem not in FIGURE_CAPTIONS]
+    if unknown:
+        raise ParameterError(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURE_CAPTIONS)}")
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    folder = Path(folder)
+    runs = {name: r for name, r in results.items() if len(r.t) > 0}
+    names = list(results)
+    drawers: dict[str, Callable[[Mapping[str, SimulationResult], Sequence[str]], Any]] = {
+        "fig1_xy_path": _fig_xy_path,
+        "fig2_voltages_arm1": lambda r, n: _fig_arm_voltages(r, n, arm=1),
+        "fig3_voltages_arm2": lambda r, n: _fig_arm_voltages(r, n, arm=2),
+        "fig4_internal_force_arm1": lambda r, n: _fig_internal_force(r, n, arm=1),
+        "fig5_internal_force_arm2": lambda r, n: _fig_internal_force(r, n, arm=2),
+        "fig6_velocity_estimation_error": _fig_velocity_estimation_error,
+        "fig7_uncertainty_estimate": _fig_uncertainty_estimate,
+        "tracking_error": _fig_tracking_error,
+        "weights": _fig_weights,
+    }
+    written: list[Path] = []
+    if not runs:
+        return written
+    for stem, draw in drawers.items():
+        if stem not in wanted:
+            continue
+        with _figure(draw(runs, names)) as fig:
+            if fig is None:
+                continue
+            for fmt in formats:
+                written.append(_save(fig, folder / f"{stem}.{fmt}", fmt))
+    return written
+
+
+# ---------------------------------------------------------------------- plumbing
+@contextlib.contextmanager
+def _figure(fig: Any) -> Iterator[Any]:
+    """Close ``fig`` (if any) whatever happens while it is saved."""
+    try:
+        yield fig
+    finally:
+        if fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+
+
+def _save(fig: Any, destination: Path, fmt: str) -> Path:
+    with atomic_path(destination) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=_DPI)
+    return destination
+
+
+def _failure_time(result: SimulationResult) -> float | None:
+    """Time of a failed run's failure [s] (the last sample if not recorded), else ``None``."""
+    if result.metadata.get("status") != "failed":
+        return None
+    failure = result.failure or {}
+    time_s = failure.get("time_s")
+    return float(time_s) if time_s is not None else float(result.t[-1])
+
+
+def _label(name: str, result: SimulationResult) -> str:
+    time_s = _failure_time(result)
+    return name if time_s is None else f"{name} (diverged at t = {time_s:.3g} s)"
+
+
+def _finite(values: Array) -> Array:
+    values = np.array(values, dtype=float)
+    values[~np.isfinite(values)] = np.nan
+    return values
+
+
+def _plot_run(
+    ax: Any,
+    name: str,
+    names: Sequence[str],
+    result: SimulationResult,
+    x: Array,
+    y: Array,
+    label: str | None = None,
+    **kwargs: Any,
+) -> None:
+    """Plot one run's curve in its style; mark a diverged run's last sample with a cross.
+
+    The legend entry is ``label``, by default the run's name (with its divergence time).
+    """
+    style = controller_style(name, names)
+    style.update(kwargs)
+    x, y = _finite(x), _finite(y)
+    ax.plot(x, y, label=_label(name, result) if label is None else label, linewidth=1.3, **style)
+    if _failure_time(result) is not None:
+        finite = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
+        if finite.size:
+            k = finite[-1]
+            ax.plot(x[k], y[k], marker="x", markersize=9, mew=2, color=style["color"])
+
+
+def _limit_to_completed(
+    ax: Any, runs: Mapping[str, SimulationResult], values: Mapping[str, Array], log: bool = False
+) -> None:
+    """Keep the y-range on the completed runs when a diverged run would dwarf it."""
+    done = [_finite(v) for n, v in values.items() if _failure_time(runs[n]) is None]
+    failed = [_finite(v) for n, v in values.items() if _failure_time(runs[n]) is not None]
+    done = [v[np.isfinite(v)] for v in done]
+    failed = [v[np.isfinite(v)] for v in failed]
+    done = [v for v in done if v.size]
+    failed = [v for v in failed if v.size]
+    if not done or not failed:
+        return
+    lo = min(float(v.min()) for v in done)
+    hi = max(float(v.max()) for v in done)
+    f_lo = min(float(v.min()) for v in failed)
+    f_hi = max(float(v.max()) for v in failed)
+    if log:
+        lo, hi = max(lo, 1e-300), max(hi, 1e-300)
+        if f_hi <= hi * _CLIP_FACTOR:
+            return
+        ax.set_ylim(lo / 2.0, hi * 2.0)
+    else:
+        span = max(hi - lo, 1e-12 * max(abs(hi), abs(lo), 1.0))
+        if f_hi <= hi + _CLIP_FACTOR * span and f_lo >= lo - _CLIP_FACTOR * span:
+            return
+        ax.set_ylim(lo - 0.1 * span, hi + 0.1 * span)
+    ax.text(
+        0.01,
+        0.98,
+        "diverged run clipped",
+        transform=ax.transAxes,
+        va="top",
+        fontsize=7,
+        color="0.35",
+    )
+
+
+def _finish_axes(ax: Any, xlabel: str | None, ylabel: str, legend: bool = True) -> None:
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    if legend and ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="best")
+
+
+def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(
+        rows, cols, figsize=(width * cols, height * rows + 0.6), sharex=True, squeeze=False
+    )
+
+
+def _desired_run(runs: Mapping[str, SimulationResult]) -> SimulationResult | None:
+    """The run with the longest finite desired path (the reference all runs share)."""
+    best, best_n = None, 0
+    for result in runs.values():
+        n = int(np.sum(np.all(np.isfinite(result.x_d[:, :2]), axis=1)))
+        if n > best_n or (n == best_n and best is not None and result.t[-1] > best.t[-1]):
+            best, best_n = result, n
+    return best
+
+
+# ---------------------------------------------------------------------- figures
+def _fig_xy_path(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
+    fig, axes = _subplots(1, 1, width=7.0, height=6.0)
+    ax = axes[0, 0]
+    reference = _desired_run(runs)
+    if reference is not None:
+        x_d = _finite(reference.x_d)
+        ax.plot(x_d[:, 0], x_d[:, 1], label="desired (85)", **_DESIRED_STYLE)
+        start = np.flatnonzero(np.all(np.isfinite(x_d[:, :2]), axis=1))
+        if start.size:
+            ax.plot(*x_d[start[0], :2], "k*", markersize=11, label="desired start")
+    for name, result in runs.items():
+        x_o = result.x_o
+        _plot_run(ax, name, names, result, x_o[:, 0], x_o[:, 1])
+        style = controller_style(name, names)
+        ax.plot(x_o[0, 0], x_o[0, 1], "o", color=style["color"], markersize=6, mfc="none")
+    ax.plot([], [], "o", color="0.3", mfc="none", label="start of each run")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("Fig. 1: object trajectory tracking in the XY plane")
+    _finish_axes(ax, "x [m]", "y [m]")
+    fig.tight_layout()
+    return fig
+
+
+def _fig_arm_voltages(runs: Mapping[str, SimulationResult], names: Sequence[str], arm: int) -> Any:
+    fig, axes = _subplots(3)
+    for j in range(3):
+        ax = axes[j, 0]
+        column = 3 * (arm - 1) + j
+        values = {}
+        for name, result in runs.items():
+            _plot_run(ax, name, names, result, result.t, result.voltages[:, column])
+            values[name] = result.voltages[:, column]
+        _limit_to_completed(ax, runs, values)
+        _finish_axes(ax, "time t [s]" if j == 2 else None, f"$v_{{{arm},{j + 1}}}$ [V]", j == 0)
+    number = 1 + arm
+    axes[0, 0].set_title(f"Fig. {number}: motor voltages (control signals) of arm {arm}")
+    fig.tight_layout()
+    return fig
+
+
+def _fig_internal_force(
+    runs: Mapping[str, SimulationResult], names: Sequence[str], arm: int
+) -> Any:
+    fig, axes = _subplots(3)
+    t_end = max(float(r.t[-1]) for r in runs.values())
+    t_start = min(float(r.t[0]) for r in runs.values())
+    for k, (symbol, unit) in enumerate(_WRENCH):
+        ax = axes[k, 0]
+        column = 3 * (arm - 1) + k
+        desired = {float(desired_internal_force(r)[column]) for r in runs.values()}
+        for value in sorted(desired):
+            ax.plot(
+                [t_start, t_end],
+                [value, value],
+                label=r"desired $F_{Id}$" if len(desired) == 1 else f"desired {value:g}",
+                **_DESIRED_STYLE,
+            )
+        values = {}
+        for name, result in runs.items():
+            _plot_run(ax, name, names, result, result.t, result.F_I[:, column])
+            values[name] = result.F_I[:, column]
+        _limit_to_completed(ax, runs, values)
+        ylabel = f"$F_{{I,{arm}}}$ ${symbol}$ [{unit}]"
+        _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
+    number = 3 + arm
+    axes[0, 0].set_title(f"Fig. {number}: internal force of arm {arm} (desired $F_{{Id}}$)")
+    fig.tight_layout()
+    return fig
+
+
+def _fig_velocity_estimation_error(
+    runs: Mapping[str, SimulationResult], names: Sequence[str]
+) -> Any:
+    errors = {n: velocity_estimation_error(r) for n, r in runs.items()}
+    errors = {n: e for n, e in errors.items() if e is not None}
+    if not errors:
+        return None
+    fig, axes = _subplots(3)
+    for k in range(3):
+        ax = axes[k, 0]
+        for name, error in errors.items():
+            _plot_run(ax, name, names, runs[name], runs[name].t, error[:, k])
+        _limit_to_completed(ax, runs, {n: e[:, k] for n, e in errors.items()})
+        axis = _POSE_AXES[k]
+        ylabel = rf"$\hat{{\dot e}}_{{{axis}}} - \dot e_{{{axis}}}$ [{_TWIST_UNITS[k]}]"
+        _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
+    axes[0, 0].set_title("Fig. 6: velocity estimation error of the observer-based controller")
+    fig.tight_layout()
+    return fig
+
+
+def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
+    pairs: dict[str, tuple[Array, Array]] = {}
+    for name, result in runs.items():
+        sigma = true_uncertainty(result)
+        sigma_hat = signal_array(result, "sigma_hat")
+        if sigma is None or sigma_hat is None or sigma_hat.shape != sigma.shape:
+            continue
+        pairs[name] = (sigma, sigma_hat)
+    if not pairs:
+        return None
+    fig, axes = _subplots(3, len(pairs), width=6.0)
+    for col, (name, (sigma, sigma_hat)) in enumerate(pairs.items()):
+        result = runs[name]
+        for k in range(3):
+            ax = axes[k, col]
+            ax.plot(
+                result.t,
+                _finite(sigma[:, k]),
+                color="black",
+                linewidth=0.9,
+                alpha=0.6,
+                label=r"true $\sigma = \ddot x_o - u$",
+            )
+            label = rf"$\hat\sigma$ ({_label(name, result)})"
+            _plot_run(ax, name, names, result, result.t, sigma_hat[:, k], label=label)
+            ylabel = rf"$\sigma_{{{_POSE_AXES[k]}}}$ [{_ACCEL_UNITS[k]}]"
+            _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
+        axes[0, col].set_title(f"Fig. 7: estimate of $\\sigma(t)$, {name}")
+    fig.tight_layout()
+    return fig
+
+
+def _fig_tracking_error(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
+    fig, axes = _subplots(4)
+    errors = {n: tracking_error(r) for n, r in runs.items()}
+    ax = axes[0, 0]
+    norms = {}
+    for name, result in runs.items():
+        norm = np.hypot(errors[name][:, 0], errors[name][:, 1]) * 1e3
+        norm = np.where(norm > 0.0, norm, np.nan)  # log scale: leave exact zeros out
+        _plot_run(ax, name, names, result, result.t, norm)
+        norms[name] = norm
+    ax.set_yscale("log")
+    _limit_to_completed(ax, runs, norms, log=True)
+    _finish_axes(ax, None, r"$|(e_x, e_y)|$ [mm]")
+    ax.set_title("Tracking error: xy norm (log scale) and per axis (supports Fig. 1)")
+    scales = (1e3, 1e3, 1e3)
+    units = ("mm", "mm", "mrad")
+    for k in range(3):
+        ax = axes[k + 1, 0]
+        values = {}
+        for name, result in runs.items():
+            values[name] = errors[name][:, k] * scales[k]
+            _plot_run(ax, name, names, result, result.t, values[name])
+        _limit_to_completed(ax, runs, values)
+        ylabel = f"$e_{{{_POSE_AXES[k]}}}$ [{units[k]}]"
+        _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, legend=False)
+    fig.tight_layout()
+    return fig
+
+
+def _fig_weights(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
+    norms = {}
+    for name, result in runs.items():
+        value = signal_array(result, "weight_norm")
+        if value is not None:
+            norms[name] = value[:, 0]
+    if not norms:
+        return None
+    fig, axes = _subplots(1, height=3.6)
+    ax = axes[0, 0]
+    for name, norm in norms.items():
+        _plot_run(ax, name, names, runs[name], runs[name].t, norm)
+    _limit_to_completed(ax, runs, norms)
+    ax.set_title(r"Adaptive weights: Frobenius norm $\|\hat W\|_F$ (not in the paper)")
+    _finish_axes(ax, "time t [s]", r"$\|\hat W\|_F$ [m/s$^2$ | rad/s$^2$]")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,288 @@
+"""Scalar metrics of a run and of a study, read from :class:`~qbss_pin.simulation.result.SimulationResult`.
+
+Every metric is a plain float in SI units ([m], [rad], [V], [N], [m/s]) or ``None`` where it
+does not apply (no samples in the window, no such signal, a non-finite value), so that a
+metrics dictionary is JSON-serialisable as is (``json.dumps(..., allow_nan=False)`` works).
+
+Windows:
+
+- "whole run": every recorded sample;
+- "last half": samples with ``t >= t_final / 2``, ``t_final`` being the planned horizon
+  ``metadata["options"]["t_final"]`` (falling back to the last sample time);
+- "after 1 s": samples with ``t >= 1`` s (the first second holds the transient of the
+  initial error and of the adaptation);
+- "first second": samples with ``0 <= t <= 1`` s.
+
+A diverged run (``metadata["status"] == "failed"``) is measured over the samples it has, and
+says so with ``diverged = True`` and ``diverged_at_s``; a window it never reached gives ``None``.
+Non-finite samples (NaN desired pose without a reference, the last samples of a blow-up) are
+left out of every reduction; a reduction with no finite sample gives ``None``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.simulation.result import SimulationResult
+
+Array = NDArray[np.float64]
+
+#: Time after which voltages are measured (past the initial transient) [s].
+VOLTAGE_WINDOW_START_S = 1.0
+#: End of the window of the observer's initial convergence [s].
+OBSERVER_FIRST_WINDOW_S = 1.0
+
+#: Keys :func:`run_metrics` always returns.
+METRIC_KEYS: tuple[str, ...] = (
+    "controller",
+    "status",
+    "n_samples",
+    "t_final_s",
+    "simulated_time_s",
+    "wall_time_s",
+    "diverged",
+    "diverged_at_s",
+    "failure_kind",
+    "failure_message",
+    "rms_position_error_last_half_m",
+    "rms_position_error_whole_m",
+    "max_position_error_m",
+    "max_position_error_last_half_m",
+    "rms_orientation_error_last_half_rad",
+    "rms_orientation_error_whole_rad",
+    "rms_error_last_half_per_axis",
+    "rms_error_whole_per_axis",
+    "max_error_per_axis",
+    "max_error_last_half_per_axis",
+    "peak_voltage_after_1s_V",
+    "rms_voltage_V",
+    "rms_internal_force_error_N",
+    "max_internal_force_error_N",
+    "observer_velocity_error_rms_first_s",
+    "observer_velocity_error_rms_last_half",
+    "final_weight_norm",
+)
+
+
+def wrap_angle(angle: Array) -> Array:
+    """Wrap angles to [-pi, pi) [rad]."""
+    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def tracking_error(result: SimulationResult) -> Array:
+    """Tracking error ``x_o - x_d`` (n, 3) [m, m, rad], the orientation error wrapped."""
+    error = np.array(result.x_o, dtype=float) - np.asarray(result.x_d, dtype=float)
+    if error.size:
+        error[:, 2] = wrap_angle(error[:, 2])
+    return error
+
+
+def velocity_error(result: SimulationResult) -> Array:
+    """True tracking-error rate ``e_dot = xd_o - xd_d`` (n, 3) [m/s, m/s, rad/s]."""
+    return np.asarray(result.xd_o, dtype=float) - np.asarray(result.xd_d, dtype=float)
+
+
+def signal_array(result: SimulationResult, name: str) -> Array | None:
+    """Controller signal ``name`` as an (n, k) float array, or ``None``.
+
+    ``None`` when the run has no such signal or its length differs from the run's.
+    """
+    value = result.signals.get(name)
+    if value is None:
+        return None
+    value = np.asarray(value, dtype=float)
+    n = len(result.t)
+    if value.ndim == 1:
+        value = value[:, None]
+    if value.ndim != 2 or value.shape[0] != n or value.shape[1] == 0:
+        return None
+    return value
+
+
+def velocity_estimation_error(result: SimulationResult) -> Array | None:
+    """Observer error ``e_hat_dot - e_dot`` (n, 3) [m/s, m/s, rad/s], or ``None``.
+
+    ``None`` when the run has no ``"velocity_estimate"`` signal (full-state controllers).
+    """
+    estimate = signal_array(result, "velocity_estimate")
+    if estimate is None or estimate.shape != np.shape(result.xd_o):
+        return None
+    return estimate - velocity_error(result)
+
+
+def true_uncertainty(result: SimulationResult) -> Array | None:
+    """True lumped uncertainty ``sigma = xdd_o - u`` of (9)-(10) (n, 3) [m/s^2, m/s^2, rad/s^2].
+
+    From the closed loop ``xdd_o = u + sigma``. ``None`` if the result lacks the true object
+    acceleration ``xdd_o`` (older files) or the task-space input signal ``"u"``.
+    """
+    xdd_o = getattr(result, "xdd_o", None)
+    u = signal_array(result, "u")
+    if xdd_o is None or u is None:
+        return None
+    xdd_o = np.asarray(xdd_o, dtype=float)
+    if xdd_o.ndim != 2 or xdd_o.shape != u.shape or xdd_o.shape[0] != len(result.t):
+        return None
+    return xdd_o - u
+
+
+def horizon(result: SimulationResult) -> float | None:
+    """Planned horizon ``t_final`` [s]: ``metadata["options"]["t_final"]``, else the last time."""
+    options = result.metadata.get("options") or {}
+    t_final = options.get("t_final") if isinstance(options, Mapping) else None
+    if t_final is not None:
+        return float(t_final)
+    t = np.asarray(result.t, dtype=float)
+    return float(t[-1]) if t.size else None
+
+
+def last_half_mask(result: SimulationResult) -> NDArray[np.bool_]:
+    """Samples with ``t >= t_final / 2`` (n,)."""
+    t = np.asarray(result.t, dtype=float)
+    t_final = horizon(result)
+    if t_final is None:
+        return np.zeros(t.shape, dtype=bool)
+    return t >= 0.5 * t_final
+
+
+def desired_internal_force(result: SimulationResult) -> Array:
+    """Desired internal force ``F_Id`` (6,) [N, N, N m]: ``metadata["F_Id"]`` if given, else 0."""
+    value = result.metadata.get("F_Id")
+    if value is None:
+        return np.zeros(6)
+    F_Id = np.asarray(value, dtype=float).reshape(-1)
+    return np.broadcast_to(F_Id, (6,)).astype(float) if F_Id.size in (1, 6) else np.zeros(6)
+
+
+def run_metrics(result: SimulationResult) -> dict[str, Any]:
+    """Scalar metrics of one run (see the module docstring for windows and conventions).
+
+    Position errors are Euclidean norms of the xy error ``|(x, y) - (x_d, y_d)|`` [m];
+    per-axis lists are ``[x, y, phi]`` of absolute errors [m, m, rad] (orientation wrapped to
+    [-pi, pi)). Voltages are the applied ones (after saturation). The observer velocity error
+    is the RMS of the Euclidean norm of ``e_hat_dot - e_dot`` over its three components
+    [m/s, m/s, rad/s mixed, as in the paper's Fig. 6].
+
+    Args:
+        result: A completed or partial (failed) run.
+
+    Returns:
+        Dictionary with the keys of :data:`METRIC_KEYS`: floats [SI], ``None`` where not
+        applicable, booleans, strings; JSON-serialisable.
+    """
+    meta = result.metadata
+    t = np.asarray(result.t, dtype=float)
+    n = int(t.size)
+    failure = result.failure or {}
+    status = meta.get("status")
+    diverged = status == "failed"
+    last = last_half_mask(result)
+    whole = np.ones(n, dtype=bool)
+
+    error = tracking_error(result) if n else np.zeros((0, 3))
+    xy_norm = np.hypot(error[:, 0], error[:, 1])
+
+    after_1s = t >= VOLTAGE_WINDOW_START_S
+    voltages = np.asarray(result.voltages, dtype=float)
+
+    F_I_error = np.asarray(result.F_I, dtype=float) - desired_internal_force(result)
+
+    out: dict[str, Any] = {
+        "controller": meta.get("controller"),
+        "status": status,
+        "n_samples": n,
+        "t_final_s": _float(horizon(result)),
+        "simulated_time_s": _float(t[-1]) if n else None,
+        "wall_time_s": _float(meta.get("wall_time_s")),
+        "diverged": bool(diverged),
+        "diverged_at_s": _float(failure.get("time_s")) if diverged else None,
+        "failure_kind": failure.get("kind") if diverged else None,
+        "failure_message": failure.get("message") if diverged else None,
+        "rms_position_error_last_half_m": _rms(xy_norm[last]),
+        "rms_position_error_whole_m": _rms(xy_norm),
+        "max_position_error_m": _max_abs(xy_norm),
+        "max_position_error_last_half_m": _max_abs(xy_norm[last]),
+        "rms_orientation_error_last_half_rad": _rms(error[last, 2]),
+        "rms_orientation_error_whole_rad": _rms(error[:, 2]),
+        "rms_error_last_half_per_axis": _per_axis(_rms, error, last),
+        "rms_error_whole_per_axis": _per_axis(_rms, error, whole),
+        "max_error_per_axis": _per_axis(_max_abs, error, whole),
+        "max_error_last_half_per_axis": _per_axis(_max_abs, error, last),
+        "peak_voltage_after_1s_V": _max_abs(voltages[after_1s]),
+        "rms_voltage_V": _rms(voltages[after_1s]),
+        "rms_internal_force_error_N": _rms(F_I_error),
+        "max_internal_force_error_N": _max_abs(F_I_error),
+        "observer_velocity_error_rms_first_s": None,
+        "observer_velocity_error_rms_last_half": None,
+        "final_weight_norm": None,
+    }
+
+    observer_error = velocity_estimation_error(result) if n else None
+    if observer_error is not None:
+        norm = np.linalg.norm(observer_error, axis=1)
+        first_s = (t >= 0.0) & (t <= OBSERVER_FIRST_WINDOW_S)
+        out["observer_velocity_error_rms_first_s"] = _rms(norm[first_s])
+        out["observer_velocity_error_rms_last_half"] = _rms(norm[last])
+
+    weight_norm = result.signals.get("weight_norm")
+    if weight_norm is not None and n and np.size(weight_norm):
+        out["final_weight_norm"] = _float(
+            np.asarray(weight_norm, dtype=float).reshape(n, -1)[-1, 0]
+        )
+    return out
+
+
+def study_metrics(results: Mapping[str, SimulationResult]) -> dict[str, dict[str, Any]]:
+    """Metrics of every run of a study, keyed by controller name (the study's keys, in order).
+
+    Args:
+        results: Study ``{controller_name: SimulationResult}``.
+
+    Returns:
+        ``{controller_name: run_metrics(result)}``.
+    """
+    return {name: run_metrics(result) for name, result in results.items()}
+
+
+def ratio(numerator: float | None, denominator: float | None) -> float | None:
+    """``numerator / denominator``, or ``None`` if either is missing or the denominator is 0."""
+    if numerator is None or denominator is None or denominator == 0.0:
+        return None
+    return _float(numerator / denominator)
+
+
+# ---------------------------------------------------------------------- helpers
+def _float(value: Any) -> float | None:
+    """A finite Python float, or ``None`` (missing, NaN or infinite)."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _finite(values: Array) -> Array:
+    """The finite entries of ``values``, flattened."""
+    values = np.asarray(values, dtype=float).reshape(-1)
+    return values[np.isfinite(values)]
+
+
+def _rms(values: Array) -> float | None:
+    values = _finite(values)
+    if values.size == 0:
+        return None
+    return _float(np.sqrt(np.mean(np.square(values))))
+
+
+def _max_abs(values: Array) -> float | None:
+    values = _finite(values)
+    if values.size == 0:
+        return None
+    return _float(np.max(np.abs(values)))
+
+
+def _per_axis(reduce: Any, error: Array, mask: NDArray[np.bool_]) -> list[float | None]:
+    return [reduce(error[mask, k]) for k in range(3)]

@@ -1,0 +1,573 @@
+"""Scenarios: every setting of a study, read from TOML into validated frozen dataclasses.
+
+A scenario file has the sections below (see ``qbss-pin show paper`` for a complete, commented
+example). Unknown sections or keys, wrong types and out-of-range values are refused before
+any simulation starts, with the file, the section and the key in the message.
+
+- top level: ``name``, ``description``, ``cell`` (a shipped cell name, ``default`` if
+  omitted, or a cell file path relative to the scenario file; see
+  :mod:`qbss_pin.model.cell_description`);
+- ``[simulation]``: ``horizon`` T_f [s], ``mode`` ("continuous" | "sampled"), ``rate`` [Hz]
+  (sampled mode), solver tolerances, recording rate, RK4 ``substep`` [s];
+- ``[plant]``: ``disturbance_scale`` (multiplies (84)), ``voltage_limit`` [V] (omit for none);
+  ``[plant.noise]``: sensor noise (standard deviations, rate, seed);
+- ``[trajectory]``: ``name`` ("lemniscate" | "paper-printed" | "constant"),
+  ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad];
+- ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
+  ``F_Id`` (6,) [N, N, N m];
+- ``[approximator]``: ``name`` ("qbss" | "bernstein" | "fourier" | "legendre" | "chebyshev"
+  | "rbf" | "fuzzy"), ``N``, ``p``, ``alpha``, ``beta``, ``q`` (q-BSS), ``n_terms`` (the
+  others), ``width`` (rbf, fuzzy; optional), the basis
+  input ``basis_input`` ("time" | "phase" | "error"), ``phase_period`` [s], ``error_scale``;
+- ``[adaptation]``: ``kappa`` (sigma-modification), ``Q`` (scalar c of Q = c I_6 in (22)),
+  ``enabled``; ``[adaptation.learning_rate]``: the paper's ``Gamma_sigma`` (times I_33) per
+  controller (``full``, ``observer``, ``full-filtered``); the adaptation gain is its inverse.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from qbss_pin.errors import ParameterError, QbssPinError
+from qbss_pin.utils.text_file import read_text_file
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+CONTROLLERS = ("full", "observer", "full-filtered")
+#: Values of ``approximator.name`` (see :mod:`qbss_pin.approximation.approximators`).
+APPROXIMATOR_CHOICES = ("qbss", "bernstein", "fourier", "legendre", "chebyshev", "rbf", "fuzzy")
+
+
+class ScenarioError(QbssPinError, ValueError):
+    """A scenario file or override is invalid; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """``[simulation]``: horizon, mode and solver settings."""
+
+    horizon: float = 20.0
+    mode: str = "continuous"
+    rate: float | None = None
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_step: float = 0.01
+    output_rate: float = 200.0
+    substep: float = 1e-3
+    method: str = "BDF"
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """``[plant.noise]``: sensor noise (0 = off)."""
+
+    joint_angle_std: float = 0.0
+    twist_std: float = 0.0
+    force_std: float = 0.0
+    rate: float = 1000.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """``[plant]``: disturbance scale, voltage limit and sensor noise."""
+
+    disturbance_scale: float = 1.0
+    voltage_limit: float | None = None
+    noise: NoiseSettings = field(default_factory=NoiseSettings)
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    """``[trajectory]``: desired path and the object's initial offset from it."""
+
+    name: str = "lemniscate"
+    initial_offset: tuple[float, float, float] = (0.05, -0.05, 0.0)
+
+
+@dataclass(frozen=True)
+class GainSettings:
+    """``[gains]``: (38)-(41), ``K_I`` and ``F_Id``."""
+
+    l_v: float = 45.0
+    gamma: float = 5.0
+    k_v: float = 15.0
+    mu: float = 10.0
+    k_internal: float = 100.0
+    F_Id: tuple[float, float, float, float, float, float] = (0.0,) * 6
+
+
+@dataclass(frozen=True)
+class ApproximatorSettings:
+    """``[approximator]``: basis and its input.
+
+    ``name`` is one of :data:`APPROXIMATOR_CHOICES`; ``qbss`` uses ``N``, ``p``, ``alpha``,
+    ``beta``, ``q`` (``N + p + 1`` terms), the others ``n_terms`` (terms per axis), and
+    ``rbf`` and ``fuzzy`` also ``width`` (``None``: the centre spacing).
+    """
+
+    name: str = "qbss"
+    n_terms: int = 11
+    width: float | None = None
+    N: int = 10
+    p: int = 0
+    alpha: float = 0.0
+    beta: float = 0.0
+    q: float = 0.9
+    basis_input: str = "time"
+    phase_period: float = 2.0 * math.pi
+    error_scale: tuple[float, float, float] = (0.05, 0.05, 0.05)
+
+
+@dataclass(frozen=True)
+class LearningRates:
+    """``[adaptation.learning_rate]``: ``Gamma_sigma`` per controller (scalar times I)."""
+
+    full: float = 1e-5
+    observer: float = 1.0 / 3000.0
+    full_filtered: float = 1.0 / 3000.0
+
+    def for_controller(self, name: str) -> float:
+        """The learning rate of controller ``name``."""
+        return getattr(self, name.replace("-", "_"))
+
+
+@dataclass(frozen=True)
+class AdaptationSettings:
+    """``[adaptation]``: learning rates, sigma-modification, ``Q`` of (22)."""
+
+    kappa: float = 0.0
+    Q: float = 1.0
+    enabled: bool = True
+    learning_rate: LearningRates = field(default_factory=LearningRates)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete study description (see the module docstring)."""
+
+    name: str = "paper"
+    description: str = ""
+    cell: str = "default"
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    plant: PlantSettings = field(default_factory=PlantSettings)
+    trajectory: TrajectorySettings = field(default_factory=TrajectorySettings)
+    gains: GainSettings = field(default_factory=GainSettings)
+    approximator: ApproximatorSettings = field(default_factory=ApproximatorSettings)
+    adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
+    source: str = field(default="<defaults>", compare=False)
+
+
+# ---------------------------------------------------------------------- validation rules
+# (section.key) -> (kind, constraint); kinds: float, int, str, bool, vector:N, choice:...
+_POSITIVE = "> 0"
+_NONNEG = ">= 0"
+_RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
+    "simulation.horizon": ("float", _POSITIVE),
+    "simulation.mode": ("choice", ("continuous", "sampled")),
+    "simulation.rate": ("float", "in [1e-3, 1e6]"),
+    "simulation.rtol": ("float", _POSITIVE),
+    "simulation.atol": ("float", _POSITIVE),
+    "simulation.max_step": ("float", _POSITIVE),
+    "simulation.output_rate": ("float", "in [1e-3, 1e5]"),
+    "simulation.substep": ("float", _POSITIVE),
+    "simulation.method": ("choice", ("BDF", "scipy-BDF", "Radau", "LSODA", "RK45", "DOP853")),
+    "plant.disturbance_scale": ("float", None),
+    "plant.voltage_limit": ("float", _POSITIVE),
+    "plant.noise.joint_angle_std": ("float", _NONNEG),
+    "plant.noise.twist_std": ("float", _NONNEG),
+    "plant.noise.force_std": ("float", _NONNEG),
+    "plant.noise.rate": ("float", _POSITIVE),
+    "plant.noise.seed": ("int", _NONNEG),
+    "trajectory.name": ("choice", ("lemniscate", "paper-printed", "constant")),
+    "trajectory.initial_offset": ("vector:3", None),
+    "gains.l_v": ("float", _POSITIVE),
+    "gains.gamma": ("float", _POSITIVE),
+    "gains.k_v": ("float", _POSITIVE),
+    "gains.mu": ("float", _POSITIVE),
+    "gains.k_internal": ("float", _NONNEG),
+    "gains.F_Id": ("vector:6", None),
+    "approximator.name": ("choice", APPROXIMATOR_CHOICES),
+    "approximator.n_terms": ("int", "in [1, 500]"),
+    "approximator.width": ("float", _POSITIVE),
+    "approximator.N": ("int", "in [1, 500]"),
+    "approximator.p": ("int", "in [0, 500]"),
+    "approximator.alpha": ("float", _NONNEG),
+    "approximator.beta": ("float", _NONNEG),
+    "approximator.q": ("float", "in (0, 1]"),
+    "approximator.basis_input": ("choice", ("time", "phase", "error")),
+    "approximator.phase_period": ("float", _POSITIVE),
+    "approximator.error_scale": ("vector:3", _POSITIVE),
+    "adaptation.kappa": ("float", _NONNEG),
+    "adaptation.Q": ("float", _POSITIVE),
+    "adaptation.enabled": ("bool", None),
+    "adaptation.learning_rate.full": ("float", _POSITIVE),
+    "adaptation.learning_rate.observer": ("float", _POSITIVE),
+    "adaptation.learning_rate.full-filtered": ("float", _POSITIVE),
+}
+_TOP_KEYS = ("name", "description", "cell")
+_SECTIONS = ("simulation", "plant", "plant.noise", "trajectory", "gains", "approximator",
+             "adaptation", "adaptation.learning_rate")  # fmt: skip
+
+
+def _in_range(x: float, constraint: str | None) -> bool:
+    """Whether ``x`` satisfies a rule's constraint (``"> 0"``, ``"in [1, 200]"``, ...)."""
+    if constraint is None:
+        return True
+    fixed = {_POSITIVE: x > 0, _NONNEG: x >= 0, ">= 1": x >= 1, "in (0, 1]": 0 < x <= 1}
+    if constraint in fixed:
+        return fixed[constraint]
+    low, high = (float(v) for v in constraint[len("in [") : -1].split(","))
+    return low <= x <= high
+
+
+def _check_value(where: str, key: str, value: Any) -> Any:
+    """Check one value against its rule; return it normalised (tuples for vectors)."""
+    kind, constraint = _RULES[key]
+    bad = ScenarioError
+    if kind == "choice":
+        assert isinstance(constraint, tuple)
+        if value not in constraint:
+            raise bad(
+                f"{where}: {key} = {value!r} is not valid; choose one of: {', '.join(constraint)}"
+            )
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise bad(f"{where}: {key} = {value!r} must be true or false")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad(f"{where}: {key} = {value!r} must be an integer")
+        numbers = [float(value)]
+    elif kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad(f"{where}: {key} = {value!r} must be a number")
+        numbers = [float(value)]
+    else:  # vector:N
+        n = int(kind.split(":")[1])
+        if (
+            not isinstance(value, list)
+            or len(value) != n
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)
+        ):
+            raise bad(f"{where}: {key} = {value!r} must be a list of {n} numbers")
+        numbers = [float(v) for v in value]
+    for x in numbers:
+        if not math.isfinite(x):
+            raise bad(f"{where}: {key} = {value!r} must be finite")
+        ok = _in_range(x, constraint if not isinstance(constraint, tuple) else None)
+        if not ok:
+            raise bad(f"{where}: {key} = {value!r} is out of range: must be {constraint}")
+    if kind.startswith("vector"):
+        return tuple(numbers)
+    if kind == "float":
+        return float(value)
+    return value
+
+
+def _flatten(table: dict[str, Any], where: str, prefix: str = "") -> dict[str, Any]:
+    """Flatten nested TOML tables into dotted keys, refusing unknown sections and keys."""
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            if dotted not in _SECTIONS:
+                valid = ", ".join(f"[{s}]" for s in _SECTIONS)
+                raise ScenarioError(f"{where}: unknown section [{dotted}]; valid sections: {valid}")
+            flat.update(_flatten(value, where, dotted + "."))
+        elif prefix == "" and key in _TOP_KEYS:
+            if not isinstance(value, str):
+                raise ScenarioError(f"{where}: {key} = {value!r} must be a string")
+            flat[key] = value
+        elif dotted in _RULES:
+            flat[dotted] = value
+        else:
+            section = prefix[:-1]
+            if prefix:
+                rest = [k[len(prefix) :] for k in _RULES if k.startswith(prefix)]
+                valid_keys = sorted(k for k in rest if "." not in k)
+            else:
+                valid_keys = list(_TOP_KEYS)
+            place = f"[{section}]" if section else "the top level"
+            raise ScenarioError(
+                f"{where}: unknown key {key!r} in {place}; valid keys: {', '.join(valid_keys)}"
+            )
+    return flat
+
+
+def _build(flat: dict[str, Any], where: str, source: str) -> Scenario:
+    """Validated :class:`Scenario` from flat dotted keys."""
+    values = {k: (v if k in _TOP_KEYS else _check_value(where, k, v)) for k, v in flat.items()}
+
+    def section(cls: type, prefix: str) -> Any:
+        kwargs = {}
+        for f in fields(cls):
+            key = prefix + f.name.replace("full_filtered", "full-filtered")
+            if is_dataclass(f.type) or f.name in ("noise", "learning_rate"):
+                sub_cls = {"noise": NoiseSettings, "learning_rate": LearningRates}[f.name]
+                kwargs[f.name] = section(sub_cls, key + ".")
+            elif key in values:
+                kwargs[f.name] = values[key]
+        return cls(**kwargs)
+
+    scenario = Scenario(
+        name=values.get("name", "custom"),
+        description=values.get("description", ""),
+        cell=values.get("cell", "default"),
+        simulation=section(SimulationSettings, "simulation."),
+        plant=section(PlantSettings, "plant."),
+        trajectory=section(TrajectorySettings, "trajectory."),
+        gains=section(GainSettings, "gains."),
+        approximator=section(ApproximatorSettings, "approximator."),
+        adaptation=section(AdaptationSettings, "adaptation."),
+        source=source,
+    )
+    _check_consistency(scenario, where)
+    return scenario
+
+
+def _check_consistency(s: Scenario, where: str) -> None:
+    sim = s.simulation
+    if sim.mode == "sampled" and sim.rate is None:
+        raise ScenarioError(
+            f"{where}: simulation.mode = 'sampled' needs simulation.rate, the controller rate "
+            "in Hz (e.g. rate = 1000.0)"
+        )
+    if sim.mode == "continuous" and sim.rate is not None:
+        raise ScenarioError(
+            f"{where}: simulation.rate = {sim.rate:g} is set but simulation.mode is "
+            "'continuous'; set mode = 'sampled' or remove rate"
+        )
+    a = s.approximator
+    if a.alpha > a.beta:
+        raise ScenarioError(
+            f"{where}: approximator.alpha = {a.alpha:g} > approximator.beta = {a.beta:g}; "
+            "the q-BSS operator needs 0 <= alpha <= beta"
+        )
+    from qbss_pin.approximation.approximators import approximator_from_settings
+
+    try:
+        approximator_from_settings(a)
+    except ParameterError as exc:
+        keys = "approximator.N, approximator.p" if a.name == "qbss" else "approximator.n_terms"
+        raise ScenarioError(f"{where}: [approximator] name = {a.name!r} ({keys}): {exc}") from exc
+
+
+def shipped_scenarios_directory() -> Path:
+    """Folder of the shipped scenario files."""
+    return Path(__file__).resolve().parent / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(p.stem for p in shipped_scenarios_directory().glob("*.toml"))
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """Path of a shipped scenario (by name) or of a scenario file.
+
+    Raises:
+        ScenarioError: Neither a shipped name nor an existing file (lists the shipped ones).
+    """
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        if not candidate.is_file():
+            raise ScenarioError(f"scenario file not found: {candidate}")
+        return candidate
+    shipped = shipped_scenarios_directory() / f"{name_or_path}.toml"
+    if shipped.is_file():
+        return shipped
+    raise ScenarioError(
+        f"unknown scenario {str(name_or_path)!r}: not a file, and not one of the shipped "
+        f"scenarios: {', '.join(shipped_scenarios())}"
+    )
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``KEY=VALUE`` of ``--set`` (VALUE in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ScenarioError(f"--set {text!r}: expected KEY=VALUE, e.g. gains.k_v=20")
+    key, raw = (part.strip() for part in text.split("=", 1))
+    if key not in _RULES and key not in _TOP_KEYS:
+        raise ScenarioError(
+            f"--set {key}: unknown key; valid keys: {', '.join([*_TOP_KEYS, *_RULES])}"
+        )
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read a shipped scenario or a scenario file, apply ``--set`` overrides, validate.
+
+    Args:
+        name_or_path: A shipped name (``paper``) or a path to a ``.toml`` file.
+        overrides: ``KEY=VALUE`` strings with dotted keys (``gains.k_v=20``).
+
+    Raises:
+        ScenarioError: The file is missing or malformed, or a key or value is invalid (the
+            message names the file and the key).
+    """
+    path = scenario_path(name_or_path)
+    text = read_text_file(path, ScenarioError, "scenario")
+    return scenario_from_text(text, str(path), overrides, base_dir=path.parent)
+
+
+def scenario_from_text(
+    text: str,
+    where: str = "<text>",
+    overrides: list[str] | None = None,
+    base_dir: str | Path | None = None,
+) -> Scenario:
+    """Validated :class:`Scenario` from TOML text (see :func:`load_scenario`).
+
+    Args:
+        text: The TOML document.
+        where: Name of the source used in messages.
+        overrides: ``KEY=VALUE`` strings (a ``cell`` path given here is relative to the
+            current folder).
+        base_dir: Folder a relative ``cell`` path in ``text`` resolves against (default:
+            the current folder).
+    """
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: not valid TOML: {exc}") from exc
+    flat = _flatten(table, where)
+    if "cell" in flat:
+        flat["cell"] = _resolve_cell(flat["cell"], where, Path(base_dir or "."))
+    for item in overrides or []:
+        key, value = parse_override(item)
+        if key == "cell":
+            value = _resolve_cell(value, f"{where} (--set cell)", Path("."))
+        elif key in _TOP_KEYS and not isinstance(value, str):
+            raise ScenarioError(f"--set {key}: {value!r} must be a string")
+        flat[key] = value
+    try:
+        return _build(flat, where + (" (with --set overrides)" if overrides else ""), where)
+    except ParameterError as exc:  # a dataclass further down refused a combination
+        raise ScenarioError(f"{where}: {exc}") from exc
+
+
+def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
+    """A shipped cell name as is, or the absolute path of a cell file (checked to exist)."""
+    from qbss_pin.errors import CellDescriptionError
+    from qbss_pin.model.cell_description import cell_path, shipped_cells
+
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(
+            f"{where}: cell = {value!r} must be a shipped cell name "
+            f"({', '.join(shipped_cells())}) or the path of a cell .toml file"
+        )
+    if value in shipped_cells() and not (base_dir / value).is_file():
+        return value
+    try:
+        return str(cell_path(value, relative_to=base_dir).resolve())
+    except CellDescriptionError as exc:
+        raise ScenarioError(f"{where}: cell = {value!r}: {exc}") from exc
+
+
+def scenario_to_toml(s: Scenario) -> str:
+    """The scenario as TOML text (complete: every field, the effective values)."""
+
+    def fmt(value: Any) -> str:
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, str):
+            return json.dumps(value)  # a JSON string is a valid TOML basic string
+        if isinstance(value, (tuple, list)):
+            return "[" + ", ".join(fmt(v) for v in value) + "]"
+        return repr(float(value)) if isinstance(value, float) else str(value)
+
+    lines = [
+        f"name = {fmt(s.name)}",
+        f"description = {fmt(s.description)}",
+        f"cell = {fmt(s.cell)}",
+        "",
+    ]
+    for section_name in (
+        "simulation",
+        "plant",
+        "trajectory",
+        "gains",
+        "approximator",
+        "adaptation",
+    ):
+        obj = getattr(s, section_name)
+        lines.append(f"[{section_name}]")
+        nested = []
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            if is_dataclass(value):
+                nested.append((f.name, value))
+            elif value is not None:
+                lines.append(f"{f.name} = {fmt(value)}")
+        for sub_name, sub in nested:
+            lines.append("")
+            lines.append(f"[{section_name}.{sub_name}]")
+            for f in fields(sub):
+                key = f.name.replace("full_filtered", '"full-filtered"')
+                lines.append(f"{key} = {fmt(getattr(sub, f.name))}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def with_horizon(s: Scenario, horizon: float) -> Scenario:
+    """A copy of ``s`` with another horizon (tests and quick looks)."""
+    return replace(s, simulation=replace(s.simulation, horizon=horizon))
+
+
+def scenario_keys() -> tuple[str, ...]:
+    """Every dotted key a scenario accepts (``simulation.horizon``, ``gains.k_v``, ...)."""
+    return tuple(_RULES)
+
+
+def check_scenario_value(where: str, key: str, value: Any) -> Any:
+    """Validate one value of dotted ``key`` against its rule; return it normalised.
+
+    Raises:
+        ScenarioError: Unknown key, wrong type or out of range (the message names both).
+    """
+    if key not in _RULES:
+        raise ScenarioError(f"{where}: unknown scenario key {key!r}; valid: {', '.join(_RULES)}")
+    return _check_value(where, key, value)
+
+
+def scenario_key_kind(key: str) -> str:
+    """The kind of dotted ``key``: ``float``, ``int``, ``bool``, ``choice`` or ``vector:N``."""
+    return _RULES[key][0]
+
+
+def with_values(s: Scenario, values: dict[str, Any], where: str = "<values>") -> Scenario:
+    """A copy of ``s`` with dotted keys set (``{"gains.k_v": 20.0}``), validated as a whole.
+
+    Args:
+        s: The base scenario.
+        values: Dotted scenario keys and their values (vectors as lists or tuples).
+        where: Source named in error messages.
+
+    Raises:
+        ScenarioError: An unknown key, a bad value or an inconsistent combination.
+    """
+    flat = _flatten(tomllib.loads(scenario_to_toml(s)), where)
+    for key, value in values.items():
+        if key not in _RULES:
+            raise ScenarioError(
+                f"{where}: unknown scenario key {key!r}; valid: {', '.join(_RULES)}"
+            )
+        flat[key] = list(value) if isinstance(value, tuple) else value
+    try:
+        return _build(flat, where, s.source)
+    except ParameterError as exc:
+        raise ScenarioError(f"{where}: {exc}") from exc

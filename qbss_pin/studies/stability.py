@@ -1,0 +1,683 @@
+"""Stability tools: frozen-time eigenvalues, adaptation-gain and sampled-data ``K_I`` limits.
+
+Three questions about a scenario's closed loop (plant + adaptive controller), each answered
+twice, once by a cheap linear prediction and once by short simulations:
+
+1. **Frozen-time eigenvalues** (:func:`frozen_time_eigenvalues`): the eigenvalues of the
+   structured Jacobian of the continuous-time loop (:meth:`qbss_pin.simulation.engine._Loop.jacobian`,
+   12 plant states + the controller's states) at states along the simulated path, time frozen.
+   A pair in the right half-plane means the loop is locally unstable there.
+2. **Largest stable adaptation gain** ``Gamma_sigma^-1`` (:func:`predicted_adaptation_gain_limit`,
+   by bisection on the frozen-time eigenvalues at ``t = 0``, and
+   :func:`largest_stable_adaptation_gain`, by bisection on short simulated runs). With the
+   basis input ``s = t / T_f`` the regressor is the unit vector of the first basis function
+   at ``t = 0`` (``|Z|^2 = 1``, its largest value), so the start of the path is where the
+   adaptation is most aggressive and the frozen-time test most demanding.
+3. **Largest stable internal-force gain** ``K_I`` of the sampled-data loop at a rate
+   (:func:`largest_stable_internal_gain`, by bisection on the spectral radius of the
+   linearised one-sample map, :func:`~qbss_pin.simulation.engine.sampled_loop_spectral_radius`;
+   :func:`sampled_run_is_stable` confirms with a short sampled run).
+
+Short runs keep the scenario's horizon ``T_f`` in the regressor (the basis input
+``s = t / T_f`` must not change with the run length): the controller is built from the full
+scenario and only the simulated horizon is shortened.
+
+:func:`stability_report` gathers all of it for ``qbss-pin stability`` (registered by
+:func:`register_cli`) and draws ``stability.png``. ``docs/stability.md`` explains the numbers
+on the default cell (why the paper's ``Gamma_sigma = 1e-5 I`` fails there: the motor
+inductance).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.control.controller import Controller
+from qbss_pin.errors import QbssPinError, SimulationError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.plant.cooperative_plant import N_STATES, CooperativePlant
+from qbss_pin.simulation.engine import (
+    UNSTABLE_GROWTH_RATE,
+    SampledDataWarning,
+    SimulationOptions,
+    _Loop,
+    sampled_loop_spectral_radius,
+    simulate,
+)
+from qbss_pin.studies.scenario import CONTROLLERS, Scenario
+from qbss_pin.studies.study import (
+    build_cell,
+    build_controller,
+    build_plant,
+    initial_plant_state,
+    simulation_options,
+)
+from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
+
+Array = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+#: Max real part [1/s] of the frozen-time eigenvalues above which the loop counts as
+#: unstable. The adaptive weights give many neutral eigenvalues (real parts ~1e-14 1/s);
+#: the instability of section 9 of DESIGN.md grows at tens to hundreds of 1/s.
+GROWTH_THRESHOLD = 1e-3
+#: Eigenvalues with modulus below this [1/s] are neutral (adaptive weights) in summaries.
+NEUTRAL_MODULUS = 1e-6
+#: Default peak armature current [A] above which a completed short run counts as unbounded.
+CURRENT_BOUND = 200.0
+#: Default adaptation gains of the report's eigenvalue plots and tables.
+REPORT_GAINS = (1e3, 3e3, 1e4, 3e4, 1e5)
+
+
+class StabilityError(QbssPinError):
+    """A stability question cannot be answered (bad bracket, no stable reference run)."""
+
+
+# ---------------------------------------------------------------------- building blocks
+def _set_learning_rate(scenario: Scenario, name: str, gain: float) -> Scenario:
+    """``scenario`` with the adaptation gain (``1 / learning_rate``) of ``name`` set."""
+    if not (math.isfinite(gain) and gain > 0):
+        raise StabilityError(f"adaptation gain {gain!r} must be finite and > 0")
+    rates = replace(scenario.adaptation.learning_rate, **{name.replace("-", "_"): 1.0 / gain})
+    return replace(scenario, adaptation=replace(scenario.adaptation, learning_rate=rates))
+
+
+def _check_name(name: str) -> None:
+    if name not in CONTROLLERS:
+        raise StabilityError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+
+
+def scenario_adaptation_gain(scenario: Scenario, name: str) -> float:
+    """The adaptation gain ``Gamma_sigma^-1`` of controller ``name`` in ``scenario``."""
+    _check_name(name)
+    return 1.0 / scenario.adaptation.learning_rate.for_controller(name)
+
+
+def closed_loop(
+    scenario: Scenario,
+    name: str,
+    adaptation_gain: float | None = None,
+    k_internal: float | None = None,
+    cell: CooperativeCell | None = None,
+) -> tuple[CooperativePlant, Controller, Array]:
+    """Plant, controller and initial loop state ``Y0`` (plant + controller) of a scenario.
+
+    Args:
+        scenario: The study settings (its horizon sets the regressor's ``T_f``).
+        name: ``full``, ``observer`` or ``full-filtered``.
+        adaptation_gain: ``Gamma_sigma^-1`` (default: the scenario's).
+        k_internal: ``K_I`` (default: the scenario's).
+        cell: Use this cell instead of the scenario's (e.g. modified motors).
+
+    Returns:
+        ``(plant, controller, Y0)``.
+    """
+    _check_name(name)
+    if adaptation_gain is not None:
+        scenario = _set_learning_rate(scenario, name, adaptation_gain)
+    if k_internal is not None:
+        scenario = replace(scenario, gains=replace(scenario.gains, k_internal=float(k_internal)))
+    cell = cell if cell is not None else build_cell(scenario)
+    plant = build_plant(scenario, cell)
+    controller = build_controller(name, scenario, cell)
+    y0 = initial_plant_state(scenario, plant)
+    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, plant.mechanics(0.0, y0))))
+    return plant, controller, np.concatenate([y0, z0])
+
+
+def _short_run(
+    scenario: Scenario,
+    name: str,
+    horizon: float,
+    adaptation_gain: float | None = None,
+    k_internal: float | None = None,
+    cell: CooperativeCell | None = None,
+    rate: float | None = None,
+) -> tuple[bool, float | None, Any]:
+    """Simulate ``horizon`` seconds (continuous, or sampled at ``rate``); keep ``T_f``.
+
+    Returns:
+        ``(completed, failure_time, result)``; ``failure_time`` [s] is ``None`` if completed.
+    """
+    plant, controller, Y0 = closed_loop(scenario, name, adaptation_gain, k_internal, cell)
+    options = replace(simulation_options(scenario, progress=False), t_final=horizon)
+    if rate is not None:
+        options = replace(options, mode="sampled", rate=float(rate))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SampledDataWarning)
+            result = simulate(plant, controller, Y0[:N_STATES], options)
+    except SimulationError as exc:
+        return False, float(exc.time), exc.result
+    return True, None, result
+
+
+def max_real_part(eigenvalues: ArrayLike) -> Array | float:
+    """Largest real part [1/s] over the last axis (one value per frozen time)."""
+    ev = np.asarray(eigenvalues)
+    out = ev.real.max(axis=-1)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def dominant_eigenvalue(eigenvalues: ArrayLike, neutral: float = NEUTRAL_MODULUS) -> complex:
+    """The non-neutral eigenvalue (modulus > ``neutral`` [1/s]) with the largest real part."""
+    ev = np.ravel(np.asarray(eigenvalues))
+    ev = ev[np.abs(ev) > neutral]
+    if ev.size == 0:
+        return 0j
+    return complex(ev[np.argmax(ev.real)])
+
+
+def _jacobian_eigenvalues(plant: CooperativePlant, controller: Controller, t: float, Y: Array):
+    loop = _Loop(plant, controller, SimulationOptions())
+    return np.linalg.eigvals(loop.jacobian(float(t), np.asarray(Y, dtype=float)))
+
+
+# ---------------------------------------------------------------------- frozen time
+def frozen_time_eigenvalues(
+    scenario: Scenario,
+    controller_name: str,
+    times: ArrayLike | None = None,
+    adaptation_gain: float | None = None,
+    reference_gain: float | None = None,
+    cell: CooperativeCell | None = None,
+) -> tuple[Array, ComplexArray]:
+    """Frozen-time eigenvalues of the continuous-time closed loop along the simulated path.
+
+    The loop (12 plant states + controller states) is linearised with its structured
+    Jacobian at ``(t_k, Y(t_k))``, time frozen. The states ``Y(t_k)`` come from a
+    simulation of the scenario at ``adaptation_gain`` up to ``max(times)``: the loop is
+    linearised where it actually goes, not at a made-up state on the desired path (the
+    object starts off the path, with a transient). At ``t = 0`` the state is the scenario's
+    initial state (at rest, holding currents) whatever the gain.
+
+    When the run at ``adaptation_gain`` diverges before ``max(times)`` there is no state to
+    linearise at; the states then come from a run at ``reference_gain`` (default: the
+    scenario's gain for this controller) along the same path, and only the gain in the
+    Jacobian is swapped to ``adaptation_gain``. That answers "is the loop at this gain
+    stable near the path the stable loop follows", which is the frozen-time question; the
+    weights of the reference run differ from those the divergent run would have had, a
+    second-order effect next to the gain.
+
+    Args:
+        scenario: The study settings.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        times: Frozen times [s] (default: 0, 0.1, ..., 1 s, clipped to the horizon).
+        adaptation_gain: ``Gamma_sigma^-1`` (default: the scenario's).
+        reference_gain: Gain of the fallback run (default: the scenario's).
+        cell: Use this cell instead of the scenario's.
+
+    Returns:
+        ``(times, eigenvalues)``: times (n,) [s] and all eigenvalues (n, n_states) [1/s]
+        (including the fast internal-force modes near ``-5e5 1/s`` and the neutral weights).
+
+    Raises:
+        StabilityError: Neither run reaches ``max(times)``.
+    """
+    _check_name(controller_name)
+    horizon = scenario.simulation.horizon
+    if times is None:
+        times = np.linspace(0.0, min(1.0, horizon), 11)
+    t = np.atleast_1d(np.asarray(times, dtype=float))
+    if t.size == 0 or np.any(t < 0) or np.any(t > horizon):
+        raise StabilityError(f"times must lie in [0, {horizon:g}] s (the scenario's horizon)")
+    gain = scenario_adaptation_gain(scenario, controller_name)
+    gain = gain if adaptation_gain is None else float(adaptation_gain)
+    plant, controller, Y0 = closed_loop(scenario, controller_name, gain, cell=cell)
+    t_end = float(t.max())
+    states = np.tile(Y0, (t.size, 1))
+    if t_end > 0:
+        gains = [gain, reference_gain or scenario_adaptation_gain(scenario, controller_name)]
+        for g in gains:
+            ok, _, result = _short_run(scenario, controller_name, t_end, g, cell=cell)
+            if ok:
+                break
+        else:
+            raise StabilityError(
+                f"{controller_name}: neither the run at gain {gains[0]:g} nor the reference "
+                f"run at {gains[1]:g} reaches t = {t_end:g} s; pass a stable reference_gain"
+            )
+        recorded = np.hstack([result.x_o, result.xd_o, result.currents, result.controller_states])
+        for j in range(recorded.shape[1]):
+            states[:, j] = np.interp(t, result.t, recorded[:, j])
+    eigenvalues = np.array(
+        [_jacobian_eigenvalues(plant, controller, tk, Yk) for tk, Yk in zip(t, states, strict=True)]
+    )
+    return t, eigenvalues
+
+
+def initial_max_real_part(
+    scenario: Scenario,
+    controller_name: str,
+    adaptation_gain: float,
+    cell: CooperativeCell | None = None,
+) -> float:
+    """Max real part [1/s] of the frozen-time eigenvalues at ``t = 0`` (no simulation)."""
+    plant, controller, Y0 = closed_loop(scenario, controller_name, adaptation_gain, cell=cell)
+    return float(max_real_part(_jacobian_eigenvalues(plant, controller, 0.0, Y0)))
+
+
+# ---------------------------------------------------------------------- bisection
+def _log_bisect(is_stable: Callable[[float], bool], low: float, high: float, tol: float, what: str):
+    """Largest stable value in ``[low, high]`` by bisection on a log scale.
+
+    Returns ``high`` when it is stable (no limit in the bracket); raises when ``low`` is not.
+    Stops when ``high / low < 1 + tol`` and returns the stable end.
+    """
+    if not (0 < low < high and math.isfinite(high)):
+        raise StabilityError(f"{what}: need 0 < low < high, got low = {low!r}, high = {high!r}")
+    if not is_stable(low):
+        raise StabilityError(f"{what}: already unstable at the lower end {low:g}; lower it")
+    if is_stable(high):
+        return float(high)
+    while high / low > 1.0 + tol:
+        mid = math.sqrt(low * high)
+        if is_stable(mid):
+            low = mid
+        else:
+            high = mid
+    return float(low)
+
+
+def predicted_adaptation_gain_limit(
+    scenario: Scenario,
+    controller_name: str,
+    low: float = 1e2,
+    high: float = 1e6,
+    tol: float = 0.01,
+    threshold: float = GROWTH_THRESHOLD,
+    cell: CooperativeCell | None = None,
+) -> float:
+    """Adaptation gain where the frozen-time eigenvalues at ``t = 0`` leave the left half-plane.
+
+    Bisection (log scale) on ``max Re lambda(J(0, Y0; gain)) > threshold``; cheap (one
+    Jacobian per step, no simulation).
+
+    Args:
+        scenario: The study settings.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        low: Lower end of the bracket (must be stable).
+        high: Upper end; returned when it is still stable.
+        tol: Relative width of the final bracket.
+        threshold: Growth rate [1/s] counted as unstable.
+        cell: Use this cell instead of the scenario's.
+
+    Returns:
+        The largest gain found stable.
+    """
+    return _log_bisect(
+        lambda g: initial_max_real_part(scenario, controller_name, g, cell) <= threshold,
+        low,
+        high,
+        tol,
+        f"frozen-time prediction for {controller_name}",
+    )
+
+
+def adaptation_run_is_stable(
+    scenario: Scenario,
+    controller_name: str,
+    adaptation_gain: float,
+    horizon: float = 1.0,
+    current_bound: float = CURRENT_BOUND,
+    cell: CooperativeCell | None = None,
+) -> bool:
+    """A short continuous run completes (no :class:`SimulationError`) with currents bounded.
+
+    Args:
+        scenario: The study settings (``T_f`` of the regressor kept).
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        adaptation_gain: ``Gamma_sigma^-1``.
+        horizon: Simulated time [s].
+        current_bound: Largest peak armature current [A] of a bounded run.
+        cell: Use this cell instead of the scenario's.
+    """
+    ok, _, result = _short_run(scenario, controller_name, horizon, adaptation_gain, cell=cell)
+    return ok and float(np.max(np.abs(result.currents))) <= current_bound
+
+
+def largest_stable_adaptation_gain(
+    scenario: Scenario,
+    controller_name: str,
+    low: float = 1e2,
+    high: float = 1e6,
+    horizon: float = 1.0,
+    tol: float = 0.05,
+    current_bound: float = CURRENT_BOUND,
+    cell: CooperativeCell | None = None,
+) -> float:
+    """Largest adaptation gain whose short run stays bounded, by bisection (log scale).
+
+    "Stable" is :func:`adaptation_run_is_stable`: the run of ``horizon`` seconds completes
+    without a :class:`~qbss_pin.errors.SimulationError` and its peak current stays below
+    ``current_bound``. Compare with :func:`predicted_adaptation_gain_limit` (frozen time).
+
+    Args:
+        scenario: The study settings.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        low: Lower end of the bracket (must be stable).
+        high: Upper end; returned when it is still stable.
+        horizon: Length of each run [s].
+        tol: Relative width of the final bracket.
+        current_bound: Peak current [A] of a bounded run.
+        cell: Use this cell instead of the scenario's.
+
+    Returns:
+        The largest gain found stable.
+    """
+    return _log_bisect(
+        lambda g: adaptation_run_is_stable(
+            scenario, controller_name, g, horizon, current_bound, cell
+        ),
+        low,
+        high,
+        tol,
+        f"simulated limit for {controller_name}",
+    )
+
+
+# ---------------------------------------------------------------------- sampled data
+def sampled_growth_rate(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float,
+    k_internal: float,
+    substep: float = 2.5e-4,
+) -> float:
+    """Growth rate ``rate * ln(rho)`` [1/s] of the linearised one-sample map at the start."""
+    plant, controller, Y0 = closed_loop(scenario, controller_name, k_internal=k_internal)
+    radius = sampled_loop_spectral_radius(plant, controller, Y0, rate, substep)
+    return float(rate * math.log(radius))
+
+
+def largest_stable_internal_gain(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float,
+    low: float = 1e-2,
+    high: float = 1e3,
+    tol: float = 0.02,
+    substep: float = 2.5e-4,
+) -> float:
+    """Largest ``K_I`` for which the sampled-data loop at ``rate`` is predicted stable.
+
+    Bisection (log scale) on the spectral radius ``rho`` of the linearised one-sample map
+    (zero-order hold, RK4 plant, Euler controller) at the initial state: unstable when
+    ``rate * ln(rho)`` exceeds :data:`~qbss_pin.simulation.engine.UNSTABLE_GROWTH_RATE` (the
+    threshold of the simulator's pre-run warning). Confirm with :func:`sampled_run_is_stable`.
+
+    Args:
+        scenario: The study settings (adaptation gain as in the scenario).
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        rate: Controller rate [Hz].
+        low: Lower end of the ``K_I`` bracket (must be stable).
+        high: Upper end; returned when it is still stable.
+        tol: Relative width of the final bracket.
+        substep: RK4 plant step in the one-sample map [s].
+
+    Returns:
+        The largest ``K_I`` found stable.
+    """
+    return _log_bisect(
+        lambda k: (
+            sampled_growth_rate(scenario, controller_name, rate, k, substep) <= UNSTABLE_GROWTH_RATE
+        ),
+        low,
+        high,
+        tol,
+        f"sampled-data K_I limit for {controller_name} at {rate:g} Hz",
+    )
+
+
+def sampled_run_is_stable(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float,
+    k_internal: float,
+    horizon: float = 0.2,
+    current_bound: float = CURRENT_BOUND,
+) -> bool:
+    """A short sampled-data run at ``rate`` [Hz] with ``K_I = k_internal`` stays bounded.
+
+    Bounded: completes without a :class:`~qbss_pin.errors.SimulationError` over ``horizon``
+    [s] and the peak current stays below ``current_bound`` [A].
+    """
+    ok, _, result = _short_run(scenario, controller_name, horizon, k_internal=k_internal, rate=rate)
+    return ok and float(np.max(np.abs(result.currents))) <= current_bound
+
+
+# ---------------------------------------------------------------------- report
+def _gain_grid(low: float, high: float, n: int = 41) -> Array:
+    return np.geomspace(low, high, n)
+
+
+def stability_report(
+    scenario: Scenario,
+    out_dir: str | Path,
+    controllers: Sequence[str] = CONTROLLERS,
+    rate: float = 1000.0,
+    gains: Sequence[float] = REPORT_GAINS,
+    low: float = 1e2,
+    high: float = 1e6,
+    horizon: float = 1.0,
+    sampled_controller: str | None = None,
+) -> dict[str, Any]:
+    """All stability numbers of a scenario; writes ``stability.json`` and ``stability.png``.
+
+    Args:
+        scenario: The study settings.
+        out_dir: Output folder (created).
+        controllers: Controllers to analyse.
+        rate: Controller rate [Hz] of the sampled-data ``K_I`` limit.
+        gains: Adaptation gains of the eigenvalue table and the complex-plane plot.
+        low: Lower end of the adaptation-gain brackets.
+        high: Upper end of the adaptation-gain brackets.
+        horizon: Length of the short runs [s].
+        sampled_controller: Controller of the sampled-data analysis (default: the first).
+
+    Returns:
+        A JSON-serialisable dict: per controller the scenario gain, the dominant frozen-time
+        eigenvalue at ``t = 0`` for each of ``gains``, the max real part along the first
+        second at the scenario gain, the predicted and simulated gain limits; and the
+        sampled-data ``K_I`` limit at ``rate`` with its two confirming runs.
+    """
+    out = Path(out_dir)
+    report: dict[str, Any] = {
+        "scenario": scenario.name,
+        "growth_threshold_per_s": GROWTH_THRESHOLD,
+        "short_run_horizon_s": horizon,
+        "current_bound_A": CURRENT_BOUND,
+        "controllers": {},
+    }
+    curves: dict[str, tuple[Array, Array]] = {}
+    spectra: dict[str, dict[float, ComplexArray]] = {}
+    for name in controllers:
+        _check_name(name)
+        own = scenario_adaptation_gain(scenario, name)
+        table = {}
+        spectra[name] = {}
+        for g in gains:
+            plant, controller, Y0 = closed_loop(scenario, name, g)
+            ev = _jacobian_eigenvalues(plant, controller, 0.0, Y0)
+            spectra[name][float(g)] = ev
+            lam = dominant_eigenvalue(ev)
+            table[f"{g:g}"] = {"real_per_s": lam.real, "imag_per_s": abs(lam.imag)}
+        grid = _gain_grid(low, high)
+        curve = np.array([initial_max_real_part(scenario, name, g) for g in grid])
+        curves[name] = (grid, curve)
+        times, ev_path = frozen_time_eigenvalues(scenario, name)
+        predicted = predicted_adaptation_gain_limit(scenario, name, low, high)
+        simulated = largest_stable_adaptation_gain(scenario, name, low, high, horizon)
+        report["controllers"][name] = {
+            "scenario_gain": own,
+            "dominant_eigenvalue_at_t0": table,
+            "path_times_s": times.tolist(),
+            "path_max_real_part_per_s": np.asarray(max_real_part(ev_path)).tolist(),
+            "predicted_gain_limit": predicted,
+            "simulated_gain_limit": simulated,
+            "simulated_over_predicted": simulated / predicted,
+            "scenario_gain_predicted_stable": own <= predicted,
+        }
+    sampled = sampled_controller or controllers[0]
+    k_pred = largest_stable_internal_gain(scenario, sampled, rate)
+    report["sampled"] = {
+        "controller": sampled,
+        "rate_hz": rate,
+        "scenario_k_internal": scenario.gains.k_internal,
+        "predicted_k_internal_limit": k_pred,
+        "run_at_0.8x_stable": sampled_run_is_stable(scenario, sampled, rate, 0.8 * k_pred),
+        "run_at_1.25x_stable": sampled_run_is_stable(scenario, sampled, rate, 1.25 * k_pred),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "stability.json", json.dumps(report, indent=2) + "\n")
+    report["figure"] = str(_plot(out / "stability.png", spectra, curves, report))
+    return report
+
+
+def _plot(
+    destination: Path,
+    spectra: dict[str, dict[float, ComplexArray]],
+    curves: dict[str, tuple[Array, Array]],
+    report: dict[str, Any],
+) -> Path:
+    """Complex-plane eigenvalues at t = 0 per gain, and max real part vs gain."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(spectra)
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 3.8))
+    axes = np.atleast_1d(axes)
+    cmap = plt.get_cmap("viridis")
+    for ax, name in zip(axes, names, strict=False):
+        gains = sorted(spectra[name])
+        for i, g in enumerate(gains):
+            ev = spectra[name][g]
+            ev = ev[(np.abs(ev) > NEUTRAL_MODULUS) & (np.abs(ev) < 2e3)]
+            color = cmap(i / max(1, len(gains) - 1))
+            ax.scatter(ev.real, ev.imag, s=12, color=color, label=f"{g:g}")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_title(f"{name}: eigenvalues at t = 0")
+        ax.set_xlabel("Re [1/s]")
+        ax.set_ylabel("Im [1/s]")
+        ax.legend(title="1/Gamma", fontsize=7, title_fontsize=7, loc="lower left")
+    ax = axes[-1]
+    for name in names:
+        grid, curve = curves[name]
+        (line,) = ax.semilogx(grid, curve, label=name)
+        c = report["controllers"][name]
+        ax.axvline(c["predicted_gain_limit"], color=line.get_color(), ls="--", lw=0.8)
+        ax.axvline(c["simulated_gain_limit"], color=line.get_color(), ls=":", lw=1.2)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("adaptation gain 1/Gamma_sigma")
+    ax.set_ylabel("max Re lambda at t = 0 [1/s]")
+    ax.set_title("-- predicted, .. simulated limit")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(destination) as tmp:
+        fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    return destination
+
+
+def print_report(report: dict[str, Any]) -> None:
+    """Print :func:`stability_report`'s numbers."""
+    print(
+        f"Stability of scenario {report['scenario']!r} (frozen-time threshold "
+        f"{report['growth_threshold_per_s']:g} 1/s, short runs "
+        f"{report['short_run_horizon_s']:g} s, current bound {report['current_bound_A']:g} A)"
+    )
+    for name, c in report["controllers"].items():
+        print(f"  {name}: scenario gain {c['scenario_gain']:.4g}")
+        for g, lam in c["dominant_eigenvalue_at_t0"].items():
+            print(
+                f"    gain {g:>7}: dominant eigenvalue at t = 0: "
+                f"{lam['real_per_s']:+.1f} +- {lam['imag_per_s']:.1f}j 1/s"
+            )
+        path = np.array(c["path_max_real_part_per_s"])
+        print(
+            f"    at the scenario gain, max Re over t in [0, {c['path_times_s'][-1]:g}] s: "
+            f"{path.max():+.3g} 1/s"
+        )
+        print(
+            f"    largest stable gain: predicted {c['predicted_gain_limit']:.4g}, simulated "
+            f"{c['simulated_gain_limit']:.4g} (ratio {c['simulated_over_predicted']:.2f})"
+        )
+    s = report["sampled"]
+    low = "bounded" if s["run_at_0.8x_stable"] else "DIVERGED"
+    high = "bounded" if s["run_at_1.25x_stable"] else "diverged"
+    print(
+        f"  sampled data, {s['controller']} at {s['rate_hz']:g} Hz: largest stable K_I "
+        f"predicted {s['predicted_k_internal_limit']:.4g} (scenario "
+        f"{s['scenario_k_internal']:g}); run at 0.8x {low}, at 1.25x {high}"
+    )
+    if "figure" in report:
+        print(f"wrote {report['figure']}")
+
+
+# ---------------------------------------------------------------------- command line
+def _cmd_stability(args: argparse.Namespace) -> int:
+    from qbss_pin.studies.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)
+    controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
+    out = Path(args.out) if args.out else Path("out") / scenario.name / "stability"
+    report = stability_report(scenario, out, controllers, rate=args.rate)
+    print_report(report)
+    return 0
+
+
+def register_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``stability [SCENARIO] [--controller ...] [--out DIR] [--rate HZ] [--set K=V]``.
+
+    Args:
+        subparsers: The object returned by ``ArgumentParser.add_subparsers``.
+
+    Returns:
+        The sub-command's parser (its ``func`` default runs the command and returns 0;
+        :class:`~qbss_pin.errors.QbssPinError` propagates to ``main``, which exits with 2).
+    """
+    p = subparsers.add_parser(
+        "stability",
+        help="frozen-time eigenvalues and the largest stable adaptation gain and K_I",
+        description="Linearise the closed loop along the path (frozen time), find the largest "
+        "stable adaptation gain of each controller (predicted and by short runs) and the "
+        "largest stable K_I of the sampled-data loop; print them and write stability.png.",
+    )
+    p.add_argument(
+        "scenario", nargs="?", default="paper", help="shipped scenario name or path to a .toml"
+    )
+    p.add_argument(
+        "--controller", default="all", choices=[*CONTROLLERS, "all"], help="which controller(s)"
+    )
+    p.add_argument("--out", help="output folder (default: out/<scenario name>/stability)")
+    p.add_argument("--rate", type=float, default=1000.0, help="sampled-data controller rate [Hz]")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field, e.g. --set gains.k_internal=1 (repeatable)",
+    )
+    p.set_defaults(func=_cmd_stability)
+    return p
+
+
+__all__ = [
+    "GROWTH_THRESHOLD", "StabilityError", "adaptation_run_is_stable", "closed_loop",
+    "dominant_eigenvalue", "frozen_time_eigenvalues", "initial_max_real_part",
+    "largest_stable_adaptation_gain", "largest_stable_internal_gain", "max_real_part",
+    "predicted_adaptation_gain_limit", "print_report", "register_cli", "sampled_growth_rate",
+    "sampled_run_is_stable", "scenario_adaptation_gain", "stability_report",
+]  # fmt: skip

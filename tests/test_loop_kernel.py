@@ -107,7 +107,7 @@ def test_compiled_rhs_equals_the_general_path_bitwise(name, settings):
         np.testing.assert_array_equal(v_held, v)
         np.testing.assert_array_equal(np.concatenate([k1, dz]), general)
         saturated += int(np.any(np.abs(v) >= 2.0))
-    assert loop._rate is loop._law.rate  # the first-call check passed
+    assert loop._rate is loop._law_rate  # the first-call check passed
     if "voltage_limit" in settings:
         assert saturated > 0  # the limit was active in some states
 
@@ -131,7 +131,7 @@ def test_a_compiled_record_equals_the_general_record_bitwise(name, settings):
         compiled.rhs(t + 0.001, Y)  # the workspaces hold another evaluation before the record
         compiled.record(t, Y)
         general.record(t, Y)
-    assert compiled._rate is compiled._law.rate  # no fallback on the way
+    assert compiled._rate is compiled._law_rate  # no fallback on the way
     a, b = compiled.result({}), general.result({})
     assert len(a) == len(b) == 10
     for key in ("t", *ARRAY_FIELDS, "controller_states"):
@@ -231,7 +231,7 @@ def test_the_time_inputs_without_a_writer_go_through_their_own_methods(name):
         np.testing.assert_array_equal(compiled.rhs(t, Y), general.rhs(t, Y))
         compiled.record(t, Y)
         general.record(t, Y)
-    assert compiled._rate is compiled._law.rate
+    assert compiled._rate is compiled._law_rate
     assert_same_results(compiled.result({}), general.result({}))
 
 
@@ -342,15 +342,14 @@ def test_a_compiled_law_that_disagrees_is_dropped_with_a_warning():
     """What a stale Numba cache (old physics in a cached kernel) would look like."""
     scenario, plant, controller = setup("full")
     loop = _Loop(plant, controller, SimulationOptions())
-    law = loop._law
-    good = law.rate
+    good = loop._law_rate
 
     def stale(*args):
         total = good(*args)
         args[-1][3] += 1e-9  # one object acceleration off
         return total + 1e-9
 
-    loop._law = law._replace(rate=stale)
+    loop._law_rate = stale
     Y = next(states(scenario, plant, controller, 1, seed=2))
     with pytest.warns(CompiledLawWarning, match=r"controller 'full' differs .*__pycache__"):
         out = loop.rhs(0.2, Y)

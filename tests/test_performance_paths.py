@@ -22,24 +22,26 @@ from qbss_pin.model.kernels import (
     closed_chain_velocity_block,
     closed_chain_velocity_into,
     condition_numbers,
-    current_sensitivity,
     internal_force,
-    plant_mechanics_block,
-    plant_mechanics_into,
-    plant_state_rate,
-    plant_state_rate_block,
     velocity_buffers,
 )
 from qbss_pin.plant.cooperative_plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
 from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.plant.kernels import (
+    current_sensitivity,
+    plant_mechanics_block,
+    plant_mechanics_into,
+    plant_state_rate,
+    plant_state_rate_block,
+)
 from qbss_pin.simulation.engine import (
     SimulationOptions,
-    _axpy,
     _Loop,
-    _rk4_combine,
     _rk4_plant,
     _sample_map,
-    _state_extremes,
+    axpy,
+    rk4_combine,
+    state_extremes,
 )
 from qbss_pin.studies.scenario import load_scenario
 from qbss_pin.studies.study import build_cell, build_controller, build_plant, initial_plant_state
@@ -406,14 +408,14 @@ def test_closure_residual_against_pose_formula():
 def test_state_extremes_against_numpy():
     for n in (12, 15, 111):
         Y = RNG.normal(scale=3.0, size=n)
-        total, speed, omega, current, controller = _state_extremes(Y)
+        total, speed, omega, current, controller = state_extremes(Y)
         assert total == pytest.approx(Y.sum(), rel=1e-12)
         assert speed == pytest.approx(np.hypot(Y[3], Y[4]), rel=1e-15)
         assert omega == abs(Y[5])
         assert current == np.abs(Y[6:12]).max()
         assert controller == (np.abs(Y[12:]).max() if n > 12 else 0.0)
     Y[40] = np.nan
-    assert not np.isfinite(_state_extremes(Y)[0])
+    assert not np.isfinite(state_extremes(Y)[0])
 
 
 @pytest.mark.parametrize("name", CONTROLLERS)
@@ -450,9 +452,9 @@ def test_sample_map_reuses_the_first_stage_bitwise(name, saturated, substeps, no
 def test_rk4_kernels_equal_numpy_bitwise():
     y, k1, k2, k3, k4 = RNG.normal(size=(5, 12))
     h = 2.5e-4
-    np.testing.assert_array_equal(_axpy(0.5 * h, k1, y), y + 0.5 * h * k1)
+    np.testing.assert_array_equal(axpy(0.5 * h, k1, y), y + 0.5 * h * k1)
     np.testing.assert_array_equal(
-        _rk4_combine(y, h, k1, k2, k3, k4), y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        rk4_combine(y, h, k1, k2, k3, k4), y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     )
 
 

@@ -34,9 +34,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from qbss_pin.approximation.kernels import basis_at
 from qbss_pin.approximation.qcalculus import (
     _require_finite_real,
     _require_int,
@@ -337,7 +337,7 @@ class QBSSBasis:
         """
         values = np.empty(self._m + 1)
         derivs = np.empty(self._m + 1)
-        _basis_at(float(t), self._q_pow, self._one_minus_q_pow, self.coefficients, values, derivs)
+        basis_at(float(t), self._q_pow, self._one_minus_q_pow, self.coefficients, values, derivs)
         return values, derivs
 
     def _prefix_derivatives_loop(self, t: FloatArray, prefix: FloatArray) -> FloatArray:
@@ -388,38 +388,3 @@ class QBSSBasis:
             units of ``f``.
         """
         return self.values(t) @ self.weights_for(f)
-
-
-@njit(cache=True)
-def _basis_at(
-    t: float,
-    q_pow: FloatArray,
-    one_minus_q_pow: FloatArray,
-    coefficients: FloatArray,
-    values: FloatArray,
-    derivs: FloatArray,
-) -> None:  # pragma: no cover - compiled
-    """The basis (7) and its derivatives at one ``t``, written into ``values``, ``derivs``.
-
-    ``xi_k = [m k]_q t^k P_{m-k}`` with ``P_{j+1} = P_j ((1 - q^j) + q^j (1 - t))`` and
-    ``P'_{j+1} = P'_j ((1 - q^j) + q^j (1 - t)) - q^j P_j``, ``P_0 = 1``, ``P'_0 = 0``;
-    ``d xi_k / dt = [m k]_q (k t^(k-1) P_{m-k} + t^k P'_{m-k})``.
-    """
-    m = values.shape[0] - 1
-    u = 1.0 - t
-    prefix = np.empty(m + 1)
-    d_prefix = np.empty(m + 1)
-    prefix[0] = 1.0
-    d_prefix[0] = 0.0
-    for j in range(m):
-        factor = one_minus_q_pow[j] + q_pow[j] * u
-        prefix[j + 1] = prefix[j] * factor
-        d_prefix[j + 1] = d_prefix[j] * factor - q_pow[j] * prefix[j]
-    power = 1.0  # t^k
-    lower = 1.0  # t^(k-1), 1 at k = 0
-    for k in range(m + 1):
-        values[k] = coefficients[k] * power * prefix[m - k]
-        derivs[k] = (k * lower * prefix[m - k] + d_prefix[m - k] * power) * coefficients[k]
-        if k > 0:
-            lower *= t
-        power *= t

@@ -21,9 +21,9 @@ import math
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from qbss_pin.approximation.kernels import stack_three
 from qbss_pin.errors import ParameterError
 
 Array = NDArray[np.float64]
@@ -151,16 +151,4 @@ class Regressor:
                 f"the basis returned {xi.shape} values and {dxi.shape} derivatives at one input; "
                 f"expected ({self.n_terms},) each (its n_terms)"
             )
-        _stack_three(xi, dxi, float(s_dot), Z, Z_dot)
-
-
-@njit(cache=True)
-def _stack_three(
-    xi: Array, dxi: Array, s_dot: float, Z: Array, Z_dot: Array
-) -> None:  # pragma: no cover - compiled
-    """``Z = [xi; xi; xi]`` and ``Z_dot = [dxi; dxi; dxi] s_dot`` (one input on every axis)."""
-    n = xi.shape[0]
-    for axis in range(3):
-        for k in range(n):
-            Z[axis * n + k] = xi[k]
-            Z_dot[axis * n + k] = dxi[k] * s_dot
+        stack_three(xi, dxi, float(s_dot), Z, Z_dot)

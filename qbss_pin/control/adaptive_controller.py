@@ -21,24 +21,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.compiled_law import CompiledLaw, reference_writer, regressor_writer
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.gains import ControlGains
+from qbss_pin.control.kernels import weight_state_law, weight_state_loop_law, weight_state_workspace
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.cooperative_plant import Measurements
-from qbss_pin.simulation.kernels.loop import (
-    LoopLaw,
-    loop_assembly,
-    loop_mechanics,
-    reference_writer,
-    regressor_writer,
-    uses_definitions_of,
-)
+from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
 
@@ -205,7 +199,7 @@ class WeightStateController(AdaptiveTaskSpaceController):
 
     and differ only in the weighting ``C`` (3x6) of the error: ``(E B)^T`` for (19), ``[mu I, I]``
     for (68) with ``R = e``. A subclass sets ``_weighting``; the law is one compiled call
-    (:func:`_weight_state_law`), and the voltages (17), the recorded signals and the state
+    (:func:`weight_state_law`), and the voltages (17), the recorded signals and the state
     Jacobian (the law is linear in ``W_hat``) follow from it here.
     """
 
@@ -222,34 +216,30 @@ class WeightStateController(AdaptiveTaskSpaceController):
         Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
         u, sigma_hat, F_Ic = np.empty(3), np.empty(3), np.empty(6)
         dz = np.empty(self.n_states)
-        _weight_state_law(
+        weight_state_law(
             meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, Z, z, self._weighting, self.adaptation_gain,
             self._law_parameters, meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
         )  # fmt: skip
         return u, sigma_hat, F_Ic, dz
 
-    def _loop_law(self) -> LoopLaw | None:
-        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.simulation.kernels.loop`).
+    def _loop_law(self) -> CompiledLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.control.kernels`).
 
-        For the time and phase inputs (the regressor then depends on time only). Workspace:
-        reference (9), ``Z`` (n), ``C`` (18), ``Gamma^-1`` (n), the law parameters (8),
-        ``F_Id`` (6), then the outputs ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6) of the last
-        call; the parameters as they are when the run starts.
+        For the time and phase inputs (the regressor then depends on time only); the
+        parameters as they are when the run starts (workspace:
+        :func:`~qbss_pin.control.kernels.weight_state_workspace`).
         """
         names = ("evaluate", "_law", "reference", "_regressor_values")
         if self.regressor.basis_input == "error" or not uses_definitions_of(
             self, WeightStateController, names
         ):
             return None
-        n = self.regressor.size
-        workspace = np.concatenate(
-            [np.zeros(9 + n), self._weighting.ravel(), self.adaptation_gain,
-             self._law_parameters, self.F_Id, np.zeros(12)]
-        )  # fmt: skip
-        outputs = workspace[-12:]
-        write_reference, reference = reference_writer(self, workspace)
+        ws = weight_state_workspace(
+            self._weighting, self.adaptation_gain, self._law_parameters, self.F_Id
+        )
+        outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot  # this law does not read Z_dot
+        write_reference = reference_writer(self, ws.reference)
         write_regressor = regressor_writer(self.regressor)
-        Z, Z_dot = workspace[9 : 9 + n], np.empty(n)  # this law does not read Z_dot
 
         def at_time(t: float) -> None:
             write_reference(t)
@@ -261,8 +251,8 @@ class WeightStateController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(
-            _weight_state_loop_rate, workspace, at_time, signals if recorded else None, reference
+        return CompiledLaw(
+            weight_state_loop_law, ws.array, at_time, signals if recorded else None, ws.reference
         )
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
@@ -329,94 +319,3 @@ def system_matrix(gains: ControlGains) -> Array:
 
 
 INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])  # B of (13)
-
-
-@njit(cache=True)
-def _weight_state_law(
-    x_o: Array,
-    xd_o: Array,
-    x_d: Array,
-    xd_d: Array,
-    xdd_d: Array,
-    Z: Array,
-    z: Array,
-    C: Array,
-    gain: Array,
-    params: Array,
-    F_I: Array,
-    F_Id: Array,
-    u: Array,
-    sigma_hat: Array,
-    F_Ic: Array,
-    W_dot: Array,
-) -> None:  # pragma: no cover - compiled
-    """Control (11)/(36), approximation (15), internal-force command (18) and adaptation.
-
-    Args:
-        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist [m/s, m/s, rad/s].
-        xd_o: See ``x_o``.
-        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
-        xd_d: See ``x_d``.
-        xdd_d: See ``x_d``.
-        Z: Regressor (n,), ``n = 3 n_terms``.
-        z: Weights ``W_hat`` (n x 3, row-major, flattened).
-        C: Weighting (3x6) of the adaptation signal ``r = C [e; e_dot]``.
-        gain: Adaptation gains ``Gamma^-1`` (n,).
-        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, ...)``.
-        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
-        F_Id: See ``F_I``.
-        u: Output (3,): ``xdd_d - K_v e_dot - K_p e - sigma_hat``.
-        sigma_hat: Output (3,): ``W_hat^T Z`` (15).
-        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
-        W_dot: Output (3 n,): ``Gamma^-1 (sign Z r^T - kappa W_hat)``, flattened like ``z``.
-    """
-    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
-    n = Z.shape[0]
-    e = np.empty(3)
-    e_dot = np.empty(3)
-    for j in range(3):
-        e[j] = x_o[j] - x_d[j]
-        e_dot[j] = xd_o[j] - xd_d[j]
-    for j in range(3):
-        s = 0.0
-        for i in range(n):
-            s += z[3 * i + j] * Z[i]
-        sigma_hat[j] = s  # (15)
-        u[j] = xdd_d[j] - K_v * e_dot[j] - K_p * e[j] - s  # (11), (36) with the measured e_dot
-    r = np.empty(3)
-    for j in range(3):
-        r[j] = (
-            C[j, 0] * e[0] + C[j, 1] * e[1] + C[j, 2] * e[2]
-            + (C[j, 3] * e_dot[0] + C[j, 4] * e_dot[1] + C[j, 5] * e_dot[2])
-        )  # fmt: skip
-    for i in range(n):  # (19) or (68)
-        for j in range(3):
-            W_dot[3 * i + j] = gain[i] * (sign * (Z[i] * r[j]) - kappa * z[3 * i + j])
-    for k in range(6):  # (18)
-        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
-
-
-@njit(cache=True)
-def _weight_state_loop_rate(
-    velocity: Array,
-    M: Array,
-    h: Array,
-    bias1: Array,
-    bias2: Array,
-    Y: Array,
-    plant_ws: Array,
-    law: Array,
-    out: Array,
-) -> float:  # pragma: no cover - compiled
-    """Plant + ``full``/``full-filtered`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
-    n = (Y.shape[0] - 12) // 3
-    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
-    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6), the outputs (12)
-    o = c + 32 + n
-    u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
-    _weight_state_law(
-        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
-        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],
-        F_I, law[c + 26 + n : c + 32 + n], u, sigma_hat, F_Ic, out[12:],
-    )  # fmt: skip
-    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

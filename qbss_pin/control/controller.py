@@ -14,8 +14,8 @@ import abc
 import numpy as np
 from numpy.typing import NDArray
 
+from qbss_pin.control.compiled_law import CompiledLaw
 from qbss_pin.plant.cooperative_plant import Measurements
-from qbss_pin.simulation.kernels.loop import LoopLaw
 
 Array = NDArray[np.float64]
 
@@ -77,14 +77,15 @@ class Controller(abc.ABC):
         """
         return None
 
-    def _loop_law(self) -> LoopLaw | None:
-        """The law as one compiled right-hand side, if this controller has one (internal).
+    def _loop_law(self) -> CompiledLaw | None:
+        """The law as one compiled kernel, if this controller has one (internal).
 
         The engine calls it once per run and, when it gets a
-        :class:`~qbss_pin.simulation.kernels.loop.LoopLaw`, evaluates plant + controller in one compiled
-        call that must equal :meth:`evaluate` bit for bit; ``None`` (the default) keeps the
-        general path through :meth:`evaluate`. A shipped controller returns ``None`` when a
-        subclass overrides what its law reproduces.
+        :class:`~qbss_pin.control.compiled_law.CompiledLaw` whose kernel it knows, evaluates
+        plant + controller in one compiled call that must equal :meth:`evaluate` bit for bit;
+        ``None`` (the default) keeps the general path through :meth:`evaluate`. A shipped
+        controller returns ``None`` when a subclass overrides what its law reproduces. A
+        controller written by a user leaves this alone.
         """
         return None
 

@@ -22,21 +22,18 @@ tests show that the flipped sign tracks worse than no adaptation.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit
 
 from qbss_pin.control.adaptive_controller import AdaptiveTaskSpaceController, Array
-from qbss_pin.plant.cooperative_plant import Measurements
-from qbss_pin.simulation.kernels.loop import (
-    LoopLaw,
-    loop_assembly,
-    loop_mechanics,
-    reference_writer,
-    regressor_writer,
-    uses_definitions_of,
+from qbss_pin.control.compiled_law import CompiledLaw, reference_writer, regressor_writer
+from qbss_pin.control.kernels import (
+    frobenius_norm,
+    observer_law,
+    observer_loop_law,
+    observer_workspace,
 )
+from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.utils.overrides import uses_definitions_of
 
 
 class ObserverController(AdaptiveTaskSpaceController):
@@ -88,33 +85,27 @@ class ObserverController(AdaptiveTaskSpaceController):
             Z, Z_dot = self.regressor.evaluate(t, self._zeros3, self._zeros3)
         u, sigma_hat, e_hat_dot, F_Ic = np.empty(3), np.empty(3), np.empty(3), np.empty(6)
         dz = np.empty(self.n_states)
-        _observer_law(
+        observer_law(
             meas.x_o, x_d, xdd_d, Z, Z_dot, z, self.adaptation_gain, self._law_parameters, meas.F_I,
             self.F_Id, u, sigma_hat, e_hat_dot, F_Ic, dz,
         )  # fmt: skip
         return u, sigma_hat, e_hat_dot, F_Ic, dz
 
-    def _loop_law(self) -> LoopLaw | None:
-        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.simulation.kernels.loop`).
+    def _loop_law(self) -> CompiledLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.control.kernels`).
 
-        For the time and phase inputs (the regressor then depends on time only). Workspace:
-        reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the law parameters (8),
-        ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each) and
-        ``F_Ic`` (6) of the last call; the parameters as they are when the run starts.
+        For the time and phase inputs (the regressor then depends on time only); the
+        parameters as they are when the run starts (workspace:
+        :func:`~qbss_pin.control.kernels.observer_workspace`).
         """
         if self.regressor.basis_input == "error" or not uses_definitions_of(
             self, ObserverController, ("evaluate", "_law", "reference")
         ):
             return None
-        n = self.regressor.size
-        workspace = np.concatenate(
-            [np.zeros(9 + 2 * n), self.adaptation_gain, self._law_parameters, self.F_Id,
-             np.zeros(15)]
-        )  # fmt: skip
-        outputs = workspace[-15:]
-        write_reference, reference = reference_writer(self, workspace)
+        ws = observer_workspace(self.adaptation_gain, self._law_parameters, self.F_Id)
+        outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot
+        write_reference = reference_writer(self, ws.reference)
         write_regressor = regressor_writer(self.regressor)
-        Z, Z_dot = workspace[9 : 9 + n], workspace[9 + n : 9 + 2 * n]
 
         def at_time(t: float) -> None:
             write_reference(t)
@@ -126,8 +117,8 @@ class ObserverController(AdaptiveTaskSpaceController):
         recorded = uses_definitions_of(
             self, ObserverController, ("evaluate_recorded", "signals", "_signals")
         )
-        return LoopLaw(
-            _observer_loop_rate, workspace, at_time, signals if recorded else None, reference
+        return CompiledLaw(
+            observer_loop_law, ws.array, at_time, signals if recorded else None, ws.reference
         )
 
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
@@ -155,7 +146,7 @@ class ObserverController(AdaptiveTaskSpaceController):
         R = e + (e - z[:3])  # (69) with x_tilde = e - e_hat (45), as in _terms
         Z, _ = self.regressor.evaluate(t, e, e_hat_dot)
         # ||W_hat||_F with W_hat = s Gamma Z R^T + W_2, without forming W_hat
-        weight_norm = _weight_norm(float(self.adaptation_sign), self.adaptation_gain, Z, R, z[6:])
+        weight_norm = frobenius_norm(float(self.adaptation_sign), self.adaptation_gain, Z, R, z[6:])
         return {
             "u": u,
             "sigma_hat": sigma_hat,
@@ -195,118 +186,3 @@ class ObserverController(AdaptiveTaskSpaceController):
         J[6:, :3] = block
         J[6:, 6:] = np.diag(np.repeat(-self.kappa * gain, 3))
         return dv, J
-
-
-@njit(cache=True)
-def _weight_norm(
-    sign: float, gain: Array, Z: Array, R: Array, W2: Array
-) -> float:  # pragma: no cover - compiled
-    """Frobenius norm of ``W_hat = sign (gain * Z) R^T + W_2`` (``W_2`` flattened row-major)."""
-    total = 0.0
-    for i in range(Z.shape[0]):
-        a = sign * (gain[i] * Z[i])
-        for j in range(3):
-            w = a * R[j] + W2[3 * i + j]
-            total += w * w
-    return math.sqrt(total)
-
-
-@njit(cache=True)
-def _observer_law(
-    x_o: Array,
-    x_d: Array,
-    xdd_d: Array,
-    Z: Array,
-    Z_dot: Array,
-    z: Array,
-    gain: Array,
-    params: Array,
-    F_I: Array,
-    F_Id: Array,
-    u: Array,
-    sigma_hat: Array,
-    e_hat_dot: Array,
-    F_Ic: Array,
-    dz: Array,
-) -> None:  # pragma: no cover - compiled
-    """Observer (37), control (36), adaptation (68)-(69) and internal-force command (18).
-
-    The same formulas as :meth:`ObserverController._terms` (the readable reference).
-
-    Args:
-        x_o: Measured object pose (3,) [m, m, rad] (the twist is not read).
-        x_d: Desired pose (3,); ``xdd_d`` its acceleration.
-        xdd_d: See ``x_d``.
-        Z: Regressor (n,), ``n = 3 n_terms``; ``Z_dot`` its time derivative [1/s].
-        Z_dot: See ``Z``.
-        z: ``[e_hat (3), rho (3), W_2 (n x 3, row-major)]``.
-        gain: Adaptation gains ``Gamma^-1`` (n,).
-        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)``.
-        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
-        F_Id: See ``F_I``.
-        u: Output (3,): task-space input (36).
-        sigma_hat: Output (3,): ``W_hat^T Z`` with ``W_hat = Gamma^-1 Z R^T + W_2``.
-        e_hat_dot: Output (3,): the velocity estimate of (37).
-        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
-        dz: Output (6 + 3 n,): ``[e_hat_dot, rho_dot, W_2_dot]``.
-    """
-    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
-    mu, L_v, L_p = params[5], params[6], params[7]
-    n = Z.shape[0]
-    e = np.empty(3)
-    x_tilde = np.empty(3)
-    R = np.empty(3)
-    for j in range(3):
-        e[j] = x_o[j] - x_d[j]
-        x_tilde[j] = e[j] - z[j]  # (45)
-        e_hat_dot[j] = z[3 + j] + L_v * x_tilde[j]  # (37)
-        R[j] = e[j] + x_tilde[j]  # (69)
-    zgz = 0.0  # Z^T Gamma^-1 Z
-    for i in range(n):
-        zgz += gain[i] * (Z[i] * Z[i])
-    for j in range(3):
-        s = 0.0
-        for i in range(n):
-            s += z[6 + 3 * i + j] * Z[i]
-        # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = (Z^T Gamma^-1 Z) R + W_2^T Z
-        sigma_hat[j] = sign * zgz * R[j] + s
-        u[j] = xdd_d[j] - K_v * e_hat_dot[j] - K_p * e[j] - sigma_hat[j]  # (36)
-        dz[j] = e_hat_dot[j]
-        dz[3 + j] = L_p * x_tilde[j]  # (37)
-    for i in range(n):  # (68) rearranged
-        a = gain[i] * (mu * Z[i] - Z_dot[i])
-        for j in range(3):
-            w2_dot = sign * (a * R[j])
-            if kappa != 0.0:
-                W = sign * ((gain[i] * Z[i]) * R[j]) + z[6 + 3 * i + j]
-                w2_dot -= kappa * gain[i] * W
-            dz[6 + 3 * i + j] = w2_dot
-    for k in range(6):  # (18)
-        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
-
-
-@njit(cache=True)
-def _observer_loop_rate(
-    velocity: Array,
-    M: Array,
-    h: Array,
-    bias1: Array,
-    bias2: Array,
-    Y: Array,
-    plant_ws: Array,
-    law: Array,
-    out: Array,
-) -> float:  # pragma: no cover - compiled
-    """Plant + ``observer`` ``dY/dt`` in one call (a ``LoopLaw`` ``rate``)."""
-    n = (Y.shape[0] - 18) // 3
-    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
-    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6), the outputs (15)
-    o = g + n + 14
-    u, sigma_hat, e_hat_dot = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 9]
-    F_Ic = law[o + 9 : o + 15]
-    _observer_law(
-        Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
-        law[g + n : g + n + 8], F_I, law[g + n + 8 : g + n + 14], u, sigma_hat, e_hat_dot,
-        F_Ic, out[12:],
-    )  # fmt: skip
-    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

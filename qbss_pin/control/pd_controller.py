@@ -13,20 +13,15 @@ term carries the gravity load without a model.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from qbss_pin.control.compiled_law import CompiledLaw, reference_writer
 from qbss_pin.control.controller import Array, Controller
+from qbss_pin.control.kernels import pid_law, pid_loop_law, pid_workspace
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.cooperative_plant import Measurements
-from qbss_pin.simulation.kernels.loop import (
-    LoopLaw,
-    loop_assembly,
-    loop_mechanics,
-    reference_writer,
-    uses_definitions_of,
-)
+from qbss_pin.utils.overrides import uses_definitions_of
 
 
 class TaskSpacePID(Controller):
@@ -83,28 +78,25 @@ class TaskSpacePID(Controller):
         """Voltages (6,) [V] and the integrator derivative ``x_d - x_o`` (3,)."""
         x_d, xd_d, xdd_d = self.reference(t)
         u, error, F_Ic = np.empty(3), np.empty(3), np.empty(6)
-        _pid_law(
+        pid_law(
             meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, z, self.kp, self.kd, self.ki, meas.F_I,
             self.F_Id, self.k_internal, u, error, F_Ic,
         )  # fmt: skip
         return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), error  # (17)
 
-    def _loop_law(self) -> LoopLaw | None:
-        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.simulation.kernels.loop`).
+    def _loop_law(self) -> CompiledLaw | None:
+        """:meth:`evaluate` as one compiled right-hand side (:mod:`qbss_pin.control.kernels`).
 
-        Workspace: reference ``x_d, xd_d, xdd_d`` (9), ``kp, kd, ki`` (9), ``F_Id`` (6),
-        ``K_I``; the gains as they are when the run starts.
+        The gains as they are when the run starts (workspace:
+        :func:`~qbss_pin.control.kernels.pid_workspace`).
         """
         if not uses_definitions_of(self, TaskSpacePID, ("evaluate", "reference")):
             return None
-        workspace = np.concatenate(
-            [np.zeros(9), self.kp, self.kd, self.ki, self.F_Id, [self.k_internal]]
-        )
-
-        write_reference, reference = reference_writer(self, workspace)
+        ws = pid_workspace(self.kp, self.kd, self.ki, self.F_Id, self.k_internal)
+        write_reference = reference_writer(self, ws.reference)
         recorded = uses_definitions_of(self, TaskSpacePID, ("evaluate_recorded", "signals"))
-        return LoopLaw(_pid_loop_rate, workspace, write_reference,
-                       _no_signals if recorded else None, reference)  # fmt: skip
+        return CompiledLaw(pid_loop_law, ws.array, write_reference,
+                           _no_signals if recorded else None, ws.reference)  # fmt: skip
 
 
 def _no_signals(t: float, Y: Array) -> dict[str, Array]:
@@ -112,74 +104,8 @@ def _no_signals(t: float, Y: Array) -> dict[str, Array]:
     return {}
 
 
-@njit(cache=True)
-def _pid_law(
-    x_o: Array,
-    xd_o: Array,
-    x_d: Array,
-    xd_d: Array,
-    xdd_d: Array,
-    z: Array,
-    kp: Array,
-    kd: Array,
-    ki: Array,
-    F_I: Array,
-    F_Id: Array,
-    k_internal: float,
-    u: Array,
-    error: Array,
-    F_Ic: Array,
-) -> None:  # pragma: no cover - compiled
-    """The PID law and the internal-force command (18), in one compiled call.
-
-    Args:
-        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist.
-        xd_o: See ``x_o``.
-        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
-        xd_d: See ``x_d``.
-        xdd_d: See ``x_d``.
-        z: Integral of the pose error (3,).
-        kp: Proportional gains (3,).
-        kd: Derivative gains (3,).
-        ki: Integral gains (3,).
-        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
-        F_Id: See ``F_I``.
-        k_internal: ``K_I``.
-        u: Output (3,): ``xdd_d + K_p (x_d - x_o) + K_d (xd_d - xd_o) + K_i z``.
-        error: Output (3,): ``x_d - x_o`` (the integrator's derivative).
-        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
-    """
-    for j in range(3):
-        error[j] = x_d[j] - x_o[j]
-        u[j] = xdd_d[j] + kp[j] * error[j] + kd[j] * (xd_d[j] - xd_o[j]) + ki[j] * z[j]
-    for k in range(6):
-        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
-
-
 def _gain(name: str, value: float | Array) -> Array:
     gain = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
     if not np.all(np.isfinite(gain)) or np.any(gain < 0):
         raise ParameterError(f"{name} = {value!r}: gains must be finite and >= 0")
     return gain
-
-
-@njit(cache=True)
-def _pid_loop_rate(
-    velocity: Array,
-    M: Array,
-    h: Array,
-    bias1: Array,
-    bias2: Array,
-    Y: Array,
-    plant_ws: Array,
-    law: Array,
-    out: Array,
-) -> float:  # pragma: no cover - compiled
-    """Plant + PID ``dY/dt`` in one call (:class:`~qbss_pin.simulation.kernels.loop.LoopLaw` ``rate``)."""
-    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
-    u, F_Ic = np.empty(3), np.empty(6)
-    _pid_law(
-        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], Y[12:15], law[9:12], law[12:15],
-        law[15:18], F_I, law[18:24], law[24], u, out[12:15], F_Ic,
-    )  # fmt: skip
-    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from qbss_pin.control.kernels import figure_eight_into
 from qbss_pin.errors import ParameterError
 
 Array = NDArray[np.float64]
@@ -39,51 +39,13 @@ class Trajectory(Protocol):
         ...
 
 
-@njit(cache=True)
-def _quotient(
-    n: float, dn: float, ddn: float, d: float, dd: float, ddd: float
-) -> tuple[float, float, float]:  # pragma: no cover - compiled
-    """Value, first and second derivative of ``n / d`` from those of ``n`` and ``d``."""
-    f = n / d
-    df = (dn - f * dd) / d
-    ddf = (ddn - 2.0 * df * dd - f * ddd) / d
-    return f, df, ddf
-
-
-@njit(cache=True)
-def _figure_eight_into(
-    t: float, phase: float, printed: bool, cx: float, cy: float, ax: float, ay: float,
-    out: Array,
-) -> None:  # fmt: skip  # pragma: no cover - compiled
-    """The path (85) and its exact derivatives, as rows of ``out`` (3, 3).
-
-    ``x = cx + ax cos(t + phase) / (1 + sin^2 t)``, ``y = cy + ay sin t cos t / E``,
-    ``phi = 0``, with ``E = 1 + sin^2 t`` (:class:`Lemniscate`) or, ``printed``,
-    ``E = 1 + sin(t + phase) sin t`` (:class:`PaperPrintedPath`).
-
-    Rows: pose, twist and acceleration.
-    """
-    s, c = math.sin(t), math.cos(t)
-    cp, sp = math.cos(t + phase), math.sin(t + phase)
-    x, dx, ddx = _quotient(cp, -sp, -cp, 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))
-    if printed:  # 1 + sin(t + phase) sin t and its derivatives
-        e, de, dde = 1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s)
-    else:  # 1 + sin^2 t
-        e, de, dde = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
-    s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)  # sin t cos t = sin(2t) / 2
-    y, dy, ddy = _quotient(0.5 * s2, c2, -2.0 * s2, e, de, dde)
-    out[0, 0], out[0, 1], out[0, 2] = cx + ax * x, cy + ay * y, 0.0
-    out[1, 0], out[1, 1], out[1, 2] = ax * dx, ay * dy, 0.0
-    out[2, 0], out[2, 1], out[2, 2] = ax * ddx, ay * ddy, 0.0
-
-
 def _figure_eight(
     t: float, phase: float, printed: bool, center: tuple[float, float],
     amplitude: tuple[float, float],
 ) -> tuple[Array, Array, Array]:  # fmt: skip
-    """Pose, twist and acceleration (3,) each of the path (85) (see :func:`_figure_eight_into`)."""
+    """Pose, twist and acceleration (3,) each of the path (85) (see :func:`figure_eight_into`)."""
     out = np.empty((3, 3))
-    _figure_eight_into(
+    figure_eight_into(
         float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
     )
     return out[0], out[1], out[2]
@@ -94,7 +56,7 @@ def _write_figure_eight(
     amplitude: tuple[float, float], out: Array,
 ) -> None:  # fmt: skip
     """:func:`_figure_eight` written into the rows of ``out`` (3, 3)."""
-    _figure_eight_into(
+    figure_eight_into(
         float(t), phase, printed, center[0], center[1], amplitude[0], amplitude[1], out
     )
 

@@ -20,7 +20,7 @@ SINGULAR_DET = 1e-12
 
 
 @njit(cache=True)
-def _inv3(a: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compiled
+def inv3(a: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compiled
     """Invert the 3x3 matrix ``a`` into ``out`` by its adjugate; return det / |a|^3."""
     c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
     c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
@@ -149,7 +149,7 @@ def closed_chain_velocity_into(
         J[1, 2, j] = J2_full[5, 3 + j]
     singular = 0
     for i in range(2):
-        rel = _inv3(J[i], J_inv[i])
+        rel = inv3(J[i], J_inv[i])
         if abs(rel) < SINGULAR_DET:
             if singular == 0:
                 singular = i + 1
@@ -285,7 +285,7 @@ def closed_chain_acceleration_into(
                 s += A[i, k, r] * y[k]
             rhs[r] += s
     M_c_inv = work[54:63].reshape(3, 3)
-    _inv3(M_c, M_c_inv)
+    inv3(M_c, M_c_inv)
     _matvec3(M_c_inv, rhs, xdd)
     qdd = work[63:66]
     z = work[66:69]
@@ -435,7 +435,7 @@ def internal_force_into(
     G[2, 0] = G[0, 2]
     G[2, 1] = G[1, 2]
     G_inv = work[12:21].reshape(3, 3)
-    _inv3(G, G_inv)
+    inv3(G, G_inv)
     s = work[0:3]  # G is no longer needed
     _matvec3(G_inv, y, s)  # the object-moving part, as an object wrench distributed by pinv(J_o^T)
     for k in range(6):
@@ -461,7 +461,7 @@ def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - co
     G[2, 0] = G[0, 2]
     G[2, 1] = G[1, 2]
     G_inv = np.empty((3, 3))
-    _inv3(G, G_inv)
+    inv3(G, G_inv)
     return G_inv
 
 
@@ -567,63 +567,6 @@ def closure_errors(
 
 
 @njit(cache=True)
-def plant_state_rate(
-    J_inv: np.ndarray,
-    A: np.ndarray,
-    qd: np.ndarray,
-    M: np.ndarray,
-    h: np.ndarray,
-    bias1: np.ndarray,
-    bias2: np.ndarray,
-    rho: np.ndarray,
-    xd: np.ndarray,
-    currents: np.ndarray,
-    voltages: np.ndarray,
-    tau_d: np.ndarray,
-    constants: np.ndarray,
-    motors: np.ndarray,
-    out: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Derivative (12,) of the plant state ``[x_o, xd_o, I]`` under held voltages.
-
-    The mechanics of :func:`closed_chain_acceleration` with the motor torque ``K_t I`` and
-    the armature circuits ``L dI/dt = v - R I - K_e qd``, fused for the sampled-data hot path.
-
-    Args:
-        J_inv: From :func:`closed_chain_velocity_into`.
-        A: From :func:`closed_chain_velocity_into`.
-        qd: From :func:`closed_chain_velocity_into` [rad/s].
-        M: Joint-space inertia from ``crba``.
-        h: Nonlinear effects ``C qd + G`` [N m].
-        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
-        bias2: Same for end effector 2.
-        rho: Grasp points (2, 2) [m].
-        xd: Object twist (3,).
-        currents: Armature currents (6,) [A].
-        voltages: Applied voltages (6,) [V].
-        tau_d: Disturbance torques (6,) [N m].
-        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
-        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
-        out: Output (12,): ``dy/dt``.
-    """
-    tau = np.empty(6)
-    for k in range(6):
-        tau[k] = motors[0, k] * currents[k] - tau_d[k]
-    xdd = np.empty(3)
-    F = np.empty(6)
-    closed_chain_acceleration_into(
-        J_inv, A, qd, M, h, bias1, bias2, rho, xd[2], tau, constants, xdd, F
-    )
-    for k in range(3):
-        out[k] = xd[k]
-        out[3 + k] = xdd[k]
-    for k in range(6):
-        out[6 + k] = (voltages[k] - motors[1, k] * currents[k] - motors[3, k] * qd[k]) / motors[
-            2, k
-        ]
-
-
-@njit(cache=True)
 def task_space_voltages_from_jacobians(
     J: np.ndarray, phi: float, grasp_offsets: np.ndarray, u: np.ndarray, F_Ic: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - compiled
@@ -646,182 +589,6 @@ def task_space_voltages_from_jacobians(
     return v
 
 
-@njit(cache=True)
-def plant_mechanics_into(
-    J_inv: np.ndarray,
-    A: np.ndarray,
-    qd: np.ndarray,
-    M: np.ndarray,
-    h: np.ndarray,
-    bias1: np.ndarray,
-    bias2: np.ndarray,
-    rho: np.ndarray,
-    omega: float,
-    currents: np.ndarray,
-    tau_d: np.ndarray,
-    constants: np.ndarray,
-    motors: np.ndarray,
-    tau: np.ndarray,
-    xdd: np.ndarray,
-    F: np.ndarray,
-    F_I: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Motor torques ``tau = K_t I`` and the closed-chain mechanics under ``tau - tau_d``.
-
-    :func:`closed_chain_acceleration_into` with the motor torque and the internal force
-    (:func:`internal_force`) computed in the same call (the plant's hot path).
-
-    Args:
-        J_inv: From :func:`closed_chain_velocity_into`.
-        A: From :func:`closed_chain_velocity_into`.
-        qd: From :func:`closed_chain_velocity_into` [rad/s].
-        M: Joint-space inertia from ``crba``.
-        h: Nonlinear effects ``C qd + G`` [N m].
-        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
-        bias2: Same for end effector 2.
-        rho: Grasp points (2, 2) [m].
-        omega: Object angular rate [rad/s].
-        currents: Armature currents (6,) [A].
-        tau_d: Disturbance torques (6,) [N m].
-        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
-        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
-        tau: Output (6,): motor torques at the joints ``K_t I`` [N m].
-        xdd: Output (3,): object acceleration [m/s^2, m/s^2, rad/s^2].
-        F: Output (6,): grasp wrenches on the object [N, N, N m].
-        F_I: Output (6,): their internal part ``(I_6 - pinv(J_o^T) J_o^T) F`` [N, N, N m].
-    """
-    tau_net = np.empty(6)
-    for k in range(6):
-        tau[k] = motors[0, k] * currents[k]
-        tau_net[k] = tau[k] - tau_d[k]
-    closed_chain_acceleration_into(
-        J_inv, A, qd, M, h, bias1, bias2, rho, omega, tau_net, constants, xdd, F
-    )
-    internal_force_into(rho, F, F_I)
-
-
-@njit(cache=True)
-def current_sensitivity(
-    J_inv: np.ndarray,
-    A: np.ndarray,
-    M: np.ndarray,
-    rho: np.ndarray,
-    constants: np.ndarray,
-    motors: np.ndarray,
-) -> np.ndarray:  # pragma: no cover - compiled
-    """Exact derivatives of ``xdd_o`` and of the internal force ``F_I`` by the currents.
-
-    The currents enter the mechanics only through ``tau = K_t I``, linearly: with
-    ``b = tau - h - B_r qd`` (so ``db/dI = diag(K_t)``) the equations of
-    :func:`closed_chain_acceleration` give ``M_c dxdd/dI = A^T diag(K_t)``,
-    ``dqdd/dI = A dxdd/dI``, ``dF_i/dI = J_i^-T (db_i/dI - Mbar_i dqdd_i/dI)`` and
-    ``dF_I/dI = (I_6 - pinv(J_o^T) J_o^T) dF/dI`` (the projector of :func:`internal_force`).
-
-    Args:
-        J_inv: From :func:`closed_chain_velocity_into`.
-        A: From :func:`closed_chain_velocity_into`.
-        M: Joint-space inertia from ``crba``.
-        rho: Grasp points (2, 2) [m].
-        constants: The cell's kernel constants (see :func:`closed_chain_acceleration`).
-        motors: (4, 6) motor table (row 0: ``K_t`` [N m/A]).
-
-    Returns:
-        (9, 6): rows 0-2 ``dxdd_o/dI`` [m/(s^2 A), rad/(s^2 A)], rows 3-8 ``dF_I/dI``
-        [N/A, N m/A].
-    """
-    M_o = constants[0:9].reshape(3, 3)
-    J_r = constants[12:18]
-    Mb = np.empty((2, 3, 3))
-    for i in range(2):
-        for r in range(3):
-            for c in range(3):
-                Mb[i, r, c] = M[3 * i + r, 3 * i + c]
-            Mb[i, r, r] += J_r[3 * i + r]
-    M_c = M_o.copy()  # M_c = M_o + sum_i A_i^T Mbar_i A_i, as in the acceleration kernel
-    for i in range(2):
-        MA = np.zeros((3, 3))
-        for r in range(3):
-            for c in range(3):
-                for k in range(3):
-                    MA[r, c] += Mb[i, r, k] * A[i, k, c]
-        for r in range(3):
-            for c in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += A[i, k, r] * MA[k, c]
-                M_c[r, c] += s
-    M_c_inv = np.empty((3, 3))
-    _inv3(M_c, M_c_inv)
-    out = np.zeros((9, 6))
-    # d rhs / dI_k = A_i[r, :]^T K_t[k] for k = 3 i + r; dxdd/dI = M_c^-1 d rhs/dI
-    for i in range(2):
-        for r in range(3):
-            k = 3 * i + r
-            for a in range(3):
-                s = 0.0
-                for c in range(3):
-                    s += M_c_inv[a, c] * A[i, r, c]
-                out[a, k] = s * motors[0, k]
-    dF = np.zeros((6, 6))
-    for i in range(2):
-        for k in range(6):
-            dqdd = np.empty(3)
-            for r in range(3):
-                dqdd[r] = A[i, r, 0] * out[0, k] + A[i, r, 1] * out[1, k] + A[i, r, 2] * out[2, k]
-            dz = np.empty(3)
-            for r in range(3):
-                s = motors[0, k] if k == 3 * i + r else 0.0
-                for c in range(3):
-                    s -= Mb[i, r, c] * dqdd[c]
-                dz[r] = s
-            for r in range(3):  # dF_i = J_i^-T dz
-                dF[3 * i + r, k] = (
-                    J_inv[i, 0, r] * dz[0] + J_inv[i, 1, r] * dz[1] + J_inv[i, 2, r] * dz[2]
-                )
-    for k in range(6):
-        out[3:, k] = internal_force(rho, dF[:, k].copy())
-    return out
-
-
-@njit(cache=True)
-def loop_rate_into(
-    y: np.ndarray,
-    xdd: np.ndarray,
-    qd: np.ndarray,
-    v: np.ndarray,
-    dz: np.ndarray,
-    motors: np.ndarray,
-    out: np.ndarray,
-) -> float:  # pragma: no cover - compiled
-    """Assemble the closed-loop state derivative ``[xd_o, xdd_o, dI/dt, dz/dt]``.
-
-    ``L dI/dt = v - R I - K_e qd`` (DESIGN section 2) for the applied voltages ``v``.
-
-    Args:
-        y: Plant state (12,) ``[x_o, xd_o, I]``.
-        xdd: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
-        qd: Joint rates (6,) [rad/s].
-        v: Applied voltages (6,) [V].
-        dz: Controller state derivative (n,).
-        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
-        out: Output (12 + n,).
-
-    Returns:
-        The sum of ``out`` (non-finite when any entry is).
-    """
-    for k in range(3):
-        out[k] = y[3 + k]
-        out[3 + k] = xdd[k]
-    for k in range(6):
-        out[6 + k] = (v[k] - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
-    for k in range(dz.shape[0]):
-        out[12 + k] = dz[k]
-    total = 0.0
-    for k in range(out.shape[0]):
-        total += out[k]
-    return total
-
-
 # ---------------------------------------------------------------------- packed hot path
 # Numba unboxes every array argument of a call (about 80 ns each); the hot path passes the
 # velocity-level outputs and the mechanics outputs as one flat block each, whose named
@@ -829,8 +596,6 @@ def loop_rate_into(
 
 #: Layout of the velocity block: J (2, 3, 3), J_inv (2, 3, 3), A (2, 3, 3), qd (6,), rho (2, 2).
 VELOCITY_BLOCK = 64
-#: Layout of the mechanics block: tau (6,), xdd (3,), F (6,), F_I (6,).
-MECHANICS_BLOCK = 21
 
 
 class VelocityBuffers(NamedTuple):
@@ -874,47 +639,4 @@ def closed_chain_velocity_block(
         J1_full, J2_full, state[2], grasp_offsets, state[3:6], block[0:18].reshape(2, 3, 3),
         block[18:36].reshape(2, 3, 3), block[36:54].reshape(2, 3, 3), block[54:60],
         block[60:64].reshape(2, 2),
-    )  # fmt: skip
-
-
-@njit(cache=True)
-def plant_state_rate_block(
-    velocity: np.ndarray,
-    M: np.ndarray,
-    h: np.ndarray,
-    bias1: np.ndarray,
-    bias2: np.ndarray,
-    y: np.ndarray,
-    voltages: np.ndarray,
-    tau_d: np.ndarray,
-    constants: np.ndarray,
-    motors: np.ndarray,
-    out: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """:func:`plant_state_rate` from a velocity block and the plant state ``y`` (12,)."""
-    plant_state_rate(
-        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
-        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[3:6], y[6:12], voltages, tau_d,
-        constants, motors, out,
-    )  # fmt: skip
-
-
-@njit(cache=True)
-def plant_mechanics_block(
-    velocity: np.ndarray,
-    M: np.ndarray,
-    h: np.ndarray,
-    bias1: np.ndarray,
-    bias2: np.ndarray,
-    y: np.ndarray,
-    tau_d: np.ndarray,
-    constants: np.ndarray,
-    motors: np.ndarray,
-    out: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """:func:`plant_mechanics_into` from a velocity block and ``y`` into a mechanics block."""
-    plant_mechanics_into(
-        velocity[18:36].reshape(2, 3, 3), velocity[36:54].reshape(2, 3, 3), velocity[54:60], M,
-        h, bias1, bias2, velocity[60:64].reshape(2, 2), y[5], y[6:12], tau_d, constants, motors,
-        out[0:6], out[6:9], out[9:15], out[15:21],
     )  # fmt: skip

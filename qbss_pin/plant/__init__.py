@@ -1,1 +1,10 @@
-"""TODO."""
+"""The electrically driven plant: the cell with six DC motors, disturbances and sensors.
+
+The plant state ``[x_o, xd_o, I]``, its mechanics and state derivative
+(:mod:`~qbss_pin.plant.cooperative_plant`), what a controller may read
+(:mod:`~qbss_pin.plant.measurements`) and the disturbance (84)
+(:mod:`~qbss_pin.plant.disturbance`). Compiled kernels and the mechanics-block layout:
+:mod:`~qbss_pin.plant.kernels`.
+
+May import: foundation, approximation, model.
+"""

@@ -28,17 +28,18 @@ from numpy.typing import ArrayLike, NDArray
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.model.kernels import (
-    MECHANICS_BLOCK,
     VelocityBuffers,
     closed_chain_ik_into,
-    current_sensitivity,
     internal_force,
-    plant_mechanics_block,
-    plant_state_rate_block,
     velocity_buffers,
 )
 from qbss_pin.plant.disturbance import NoDisturbance
-from qbss_pin.simulation.kernels.loop import plant_workspace
+from qbss_pin.plant.kernels import (
+    MECHANICS_BLOCK,
+    current_sensitivity,
+    plant_mechanics_block,
+    plant_state_rate_block,
+)
 
 Array = NDArray[np.float64]
 
@@ -282,12 +283,6 @@ class CooperativePlant:
         if not closed_chain_ik_into(y, self._ik_table, q, buffers.cos_beta):  # reads y[:3]
             self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
         return self._chain_terms(q, y, buffers.velocity)
-
-    def _loop_workspace(self) -> Array:
-        """The plant workspace of a compiled loop law (:func:`~.loop_kernel.plant_workspace`)."""
-        return plant_workspace(
-            self._motor_table, self.cell.grasp_offsets, self.voltage_limit, self._constants
-        )
 
     def _loop_readings(self, t: float, y: Array) -> tuple[MechanicalState, Measurements]:
         """Mechanics and measurements in the plant's scratch buffers (the ODE hot path).

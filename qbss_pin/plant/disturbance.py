@@ -17,10 +17,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.plant.kernels import paper_disturbance_into
 
 
 @dataclass(frozen=True)
@@ -50,12 +50,12 @@ class PaperDisturbance:
     def __call__(self, t: float) -> NDArray[np.float64]:
         """Joint disturbance torques (6,) [N m] at time ``t`` [s]."""
         out = np.empty(6)
-        _paper_disturbance_into(float(t), float(self.scale), out)
+        paper_disturbance_into(float(t), float(self.scale), out)
         return out
 
     def write_into(self, t: float, out: NDArray[np.float64]) -> None:
         """:meth:`__call__` at ``t`` [s] written into ``out`` (6,) [N m]."""
-        _paper_disturbance_into(float(t), float(self.scale), out)
+        paper_disturbance_into(float(t), float(self.scale), out)
 
 
 @dataclass(frozen=True)
@@ -72,14 +72,3 @@ class NoDisturbance:
     def write_into(self, t: float, out: NDArray[np.float64]) -> None:
         """Zero torques written into ``out`` (6,) [N m]."""
         out.fill(0.0)
-
-
-@njit(cache=True)
-def _paper_disturbance_into(
-    t: float, a: float, out: NDArray[np.float64]
-) -> None:  # pragma: no cover
-    """(84) scaled by ``a``: ``[0.4 cos 2t, 0.1 sin t + cos 2t, 0.2 sin t]`` on both arms."""
-    s, c2 = math.sin(t), math.cos(2.0 * t)
-    d1, d2, d3 = a * 0.4 * c2, a * (0.1 * s + c2), a * 0.2 * s
-    out[0], out[1], out[2] = d1, d2, d3
-    out[3], out[4], out[5] = d1, d2, d3

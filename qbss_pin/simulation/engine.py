@@ -38,10 +38,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 from scipy import integrate
 
+from qbss_pin.control.compiled_law import CompiledLaw
 from qbss_pin.control.controller import Controller
 from qbss_pin.errors import (
     DivergenceError,
@@ -55,7 +55,7 @@ from qbss_pin.errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from qbss_pin.model.kernels import condition_numbers, loop_rate_into
+from qbss_pin.model.kernels import condition_numbers
 from qbss_pin.plant.cooperative_plant import (
     CURRENT,
     N_STATES,
@@ -70,12 +70,21 @@ from qbss_pin.simulation.kernels.loop import (
     APPLIED,
     COMMANDS,
     MECHANICS,
+    RATES,
     TAU_D,
-    LoopLaw,
-    uses_definitions_of,
+    loop_rate_into,
+    plant_workspace,
+)
+from qbss_pin.simulation.kernels.stepping import (
+    all_finite,
+    axpy,
+    euler_state,
+    rk4_combine,
+    state_extremes,
 )
 from qbss_pin.simulation.record_table import RecordTable
 from qbss_pin.simulation.result import SimulationResult, package_versions
+from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
 
@@ -221,8 +230,9 @@ class _Loop:
         self._recent_rhs: deque[tuple[float, Array, Array]] = deque(maxlen=_RECENT_RHS)
         self._recent_t: float | None = None
         self._motor_table = plant._motor_table
-        # the compiled path of the right-hand side (loop_kernel), when it reproduces this one
+        # the compiled path of the right-hand side (kernels.loop), when it reproduces this one
         law = self._law = self._compiled_law(plant, controller)
+        self._law_rate = None if law is None else RATES[law.law]
         self._law_t: float | None = None
         # the first call checks the compiled law against the general path (_first_rate)
         self._rate = None if law is None else self._first_rate
@@ -231,7 +241,7 @@ class _Loop:
         self._recorded_sample: tuple[float, Array, Array, Array] | None = None
         if law is not None:  # handles of the compiled path, looked up once
             self._law_workspace = law.workspace
-            self._plant_workspace = plant._loop_workspace()
+            self._plant_workspace = plant_workspace(plant)
             self._scratch = plant._scratch
             self._velocity_block = plant._scratch.velocity.block
             self._chain_inputs = plant._chain_inputs
@@ -245,19 +255,21 @@ class _Loop:
         self._share_samples = options.mode == "sampled"
 
     @staticmethod
-    def _compiled_law(plant: CooperativePlant, controller: Controller) -> LoopLaw | None:
-        """The controller's :class:`LoopLaw` when it equals the general path here, else None.
+    def _compiled_law(plant: CooperativePlant, controller: Controller) -> CompiledLaw | None:
+        """The controller's :class:`CompiledLaw` when it equals the general path here, else None.
 
-        It does when the sensors are ideal (the measurements are the true state) and the plant
-        is a :class:`CooperativePlant` whose mechanics, measurements, limit and disturbance
-        are its own (no subclass overrides them); the controller checks its own side.
+        It does when the sensors are ideal (the measurements are the true state), the plant is
+        a :class:`CooperativePlant` whose mechanics, measurements, limit and disturbance are
+        its own (no subclass overrides them) and the law kernel is one of :data:`RATES`; the
+        controller checks its own side.
         """
         names = ("_mechanics", "_measure", "_loop_readings", "_chain_inputs", "saturate",
-                 "disturbance_at", "_loop_workspace")  # fmt: skip
+                 "disturbance_at")  # fmt: skip
         if plant.sensor_noise.enabled or not uses_definitions_of(plant, CooperativePlant, names):
             return None
-        law = getattr(controller, "_loop_law", None)
-        return law() if law is not None else None
+        get_law = getattr(controller, "_loop_law", None)
+        law = get_law() if get_law is not None else None
+        return law if law is not None and law.law in RATES else None
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array, scratch: bool = False):
@@ -277,7 +289,7 @@ class _Loop:
     def rhs(self, t: float, Y: Array) -> Array:
         """ODE right-hand side of plant + controller; NaN where the plant cannot be evaluated.
 
-        With a :class:`LoopLaw` (see :meth:`_compiled_law`), one compiled call after the
+        With a :class:`CompiledLaw` (see :meth:`_compiled_law`), one compiled call after the
         Pinocchio calls; otherwise through the plant's and the controller's methods
         (:meth:`_evaluated_rate`). Both give the same numbers, bit for bit.
         """
@@ -314,12 +326,12 @@ class _Loop:
         cached kernel calls changes in another file, so a stale ``__pycache__`` could give
         a compiled law with old physics; then this run takes the general path and says so.
         """
-        law = self._law
-        total = law.rate(velocity, M, h, bias1, bias2, Y, plant_ws, law_ws, out)
+        rate = self._law_rate
+        total = rate(velocity, M, h, bias1, bias2, Y, plant_ws, law_ws, out)
         t = self._law_t
         reference = self._evaluated_rate(t, Y)
         if np.array_equal(out, reference, equal_nan=True):
-            self._rate = law.rate
+            self._rate = rate
             return total
         self._rate = None
         difference = float(np.nanmax(np.abs(out - reference), initial=0.0))
@@ -514,7 +526,7 @@ class _Loop:
         """Evaluate and store every recorded quantity at (t, Y); check the bounds.
 
         Through the compiled law when this run has one whose signals it can record
-        (:attr:`LoopLaw.signals`): the same numbers as the controller's and the plant's
+        (:attr:`CompiledLaw.signals`): the same numbers as the controller's and the plant's
         methods give, bit for bit (``tests/test_loop_kernel.py``), for less of the time.
         """
         self.check_state(t, Y)
@@ -610,7 +622,7 @@ class _Loop:
         """Raise if the state is non-finite or outside the divergence limits."""
         y = Y[:N_STATES]
         names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
-        total, speed, angular_rate, current, controller_state = _state_extremes(Y)
+        total, speed, angular_rate, current, controller_state = state_extremes(Y)
         if not math.isfinite(total):
             for name, sl in names:
                 if not np.all(np.isfinite(y[sl])):
@@ -839,26 +851,6 @@ def _integrate(
         progress.update(solver.t)
 
 
-@njit(cache=True)
-def _state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pragma: no cover
-    """What :meth:`_Loop.check_state` bounds, in one pass over the state ``Y``.
-
-    Returns:
-        ``(sum of Y, object speed [m/s], |omega| [rad/s], max |I| [A], max |z|)``; the sum
-        is non-finite when any entry is.
-    """
-    total = 0.0
-    for k in range(Y.shape[0]):
-        total += Y[k]
-    current = 0.0
-    for k in range(6, 12):
-        current = max(current, abs(Y[k]))
-    controller_state = 0.0
-    for k in range(12, Y.shape[0]):
-        controller_state = max(controller_state, abs(Y[k]))
-    return total, np.hypot(Y[3], Y[4]), abs(Y[5]), current, controller_state
-
-
 _NO_STATES = np.zeros(0)
 
 
@@ -989,58 +981,12 @@ def _rk4_plant(
     f = plant.state_derivative
     for step in range(steps):
         k1 = k1_first if step == 0 and k1_first is not None else f(t, y, v)
-        k2 = f(t + 0.5 * h, _axpy(0.5 * h, k1, y), v)
-        k3 = f(t + 0.5 * h, _axpy(0.5 * h, k2, y), v)
-        k4 = f(t + h, _axpy(h, k3, y), v)
-        y = _rk4_combine(y, h, k1, k2, k3, k4)
+        k2 = f(t + 0.5 * h, axpy(0.5 * h, k1, y), v)
+        k3 = f(t + 0.5 * h, axpy(0.5 * h, k2, y), v)
+        k4 = f(t + h, axpy(h, k3, y), v)
+        y = rk4_combine(y, h, k1, k2, k3, k4)
         t += h
     return y
-
-
-@njit(cache=True)
-def _axpy(a: float, x: Array, y: Array) -> Array:  # pragma: no cover - compiled
-    """``y + a x``: an RK4 stage state (as NumPy's ``y + a * x``, bitwise)."""
-    out = np.empty_like(y)
-    for i in range(y.shape[0]):
-        out[i] = y[i] + a * x[i]
-    return out
-
-
-@njit(cache=True)
-def _rk4_combine(
-    y: Array, h: float, k1: Array, k2: Array, k3: Array, k4: Array
-) -> Array:  # pragma: no cover - compiled
-    """``y + (h / 6) (k1 + 2 k2 + 2 k3 + k4)``, evaluated in NumPy's order (bitwise)."""
-    c = h / 6.0
-    out = np.empty_like(y)
-    for i in range(y.shape[0]):
-        out[i] = y[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return out
-
-
-@njit(cache=True)
-def _euler_state(
-    y_next: Array, z: Array, period: float, dz: Array
-) -> Array:  # pragma: no cover - compiled
-    """``[y_next, z + period dz]``: the next loop state of one sample (Euler controller)."""
-    n = y_next.shape[0]
-    out = np.empty(n + z.shape[0])
-    out[:n] = y_next
-    for i in range(z.shape[0]):
-        out[n + i] = z[i] + period * dz[i]
-    return out
-
-
-@njit(cache=True)
-def _all_finite(a: Array, b: Array) -> bool:  # pragma: no cover - compiled
-    """Whether every entry of ``a`` and ``b`` is finite."""
-    for i in range(a.shape[0]):
-        if not np.isfinite(a[i]):
-            return False
-    for i in range(b.shape[0]):
-        if not np.isfinite(b[i]):
-            return False
-    return True
 
 
 def _nonfinite_quantity(v: Array, dz: Array, xdd: Array, out: Array) -> str:
@@ -1062,12 +1008,12 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
         k1, v, dz = compiled
         y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps, k1)
         loop.n_rhs += 4 * substeps - 1
-        return _euler_state(y_next, z, period, dz)
+        return euler_state(y_next, z, period, dz)
     mech, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
     v = np.asarray(v, dtype=float)
     dz = np.asarray(dz, dtype=float)
     regular = v.ndim == 1 and dz.ndim == 1
-    if not (_all_finite(v, dz) if regular else np.all(np.isfinite(v)) and np.all(np.isfinite(dz))):
+    if not (all_finite(v, dz) if regular else np.all(np.isfinite(v)) and np.all(np.isfinite(dz))):
         quantity = (
             "voltages (controller output)"
             if not np.all(np.isfinite(v))
@@ -1084,7 +1030,7 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
     loop.n_rhs += 4 * substeps - (k1 is not None)
     if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
         return np.concatenate([y_next, z + period * dz])
-    return _euler_state(y_next, z, period, dz)
+    return euler_state(y_next, z, period, dz)
 
 
 def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress) -> None:

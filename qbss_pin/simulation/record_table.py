@@ -15,10 +15,10 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.simulation.kernels.record import write_row
 from qbss_pin.simulation.result import ARRAY_FIELDS
 
 Array = NDArray[np.float64]
@@ -42,54 +42,7 @@ _NAN3 = np.full(3, np.nan)
 _NAN3.setflags(write=False)
 
 
-@njit(cache=True)
-def _write_row(
-    row: Array,
-    t: float,
-    Y: Array,
-    xdd_o: Array,
-    x_d: Array,
-    xd_d: Array,
-    xdd_d: Array,
-    q: Array,
-    qd: Array,
-    voltages: Array,
-    voltage_commands: Array,
-    tau: Array,
-    tau_d: Array,
-    F: Array,
-    F_I: Array,
-    closure_residual: float,
-) -> None:  # pragma: no cover - compiled
-    """One row of the table (the layout of the module docstring), in one call.
-
-    Numba unboxes each array argument for about 80 ns, a NumPy slice assignment takes about
-    500 ns: one call writes the 16 fields for less than a third of their assignments.
-    """
-    row[0] = t
-    for k in range(3):
-        row[1 + k] = Y[k]  # x_o
-        row[4 + k] = Y[3 + k]  # xd_o
-        row[7 + k] = xdd_o[k]
-        row[10 + k] = x_d[k]
-        row[13 + k] = xd_d[k]
-        row[16 + k] = xdd_d[k]
-    for k in range(6):
-        row[19 + k] = q[k]
-        row[25 + k] = qd[k]
-        row[31 + k] = Y[6 + k]  # currents
-        row[37 + k] = voltages[k]
-        row[43 + k] = voltage_commands[k]
-        row[49 + k] = tau[k]
-        row[55 + k] = tau_d[k]
-        row[61 + k] = F[k]
-        row[67 + k] = F_I[k]
-    row[73] = closure_residual
-    for k in range(Y.shape[0] - 12):
-        row[74 + k] = Y[12 + k]  # controller state
-
-
-# the layout that _write_row writes
+# the layout that write_row writes
 assert [(name, c.start) for name, c in COLUMNS.items()] == [
     ("x_o", 1), ("xd_o", 4), ("xdd_o", 7), ("x_d", 10), ("xd_d", 13), ("xdd_d", 16), ("q", 19),
     ("qd", 25), ("currents", 31), ("voltages", 37), ("voltage_commands", 43), ("tau", 49),
@@ -177,7 +130,7 @@ class RecordTable:
         if self._rows == len(self._data):
             self._data = np.concatenate([self._data, np.empty_like(self._data)])
         x_d, xd_d, xdd_d = reference if reference else (_NAN3, _NAN3, _NAN3)
-        _write_row(self._data[self._rows], t, Y, xdd_o, x_d, xd_d, xdd_d, q, qd, voltages,
+        write_row(self._data[self._rows], t, Y, xdd_o, x_d, xd_d, xdd_d, q, qd, voltages,
                    voltage_commands, tau, tau_d, F, F_I, closure_residual)  # fmt: skip
         if self._rows:
             self._append_signals(t, signals)

@@ -1,19 +1,22 @@
 """The compiled closed-loop right-hand side: plant mechanics, a controller law, (17), dI/dt.
 
 The engine's right-hand side of plant + controller is, in general, a chain of Python calls:
-the plant's mechanics, its :class:`~qbss_pin.plant.cooperative_plant.Measurements`, the controller's
-``evaluate``, the voltage limit and the assembly of ``dY/dt``. Each link is compiled, but
-the calls between them cost about as much as the Pinocchio calls themselves.
+the plant's mechanics, its :class:`~qbss_pin.plant.measurements.Measurements`, the
+controller's ``evaluate``, the voltage limit and the assembly of ``dY/dt``. Each link is
+compiled, but the calls between them cost about as much as the Pinocchio calls themselves.
 
-A controller shipped with the package also offers its law as a :class:`LoopLaw`: a compiled
-``rate`` function that runs the plant's mechanics after the Pinocchio calls
-(:func:`loop_mechanics`), the law and the voltage map (17) with the limit and the armature
-circuits (:func:`loop_assembly`) in **one** call, on two flat workspaces (the plant's,
-:func:`plant_workspace`, and the law's). It computes the same numbers in the same order as
-the chain of calls, bit for bit (``tests/test_loop_kernel.py``); the engine uses it when the
-sensors are ideal (the measurements are then the true state) and neither the controller nor
-the plant overrides what the law reproduces. Any other controller, a noisy sensor or a
-subclass takes the general path, unchanged.
+A controller shipped with the package also describes its law as a
+:class:`~qbss_pin.control.compiled_law.CompiledLaw` whose law kernel is one of
+:mod:`qbss_pin.control.kernels`. For each such kernel this module holds a ``rate``
+(:data:`RATES`) that runs, in **one** compiled call after the Pinocchio calls, the plant's
+mechanics (:func:`loop_mechanics`), the law, and the voltage map (17) with the limit and the
+armature circuits (:func:`loop_assembly`), on two flat workspaces: the plant's
+(:func:`plant_workspace`, laid out here) and the law's (laid out in
+:mod:`qbss_pin.control.kernels`). It computes the same numbers in the same order as the chain
+of calls, bit for bit (``tests/test_loop_kernel.py``); the engine uses it when the sensors are
+ideal (the measurements are then the true state) and neither the controller nor the plant
+overrides what the law reproduces. Any other controller, a noisy sensor or a subclass takes
+the general path, unchanged.
 
 Plant workspace layout (:func:`plant_workspace`): ``tau_d`` (6) at :data:`TAU_D`, the motor
 table (4 x 6: ``K_t``, ``R``, ``L``, ``K_e``), the grasp offsets (2 x 2) [m], the voltage limit
@@ -26,18 +29,18 @@ table (4 x 6: ``K_t``, ``R``, ``L``, ``K_e``), the grasp offsets (2 x 2) [m], th
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from qbss_pin.approximation.regressor import Regressor
-from qbss_pin.model.kernels import (
-    MECHANICS_BLOCK,
-    plant_mechanics_into,
-    task_space_voltages_from_jacobians,
-)
+from qbss_pin.control.kernels import observer_loop_law, pid_loop_law, weight_state_loop_law
+from qbss_pin.model.kernels import task_space_voltages_from_jacobians
+from qbss_pin.plant.kernels import MECHANICS_BLOCK, plant_mechanics_into
+
+if TYPE_CHECKING:
+    from qbss_pin.plant.cooperative_plant import CooperativePlant
 
 Array = NDArray[np.float64]
 
@@ -51,7 +54,7 @@ _APPLIED = 35  # (6,) applied voltages [V] of the last ``rate`` call (an output)
 APPLIED = slice(_APPLIED, _APPLIED + 6)
 _MECHANICS = _APPLIED + 6  # tau (6), xdd_o (3), F (6), F_I (6) of the last ``rate`` call
 #: Slice of the last ``rate`` call's mechanics (an output), laid out as the mechanics block
-#: (:data:`~qbss_pin.model.kernels.MECHANICS_BLOCK`): motor torques ``tau`` (6) [N m],
+#: (:data:`~qbss_pin.plant.kernels.MECHANICS_BLOCK`): motor torques ``tau`` (6) [N m],
 #: object acceleration ``xdd_o`` (3), grasp wrenches ``F`` (6) and their internal part
 #: ``F_I`` (6) [N, N, N m].
 MECHANICS = slice(_MECHANICS, _MECHANICS + MECHANICS_BLOCK)
@@ -61,100 +64,18 @@ COMMANDS = slice(_COMMANDS, _COMMANDS + 6)
 _CONSTANTS = _COMMANDS + 6  # the cell's kernel constants (see closed_chain_acceleration)
 
 
-class LoopLaw(NamedTuple):
-    """A controller law the engine can run inside one compiled right-hand side.
+def plant_workspace(plant: CooperativePlant) -> Array:
+    """The plant workspace of ``plant`` (see the module docstring); ``tau_d`` zero for now.
 
-    Attributes:
-        rate: Compiled ``rate(velocity, M, h, bias1, bias2, Y, plant_ws, law_ws, out) ->
-            float``: writes ``dY/dt`` of plant + controller into ``out`` and returns a sum of
-            it (non-finite when any entry is). ``velocity`` is the plant's velocity block
-            (:data:`~qbss_pin.model.kernels.VELOCITY_BLOCK`), ``M, h, bias1, bias2``
-            the Pinocchio terms of :meth:`~qbss_pin.CooperativeCell.chain_terms`, ``Y`` the
-            loop state ``[y (12), z]``.
-        workspace: The law's parameters and time-dependent values (``law_ws``), read when
-            the run starts; the engine passes it to ``rate``.
-        at_time: Writes the values that depend on time only (reference, regressor) for
-            ``t`` [s] into ``workspace``; the engine calls it at each new time.
-        signals: ``signals(t, Y)``: the controller's recorded signals (what its
-            ``evaluate_recorded`` returns) after a ``rate`` call at ``(t, Y)``, from the
-            law's outputs in ``workspace`` (arrays may be views of it: the engine copies
-            them). ``None`` when the controller records through its own methods (a subclass
-            overrides them); the engine then records through ``evaluate_recorded``.
-        reference: A (3, 3) view of ``workspace`` whose rows are the controller's
-            ``reference(t)`` (``x_d``, ``xd_d``, ``xdd_d``) at the last ``at_time``, which a
-            recorded sample reads; ``None``: the engine calls ``reference(t)``.
+    From the plant's motor table (``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad]),
+    its cell's grasp offsets [m] and kernel constants, and its voltage limit [V].
     """
-
-    rate: Callable[..., float]
-    workspace: Array
-    at_time: Callable[[float], None]
-    signals: Callable[[float, Array], dict[str, Array]] | None = None
-    reference: Array | None = None
-
-
-def plant_workspace(
-    motors: Array, grasp_offsets: Array, voltage_limit: float | None, constants: Array
-) -> Array:
-    """The plant workspace (see the module docstring); ``tau_d`` zero until the first time.
-
-    Args:
-        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
-        grasp_offsets: (2, 2) grasp offsets ``r_i`` in the object frame [m].
-        voltage_limit: Largest voltage magnitude [V], or ``None``.
-        constants: The cell's kernel constants.
-    """
-    limit = np.inf if voltage_limit is None else float(voltage_limit)
+    limit = np.inf if plant.voltage_limit is None else float(plant.voltage_limit)
     outputs = np.zeros(6 + MECHANICS_BLOCK + 6)  # applied voltages, mechanics, commands
     return np.concatenate(
-        [np.zeros(6), np.ravel(motors), np.ravel(grasp_offsets), [limit], outputs,
-         np.ravel(constants)]
+        [np.zeros(6), np.ravel(plant._motor_table), np.ravel(plant.cell.grasp_offsets), [limit],
+         outputs, np.ravel(plant._constants)]
     )  # fmt: skip
-
-
-def reference_writer(controller: object, workspace: Array) -> tuple[Callable[[float], None], Array]:
-    """``at_time``'s first part, ``controller.reference(t)`` into ``workspace[0:9]``.
-
-    Returns:
-        ``(write, rows)``: ``write(t)`` and the (3, 3) view ``rows`` it writes (``x_d``,
-        ``xd_d``, ``xdd_d``), the :attr:`LoopLaw.reference` of the law. ``write`` goes
-        straight through the trajectory's ``write_into`` (the shipped paths have one) when
-        the controller's ``reference`` is the base one, ``trajectory.evaluate(t)`` (the
-        caller checks); otherwise through ``reference``.
-    """
-    into = getattr(getattr(controller, "trajectory", None), "write_into", None)
-    rows = workspace[0:9].reshape(3, 3)
-    if into is not None:
-        return (lambda t: into(t, rows)), rows
-    reference = controller.reference  # type: ignore[attr-defined]
-
-    def write(t: float) -> None:
-        x_d, xd_d, xdd_d = reference(t)
-        rows[0], rows[1], rows[2] = x_d, xd_d, xdd_d
-
-    return write, rows
-
-
-def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]:
-    """``at_time``'s second part: ``write(t, Z, Z_dot)``, the regressor at ``t`` into them.
-
-    The regressor's ``write_into`` when it is a :class:`~qbss_pin.approximation.regressor.Regressor` with
-    its own ``evaluate`` (whose time and phase inputs are ``write_into``); otherwise through
-    ``evaluate(t, 0, 0)``. For the time and phase inputs (the compiled laws' domain).
-    """
-    if uses_definitions_of(regressor, Regressor, ("evaluate", "write_into", "_time_input")):
-        return regressor.write_into  # type: ignore[attr-defined]
-    zeros = np.zeros(3)
-
-    def write(t: float, Z: Array, Z_dot: Array) -> None:
-        Z[:], Z_dot[:] = regressor.evaluate(t, zeros, zeros)  # type: ignore[attr-defined]
-
-    return write
-
-
-def uses_definitions_of(obj: object, owner: type, names: tuple[str, ...]) -> bool:
-    """True when ``type(obj)`` uses ``owner``'s own ``names`` (no subclass overrides them)."""
-    cls = type(obj)
-    return isinstance(obj, owner) and all(getattr(cls, n) is getattr(owner, n) for n in names)
 
 
 @njit(cache=True)
@@ -243,3 +164,112 @@ def loop_assembly(
         s0 += out[k]
         k += 1
     return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def loop_rate_into(
+    y: np.ndarray,
+    xdd: np.ndarray,
+    qd: np.ndarray,
+    v: np.ndarray,
+    dz: np.ndarray,
+    motors: np.ndarray,
+    out: np.ndarray,
+) -> float:  # pragma: no cover - compiled
+    """Assemble the closed-loop state derivative ``[xd_o, xdd_o, dI/dt, dz/dt]``.
+
+    ``L dI/dt = v - R I - K_e qd`` (DESIGN section 2) for the applied voltages ``v``.
+
+    Args:
+        y: Plant state (12,) ``[x_o, xd_o, I]``.
+        xdd: Object acceleration (3,) [m/s^2, m/s^2, rad/s^2].
+        qd: Joint rates (6,) [rad/s].
+        v: Applied voltages (6,) [V].
+        dz: Controller state derivative (n,).
+        motors: (4, 6) rows ``K_t`` [N m/A], ``R`` [ohm], ``L`` [H], ``K_e`` [V s/rad].
+        out: Output (12 + n,).
+
+    Returns:
+        The sum of ``out`` (non-finite when any entry is).
+    """
+    for k in range(3):
+        out[k] = y[3 + k]
+        out[3 + k] = xdd[k]
+    for k in range(6):
+        out[6 + k] = (v[k] - motors[1, k] * y[6 + k] - motors[3, k] * qd[k]) / motors[2, k]
+    for k in range(dz.shape[0]):
+        out[12 + k] = dz[k]
+    total = 0.0
+    for k in range(out.shape[0]):
+        total += out[k]
+    return total
+
+
+# ---------------------------------------------------------------------- the rates
+# One per law kernel of qbss_pin.control.kernels: the mechanics, the law, the assembly.
+# Each is ``rate(velocity, M, h, bias1, bias2, Y, plant_ws, law_ws, out) -> float``: it writes
+# ``dY/dt`` into ``out`` and returns a sum of it (non-finite when any entry is); ``velocity``
+# is the plant's velocity block (:data:`~qbss_pin.model.kernels.VELOCITY_BLOCK`), ``M, h,
+# bias1, bias2`` the Pinocchio terms of the cell's chain terms, ``Y`` the loop state.
+
+
+@njit(cache=True)
+def weight_state_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law_ws: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + ``full``/``full-filtered`` ``dY/dt`` in one call."""
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    u, F_Ic = weight_state_loop_law(Y, F_I, law_ws, out[12:])
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)  # fmt: skip
+
+
+@njit(cache=True)
+def observer_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law_ws: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + ``observer`` ``dY/dt`` in one call."""
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    u, F_Ic = observer_loop_law(Y, F_I, law_ws, out[12:])
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)  # fmt: skip
+
+
+@njit(cache=True)
+def pid_rate(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    Y: Array,
+    plant_ws: Array,
+    law_ws: Array,
+    out: Array,
+) -> float:  # pragma: no cover - compiled
+    """Plant + task-space PID ``dY/dt`` in one call."""
+    xdd, F_I = loop_mechanics(velocity, M, h, bias1, bias2, Y, plant_ws)
+    u, F_Ic = pid_loop_law(Y, F_I, law_ws, out[12:])
+    return loop_assembly(velocity, Y, plant_ws, u, F_Ic, xdd, out)  # fmt: skip
+
+
+#: The rate of each law kernel the engine can run in one call (any other: the general path).
+RATES: dict[Callable[..., object], Callable[..., float]] = {
+    weight_state_loop_law: weight_state_rate,
+    observer_loop_law: observer_rate,
+    pid_loop_law: pid_rate,
+}

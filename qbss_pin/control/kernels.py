@@ -1,0 +1,397 @@
+"""The control layer's compiled kernels and the layout of their workspaces.
+
+Everything of the control layer that Numba compiles lives here: the laws of the shipped
+controllers (``full``/``full-filtered``: :func:`weight_state_law`; ``observer``:
+:func:`observer_law`; the task-space PID: :func:`pid_law`), each also in the loop form the
+engine runs (``*_loop_law(Y, F_I, workspace, dz) -> (u, F_Ic)``, see
+:class:`~qbss_pin.control.compiled_law.CompiledLaw`), and the shipped paths (85)
+(:func:`figure_eight_into`). A controller, trajectory or approximator written by a user never
+touches this module: the engine runs it through its own methods.
+
+Workspace layouts (one flat ``float64`` array per law, built by the ``*_workspace``
+functions below, which are the only code that knows the offsets besides the kernels):
+
+- weight-state law, ``n`` regressor terms: reference ``x_d, xd_d, xdd_d`` (9), ``Z`` (n),
+  the weighting ``C`` (3x6, 18), ``Gamma^-1`` (n), the parameters
+  ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8), ``F_Id`` (6), then the outputs of the
+  last call ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6);
+- observer law: reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the parameters (8),
+  ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each), ``F_Ic`` (6);
+- PID law: reference (9), ``k_p, k_d, k_i`` (3 each), ``F_Id`` (6), ``K_I`` (1).
+
+Units: poses [m, m, rad], twists [m/s, m/s, rad/s], accelerations [m/s^2, m/s^2, rad/s^2],
+wrenches [N, N, N m].
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+class LawWorkspace(NamedTuple):
+    """A law's workspace and the views of it that the Python side writes or reads.
+
+    Attributes:
+        array: The whole workspace, the array the law kernel receives.
+        reference: (3, 3) view: rows ``x_d``, ``xd_d``, ``xdd_d``, written at each new time.
+        Z: (n,) view of the regressor, written at each new time (empty for the PID).
+        Z_dot: (n,) regressor rate (a view for the observer, scratch otherwise).
+        outputs: View of the law's outputs of the last call (see the module docstring).
+    """
+
+    array: Array
+    reference: Array
+    Z: Array
+    Z_dot: Array
+    outputs: Array
+
+
+def _views(array: Array, n: int, z_dot: Array | None, n_outputs: int) -> LawWorkspace:
+    Z = array[9 : 9 + n]
+    Z_dot = np.empty(n) if z_dot is None else z_dot
+    outputs = array[len(array) - n_outputs :]
+    return LawWorkspace(array, array[0:9].reshape(3, 3), Z, Z_dot, outputs)
+
+
+def weight_state_workspace(C: Array, gain: Array, params: Array, F_Id: Array) -> LawWorkspace:
+    """The workspace of :func:`weight_state_loop_law` (``n = len(gain)`` regressor terms).
+
+    Args:
+        C: Weighting (3, 6) of the adaptation signal ``r = C [e; e_dot]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8,).
+        F_Id: Desired internal force (6,) [N, N, N m].
+    """
+    n = len(gain)
+    array = np.concatenate([np.zeros(9 + n), np.ravel(C), gain, params, F_Id, np.zeros(12)])
+    return _views(array, n, None, 12)
+
+
+def observer_workspace(gain: Array, params: Array, F_Id: Array) -> LawWorkspace:
+    """The workspace of :func:`observer_loop_law` (``n = len(gain)`` regressor terms).
+
+    Args:
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8,).
+        F_Id: Desired internal force (6,) [N, N, N m].
+    """
+    n = len(gain)
+    array = np.concatenate([np.zeros(9 + 2 * n), gain, params, F_Id, np.zeros(15)])
+    return _views(array, n, array[9 + n : 9 + 2 * n], 15)
+
+
+def pid_workspace(kp: Array, kd: Array, ki: Array, F_Id: Array, k_internal: float) -> LawWorkspace:
+    """The workspace of :func:`pid_loop_law`.
+
+    Args:
+        kp: Proportional gains (3,) (units as in :class:`~qbss_pin.control.pd_controller.
+            TaskSpacePID`).
+        kd: Derivative gains (3,).
+        ki: Integral gains (3,).
+        F_Id: Desired internal force (6,) [N, N, N m].
+        k_internal: Internal-force gain ``K_I``.
+    """
+    array = np.concatenate([np.zeros(9), kp, kd, ki, F_Id, [k_internal]])
+    return _views(array, 0, None, 0)
+
+
+@njit(cache=True)
+def weight_state_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    Z: Array,
+    z: Array,
+    C: Array,
+    gain: Array,
+    params: Array,
+    F_I: Array,
+    F_Id: Array,
+    u: Array,
+    sigma_hat: Array,
+    F_Ic: Array,
+    W_dot: Array,
+) -> None:  # pragma: no cover - compiled
+    """Control (11)/(36), approximation (15), internal-force command (18) and adaptation.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist [m/s, m/s, rad/s].
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        Z: Regressor (n,), ``n = 3 n_terms``.
+        z: Weights ``W_hat`` (n x 3, row-major, flattened).
+        C: Weighting (3x6) of the adaptation signal ``r = C [e; e_dot]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, ...)``.
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        u: Output (3,): ``xdd_d - K_v e_dot - K_p e - sigma_hat``.
+        sigma_hat: Output (3,): ``W_hat^T Z`` (15).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+        W_dot: Output (3 n,): ``Gamma^-1 (sign Z r^T - kappa W_hat)``, flattened like ``z``.
+    """
+    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
+    n = Z.shape[0]
+    e = np.empty(3)
+    e_dot = np.empty(3)
+    for j in range(3):
+        e[j] = x_o[j] - x_d[j]
+        e_dot[j] = xd_o[j] - xd_d[j]
+    for j in range(3):
+        s = 0.0
+        for i in range(n):
+            s += z[3 * i + j] * Z[i]
+        sigma_hat[j] = s  # (15)
+        u[j] = xdd_d[j] - K_v * e_dot[j] - K_p * e[j] - s  # (11), (36) with the measured e_dot
+    r = np.empty(3)
+    for j in range(3):
+        r[j] = (
+            C[j, 0] * e[0] + C[j, 1] * e[1] + C[j, 2] * e[2]
+            + (C[j, 3] * e_dot[0] + C[j, 4] * e_dot[1] + C[j, 5] * e_dot[2])
+        )  # fmt: skip
+    for i in range(n):  # (19) or (68)
+        for j in range(3):
+            W_dot[3 * i + j] = gain[i] * (sign * (Z[i] * r[j]) - kappa * z[3 * i + j])
+    for k in range(6):  # (18)
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def weight_state_loop_law(
+    Y: Array, F_I: Array, law: Array, dz: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """The ``full``/``full-filtered`` law on the loop state ``Y`` and the workspace ``law``.
+
+    Writes ``W_hat_dot`` into ``dz`` and returns the views ``(u, F_Ic)`` of ``law`` that the
+    voltage map (17) reads (layout: :func:`weight_state_workspace`).
+    """
+    n = (Y.shape[0] - 12) // 3
+    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6), the outputs (12)
+    o = c + 32 + n
+    u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
+    weight_state_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
+        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],
+        F_I, law[c + 26 + n : c + 32 + n], u, sigma_hat, F_Ic, dz,
+    )  # fmt: skip
+    return u, F_Ic
+
+
+@njit(cache=True)
+def frobenius_norm(
+    sign: float, gain: Array, Z: Array, R: Array, W2: Array
+) -> float:  # pragma: no cover - compiled
+    """Frobenius norm of ``W_hat = sign (gain * Z) R^T + W_2`` (``W_2`` flattened row-major)."""
+    total = 0.0
+    for i in range(Z.shape[0]):
+        a = sign * (gain[i] * Z[i])
+        for j in range(3):
+            w = a * R[j] + W2[3 * i + j]
+            total += w * w
+    return math.sqrt(total)
+
+
+@njit(cache=True)
+def observer_law(
+    x_o: Array,
+    x_d: Array,
+    xdd_d: Array,
+    Z: Array,
+    Z_dot: Array,
+    z: Array,
+    gain: Array,
+    params: Array,
+    F_I: Array,
+    F_Id: Array,
+    u: Array,
+    sigma_hat: Array,
+    e_hat_dot: Array,
+    F_Ic: Array,
+    dz: Array,
+) -> None:  # pragma: no cover - compiled
+    """Observer (37), control (36), adaptation (68)-(69) and internal-force command (18).
+
+    The same formulas as :meth:`ObserverController._terms` (the readable reference).
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad] (the twist is not read).
+        x_d: Desired pose (3,); ``xdd_d`` its acceleration.
+        xdd_d: See ``x_d``.
+        Z: Regressor (n,), ``n = 3 n_terms``; ``Z_dot`` its time derivative [1/s].
+        Z_dot: See ``Z``.
+        z: ``[e_hat (3), rho (3), W_2 (n x 3, row-major)]``.
+        gain: Adaptation gains ``Gamma^-1`` (n,).
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)``.
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        u: Output (3,): task-space input (36).
+        sigma_hat: Output (3,): ``W_hat^T Z`` with ``W_hat = Gamma^-1 Z R^T + W_2``.
+        e_hat_dot: Output (3,): the velocity estimate of (37).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+        dz: Output (6 + 3 n,): ``[e_hat_dot, rho_dot, W_2_dot]``.
+    """
+    K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
+    mu, L_v, L_p = params[5], params[6], params[7]
+    n = Z.shape[0]
+    e = np.empty(3)
+    x_tilde = np.empty(3)
+    R = np.empty(3)
+    for j in range(3):
+        e[j] = x_o[j] - x_d[j]
+        x_tilde[j] = e[j] - z[j]  # (45)
+        e_hat_dot[j] = z[3 + j] + L_v * x_tilde[j]  # (37)
+        R[j] = e[j] + x_tilde[j]  # (69)
+    zgz = 0.0  # Z^T Gamma^-1 Z
+    for i in range(n):
+        zgz += gain[i] * (Z[i] * Z[i])
+    for j in range(3):
+        s = 0.0
+        for i in range(n):
+            s += z[6 + 3 * i + j] * Z[i]
+        # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = (Z^T Gamma^-1 Z) R + W_2^T Z
+        sigma_hat[j] = sign * zgz * R[j] + s
+        u[j] = xdd_d[j] - K_v * e_hat_dot[j] - K_p * e[j] - sigma_hat[j]  # (36)
+        dz[j] = e_hat_dot[j]
+        dz[3 + j] = L_p * x_tilde[j]  # (37)
+    for i in range(n):  # (68) rearranged
+        a = gain[i] * (mu * Z[i] - Z_dot[i])
+        for j in range(3):
+            w2_dot = sign * (a * R[j])
+            if kappa != 0.0:
+                W = sign * ((gain[i] * Z[i]) * R[j]) + z[6 + 3 * i + j]
+                w2_dot -= kappa * gain[i] * W
+            dz[6 + 3 * i + j] = w2_dot
+    for k in range(6):  # (18)
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def observer_loop_law(
+    Y: Array, F_I: Array, law: Array, dz: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """The ``observer`` law on the loop state ``Y`` and the workspace ``law``.
+
+    Writes ``[e_hat_dot, rho_dot, W_2_dot]`` into ``dz`` and returns the views ``(u, F_Ic)``
+    of ``law`` (layout: :func:`observer_workspace`).
+    """
+    n = (Y.shape[0] - 18) // 3
+    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6), the outputs (15)
+    o = g + n + 14
+    u, sigma_hat, e_hat_dot = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 9]
+    F_Ic = law[o + 9 : o + 15]
+    observer_law(
+        Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
+        law[g + n : g + n + 8], F_I, law[g + n + 8 : g + n + 14], u, sigma_hat, e_hat_dot,
+        F_Ic, dz,
+    )  # fmt: skip
+    return u, F_Ic
+
+
+@njit(cache=True)
+def pid_law(
+    x_o: Array,
+    xd_o: Array,
+    x_d: Array,
+    xd_d: Array,
+    xdd_d: Array,
+    z: Array,
+    kp: Array,
+    kd: Array,
+    ki: Array,
+    F_I: Array,
+    F_Id: Array,
+    k_internal: float,
+    u: Array,
+    error: Array,
+    F_Ic: Array,
+) -> None:  # pragma: no cover - compiled
+    """The PID law and the internal-force command (18), in one compiled call.
+
+    Args:
+        x_o: Measured object pose (3,) [m, m, rad]; ``xd_o`` its twist.
+        xd_o: See ``x_o``.
+        x_d: Desired pose (3,); ``xd_d``, ``xdd_d`` its twist and acceleration.
+        xd_d: See ``x_d``.
+        xdd_d: See ``x_d``.
+        z: Integral of the pose error (3,).
+        kp: Proportional gains (3,).
+        kd: Derivative gains (3,).
+        ki: Integral gains (3,).
+        F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
+        F_Id: See ``F_I``.
+        k_internal: ``K_I``.
+        u: Output (3,): ``xdd_d + K_p (x_d - x_o) + K_d (xd_d - xd_o) + K_i z``.
+        error: Output (3,): ``x_d - x_o`` (the integrator's derivative).
+        F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
+    """
+    for j in range(3):
+        error[j] = x_d[j] - x_o[j]
+        u[j] = xdd_d[j] + kp[j] * error[j] + kd[j] * (xd_d[j] - xd_o[j]) + ki[j] * z[j]
+    for k in range(6):
+        F_Ic[k] = k_internal * (F_Id[k] - F_I[k]) + F_Id[k]
+
+
+@njit(cache=True)
+def pid_loop_law(
+    Y: Array, F_I: Array, law: Array, dz: Array
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """The task-space PID law on the loop state ``Y`` and the workspace ``law``.
+
+    Writes the integrators' rate into ``dz`` and returns ``(u, F_Ic)`` (layout:
+    :func:`pid_workspace`).
+    """
+    u, F_Ic = np.empty(3), np.empty(6)
+    pid_law(
+        Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], Y[12:15], law[9:12], law[12:15],
+        law[15:18], F_I, law[18:24], law[24], u, dz, F_Ic,
+    )  # fmt: skip
+    return u, F_Ic
+
+
+@njit(cache=True)
+def quotient(
+    n: float, dn: float, ddn: float, d: float, dd: float, ddd: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Value, first and second derivative of ``n / d`` from those of ``n`` and ``d``."""
+    f = n / d
+    df = (dn - f * dd) / d
+    ddf = (ddn - 2.0 * df * dd - f * ddd) / d
+    return f, df, ddf
+
+
+@njit(cache=True)
+def figure_eight_into(
+    t: float, phase: float, printed: bool, cx: float, cy: float, ax: float, ay: float,
+    out: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The path (85) and its exact derivatives, as rows of ``out`` (3, 3).
+
+    ``x = cx + ax cos(t + phase) / (1 + sin^2 t)``, ``y = cy + ay sin t cos t / E``,
+    ``phi = 0``, with ``E = 1 + sin^2 t`` (:class:`Lemniscate`) or, ``printed``,
+    ``E = 1 + sin(t + phase) sin t`` (:class:`PaperPrintedPath`).
+
+    Rows: pose, twist and acceleration.
+    """
+    s, c = math.sin(t), math.cos(t)
+    cp, sp = math.cos(t + phase), math.sin(t + phase)
+    x, dx, ddx = quotient(cp, -sp, -cp, 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s))
+    if printed:  # 1 + sin(t + phase) sin t and its derivatives
+        e, de, dde = 1.0 + sp * s, cp * s + sp * c, 2.0 * (cp * c - sp * s)
+    else:  # 1 + sin^2 t
+        e, de, dde = 1.0 + s * s, 2.0 * s * c, 2.0 * (c * c - s * s)
+    s2, c2 = math.sin(2.0 * t), math.cos(2.0 * t)  # sin t cos t = sin(2t) / 2
+    y, dy, ddy = quotient(0.5 * s2, c2, -2.0 * s2, e, de, dde)
+    out[0, 0], out[0, 1], out[0, 2] = cx + ax * x, cy + ay * y, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = ax * dx, ay * dy, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = ax * ddx, ay * ddy, 0.0

@@ -29,9 +29,10 @@ from qbss_pin.control.pd_controller import TaskSpacePID
 from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
-from qbss_pin.simulation.engine import SimulationOptions, _Loop
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import SimulationOptions
+from qbss_pin.studies.builders import build_controller
 from qbss_pin.studies.scenario import load_scenario
-from qbss_pin.studies.study import build_controller
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 PAPER_CONTROLLERS = ("full", "observer", "full-filtered")

@@ -22,7 +22,9 @@ from qbss_pin.control.pd_controller import TaskSpacePID
 from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
-from qbss_pin.simulation.engine import SimulationOptions, _Loop, simulate
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import SimulationOptions
 
 HORIZON = 20.0
 

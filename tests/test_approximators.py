@@ -17,14 +17,14 @@ from qbss_pin.approximation.approximators import (
     FuzzyBasis,
     GaussianRBFBasis,
     LegendreBasis,
-    QBSSBasis,
     approximator_from_settings,
     gram_matrix,
     make_approximator,
 )
+from qbss_pin.approximation.qbss import QBSSBasis
 from qbss_pin.errors import ParameterError
+from qbss_pin.studies.builders import build_regressor
 from qbss_pin.studies.scenario import ApproximatorSettings, ScenarioError, load_scenario
-from qbss_pin.studies.study import build_regressor
 
 SIZES = (2, 5, 11, 21)
 S = np.linspace(0.0, 1.0, 101)

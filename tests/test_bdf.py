@@ -10,7 +10,8 @@ from scipy.integrate import BDF
 from scipy.integrate._ivp.bdf import BdfDenseOutput, change_D
 from scipy.linalg import LinAlgWarning, lu_factor
 
-from qbss_pin.simulation.bdf import CompiledBDF, _change_differences, _diagonal_tail_start
+from qbss_pin.simulation.bdf import CompiledBDF
+from qbss_pin.simulation.kernels.bdf import _change_differences, _diagonal_tail_start
 
 N = 40
 RNG = np.random.default_rng(2)

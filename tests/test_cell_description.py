@@ -31,8 +31,10 @@ from qbss_pin.model.cell_description import (
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.model.planar_arm import PlanarArm
 from qbss_pin.model.urdf_writer import planar_arm_urdf
+from qbss_pin.studies.builders import build_cell, build_trajectory
 from qbss_pin.studies.scenario import ScenarioError, load_scenario, scenario_from_text
-from qbss_pin.studies.study import build_cell, build_trajectory, check_workspace, run_controller
+from qbss_pin.studies.study import run_controller
+from qbss_pin.studies.workspace_check import check_workspace
 
 ERD_ROBOTS = (
     Path(__import__("pinocchio").__file__).resolve().parents[4]  # .../cmeel.prefix
@@ -384,7 +386,7 @@ def test_study_refuses_uncovered_path_before_any_output(tmp_path, capsys):
 
 
 def test_near_singular_path_warns(tmp_path):
-    from qbss_pin.studies.study import NearSingularPathWarning
+    from qbss_pin.studies.workspace_check import NearSingularPathWarning
 
     scenario = load_scenario("paper-light")
     with pytest.warns(NearSingularPathWarning, match=r"arm \d.*condition number"):

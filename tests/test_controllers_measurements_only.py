@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from qbss_pin.model.cooperative_cell import CooperativeCell
-from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.plant.measurements import Measurements
+from qbss_pin.studies.builders import build_cell, build_controller, build_plant
 from qbss_pin.studies.scenario import Scenario, load_scenario, with_horizon
-from qbss_pin.studies.study import build_cell, build_controller, build_plant, run_controller
+from qbss_pin.studies.study import run_controller
 
 CONTROLLERS = ("full", "observer", "full-filtered")
 KINEMATIC_ATTRIBUTES = frozenset(

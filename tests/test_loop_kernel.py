@@ -19,25 +19,21 @@ from qbss_pin.approximation.regressor import Regressor
 from qbss_pin.control.pd_controller import TaskSpacePID
 from qbss_pin.control.trajectories import ConstantPose, Lemniscate, PaperPrintedPath
 from qbss_pin.errors import NonFiniteStateError
-from qbss_pin.plant.cooperative_plant import (
-    CURRENT,
-    N_STATES,
-    POSE,
-    TWIST,
-    CooperativePlant,
-    SensorNoise,
-)
+from qbss_pin.plant.cooperative_plant import CURRENT, N_STATES, POSE, TWIST, CooperativePlant
 from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
-from qbss_pin.simulation.engine import CompiledLawWarning, SimulationOptions, _Loop, simulate
+from qbss_pin.plant.measurements import SensorNoise
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import CompiledLawWarning, SimulationOptions
 from qbss_pin.simulation.result import ARRAY_FIELDS
-from qbss_pin.studies.scenario import load_scenario
-from qbss_pin.studies.study import (
+from qbss_pin.studies.builders import (
     build_cell,
     build_controller,
     build_plant,
     initial_plant_state,
     simulation_options,
 )
+from qbss_pin.studies.scenario import load_scenario
 
 CONTROLLERS = ("pid", "full", "observer", "full-filtered")
 

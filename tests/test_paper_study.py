@@ -25,12 +25,13 @@ import pytest
 
 from qbss_pin.cli.main import main
 from qbss_pin.control.adaptive_controller import INPUT_MATRIX
-from qbss_pin.plant.cooperative_plant import Measurements
-from qbss_pin.simulation.engine import SampledDataWarning
+from qbss_pin.plant.measurements import Measurements
+from qbss_pin.simulation.options import SampledDataWarning
 from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.studies.builders import build_cell, build_controller, build_plant
 from qbss_pin.studies.metrics import run_metrics
 from qbss_pin.studies.scenario import Scenario, load_scenario, with_horizon
-from qbss_pin.studies.study import build_cell, build_controller, build_plant, run_controller
+from qbss_pin.studies.study import run_controller
 
 CONTROLLERS = ("full", "observer", "full-filtered")
 MM = 1e-3

@@ -25,7 +25,7 @@ from qbss_pin.model.kernels import (
     internal_force,
     velocity_buffers,
 )
-from qbss_pin.plant.cooperative_plant import CURRENT, N_STATES, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.plant.cooperative_plant import CURRENT, N_STATES, TWIST, CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.kernels import (
     current_sensitivity,
@@ -34,17 +34,13 @@ from qbss_pin.plant.kernels import (
     plant_state_rate,
     plant_state_rate_block,
 )
-from qbss_pin.simulation.engine import (
-    SimulationOptions,
-    _Loop,
-    _rk4_plant,
-    _sample_map,
-    axpy,
-    rk4_combine,
-    state_extremes,
-)
+from qbss_pin.plant.measurements import SensorNoise
+from qbss_pin.simulation.kernels.stepping import axpy, rk4_combine, state_extremes
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import SimulationOptions
+from qbss_pin.simulation.sampled import _rk4_plant, _sample_map
+from qbss_pin.studies.builders import build_cell, build_controller, build_plant, initial_plant_state
 from qbss_pin.studies.scenario import load_scenario
-from qbss_pin.studies.study import build_cell, build_controller, build_plant, initial_plant_state
 
 CONTROLLERS = ("full", "observer", "full-filtered")
 RNG = np.random.default_rng(8)

@@ -24,9 +24,11 @@ from qbss_pin.model.kernels import internal_force
 from qbss_pin.model.motor import DCMotor
 from qbss_pin.model.resources import urdf_path
 from qbss_pin.model.rigid_object import RigidObject
-from qbss_pin.plant.cooperative_plant import CURRENT, POSE, TWIST, CooperativePlant, SensorNoise
+from qbss_pin.plant.cooperative_plant import CURRENT, POSE, TWIST, CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
-from qbss_pin.simulation.engine import SimulationOptions, simulate
+from qbss_pin.plant.measurements import SensorNoise
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.options import SimulationOptions
 
 POWER_REL_TOL = 1e-6  # acceptance: |residual| / |v . I|
 

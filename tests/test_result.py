@@ -18,7 +18,8 @@ from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
-from qbss_pin.simulation.engine import SimulationOptions, simulate
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult
 
 ARRAYS = ("t", *ARRAY_FIELDS, "controller_states")

@@ -28,18 +28,16 @@ from qbss_pin.errors import (
     SingularityError,
 )
 from qbss_pin.model.cooperative_cell import CooperativeCell
-from qbss_pin.plant.cooperative_plant import CooperativePlant, Measurements, SensorNoise
+from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
-from qbss_pin.simulation import engine as simulation_module
-from qbss_pin.simulation.engine import (
-    SampledDataWarning,
-    SensorNoiseWarning,
-    SimulationOptions,
-    sampled_data_warnings,
-    sampled_loop_spectral_radius,
-    simulate,
-)
+from qbss_pin.plant.measurements import Measurements, SensorNoise
+from qbss_pin.simulation import continuous as continuous_module
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import SampledDataWarning, SensorNoiseWarning, SimulationOptions
+from qbss_pin.simulation.progress import _Progress
 from qbss_pin.simulation.result import ARRAY_FIELDS, SimulationResult
+from qbss_pin.simulation.sampled import sampled_data_warnings, sampled_loop_spectral_radius
 
 PLANT_QUANTITIES = ("object pose", "object twist", "currents")
 #: What a NaN controller output may be reported as (its own name, or the plant state it spoiled).
@@ -388,7 +386,7 @@ def test_batched_records_equal_records_taken_one_at_a_time(cell, plant, y0, monk
     """Continuous mode records its samples in batches; each is still its own (t, Y)."""
     options = SimulationOptions(t_final=0.6)  # 121 samples: a full batch and a partial one
     batched = simulate(plant, pid(cell), y0, options)
-    monkeypatch.setattr(simulation_module, "_BATCH", 1)
+    monkeypatch.setattr(continuous_module, "_BATCH", 1)
     single = simulate(plant, pid(cell), y0, options)
     assert len(batched) == len(single) == 121
     for name in ("t", *ARRAY_FIELDS, "controller_states"):
@@ -398,8 +396,8 @@ def test_batched_records_equal_records_taken_one_at_a_time(cell, plant, y0, monk
 @pytest.mark.parametrize("batch", [1, 100], ids=["one-at-a-time", "batched"])
 def test_a_failure_at_a_recorded_sample_stops_the_run_there(cell, plant, y0, monkeypatch, batch):
     """Even when a solver step fails later, before the batch of samples is recorded."""
-    monkeypatch.setattr(simulation_module, "_BATCH", batch)
-    loop_class = simulation_module._Loop
+    monkeypatch.setattr(continuous_module, "_BATCH", batch)
+    loop_class = _Loop
     record, check_reach = loop_class.record, loop_class.check_reach
 
     def failing_record(self, t, Y):
@@ -464,21 +462,21 @@ def test_no_progress_output_off_a_terminal(cell, plant, y0, capsys):
     captured = capsys.readouterr()
     assert captured.err == ""
     assert captured.out == ""
-    assert simulation_module._Progress(SimulationOptions(progress=None)).bar is None
+    assert _Progress(SimulationOptions(progress=None)).bar is None
 
 
 def test_progress_default_follows_the_terminal(monkeypatch):
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
-    progress = simulation_module._Progress(SimulationOptions(progress=None))
+    progress = _Progress(SimulationOptions(progress=None))
     try:
         assert progress.bar is not None
     finally:
         progress.close()
-    assert simulation_module._Progress(SimulationOptions(progress=False)).bar is None
+    assert _Progress(SimulationOptions(progress=False)).bar is None
 
 
 def test_progress_bar_when_asked(cell, plant, y0, capsys, monkeypatch):
-    monkeypatch.setattr(simulation_module._Progress, "DELAY", 0.0)
+    monkeypatch.setattr(_Progress, "DELAY", 0.0)
     simulate(plant, pid(cell), y0, SimulationOptions(t_final=0.3, progress=True))
     err = capsys.readouterr().err
     assert "simulating" in err and "s simulated" in err

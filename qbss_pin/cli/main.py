@@ -93,8 +93,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from qbss_pin.studies.builders import CONTROLLER_SETS
     from qbss_pin.studies.scenario import load_scenario
-    from qbss_pin.studies.study import CONTROLLER_SETS, run_study
+    from qbss_pin.studies.study import run_study
 
     scenario = load_scenario(args.scenario, args.set)
     controllers = CONTROLLER_SETS[args.controller]

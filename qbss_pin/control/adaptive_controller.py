@@ -31,7 +31,7 @@ from qbss_pin.control.kernels import weight_state_law, weight_state_loop_law, we
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
-from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.plant.measurements import Measurements
 from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.control.compiled_law import CompiledLaw
-from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.plant.measurements import Measurements
 
 Array = NDArray[np.float64]
 

@@ -32,7 +32,7 @@ from qbss_pin.control.kernels import (
     observer_loop_law,
     observer_workspace,
 )
-from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.plant.measurements import Measurements
 from qbss_pin.utils.overrides import uses_definitions_of
 
 

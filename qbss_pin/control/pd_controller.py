@@ -20,7 +20,7 @@ from qbss_pin.control.kernels import pid_law, pid_loop_law, pid_workspace
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
-from qbss_pin.plant.cooperative_plant import Measurements
+from qbss_pin.plant.measurements import Measurements
 from qbss_pin.utils.overrides import uses_definitions_of
 
 

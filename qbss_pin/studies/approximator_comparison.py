@@ -87,7 +87,7 @@ def scenario_with_approximator(
 
 def _time_evaluation(scenario: Scenario, controller_name: str) -> tuple[float, float]:
     """Mean time of one ``controller.evaluate`` and of one basis evaluation [s]."""
-    from qbss_pin.studies.study import (
+    from qbss_pin.studies.builders import (
         build_cell,
         build_controller,
         build_plant,
@@ -207,7 +207,8 @@ def compare_approximators(
         ComparisonOutputExistsError: ``out`` already holds the files and ``force`` is false.
         UnreachablePoseError, WorkspaceError: The scenario's path is out of reach.
     """
-    from qbss_pin.studies.study import build_cell, check_workspace
+    from qbss_pin.studies.builders import build_cell
+    from qbss_pin.studies.workspace_check import check_workspace
 
     for c in controllers:
         if c not in CONTROLLERS:
@@ -401,7 +402,7 @@ def _run_gram(result: Any, scenario: Scenario) -> np.ndarray:
     One axis block (n_terms x n_terms): with the time input the three blocks of ``Z`` are the
     same basis, so the full 3 n_terms Gram matrix is singular by construction.
     """
-    from qbss_pin.studies.study import build_regressor
+    from qbss_pin.studies.builders import build_regressor
 
     regressor = build_regressor(scenario)
     t = np.asarray(result.t, dtype=float)
@@ -452,7 +453,8 @@ def qbss_parameter_study(
         ParameterError: An invalid ``q``, ``N``, ``p`` or controller.
         ComparisonOutputExistsError: The files exist and ``force`` is false.
     """
-    from qbss_pin.studies.study import build_cell, check_workspace
+    from qbss_pin.studies.builders import build_cell
+    from qbss_pin.studies.workspace_check import check_workspace
 
     if controller not in CONTROLLERS:
         raise ParameterError(

@@ -46,22 +46,18 @@ from qbss_pin.control.controller import Controller
 from qbss_pin.errors import QbssPinError, SimulationError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.cooperative_plant import N_STATES, CooperativePlant
-from qbss_pin.simulation.engine import (
-    UNSTABLE_GROWTH_RATE,
-    SampledDataWarning,
-    SimulationOptions,
-    _Loop,
-    sampled_loop_spectral_radius,
-    simulate,
-)
-from qbss_pin.studies.scenario import CONTROLLERS, Scenario
-from qbss_pin.studies.study import (
+from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.loop import _Loop
+from qbss_pin.simulation.options import SampledDataWarning, SimulationOptions
+from qbss_pin.simulation.sampled import UNSTABLE_GROWTH_RATE, sampled_loop_spectral_radius
+from qbss_pin.studies.builders import (
     build_cell,
     build_controller,
     build_plant,
     initial_plant_state,
     simulation_options,
 )
+from qbss_pin.studies.scenario import CONTROLLERS, Scenario
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]

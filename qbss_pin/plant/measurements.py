@@ -1,0 +1,84 @@
+"""What a controller may read: encoders, wrist force sensors, a velocity sensor, with noise.
+
+A controller never calls the plant's dynamics: it reads :class:`Measurements`, which the
+plant makes from its true state and, optionally, :class:`SensorNoise`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.errors import ParameterError
+
+Array = NDArray[np.float64]
+
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Zero-mean Gaussian sensor noise, piecewise constant at ``rate`` (reproducible).
+
+    The noise sample ``k`` applies on ``[k / rate, (k + 1) / rate)`` and is drawn from a
+    generator seeded with ``seed``, so a run is repeatable and the ODE right-hand side stays a
+    deterministic function of time.
+
+    Attributes:
+        joint_angle_std: Encoder noise [rad] (the measured object pose is the forward
+            kinematics of the noisy encoders).
+        twist_std: Object-twist sensor noise [m/s, rad/s].
+        force_std: Wrist force/torque sensor noise [N, N m].
+        rate: Rate at which a new noise sample is drawn [Hz].
+        seed: Seed of the noise generator.
+    """
+
+    joint_angle_std: float = 0.0
+    twist_std: float = 0.0
+    force_std: float = 0.0
+    rate: float = 1000.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Validate the standard deviations and the rate."""
+        for name in ("joint_angle_std", "twist_std", "force_std"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ParameterError(f"SensorNoise.{name} = {value!r}: must be finite and >= 0")
+        if not (isinstance(self.rate, (int, float)) and math.isfinite(self.rate) and self.rate > 0):
+            raise ParameterError(f"SensorNoise.rate = {self.rate!r} [Hz]: must be finite and > 0")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any noise is applied."""
+        return self.joint_angle_std > 0 or self.twist_std > 0 or self.force_std > 0
+
+
+class Measurements(NamedTuple):
+    """What a controller may read at time ``t``.
+
+    Attributes:
+        t: Time [s].
+        x_o: Object pose from the forward kinematics of the encoders [m, m, rad].
+        xd_o: Object twist [m/s, m/s, rad/s] (only full-state controllers may use it).
+        q: Joint angles from the encoders [rad] (6,).
+        qd: Joint rates [rad/s] (6,).
+        F_I: Internal force from the wrist force sensors [N, N, N m] (6,).
+        currents: Armature currents [A] (6,).
+        J: Planar end-effector Jacobian blocks (2, 3, 3) at the measured joint angles (the
+            kinematics a controller computes from its encoders).
+    """
+
+    t: float
+    x_o: Array
+    xd_o: Array
+    q: Array
+    qd: Array
+    F_I: Array
+    currents: Array
+    J: Array

@@ -1,0 +1,114 @@
+"""Before a run: both arms reach the initial pose and the whole desired path, away from singularities."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from qbss_pin.errors import UnreachablePoseError, WorkspaceError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.studies.builders import build_cell, build_trajectory
+from qbss_pin.studies.scenario import Scenario
+
+
+class NearSingularPathWarning(UserWarning):
+    """The desired path passes close to a singular arm configuration."""
+
+
+#: Sampling step of the workspace check along the desired path [s].
+WORKSPACE_CHECK_STEP = 0.01
+
+
+#: Jacobian condition number above which the workspace check warns.
+CONDITION_WARNING = 1e3
+
+
+@dataclass(frozen=True)
+class WorkspaceCheck:
+    """Result of :func:`check_workspace`.
+
+    Attributes:
+        samples: Number of path samples checked.
+        max_condition_number: Largest arm-Jacobian condition number along the path.
+        worst_time: Time of that largest condition number [s].
+        worst_arm: Arm (1 or 2) with that largest condition number.
+    """
+
+    samples: int
+    max_condition_number: float
+    worst_time: float
+    worst_arm: int
+
+
+def check_workspace(
+    scenario: Scenario,
+    cell: CooperativeCell | None = None,
+    step: float = WORKSPACE_CHECK_STEP,
+    condition_warning: float = CONDITION_WARNING,
+) -> WorkspaceCheck:
+    """Check, before a run, that both arms reach the initial pose and the whole desired path.
+
+    The initial pose ``x_d(0) + initial_offset`` and the desired pose every ``step`` seconds
+    over ``[0, horizon]`` are solved with the closed-chain IK; a
+    :class:`NearSingularPathWarning` is issued if an arm Jacobian's condition number exceeds
+    ``condition_warning`` at a sample.
+
+    Args:
+        scenario: The study settings (trajectory, offset, horizon, cell).
+        cell: The cell (built from the scenario if omitted).
+        step: Sampling step along the path [s].
+        condition_warning: Condition number above which to warn.
+
+    Raises:
+        UnreachablePoseError: The initial object pose is out of reach (names the arm and the
+            shortfall [m]).
+        WorkspaceError: The desired path leaves a workspace; names the first unreachable
+            sampled time [s], the arm and the shortfall [m].
+    """
+    cell = cell if cell is not None else build_cell(scenario)
+    trajectory = build_trajectory(scenario)
+    offset = np.array(scenario.trajectory.initial_offset)
+    x0 = trajectory.evaluate(0.0)[0] + offset
+    try:
+        cell.ik(x0)
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(
+            f"initial object pose ({x0[0]:.4g}, {x0[1]:.4g}, {x0[2]:.4g}) = x_d(0) + "
+            f"trajectory.initial_offset is unreachable for arm {exc.arm} by "
+            f"{exc.shortfall:.3g} m; move the arm's base, change the offset or the cell "
+            f"({exc})",
+            arm=exc.arm,
+            shortfall=exc.shortfall,
+        ) from exc
+    horizon = scenario.simulation.horizon
+    times = np.arange(0.0, horizon + 0.5 * step, step)
+    worst = (0.0, 0.0, 1)
+    for t in times:
+        x_d = trajectory.evaluate(float(t))[0]
+        try:
+            q = cell.ik(x_d)
+        except UnreachablePoseError as exc:
+            raise WorkspaceError(
+                f"the desired path ({scenario.trajectory.name}) leaves the workspace of arm "
+                f"{exc.arm} first at t = {t:.3f} s (x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}, "
+                f"{x_d[2]:.4g})), out of reach by {exc.shortfall:.3g} m; the cell "
+                f"{scenario.cell!r} does not cover the path ({exc})",
+                arm=exc.arm,
+                shortfall=exc.shortfall,
+                time=float(t),
+            ) from exc
+        kappa = cell.jacobian_condition_numbers(q)
+        k = int(np.argmax(kappa))
+        if kappa[k] > worst[0]:
+            worst = (float(kappa[k]), float(t), k + 1)
+    if worst[0] > condition_warning:
+        warnings.warn(
+            f"the desired path brings arm {worst[2]} close to a singular configuration: "
+            f"Jacobian condition number {worst[0]:.3g} at t = {worst[1]:.3f} s (warning "
+            f"above {condition_warning:g}); expect large joint rates and voltages",
+            NearSingularPathWarning,
+            stacklevel=2,
+        )
+    return WorkspaceCheck(len(times), worst[0], worst[1], worst[2])

@@ -7,7 +7,8 @@ forward_dynamics given q within 3x its floor (issue 2); the plant right-hand sid
 plant + task-space PID, and plant + each of the paper's controllers) within 2x the floor of
 ``chain_terms`` (issue 8). The closed loop adds the controller law, the voltage map (17) and
 the armature circuits to the plant; the shipped controllers run it as one compiled call
-(:mod:`qbss_pin.simulation.kernels.loop`), and the general path through ``evaluate`` is printed beside it.
+(:mod:`qbss_pin.simulation.kernels.loop`), and the general path through ``evaluate`` is printed
+beside it.
 The targets are for one evaluation at a time the run has seen (how about three quarters of a
 paper run's evaluations come: Newton iterations and Jacobian columns repeat a time); the cost
 at a new time, where the reference, the regressor and the disturbance are evaluated as well,

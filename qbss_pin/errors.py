@@ -122,3 +122,7 @@ class IntegrationError(SimulationError):
     """The ODE solver gave up (step size underflow, too many failed steps)."""
 
     kind = "integration"
+
+
+class ViewerError(QbssPinError):
+    """The Meshcat viewer could not be started or used."""

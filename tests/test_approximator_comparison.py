@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from qbss_pin.cli.compare import register_cli
 from qbss_pin.errors import ParameterError, QbssPinError
 from qbss_pin.studies.approximator_comparison import (
     ComparisonOutputExistsError,
     compare_approximators,
     qbss_parameter_study,
-    register_cli,
     scenario_with_approximator,
 )
 from qbss_pin.studies.scenario import load_scenario, with_horizon

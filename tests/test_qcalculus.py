@@ -1,4 +1,4 @@
-"""Tests of qbss_pin.approximation.qcalculus against exact rational arithmetic and classical identities.
+"""qbss_pin.approximation.qcalculus against exact rational arithmetic and classical identities.
 
 The float functions receive a float ``q``; the exact references use
 ``Fraction(float(q))``, the exact rational value of that double, so a difference measures

@@ -7,6 +7,7 @@ import argparse
 import numpy as np
 import pytest
 
+from qbss_pin.cli.stability import register_cli
 from qbss_pin.studies.scenario import load_scenario
 from qbss_pin.studies.stability import (
     StabilityError,
@@ -18,7 +19,6 @@ from qbss_pin.studies.stability import (
     largest_stable_internal_gain,
     max_real_part,
     predicted_adaptation_gain_limit,
-    register_cli,
     sampled_run_is_stable,
 )
 

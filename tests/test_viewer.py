@@ -21,7 +21,9 @@ pytest.importorskip("pinocchio")
 
 from qbss_pin.studies.scenario import load_scenario, with_horizon
 from qbss_pin.studies.study import run_controller
-from qbss_pin.viewer.cell_viewer import expected_frame_count, open_viewer, write_html
+from qbss_pin.viewer.cell_viewer import open_viewer
+from qbss_pin.viewer.html import write_html
+from qbss_pin.viewer.scene import expected_frame_count
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"

@@ -1,7 +1,8 @@
 """Function approximators for the regressor ``Z_sigma``: one interface, seven bases.
 
 Every approximator is a set of ``n_terms`` scalar basis functions ``xi_k(s)`` on the
-dimensionless input ``s`` in ``[0, 1]`` (what :class:`~qbss_pin.approximation.regressor.Regressor` feeds
+dimensionless input ``s`` in ``[0, 1]`` (what :class:`~qbss_pin.approximation.regressor.Regressor`
+feeds
 it), with exact derivatives ``d xi_k / ds``. All evaluation methods are vectorised: ``s`` of
 any shape gives an array of shape ``s.shape + (n_terms,)``, term index last.
 
@@ -68,7 +69,8 @@ class Approximator(abc.ABC):
     """Interface of a basis ``xi_0(s), ..., xi_{n-1}(s)`` on ``s`` in ``[0, 1]``.
 
     Subclasses implement :meth:`values_and_derivatives`; :meth:`values` and
-    :meth:`derivatives` default to it. :class:`~qbss_pin.approximation.qbss.QBSSBasis` is registered as a
+    :meth:`derivatives` default to it. :class:`~qbss_pin.approximation.qbss.QBSSBasis` is registered
+    as a
     virtual subclass (it has the same methods).
 
     Attributes:

@@ -197,7 +197,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_html(args: argparse.Namespace) -> int:
-    from qbss_pin.viewer.cell_viewer import write_html
+    from qbss_pin.viewer.html import write_html
 
     target = Path(args.result)
     results = _load_results(target)
@@ -318,9 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--q", type=float, nargs="+", default=[0.9, 1.0], help="q values (default 0.9 1)"
     )
     basis.set_defaults(func=_cmd_basis)
+    from qbss_pin.cli.compare import register_cli as register_comparison
+    from qbss_pin.cli.stability import register_cli as register_stability
     from qbss_pin.cli.sweep import register_cli as register_sweep
-    from qbss_pin.studies.approximator_comparison import register_cli as register_comparison
-    from qbss_pin.studies.stability import register_cli as register_stability
 
     register_comparison(sub)
     register_stability(sub)

@@ -6,7 +6,8 @@ six motor voltages with the internal-force loop (17)-(18)::
     v = J_e^T(q) F_Ic + J_e^T(q) pinv(J_o^T(x_o)) u,     F_Ic = K_I (F_Id - F_I) + F_Id,
 
 and approximates the lumped uncertainty ``sigma`` of (9)-(10) by ``sigma_hat = W_hat^T Z`` (15)
-with the regressor of :mod:`qbss_pin.approximation.regressor`. It reads only :class:`Measurements` (encoder
+with the regressor of :mod:`qbss_pin.approximation.regressor`. It reads only :class:`Measurements`
+(encoder
 kinematics, wrist forces and, for full-state control, the object twist); it never calls the
 plant's dynamics.
 

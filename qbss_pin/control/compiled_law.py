@@ -60,9 +60,9 @@ def reference_writer(controller: object, rows: Array) -> Callable[[float], None]
     """``at_time``'s first part: ``write(t)``, ``controller.reference(t)`` into ``rows`` (3, 3).
 
     ``rows`` are ``x_d``, ``xd_d``, ``xdd_d`` (the law workspace's reference view, the
-    :attr:`CompiledLaw.reference` of the law). ``write`` goes straight through the trajectory's ``write_into`` (the shipped paths have one) when
-        the controller's ``reference`` is the base one, ``trajectory.evaluate(t)`` (the
-        caller checks); otherwise through ``reference``.
+    :attr:`CompiledLaw.reference` of the law). ``write`` goes straight through the trajectory's
+    ``write_into`` (the shipped paths have one) when the controller's ``reference`` is the
+    base one, ``trajectory.evaluate(t)`` (the caller checks); otherwise through ``reference``.
     """
     into = getattr(getattr(controller, "trajectory", None), "write_into", None)
     if into is not None:
@@ -79,7 +79,8 @@ def reference_writer(controller: object, rows: Array) -> Callable[[float], None]
 def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]:
     """``at_time``'s second part: ``write(t, Z, Z_dot)``, the regressor at ``t`` into them.
 
-    The regressor's ``write_into`` when it is a :class:`~qbss_pin.approximation.regressor.Regressor` with
+    The regressor's ``write_into`` when it is a :class:`~qbss_pin.approximation.regressor.Regressor`
+    with
     its own ``evaluate`` (whose time and phase inputs are ``write_into``); otherwise through
     ``evaluate(t, 0, 0)``. For the time and phase inputs (the compiled laws' domain).
     """

@@ -1,6 +1,7 @@
 """The controller interface of the simulation engine.
 
-A controller reads :class:`~qbss_pin.plant.cooperative_plant.Measurements` (never the plant's dynamics), may
+A controller reads :class:`~qbss_pin.plant.cooperative_plant.Measurements` (never the plant's
+dynamics), may
 carry its own states ``z`` (observer states, adaptive weights, integrators), and returns the
 six motor voltages. The engine integrates ``z`` together with the plant in continuous time,
 or updates it once per sample (forward Euler on ``dz/dt``, what a digital controller runs) in

@@ -7,7 +7,8 @@ The plant copies what a disturbance returns (it keeps the value, read-only, whil
 repeats) unless the disturbance's class sets ``returns_fresh_arrays = True``: a promise that
 every call returns a new float64 array of shape (6,), as the shipped ones do. A disturbance
 may also have ``write_into(t, out)``, writing the same values into ``out`` (6,) (the shipped
-ones do): the compiled closed loop (:mod:`qbss_pin.simulation.kernels.loop`) then writes them straight
+ones do): the compiled closed loop (:mod:`qbss_pin.simulation.kernels.loop`) then writes them
+straight
 into its workspace.
 """
 

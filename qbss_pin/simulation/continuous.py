@@ -39,6 +39,8 @@ from qbss_pin.simulation.options import (
 from qbss_pin.simulation.progress import _Progress
 
 Array = NDArray[np.float64]
+
+
 def _run_continuous(
     loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress
 ) -> None:

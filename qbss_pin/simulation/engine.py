@@ -136,7 +136,4 @@ def _finish(loop: _Loop, start: float, status: str) -> dict[str, Any]:
         "jacobian_evaluations": loop.n_jac,
     }
 
-
     # samples already include t_final when it is a multiple of the period
-
-

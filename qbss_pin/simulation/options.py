@@ -69,8 +69,8 @@ class SimulationOptions:
         mode: ``"continuous"`` or ``"sampled"``.
         rate: Controller rate [Hz] (sampled mode only, required there).
         method: Solver for continuous mode: ``BDF`` (default; SciPy's BDF with compiled
-            step arithmetic, :mod:`qbss_pin.simulation.bdf`), ``scipy-BDF`` (SciPy's own), ``Radau``,
-            ``LSODA``, or the explicit ``RK45``/``DOP853`` for non-stiff loops.
+            step arithmetic, :mod:`qbss_pin.simulation.bdf`), ``scipy-BDF`` (SciPy's own),
+            ``Radau``, ``LSODA``, or the explicit ``RK45``/``DOP853`` for non-stiff loops.
         rtol: Relative tolerance (continuous mode).
         atol: Absolute tolerance (continuous mode).
         max_step: Largest solver step [s] (continuous mode).

@@ -12,6 +12,8 @@ from qbss_pin.simulation.options import (
 )
 
 Array = NDArray[np.float64]
+
+
 class _Progress:
     """A progress bar on stderr (only on a terminal, only for runs longer than 2 s)."""
 

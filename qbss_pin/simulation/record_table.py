@@ -4,7 +4,8 @@ The engine records 200 samples per simulated second by default, each about 100 n
 row is written in place (no dictionary, no per-field array) and the columns become the
 arrays of a :class:`~qbss_pin.simulation.result.SimulationResult` once, at the end (internal).
 
-Row layout: ``t``, then the fields of :data:`~qbss_pin.simulation.result.ARRAY_FIELDS` in their order
+Row layout: ``t``, then the fields of :data:`~qbss_pin.simulation.result.ARRAY_FIELDS` in their
+order
 (``closure_residual`` one column), then the controller state (``n_states``). The controller's
 signals are kept by name, one array per sample, since a controller chooses their shapes.
 """
@@ -91,7 +92,8 @@ class RecordTable:
     ) -> None:
         """Write one sample: the loop state ``Y = [x_o, xd_o, I, z]`` and what was evaluated.
 
-        Every value is copied. Units and shapes as in :data:`~qbss_pin.simulation.result.ARRAY_FIELDS`.
+        Every value is copied. Units and shapes as in
+        :data:`~qbss_pin.simulation.result.ARRAY_FIELDS`.
 
         Raises:
             ParameterError: A value has the wrong shape; a signal is missing or changed its

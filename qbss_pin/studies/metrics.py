@@ -1,4 +1,4 @@
-"""Scalar metrics of a run and of a study, read from :class:`~qbss_pin.simulation.result.SimulationResult`.
+"""Scalar metrics of a run and of a study, read from its :class:`~qbss_pin.SimulationResult`.
 
 Every metric is a plain float in SI units ([m], [rad], [V], [N], [m/s]) or ``None`` where it
 does not apply (no samples in the window, no such signal, a non-finite value), so that a

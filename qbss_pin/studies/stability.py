@@ -4,7 +4,8 @@ Three questions about a scenario's closed loop (plant + adaptive controller), ea
 twice, once by a cheap linear prediction and once by short simulations:
 
 1. **Frozen-time eigenvalues** (:func:`frozen_time_eigenvalues`): the eigenvalues of the
-   structured Jacobian of the continuous-time loop (:meth:`qbss_pin.simulation.engine._Loop.jacobian`,
+   structured Jacobian of the continuous-time loop
+   (:meth:`qbss_pin.simulation.engine._Loop.jacobian`,
    12 plant states + the controller's states) at states along the simulated path, time frozen.
    A pair in the right half-plane means the loop is locally unstable there.
 2. **Largest stable adaptation gain** ``Gamma_sigma^-1`` (:func:`predicted_adaptation_gain_limit`,
@@ -30,7 +31,6 @@ inductance).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import warnings
@@ -622,58 +622,10 @@ def print_report(report: dict[str, Any]) -> None:
         print(f"wrote {report['figure']}")
 
 
-# ---------------------------------------------------------------------- command line
-def _cmd_stability(args: argparse.Namespace) -> int:
-    from qbss_pin.studies.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario, args.set)
-    controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
-    out = Path(args.out) if args.out else Path("out") / scenario.name / "stability"
-    report = stability_report(scenario, out, controllers, rate=args.rate)
-    print_report(report)
-    return 0
-
-
-def register_cli(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``stability [SCENARIO] [--controller ...] [--out DIR] [--rate HZ] [--set K=V]``.
-
-    Args:
-        subparsers: The object returned by ``ArgumentParser.add_subparsers``.
-
-    Returns:
-        The sub-command's parser (its ``func`` default runs the command and returns 0;
-        :class:`~qbss_pin.errors.QbssPinError` propagates to ``main``, which exits with 2).
-    """
-    p = subparsers.add_parser(
-        "stability",
-        help="frozen-time eigenvalues and the largest stable adaptation gain and K_I",
-        description="Linearise the closed loop along the path (frozen time), find the largest "
-        "stable adaptation gain of each controller (predicted and by short runs) and the "
-        "largest stable K_I of the sampled-data loop; print them and write stability.png.",
-    )
-    p.add_argument(
-        "scenario", nargs="?", default="paper", help="shipped scenario name or path to a .toml"
-    )
-    p.add_argument(
-        "--controller", default="all", choices=[*CONTROLLERS, "all"], help="which controller(s)"
-    )
-    p.add_argument("--out", help="output folder (default: out/<scenario name>/stability)")
-    p.add_argument("--rate", type=float, default=1000.0, help="sampled-data controller rate [Hz]")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field, e.g. --set gains.k_internal=1 (repeatable)",
-    )
-    p.set_defaults(func=_cmd_stability)
-    return p
-
-
 __all__ = [
     "GROWTH_THRESHOLD", "StabilityError", "adaptation_run_is_stable", "closed_loop",
     "dominant_eigenvalue", "frozen_time_eigenvalues", "initial_max_real_part",
     "largest_stable_adaptation_gain", "largest_stable_internal_gain", "max_real_part",
-    "predicted_adaptation_gain_limit", "print_report", "register_cli", "sampled_growth_rate",
+    "predicted_adaptation_gain_limit", "print_report", "sampled_growth_rate",
     "sampled_run_is_stable", "scenario_adaptation_gain", "stability_report",
 ]  # fmt: skip

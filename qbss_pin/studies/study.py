@@ -124,7 +124,7 @@ def run_study(
     from qbss_pin.studies.figures import plot_study
     from qbss_pin.studies.metrics import run_metrics
     from qbss_pin.studies.report import write_report
-    from qbss_pin.viewer.cell_viewer import write_html
+    from qbss_pin.viewer.html import write_html
 
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:

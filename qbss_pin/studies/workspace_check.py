@@ -1,4 +1,4 @@
-"""Before a run: both arms reach the initial pose and the whole desired path, away from singularities."""
+"""Before a run: both arms reach the initial pose and the whole path, away from singularities."""
 
 from __future__ import annotations
 

@@ -1,0 +1,341 @@
+"""One self-contained HTML file of a run (or several): Meshcat's JavaScript and the animation.
+
+:func:`write_html` writes a file (about 1 MB plus ~0.1 MB per run and 10 s at 30 fps) that
+plays in any browser with no network. The file is built without a server: the scene commands
+are recorded in memory and packed exactly as meshcat's server does for
+``Visualizer.static_html()``, but with single-precision floats (half the size). Meshcat has
+no legend: the colour of each run is given in the page title and in a small overlay.
+:func:`inline_html` gives the same animation for a notebook (an ``srcdoc`` iframe).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.errors import ViewerError
+from qbss_pin.utils.atomic_io import write_text_atomic
+from qbss_pin.viewer.cell_viewer import CellViewer
+from qbss_pin.viewer.scene import (
+    DESIRED_COLOUR,
+    LINE_Z,
+    RUN_COLOURS,
+    TRAIL_PIECE_S,
+    _as_mapping,
+    _decimate,
+    _frame_times,
+    _rgb_int,
+    _Run,
+    _sample,
+)
+
+Array = NDArray[np.float64]
+
+
+class _Node:
+    __slots__ = ("animation", "object", "properties", "transform")
+
+    def __init__(self) -> None:
+        self.object: bytes | None = None
+        self.properties: list[bytes] = []
+        self.transform: bytes | None = None
+        self.animation: bytes | None = None
+
+
+class _RecordingWindow:
+    """Stands in for ``meshcat.visualizer.ViewerWindow``: keeps the scene like the server.
+
+    The scene tree follows ``meshcat.servers.zmqserver.ZMQWebSocketBridge.handle_zmq``;
+    commands are packed with single-precision floats.
+    """
+
+    web_url = "about:blank"
+    zmq_url = None
+    server_proc = None
+
+    def __init__(self) -> None:
+        self.nodes: dict[tuple[str, ...], _Node] = {}
+
+    def send(self, command: Any) -> None:
+        import umsgpack
+
+        data = command.lower()
+        path = tuple(p for p in str(data.get("path", "")).split("/") if p)
+        packed = umsgpack.packb(data, force_float_precision="single")
+        kind = data["type"]
+        if kind == "delete":
+            for key in [k for k in self.nodes if k[: len(path)] == path]:
+                del self.nodes[key]
+            return
+        node = self.nodes.setdefault(path, _Node())
+        if kind == "set_object":
+            node.object, node.properties = packed, []
+        elif kind == "set_property":
+            node.properties.append(packed)
+        elif kind == "set_transform":
+            node.transform = packed
+        elif kind == "set_animation":
+            node.animation = packed
+
+    def commands(self) -> list[bytes]:
+        """Packed commands in the order meshcat's ``static_html`` emits them (per node)."""
+        out: list[bytes] = []
+        for node in self.nodes.values():
+            if node.object is not None:
+                out.append(node.object)
+            out.extend(node.properties)
+            if node.transform is not None:
+                out.append(node.transform)
+        out.extend(n.animation for n in self.nodes.values() if n.animation is not None)
+        return out
+
+    def get_scene(self) -> str:
+        return _page(self.commands(), "MeshCat", "")
+
+
+def _command_js(packed: bytes) -> str:
+    """One drawing command, as meshcat's ``static_html`` embeds it (base64 msgpack)."""
+    b64 = base64.b64encode(packed).decode("ascii")
+    return (
+        f'fetch("data:application/octet-binary;base64,{b64}")\n'
+        "    .then(res => res.arrayBuffer())\n"
+        "    .then(buffer => viewer.handle_command_bytearray(new Uint8Array(buffer)));\n"
+    )
+
+
+def _page(commands: list[bytes], title: str, overlay: str) -> str:
+    import meshcat
+
+    js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text()
+    return _PAGE.format(
+        title=html.escape(title),
+        overlay=overlay,
+        mainminjs=js,
+        commands="".join(_command_js(c) for c in commands),
+    )
+
+
+def _legend(runs: Iterable[_Run], horizon: float) -> tuple[str, str]:
+    runs = list(runs)
+    title = "qbss_pin: " + ", ".join(f"{r.name} = {_colour_name(r.colour)}" for r in runs)
+    rows = "".join(
+        f'<div><span class="sw" style="background:#{_rgb_int(r.colour):06x}"></span>'
+        f"{html.escape(r.name)}</div>"
+        for r in runs
+    )
+    desired = (
+        f'<div><span class="sw" style="background:#{_rgb_int(DESIRED_COLOUR):06x};'
+        'height:2px;vertical-align:3px"></span>desired path</div>'
+    )
+    overlay = (
+        f'<div id="qbss-legend">{rows}{desired}'
+        f'<div style="color:#666">{horizon:g} s; x right, y up</div></div>'
+    )
+    return title, overlay
+
+
+def _colour_name(rgb: tuple[float, float, float]) -> str:
+    names = ("orange", "blue", "green", "purple", "red", "brown")
+    for name, c in zip(names, RUN_COLOURS, strict=False):
+        if np.allclose(c, rgb):
+            return name
+    return f"#{_rgb_int(rgb):06x}"
+
+
+def build_animation_html(
+    results: Mapping[str, Any] | Any,
+    fps: float = 30.0,
+    forces: str | None = None,
+    cell: Any | None = None,
+    trail: bool = True,
+) -> str:
+    """The self-contained HTML page of :func:`write_html`, as a string.
+
+    Args:
+        results: ``{name: SimulationResult}`` (e.g. one per controller) or one result.
+        fps: Animation frame rate [Hz]; the runs are sampled at ``k / fps`` (linear
+            interpolation), ``k = 0 .. floor(horizon * fps)``.
+        forces: Force arrows: ``None``, ``"grasp"`` or ``"internal"``.
+        cell: The cell (default: :meth:`CooperativeCell.default`).
+        trail: Reveal the travelled path progressively (pieces of
+            :data:`TRAIL_PIECE_S` shown as the object reaches them); if false, the whole
+            path is drawn from the start.
+
+    Returns:
+        The HTML text (Meshcat's JavaScript inline, no external URL).
+    """
+    import meshcat
+    import meshcat.animation as ma
+
+    runs = _as_mapping(results)
+    if not runs:
+        raise ViewerError("no results to animate")
+    if fps <= 0:
+        raise ViewerError(f"fps must be positive, got {fps}")
+    window = _RecordingWindow()
+    vis = meshcat.Visualizer(window=window)
+    viewer = CellViewer(vis, cell=cell, forces=forces)
+    pieces: list[tuple[str, int]] = []
+    for name, result in runs.items():
+        viewer.add_run(name, result)
+        if trail:
+            pieces += _progressive_trail(viewer, viewer.runs[name], fps)
+    horizon = max(float(r.t[-1]) for r in runs.values())
+    times = _frame_times(horizon, fps)
+    anim = ma.Animation(default_framerate=fps)
+    real = {n: (r.arms, r.obj) for n, r in viewer.runs.items()}
+    for k, t in enumerate(times):
+        with anim.at_frame(vis, k) as frame:
+            viewer.vis = frame
+            for run in viewer.runs.values():
+                for viz in (*run.arms, run.obj):
+                    viz.viewer = frame
+                x_o, q, F, F_I = _sample(run.result, float(t))
+                viewer.display(run.name, x_o, q)
+                if forces is not None:
+                    Fs = F if forces == "grasp" else F_I
+                    for i, (T, length) in enumerate(viewer._arrow_transforms(x_o, Fs)):
+                        arrow = frame[f"qbss_pin/{run.node}/forces/arm{i + 1}"]
+                        arrow.set_transform(T)
+                        arrow.set_property("scale", "vector3", [1.0, length, 1.0])
+    viewer.vis = vis
+    for arms, obj in real.values():
+        for viz in (*arms, obj):
+            viz.viewer = vis
+    # A trail piece has scale ~0 (a dot) until its first frame, then 1. The scale track
+    # interpolates between keys, so the piece grows within one frame (1 / fps).
+    hidden, shown = [1e-6, 1e-6, 1e-6], [1.0, 1.0, 1.0]
+    for name, first in pieces:
+        if first > 0:
+            anim.at_frame(vis, 0)[name].set_property("scale", "vector3", hidden)
+            if first > 1:
+                anim.at_frame(vis, first - 1)[name].set_property("scale", "vector3", hidden)
+        anim.at_frame(vis, first)[name].set_property("scale", "vector3", shown)
+        if first < len(times) - 1:
+            anim.at_frame(vis, len(times) - 1)[name].set_property("scale", "vector3", shown)
+    vis.set_animation(anim, play=True, repetitions=1)
+    title, overlay = _legend(viewer.runs.values(), horizon)
+    return _page(window.commands(), title, overlay)
+
+
+def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[str, int]]:
+    """Replace the full trail by pieces that appear as the object reaches them.
+
+    Returns:
+        ``(node path, first visible frame)`` of each piece, for the animation's scale keys.
+    """
+    import meshcat.geometry as mg
+
+    result = run.result
+    ts = np.asarray(result.t, dtype=float)
+    xy = np.asarray(result.x_o, dtype=float)[:, :2]
+    ok = np.all(np.isfinite(xy), axis=1)
+    ts, xy = ts[ok], xy[ok]
+    if len(ts) < 2:
+        return []
+    viewer.vis[f"qbss_pin/{run.node}/trail/full"].delete()
+    edges = np.arange(ts[0], ts[-1] + TRAIL_PIECE_S, TRAIL_PIECE_S)
+    material = mg.LineBasicMaterial(color=_rgb_int(run.colour))
+    pieces = []
+    for j in range(len(edges) - 1):
+        sel = (ts >= edges[j]) & (ts <= edges[j + 1] + 1e-12)
+        piece = _decimate(xy[sel], 200)
+        if len(piece) < 2:
+            continue
+        pts = np.vstack([piece[:, 0], piece[:, 1], np.full(len(piece), LINE_Z)])
+        name = f"qbss_pin/{run.node}/trail/p{j:04d}"
+        viewer.vis[name].set_object(mg.Line(mg.PointsGeometry(pts.astype(np.float32)), material))
+        pieces.append((name, max(math.ceil(edges[j] * fps - 1e-9), 0)))
+    return pieces
+
+
+def write_html(
+    results: Mapping[str, Any] | Any,
+    path: str | Path,
+    fps: float = 30.0,
+    forces: str | None = None,
+    cell: Any | None = None,
+    trail: bool = True,
+) -> Path:
+    """Write an animation of whole runs as ONE self-contained HTML file, atomically.
+
+    The file plays offline in a browser (Meshcat's controls: play, pause, time scrubber);
+    append ``#t=5`` to its URL to open it paused at 5 s.
+
+    Args:
+        results: ``{name: SimulationResult}`` or one result.
+        path: Output file (``.html``).
+        fps: Animation frame rate [Hz].
+        forces: Force arrows: ``None``, ``"grasp"`` or ``"internal"``.
+        cell: The cell (default: :meth:`CooperativeCell.default`).
+        trail: Reveal the travelled path progressively (else drawn whole).
+
+    Returns:
+        The path written.
+    """
+    text = build_animation_html(results, fps=fps, forces=forces, cell=cell, trail=trail)
+    return write_text_atomic(Path(path), text)
+
+
+def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float = 30.0) -> Any:
+    """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks."""
+    from IPython.display import HTML
+
+    page = build_animation_html(results, fps=fps)
+    escaped = page.replace("&", "&amp;").replace('"', "&quot;")
+    return HTML(
+        f'<div style="height:{height}px;width:100%"><iframe srcdoc="{escaped}" '
+        'style="width:100%;height:100%;border:none"></iframe></div>'
+    )
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title></head>
+<body>
+<div id="meshcat-pane"></div>
+{overlay}
+<script>
+{mainminjs}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+{commands}
+</script>
+<script>
+// #t=<seconds> in the URL: pause the animation at that time (for screenshots and links).
+(function () {{
+  var m = /[#&]t=([0-9.]+)/.exec(window.location.hash);
+  if (!m) return;
+  var t = parseFloat(m[1]);
+  var tries = 0;
+  var timer = setInterval(function () {{
+    tries += 1;
+    var a = viewer.animator;
+    if ((a && a.actions.length > 0) || tries > 200) {{
+      clearInterval(timer);
+      if (a && a.actions.length > 0) {{ a.pause(); a.seek(t); a.display_progress(t); }}
+      document.title = document.title + " [t=" + t + " s]";
+    }}
+  }}, 25);
+}})();
+</script>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#qbss-legend {{ position: absolute; left: 8px; top: 8px; padding: 6px 10px;
+  background: rgba(255,255,255,0.85); border: 1px solid #bbb; border-radius: 4px;
+  font: 13px sans-serif; color: #222; pointer-events: none; }}
+#qbss-legend span.sw {{ display: inline-block; width: 12px; height: 12px;
+  margin-right: 6px; vertical-align: -1px; }}
+</style>
+</body>
+</html>
+"""

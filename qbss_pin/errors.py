@@ -101,7 +101,7 @@ class NonFiniteStateError(SimulationError):
 
 
 class DivergenceError(SimulationError):
-    """A state left the bounds of :class:`~qbss_pin.simulation.engine.DivergenceLimits`."""
+    """A state left the bounds of :class:`~qbss_pin.simulation.options.DivergenceLimits`."""
 
     kind = "divergence"
 

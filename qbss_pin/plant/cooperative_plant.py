@@ -268,7 +268,7 @@ class CooperativePlant:
         """Exact ``dxdd_o/dI`` (3x6) and ``dF_I/dI`` (6x6) at state ``y``.
 
         The currents enter the mechanics only through the motor torque ``K_t I``, linearly
-        (see :func:`~qbss_pin.model.kernels.current_sensitivity`).
+        (see :func:`~qbss_pin.plant.kernels.current_sensitivity`).
 
         Returns:
             ``(dxdd_dI, dFI_dI)`` [m/(s^2 A), rad/(s^2 A)] and [N/A, N m/A].

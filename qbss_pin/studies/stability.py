@@ -5,7 +5,7 @@ twice, once by a cheap linear prediction and once by short simulations:
 
 1. **Frozen-time eigenvalues** (:func:`frozen_time_eigenvalues`): the eigenvalues of the
    structured Jacobian of the continuous-time loop
-   (:meth:`qbss_pin.simulation.engine._Loop.jacobian`,
+   (:meth:`qbss_pin.simulation.loop._Loop.jacobian`,
    12 plant states + the controller's states) at states along the simulated path, time frozen.
    A pair in the right half-plane means the loop is locally unstable there.
 2. **Largest stable adaptation gain** ``Gamma_sigma^-1`` (:func:`predicted_adaptation_gain_limit`,
@@ -16,7 +16,7 @@ twice, once by a cheap linear prediction and once by short simulations:
    adaptation is most aggressive and the frozen-time test most demanding.
 3. **Largest stable internal-force gain** ``K_I`` of the sampled-data loop at a rate
    (:func:`largest_stable_internal_gain`, by bisection on the spectral radius of the
-   linearised one-sample map, :func:`~qbss_pin.simulation.engine.sampled_loop_spectral_radius`;
+   linearised one-sample map, :func:`~qbss_pin.simulation.sampled.sampled_loop_spectral_radius`;
    :func:`sampled_run_is_stable` confirms with a short sampled run).
 
 Short runs keep the scenario's horizon ``T_f`` in the regressor (the basis input
@@ -409,7 +409,7 @@ def largest_stable_internal_gain(
 
     Bisection (log scale) on the spectral radius ``rho`` of the linearised one-sample map
     (zero-order hold, RK4 plant, Euler controller) at the initial state: unstable when
-    ``rate * ln(rho)`` exceeds :data:`~qbss_pin.simulation.engine.UNSTABLE_GROWTH_RATE` (the
+    ``rate * ln(rho)`` exceeds :data:`~qbss_pin.simulation.sampled.UNSTABLE_GROWTH_RATE` (the
     threshold of the simulator's pre-run warning). Confirm with :func:`sampled_run_is_stable`.
 
     Args:

@@ -56,8 +56,7 @@ def main() -> dict[str, float]:
         scenario = load_scenario(scenario_name)
         for name in CONTROLLERS:  # warm-up: load each controller's compiled kernels
             with warnings.catch_warnings():
-                # a 0.05 s horizon is also the basis input's T_f (s = t / T_f): a regressor
-                # 400 times faster, which the 1 kHz loop check rightly calls unstable
+                # a warm-up, not a measurement: whatever it would say has been said
                 warnings.simplefilter("ignore")
                 run_controller(with_horizon(scenario, 0.05), name, progress=False)
         horizon = scenario.simulation.horizon

@@ -218,7 +218,7 @@ def test_the_time_inputs_without_a_writer_go_through_their_own_methods(name):
     controller.trajectory = ConstantPose((0.02, 1.6, 0.05))
     if name != "pid":
         r = controller.regressor
-        controller.regressor = DoubledRegressor(r.basis, r.basis_input, r.horizon)
+        controller.regressor = DoubledRegressor(r.basis, r.basis_input, r.time_scale)
     compiled = _Loop(plant, controller, SimulationOptions())
     general = _Loop(plant, controller, SimulationOptions())
     general._rate = general._record_signals = None
@@ -252,6 +252,7 @@ def test_write_into_writes_what_a_call_returns(source):
         np.testing.assert_array_equal(out, expected)
 
 
+@pytest.mark.filterwarnings("ignore::qbss_pin.approximation.regressor.TimeScaleWarning")
 @pytest.mark.parametrize("basis_input", ["time", "phase"])
 def test_a_regressor_writes_what_it_evaluates(basis_input):
     _, _, controller = setup("observer", basis_input=basis_input)

@@ -358,10 +358,11 @@ class PlainBasis:
         return self._basis.values_and_derivatives(t)
 
 
+@pytest.mark.filterwarnings("ignore::qbss_pin.approximation.regressor.TimeScaleWarning")
 @pytest.mark.parametrize("basis_input", ["time", "phase"])
 def test_regressor_fast_path_equals_vectorised_basis(basis_input):
-    fast = Regressor(QBSSBasis(), basis_input=basis_input, horizon=20.0)
-    plain = Regressor(PlainBasis(QBSSBasis()), basis_input=basis_input, horizon=20.0)
+    fast = Regressor(QBSSBasis(), basis_input=basis_input, time_scale=20.0)
+    plain = Regressor(PlainBasis(QBSSBasis()), basis_input=basis_input, time_scale=20.0)
     e = np.zeros(3)
     for t in (0.0, 3.3, 19.9, 25.0):
         Z, Z_dot = fast.evaluate(t, e, e)

@@ -4,7 +4,9 @@
 ``W_hat`` (3 n_terms x 3), as in the paper (33 x 3 for 11 terms). The paper does not say what the
 basis functions are evaluated at; the basis input ``s_i`` is configurable (DESIGN section 4):
 
-- ``"time"`` (default): normalised time ``s = clip(t / T_f, 0, 1)``, the same on every axis;
+- ``"time"`` (default): normalised time ``s = clip(t / T_f, 0, 1)``, the same on every axis,
+  with ``T_f`` the regressor's time scale (a scenario's ``approximator.time_scale``, by
+  default its horizon): a run shorter than ``T_f`` sees the same controller over its length;
 - ``"phase"``: periodic phase ``s = (t mod P) / P`` with period ``P`` (default 2 pi, the period
   of the lemniscate);
 - ``"error"``: a squashed per-axis tracking error ``s_i = (1 + tanh(e_i / c_i)) / 2`` with
@@ -18,6 +20,7 @@ the velocity-free controller).
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Protocol
 
 import numpy as np
@@ -46,13 +49,19 @@ class Basis(Protocol):
 # shapes (n_terms,): a faster path for one scalar input (the time and phase inputs use it).
 
 
+class TimeScaleWarning(UserWarning):
+    """The time input passed the regressor's time scale: ``s = t / T_f`` is held at 1."""
+
+
 class Regressor:
     """Builds ``Z_sigma`` (and its time derivative) from a basis and a basis-input rule.
 
     Args:
         basis: The approximator basis (e.g. :class:`~qbss_pin.approximation.qbss.QBSSBasis`).
         basis_input: ``"time"``, ``"phase"`` or ``"error"`` (see the module docstring).
-        horizon: ``T_f`` for the time input [s], > 0.
+        time_scale: ``T_f`` of the time input ``s = t / T_f`` [s], > 0. Past ``T_f`` the
+            input is held at ``s = 1`` (the basis is defined on [0, 1]), and the first such
+            time gives a :class:`TimeScaleWarning`.
         phase_period: ``P`` for the phase input [s], > 0.
         error_scale: ``c`` (3,) for the error input [m, m, rad], > 0.
 
@@ -64,7 +73,7 @@ class Regressor:
         self,
         basis: Basis,
         basis_input: str = "time",
-        horizon: float = 20.0,
+        time_scale: float = 20.0,
         phase_period: float = 2.0 * math.pi,
         error_scale: tuple[float, float, float] = (0.05, 0.05, 0.05),
     ) -> None:
@@ -72,7 +81,7 @@ class Regressor:
             raise ParameterError(
                 f"basis_input = {basis_input!r}: valid inputs are {', '.join(BASIS_INPUTS)}"
             )
-        for name, value in (("horizon", horizon), ("phase_period", phase_period)):
+        for name, value in (("time_scale", time_scale), ("phase_period", phase_period)):
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} = {value!r} [s]: must be finite and > 0")
         scale = np.asarray(error_scale, dtype=float)
@@ -80,7 +89,8 @@ class Regressor:
             raise ParameterError(f"error_scale = {error_scale!r}: need three finite values > 0")
         self.basis = basis
         self.basis_input = basis_input
-        self.horizon = float(horizon)
+        self.time_scale = float(time_scale)
+        self._warned_past_time_scale = False
         self.phase_period = float(phase_period)
         self.error_scale = scale
         self.n_terms = int(basis.n_terms)
@@ -101,10 +111,24 @@ class Regressor:
     def _time_input(self, t: float) -> tuple[float, float]:
         """The input ``s`` and its rate ``ds/dt`` [1/s] shared by every axis (time, phase)."""
         if self.basis_input == "time":
-            ratio = t / self.horizon
+            ratio = t / self.time_scale
             inside = 0.0 <= ratio <= 1.0
-            return min(max(ratio, 0.0), 1.0), (1.0 / self.horizon if inside else 0.0)
+            if not inside and ratio > 1.0 + 1e-9 and not self._warned_past_time_scale:
+                self._warn_past_time_scale(t)
+            return min(max(ratio, 0.0), 1.0), (1.0 / self.time_scale if inside else 0.0)
         return (t % self.phase_period) / self.phase_period, 1.0 / self.phase_period
+
+    def _warn_past_time_scale(self, t: float) -> None:
+        """Say once that the time input is held at 1 from ``t`` [s] on."""
+        self._warned_past_time_scale = True
+        warnings.warn(
+            f"t = {t:.6g} s is past the regressor's time scale T_f = {self.time_scale:g} s: the "
+            f"basis input s = t / T_f is held at 1 from here on, so the regressor no longer "
+            f"changes; give the regressor a time scale of at least the run's horizon, or use "
+            f"the phase input",
+            TimeScaleWarning,
+            stacklevel=3,
+        )
 
     def evaluate(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
         """``Z_sigma`` (3 n_terms,) and ``dZ_sigma/dt`` (3 n_terms,) at time ``t`` [s].

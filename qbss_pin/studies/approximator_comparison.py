@@ -106,7 +106,7 @@ def _time_evaluation(scenario: Scenario, controller_name: str) -> tuple[float, f
             evaluate(t, z0, meas)
 
     basis = controller.regressor.basis
-    inputs = [min(t / scenario.simulation.horizon, 1.0) for t in times]
+    inputs = [min(t / scenario.regressor_time_scale, 1.0) for t in times]
 
     def run_basis_calls() -> None:
         for s in inputs:

@@ -78,7 +78,7 @@ def build_regressor(scenario: Scenario) -> Regressor:
     return Regressor(
         basis,
         basis_input=a.basis_input,
-        horizon=scenario.simulation.horizon,
+        time_scale=scenario.regressor_time_scale,
         phase_period=a.phase_period,
         error_scale=a.error_scale,
     )

@@ -111,7 +111,9 @@ class ApproximatorSettings:
 
     ``name`` is one of :data:`APPROXIMATOR_CHOICES`; ``qbss`` uses ``N``, ``p``, ``alpha``,
     ``beta``, ``q`` (``N + p + 1`` terms), the others ``n_terms`` (terms per axis), and
-    ``rbf`` and ``fuzzy`` also ``width`` (``None``: the centre spacing).
+    ``rbf`` and ``fuzzy`` also ``width`` (``None``: the centre spacing). ``time_scale`` is the
+    ``T_f`` [s] of the time input ``s = t / T_f`` (``None``: the horizon,
+    :meth:`Scenario.regressor_time_scale`).
     """
 
     name: str = "qbss"
@@ -123,6 +125,7 @@ class ApproximatorSettings:
     beta: float = 0.0
     q: float = 0.9
     basis_input: str = "time"
+    time_scale: float | None = None
     phase_period: float = 2.0 * math.pi
     error_scale: tuple[float, float, float] = (0.05, 0.05, 0.05)
 
@@ -165,6 +168,17 @@ class Scenario:
     adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
     source: str = field(default="<defaults>", compare=False)
 
+    @property
+    def regressor_time_scale(self) -> float:
+        """``T_f`` [s] of the regressor's time input: ``approximator.time_scale`` or the horizon.
+
+        A file that leaves ``time_scale`` out gets the horizon, so that a run over the whole
+        horizon sweeps the basis once (the paper's ``s = t / T_f``). The shipped scenarios set
+        it, so shortening their horizon keeps the controller.
+        """
+        ts = self.approximator.time_scale
+        return self.simulation.horizon if ts is None else ts
+
 
 # ---------------------------------------------------------------------- validation rules
 # (section.key) -> (kind, constraint); kinds: float, int, str, bool, vector:N, choice:...
@@ -204,6 +218,7 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "approximator.beta": ("float", _NONNEG),
     "approximator.q": ("float", "in (0, 1]"),
     "approximator.basis_input": ("choice", ("time", "phase", "error")),
+    "approximator.time_scale": ("float", _POSITIVE),
     "approximator.phase_period": ("float", _POSITIVE),
     "approximator.error_scale": ("vector:3", _POSITIVE),
     "adaptation.kappa": ("float", _NONNEG),
@@ -348,6 +363,15 @@ def _check_consistency(s: Scenario, where: str) -> None:
             "'continuous'; set mode = 'sampled' or remove rate"
         )
     a = s.approximator
+    if a.basis_input == "time" and a.time_scale is not None and sim.horizon > a.time_scale:
+        raise ScenarioError(
+            f"{where}: simulation.horizon = {sim.horizon:g} s is longer than "
+            f"approximator.time_scale = {a.time_scale:g} s: with basis_input = 'time' the basis "
+            f"input s = t / time_scale would leave [0, 1], where the basis is defined, for the "
+            f"last {sim.horizon - a.time_scale:g} s (the regressor would stop changing); set "
+            f"approximator.time_scale >= {sim.horizon:g}, shorten the horizon, or use "
+            f"basis_input = 'phase'"
+        )
     if a.alpha > a.beta:
         raise ScenarioError(
             f"{where}: approximator.alpha = {a.alpha:g} > approximator.beta = {a.beta:g}; "
@@ -524,8 +548,18 @@ def scenario_to_toml(s: Scenario) -> str:
 
 
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
-    """A copy of ``s`` with another horizon (tests and quick looks)."""
-    return replace(s, simulation=replace(s.simulation, horizon=horizon))
+    """A copy of ``s`` that runs for ``horizon`` [s] with the same controller.
+
+    The regressor keeps the time scale of ``s`` (:attr:`Scenario.regressor_time_scale`), so a
+    shorter run is the first part of the longer one, not a faster sweep of the basis.
+
+    Raises:
+        ScenarioError: ``horizon`` is not positive, or is longer than the time scale of the
+            time input.
+    """
+    pinned = replace(s.approximator, time_scale=s.regressor_time_scale)
+    return with_values(replace(s, approximator=pinned), {"simulation.horizon": horizon},
+                       where=f"{s.source} with horizon {horizon!r}")  # fmt: skip
 
 
 def scenario_keys() -> tuple[str, ...]:

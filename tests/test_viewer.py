@@ -201,3 +201,26 @@ def test_browser_renders_and_animates(long_html):
         docs = ROOT / "docs" / "images"
         docs.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(ARTIFACTS / "meshcat_t12.png", docs / "meshcat_playback.png")
+
+
+@pytest.mark.parametrize("host", [None, "0.0.0.0"])
+def test_browser_renders_the_live_viewer_through_its_printed_url(short_results, capsys, host):
+    exe = _chromium()
+    ARTIFACTS.mkdir(exist_ok=True)
+    viewer = open_viewer(host=host)
+    try:
+        printed = capsys.readouterr()
+        url = printed.out.strip().splitlines()[-1]  # meshcat prints the URL last
+        assert re.fullmatch(r"http://127\.0\.0\.1:\d+/static/", url), printed.out
+        assert url == viewer.url
+        assert (host is not None) == ("reachable from the network" in printed.err)
+        for name, result in short_results.items():
+            viewer.add_run(name, result)
+        viewer.show("observer", 0.5)
+        shot = _screenshot(exe, url, ARTIFACTS / f"meshcat_live_{host or 'loopback'}.png")
+    finally:
+        viewer.close()
+    assert shot.shape == (768, 1024, 3)
+    centre = shot[150:650, 150:900]
+    saturation = centre.max(axis=2) - centre.min(axis=2)
+    assert (saturation > 0.3).mean() > 0.02  # the runs drawn, fed by the websocket

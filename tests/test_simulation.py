@@ -243,19 +243,23 @@ class Push(Controller):
         return v, np.zeros(0)
 
 
-class WallClockExceeded(BaseException):
+class WatchdogExpired(BaseException):
     """Raised by the watchdog of :func:`run_to_failure` (BaseException: nothing swallows it)."""
 
 
-def run_to_failure(plant, controller, y0, options, wall_limit: float = 5.0) -> SimulationError:
+def run_to_failure(plant, controller, y0, options, cpu_limit: float = 120.0) -> SimulationError:
     """Run, expecting a SimulationError; any other outcome fails the test with a clear text.
 
-    A watchdog (SIGALRM) stops a run that neither fails nor progresses after ``wall_limit``
-    seconds of wall time, so a hang in the engine fails the test instead of the suite.
+    A watchdog (SIGPROF) stops a run that neither fails nor finishes after ``cpu_limit``
+    seconds of this process's CPU time, so a hang in the engine fails the test instead of the
+    suite. It counts CPU time, not wall time, so other processes loading the machine do not
+    count; and the limit is far above what these runs cost (0.1-0.5 s, up to about 20 s when
+    the kernels compile with a cold Numba cache, as in a fresh clone or after a kernel edit),
+    so only a run that does not end reaches it.
     """
 
     def alarm(signum, frame):
-        raise WallClockExceeded
+        raise WatchdogExpired
 
     last_t = [math.nan]
     evaluate = controller.evaluate
@@ -265,15 +269,15 @@ def run_to_failure(plant, controller, y0, options, wall_limit: float = 5.0) -> S
         return evaluate(t, z, meas)
 
     controller.evaluate = tracking  # remembers how far the run got
-    previous = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, wall_limit)
+    previous = signal.signal(signal.SIGPROF, alarm)
+    signal.setitimer(signal.ITIMER_PROF, cpu_limit)
     try:
         simulate(plant, controller, y0, options)
     except SimulationError as exc:
         return exc
-    except WallClockExceeded:
+    except WatchdogExpired:
         pytest.fail(
-            f"simulate neither failed nor finished within {wall_limit:g} s of wall time "
+            f"simulate neither failed nor finished within {cpu_limit:g} s of CPU time "
             f"(a {options.t_final:g} s {options.mode} run; expected a SimulationError); "
             f"it was still evaluating the controller at t = {last_t[0]:.10g} s"
         )
@@ -283,8 +287,8 @@ def run_to_failure(plant, controller, y0, options, wall_limit: float = 5.0) -> S
             f"(so no failure time, no quantity and no partial result reach the caller)"
         )
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_PROF, 0.0)
+        signal.signal(signal.SIGPROF, previous)
     pytest.fail("the run completed; expected it to fail")
 
 

@@ -262,49 +262,90 @@ def test_cli_sweep_and_summary(tmp_path, capsys):
     assert "cell.object_mass" in capsys.readouterr().out
 
 
+GATE_SCRIPT = Path(__file__).with_name("sweep_gate.py")
+
+
+def _wait_until_held(process: subprocess.Popen, gate: Path, workers: int) -> list[Path]:
+    """The gate's ``held-*`` files, once every worker of the sweep waits at the gate.
+
+    The sweep cannot finish while held, so the wait ends when every worker is held, or when
+    the process has ended (a failure: its output is shown). The deadline only keeps a broken
+    sweep from hanging the suite; no working sweep comes near it.
+    """
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline:
+        held = sorted(gate.glob("held-*"))
+        if len(held) >= workers:
+            return held
+        if process.poll() is not None:
+            _, err = process.communicate()
+            pytest.fail(f"the sweep ended before it was held (exit {process.returncode}):\n{err}")
+        time.sleep(0.05)
+    pytest.fail(f"after 600 s, {len(held)} of {workers} workers are held")
+
+
 @pytest.mark.parametrize(
     ("workers", "signum"),
     [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)],
     ids=["ctrl-c", "ctrl-c-2-workers", "sigterm-2-workers"],
 )
-def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(tmp_path, workers, signum):
+def test_ctrl_c_keeps_finished_rows_and_the_same_command_resumes(
+    spec, reference, tmp_path, workers, signum
+):
     """Ctrl-C as a terminal sends it (SIGINT to the sweep and its worker processes), or a
-    batch system's SIGTERM to the whole job."""
-    text = SPEC.replace('"simulation.horizon" = 0.3', '"simulation.horizon" = 1.0')
-    expected = tmp_path / "expected"
-    run_sweep(sweep_from_text(text), expected, progress=False, summary=False)
+    batch system's SIGTERM to the whole job, while runs are in progress.
+
+    The signal arrives at a known point, whatever the machine's speed: the sweep runs under
+    the gate of ``sweep_gate.py``, so the sweep process records two runs and then every
+    worker waits inside a run that has not finished (``workers=2``: the child from its
+    first run on) until the test has signalled.
+    """
     path = tmp_path / "tiny.toml"
-    path.write_text(text)
+    path.write_text(SPEC)
     out = tmp_path / "interrupted"
-    command = [sys.executable, "-m", "qbss_pin.cli", "sweep", str(path), "--out", str(out),
-               "--no-progress", "--workers", str(workers)]  # fmt: skip
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    args = ["sweep", str(path), "--out", str(out), "--no-progress", "--workers", str(workers)]
     process = subprocess.Popen(
-        command,
+        [sys.executable, str(GATE_SCRIPT), *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, "SWEEP_GATE": str(gate), "SWEEP_GATE_FREE_RUNS": "2"},
         start_new_session=True,  # its own process group, as a terminal's foreground job
         # a shell running this suite in the background ignores SIGINT, and children inherit it
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     table = out / "results.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if table.exists() and len(table.read_text().splitlines()) >= 3:  # header + 2 rows
-            break
-        time.sleep(0.05)
-    assert process.poll() is None, process.communicate()
-    os.killpg(process.pid, signum)  # the sweep and its workers, as Ctrl-C or a batch system
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
+    try:
+        held = _wait_until_held(process, gate, workers)
+        held_runs = {int(p.name.rsplit("-", 1)[1]) for p in held}
+        before = read_rows(table)  # frozen: the two free runs, nothing else can finish
+        assert len(before) == 2 and len(held) == workers, (before, held)
+        os.killpg(process.pid, signum)  # the sweep and its workers, as Ctrl-C or a batch system
+        _, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:  # a failure above: never leave the sweep behind
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+    assert process.returncode == 130, err  # docs/sweeps.md: 130 for Ctrl-C and for SIGTERM
+    assert f"interrupted: 2 of {spec.n_runs} runs are recorded in {table}" in err, err
     assert "run the same command again to resume" in err
     kept = read_rows(table)
-    assert 2 <= len(kept) < 8
-    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300,
-                           env={**os.environ})  # fmt: skip
+    assert kept == before  # the rows finished before the signal, untouched
+    assert held_runs.isdisjoint(int(r["run_id"]) for r in kept)  # the interrupted runs: not done
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["state"] == "interrupted" and manifest["recorded"] == 2
+    rerun = subprocess.run([sys.executable, "-m", "qbss_pin.cli", *args], capture_output=True,
+                           text=True, timeout=600)  # fmt: skip
     assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(kept)} already recorded" in rerun.stdout
-    assert _text(out) == _text(expected)
+    assert f"{spec.n_runs - 2} runs executed, 2 already recorded" in rerun.stdout
+    assert _text(out) == _text(reference[0])
+    # nothing finished was run again: the kept runs' timings are the interrupted process's
+    timing = {t["run_id"]: t["worker"] for t in read_rows(out / "timing.csv")}
+    assert len(timing) == spec.n_runs
+    for r in kept:
+        assert timing[r["run_id"]].endswith(f":{process.pid}")
 
 
 def test_scheduler_without_dask_says_how_to_install(spec, tmp_path, monkeypatch):

@@ -12,7 +12,7 @@ from qbss_pin.studies.scenario import ScenarioError, load_scenario, with_values
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, parse_float, read_rows
 
 
-@settings(derandomize=True, max_examples=300)
+@settings(derandomize=True, max_examples=300, deadline=None)  # no wall-clock limit per example
 @given(st.floats(allow_nan=False, allow_infinity=False))
 def test_floats_read_back_to_the_same_double(x):
     assert parse_float(format_value(x)) == x

@@ -1,9 +1,14 @@
-"""The cooperative cell's mechanics: two planar 3R arms from URDF, the object, the motors.
+"""The cooperative cell's mechanics: two planar 3R arms (URDF or robot), the object, the motors.
 
-One arm (:mod:`~qbss_pin.model.planar_arm`), the rigid object, the DC motor record, the cell
-with its closed-chain kinematics, grasp matrix, internal forces, object-space and forward
-dynamics (:mod:`~qbss_pin.model.cooperative_cell`), the second formulation used to test it
-(:mod:`~qbss_pin.model.full_model`), the cell files and the shipped URDF and cell files.
+One arm (:mod:`~qbss_pin.model.planar_arm`; a spatial robot's planar 3R sub-chain:
+:mod:`~qbss_pin.model.subchain_arm`, built from :mod:`~qbss_pin.model.robot_registry`,
+:mod:`~qbss_pin.model.robot_loading`, :mod:`~qbss_pin.model.subchain` and
+:mod:`~qbss_pin.model.mount`; which robots qualify: :mod:`~qbss_pin.model.parallel_triples`,
+:mod:`~qbss_pin.model.robot_catalogue`, :mod:`~qbss_pin.model.cell_template`), the rigid
+object, the DC motor record, the cell with its closed-chain kinematics, grasp matrix,
+internal forces, object-space and forward dynamics (:mod:`~qbss_pin.model.cooperative_cell`),
+the second formulation used to test it (:mod:`~qbss_pin.model.full_model`), the cell files and
+the shipped URDF and cell files.
 Compiled kernels and the velocity-block layout: :mod:`~qbss_pin.model.kernels`.
 
 May import: foundation, approximation.

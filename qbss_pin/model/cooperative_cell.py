@@ -76,6 +76,15 @@ class ObjectSpaceDynamics(NamedTuple):
         C_c: Coriolis, centrifugal and (with motors) damping matrix (3x3), so that
             ``C_c @ xd_o`` is a wrench [N, N, N m].
         G_c: Gravity wrench (3,) [N, N, N m].
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> cell = qp.CooperativeCell.default()
+        >>> x_o = np.array([0.0, 1.65, 0.0])
+        >>> M_c, C_c, G_c = cell.object_space_dynamics(x_o, np.zeros(3))
+        >>> np.diag(M_c).round(3).tolist(), G_c.round(2).tolist()  # [kg, kg, kg m^2], [N, N, N m]
+        ([17.404, 10.348, 10.905], [0.0, 67.55, -0.0])
     """
 
     M_c: Array
@@ -114,6 +123,10 @@ class _Kinematics(NamedTuple):
 class CooperativeCell:
     """Two planar 3R arms holding one rigid object with rigid grasps.
 
+    The constructor reads two planar URDFs; :meth:`from_arms` takes arms already built,
+    such as the planar sub-chains of spatial robots
+    (:class:`~qbss_pin.model.subchain_arm.SubchainArm`; a cell file with ``mount`` keys).
+
     Args:
         arm_urdfs: URDF paths of arm 1 (left) and arm 2 (right).
         base_poses: Planar poses ``(x, y, yaw)`` of each arm's URDF root [m, m, rad].
@@ -129,6 +142,19 @@ class CooperativeCell:
     Raises:
         ModelError: A URDF is not a planar 3R serial arm (see :class:`PlanarArm`).
         ParameterError: A geometric or motor argument has the wrong shape.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> cell = qp.CooperativeCell.default()  # DESIGN section 3: the shipped URDFs
+        >>> x_o = np.array([0.0, 1.65, 0.0])  # object pose (x, y, phi) [m, m, rad]
+        >>> q = cell.ik(x_o)  # both arms, closed form, fixed elbow branches [rad]
+        >>> q.round(3).tolist(), bool(cell.closure_residual(q, x_o) < 1e-12)
+        ([2.489, -2.236, -0.252, 0.653, 2.236, 0.252], True)
+        >>> tau = cell.holding_torques(x_o, q)  # hold it still, no squeeze [N m]
+        >>> xdd_o, F = cell.forward_dynamics(x_o, np.zeros(3), tau, q=q)
+        >>> bool(np.allclose(xdd_o, 0.0)), bool(np.allclose(cell.internal_force(x_o, F), 0.0))
+        (True, True)
     """
 
     def __init__(
@@ -145,14 +171,28 @@ class CooperativeCell:
     ) -> None:
         if len(arm_urdfs) != 2 or len(base_poses) != 2:
             raise ParameterError("a cell needs exactly two arm URDFs and two base poses")
-        if not (math.isfinite(gravity) and gravity >= 0):
-            raise ParameterError(f"gravity = {gravity!r} is invalid: must be finite and >= 0")
-        self.arms = tuple(
+        _check_gravity(gravity)
+        arms = tuple(
             PlanarArm(path, pose, ee_frame=frame, elbow=elbow, gravity=gravity)
             for path, pose, frame, elbow in zip(
                 arm_urdfs, base_poses, ee_frames, elbows, strict=True
             )
         )
+        self._assemble(arms, rigid_object, grasp_offsets, grasp_angles, motors, gravity)
+
+    def _assemble(
+        self,
+        arms: Sequence[PlanarArm],
+        rigid_object: RigidObject,
+        grasp_offsets: tuple[ArrayLike, ArrayLike],
+        grasp_angles: tuple[float, float],
+        motors: DCMotor | Sequence[DCMotor] | None,
+        gravity: float,
+    ) -> None:
+        """Build the cell from its two arms (both constructors end here)."""
+        if len(arms) != 2 or not all(isinstance(a, PlanarArm) for a in arms):
+            raise ParameterError("a cell needs exactly two arms (PlanarArm or SubchainArm)")
+        self.arms: tuple[PlanarArm, PlanarArm] = (arms[0], arms[1])
         self.rigid_object = rigid_object
         self.gravity = float(gravity)
         offsets = np.array([np.asarray(r, dtype=float) for r in grasp_offsets])
@@ -191,6 +231,36 @@ class CooperativeCell:
         )
 
     # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_arms(
+        cls,
+        arms: Sequence[PlanarArm],
+        rigid_object: RigidObject,
+        grasp_offsets: tuple[ArrayLike, ArrayLike] = ((-0.25, 0.0), (0.25, 0.0)),
+        grasp_angles: tuple[float, float] = (0.0, math.pi),
+        motors: DCMotor | Sequence[DCMotor] | None = None,
+        gravity: float = 9.81,
+    ) -> CooperativeCell:
+        """A cell of two arms already built: planar URDF arms or robot sub-chains.
+
+        Args:
+            arms: Arm 1 (left) and arm 2 (right): :class:`PlanarArm` or
+                :class:`~qbss_pin.model.subchain_arm.SubchainArm`, built with the same
+                ``gravity``.
+            rigid_object: The carried object.
+            grasp_offsets: Grasp point of each arm in the object frame, ``r_i`` (2,) [m].
+            grasp_angles: End-effector orientation relative to the object, ``psi_i`` [rad].
+            motors: As for the constructor.
+            gravity: Magnitude of gravity along world ``-y`` [m/s^2].
+
+        Raises:
+            ParameterError: Not two arms, or a geometric or motor argument is invalid.
+        """
+        _check_gravity(gravity)
+        cell = cls.__new__(cls)
+        cell._assemble(tuple(arms), rigid_object, grasp_offsets, grasp_angles, motors, gravity)
+        return cell
+
     @classmethod
     def default(cls, motors: bool = True) -> CooperativeCell:
         """The default cell of DESIGN section 3 (shipped URDFs, bases at (-0.7, 0.5), (0.7, 0.5)).
@@ -677,14 +747,18 @@ def _prefixed(model: pin.Model, prefix: str) -> pin.Model:
     return model
 
 
+def _check_gravity(gravity: float) -> None:
+    if not (math.isfinite(gravity) and gravity >= 0):
+        raise ParameterError(f"gravity = {gravity!r} is invalid: must be finite and >= 0")
+
+
 def _append_arms(arms: Sequence[PlanarArm], gravity: float) -> tuple[pin.Model, tuple[int, int]]:
-    """One Pinocchio model with both arms at their base poses; returns it and the EE frame ids."""
+    """One Pinocchio model with both arms at their root placements; it and the EE frame ids."""
     combined = pin.Model()
     frame_ids = []
     for i, arm in enumerate(arms, start=1):
-        x, y, yaw = arm.base_pose
-        base = pin.SE3(pin.utils.rotate("z", yaw), np.array([x, y, 0.0]))
-        combined = pin.appendModel(combined, _prefixed(arm.model, f"arm{i}_"), 0, base)
+        prefixed = _prefixed(arm.model, f"arm{i}_")
+        combined = pin.appendModel(combined, prefixed, 0, arm.root_placement)
         frame_ids.append(combined.getFrameId(f"arm{i}_{arm.ee_frame}"))
     combined.gravity.linear = np.array([0.0, -gravity, 0.0])
     return combined, (frame_ids[0], frame_ids[1])

@@ -325,6 +325,12 @@ IK_FIELDS = (
     "rx",
     "ry",
     "psi",
+    "s1",
+    "s2",
+    "s3",
+    "c1",
+    "c2",
+    "c3",
 )
 
 
@@ -332,6 +338,12 @@ IK_FIELDS = (
 def _wrap(angle: float) -> float:  # pragma: no cover - compiled
     wrapped = angle - 2.0 * np.pi * np.floor((angle + np.pi) / (2.0 * np.pi))
     return np.pi if wrapped <= -np.pi else wrapped
+
+
+@njit(cache=True)
+def _wrap_about(angle: float, centre: float) -> float:  # pragma: no cover - compiled
+    """``angle`` wrapped to ``(centre - pi, centre + pi]`` [rad]."""
+    return centre + _wrap(angle - centre)
 
 
 @njit(cache=True)
@@ -345,10 +357,13 @@ def closed_chain_ik(
 
     Args:
         x_o: Object pose (3,) [m, m, rad].
-        table: (2, 20) per-arm parameters in the order of :data:`IK_FIELDS`.
+        table: (2, 26) per-arm parameters in the order of :data:`IK_FIELDS`: the planar
+            chain, the elbow branch, the grasp, the joint signs ``s_i`` and the wrap
+            centres ``c_i`` [rad].
 
     Returns:
-        ``(q, cos_beta)``: joint angles (6,) [rad] wrapped to ``(-pi, pi]``, and the cosine of
+        ``(q, cos_beta)``: joint angles (6,) [rad], ``q_i = s_i theta_i`` wrapped to
+        ``(c_i - pi, c_i + pi]`` (``(-pi, pi]`` for the shipped planar arms), and the cosine of
         each elbow angle (2,); ``|cos_beta| > 1`` means the arm cannot reach (``q`` invalid).
     """
     q = np.zeros(6)
@@ -398,9 +413,10 @@ def closed_chain_ik_into(
         ux = p[3] + c2 * p[6] - s2 * p[7]
         uy = p[4] + s2 * p[6] + c2 * p[7]
         angle1 = np.arctan2(dy, dx) - np.arctan2(uy, ux)
-        q[3 * i] = _wrap(angle1 - p[2])
-        q[3 * i + 1] = _wrap(q2)
-        q[3 * i + 2] = _wrap(fth - angle1 - (theta2 + q2) - p[8])
+        # planar angles theta_i; the joint angles are q_i = s_i theta_i
+        q[3 * i] = _wrap_about(p[20] * (angle1 - p[2]), p[23])
+        q[3 * i + 1] = _wrap_about(p[21] * q2, p[24])
+        q[3 * i + 2] = _wrap_about(p[22] * (fth - angle1 - (theta2 + q2) - p[8]), p[25])
     return reachable
 
 

@@ -30,6 +30,14 @@ class DCMotor:
         rotor_inertia: ``J_m`` [kg m^2], >= 0.
         rotor_damping: Viscous friction ``B_m`` [N m s/rad] at the rotor, >= 0.
         gear_ratio: ``r`` in ``q = r theta_m`` (dimensionless), > 0; 0.01 is a 100:1 reduction.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> motor = qp.DCMotor()  # R = 1.6 ohm, L = 4.8 mH, K_m = K_b = 0.26, r = 0.01
+        >>> motor.joint_torque_per_ampere, motor.joint_back_emf_constant  # K_m/r, K_b/r
+        (26.0, 26.0)
+        >>> qp.DCMotor(resistance=0.8).resistance  # [ohm]
+        0.8
     """
 
     resistance: float = 1.6

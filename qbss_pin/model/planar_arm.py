@@ -1,27 +1,38 @@
-"""One planar 3R arm loaded from URDF: validation, planar geometry, inverse kinematics.
+"""One planar 3R arm of the cell: its Pinocchio model, planar chain, limits and closed-form IK.
 
 The arm's dynamics are always taken from Pinocchio (the cell appends both arms into one
 model); this module extracts the planar chain of joint placements so that the inverse
 kinematics of an end-effector pose can be solved in closed form on the chosen elbow branch.
+
+:class:`PlanarArm` reads a planar URDF (three revolute joints about z). A planar sub-chain
+of a spatial robot (a UR5, a Panda) is the subclass
+:class:`~qbss_pin.model.subchain_arm.SubchainArm`; both hand the cell the same things: a
+model in the arm's root frame, its placement in the cell, the planar chain
+``(P1, T2, T3, P_ee)`` and the joint signs ``s_i`` (joint ``i`` turns the distal links by
+``s_i q_i`` about the plane normal +z; -1 for an axis along -z), the position, velocity and
+effort limits of the three joints, and the wrap centres of the IK (each angle is returned
+within ``(c_i - pi, c_i + pi]``, a window that lies inside the joint's limits when it can).
 """
 
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from qbss_pin.errors import ModelError, UnreachablePoseError
+from qbss_pin.errors import JointLimitError, ModelError, UnreachablePoseError
 from qbss_pin.model import planar
+from qbss_pin.model.robot_loading import check_urdf_file
 
 Pose2 = tuple[float, float, float]
 
 #: Tolerance on out-of-plane components of joint placements (rotation about z only).
 _PLANAR_TOL = 1e-9
+#: Rounding margin of the position-limit checks [rad].
+_LIMIT_TOL = 1e-9
 
 
 class PlanarArm:
@@ -39,14 +50,32 @@ class PlanarArm:
     Attributes:
         model: The Pinocchio model of the arm in its own URDF frame, gravity along ``-y``
             rotated into that frame (the base pose is applied when the cell appends it).
+        ee_frame: Name of the end-effector frame in :attr:`model` (the cell's weld frame).
         ee_frame_id: Index of the end-effector frame in :attr:`model`.
+        root_placement: ``cell_M_root`` (``pin.SE3``): where the cell appends the model.
         chain: The planar placements ``(P1, P2, P3, P_ee)``: joint 1 in the world (base
             pose applied), joint 2 in link 1, joint 3 in link 2, end effector in link 3.
+        signs: Joint signs ``s_i``: joint ``i`` turns the distal links by ``s_i q_i`` about
+            +z (always +1 here; -1 for a sub-chain joint whose axis points along -z).
+        joint_names: The three joints' names in the URDF.
+        lower, upper: Position limits (3,) [rad]; velocity_limit (3,) [rad/s];
+            effort_limit (3,) [N m], from the URDF's ``<limit>`` elements.
+        wrap_centres: Centres ``c_i`` [rad] of the IK's wrap windows (:func:`wrap_centre`).
 
     Raises:
         ModelError: The file is missing or unreadable, or the model is not a serial chain of
             three revolute joints about z, or the end-effector frame does not exist.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.model.resources import urdf_path
+        >>> arm = qp.PlanarArm(urdf_path("arm_left"), base_pose=(-0.7, 0.5, 0.0), elbow=-1)
+        >>> arm.joint_names, arm.signs, arm.upper.round(2).tolist()  # limits [rad]
+        (('joint1', 'joint2', 'joint3'), (1, 1, 1), [6.28, 6.28, 6.28])
     """
+
+    #: Geometry :meth:`display_models` shows by default in the viewer.
+    display_geometry = "visual"
 
     def __init__(
         self,
@@ -76,20 +105,62 @@ class PlanarArm:
             )
         yaw = self.base_pose[2]
         model.gravity.linear = np.array([-gravity * math.sin(yaw), -gravity * math.cos(yaw), 0.0])
-        self.model = model
         placements = [_planar_placement(model.jointPlacements[k], path) for k in (1, 2, 3)]
         placements[0] = planar.compose(self.base_pose, placements[0])
         ee = _planar_placement(model.frames[self.ee_frame_id].placement, path)
-        self.chain: tuple[Pose2, Pose2, Pose2, Pose2] = (*placements, ee)  # type: ignore[assignment]
-        p2, p3 = self.chain[1], self.chain[2]
+        x, y = self.base_pose[:2]
+        self._set_chain(
+            model,
+            root_placement=pin.SE3(pin.utils.rotate("z", yaw), np.array([x, y, 0.0])),
+            chain=(placements[0], placements[1], placements[2], ee),
+            signs=(1, 1, 1),
+            joint_names=(model.names[1], model.names[2], model.names[3]),
+            limits=_joint_limits(model, (1, 2, 3)),
+        )
+
+    def _set_chain(
+        self,
+        model: pin.Model,
+        root_placement: pin.SE3,
+        chain: tuple[Pose2, Pose2, Pose2, Pose2],
+        signs: tuple[int, int, int],
+        joint_names: tuple[str, str, str],
+        limits: tuple[NDArray[np.float64], ...],
+    ) -> None:
+        """Set what the cell needs of the arm (both constructors end here).
+
+        Args:
+            model: The arm in its root frame, gravity rotated into it.
+            root_placement: ``cell_M_root``, where the cell appends :attr:`model`.
+            chain: ``(P1, T2, T3, P_ee)``: joint 1 in the cell, joint 2 in link 1, joint 3 in
+                link 2, end effector in link 3, planar poses [m, m, rad] for the planar
+                angles ``theta_i = s_i q_i``.
+            signs: ``s_i`` (+1 or -1) of the three joints.
+            joint_names: The three joints as the URDF names them.
+            limits: ``(lower, upper, velocity, effort)`` (3,) each [rad, rad, rad/s, N m].
+        """
+        self.model = model
+        self.root_placement = root_placement
+        self.chain: tuple[Pose2, Pose2, Pose2, Pose2] = chain
+        self.signs: tuple[int, int, int] = signs
+        self.joint_names = joint_names
+        lower, upper, velocity, effort = (np.asarray(v, dtype=float) for v in limits)
+        self.lower: NDArray[np.float64] = lower
+        self.upper: NDArray[np.float64] = upper
+        self.velocity_limit: NDArray[np.float64] = velocity
+        self.effort_limit: NDArray[np.float64] = effort
+        self.wrap_centres = tuple(
+            wrap_centre(float(lo), float(hi)) for lo, hi in zip(lower, upper, strict=True)
+        )
+        p2, p3 = chain[1], chain[2]
         self._a2 = math.hypot(p2[0], p2[1])  # joint 2 -> joint 3 distance is |t3|
         self._a3 = math.hypot(p3[0], p3[1])
         self._alpha2 = math.atan2(p2[1], p2[0])
         self._alpha3 = math.atan2(p3[1], p3[0])
-        self._ee_inverse = planar.inverse(ee)
+        self._ee_inverse = planar.inverse(chain[3])
 
     def ik_parameters(self, grasp_offset: tuple[float, float], grasp_angle: float) -> list[float]:
-        """This arm's row of the compiled IK table (see ``closed_chain_kernel.IK_FIELDS``)."""
+        """This arm's row of the compiled IK table (:data:`~qbss_pin.model.kernels.IK_FIELDS`)."""
         p1, t2, t3, _ = self.chain
         return [
             *p1,
@@ -104,7 +175,63 @@ class PlanarArm:
             float(grasp_offset[0]),
             float(grasp_offset[1]),
             float(grasp_angle),
+            *(float(s) for s in self.signs),
+            *self.wrap_centres,
         ]
+
+    def display_models(self, kind: str = "visual") -> tuple[pin.Model, pin.GeometryModel]:
+        """The arm's model and geometry placed in the cell, for a viewer.
+
+        Args:
+            kind: ``"visual"`` or ``"collision"``.
+
+        Returns:
+            ``(model, geometry)``: the arm appended to an empty model at
+            :attr:`root_placement` (its configuration is the joint angles ``q_i`` [rad]),
+            and its geometry of that kind.
+        """
+        types = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}
+        if kind not in types:
+            raise ModelError(f"geometry kind {kind!r} is invalid; use 'visual' or 'collision'")
+        arm = pin.buildModelFromUrdf(str(self.urdf_path))
+        geom = pin.buildGeomFromUrdf(arm, str(self.urdf_path), types[kind])
+        model, geometry = pin.appendModel(
+            pin.Model(), arm, pin.GeometryModel(), geom, 0, self.root_placement
+        )
+        return model, geometry
+
+    def limit_violation(self, q: ArrayLike) -> int | None:
+        """Index (0, 1, 2) of the first joint of ``q`` [rad] outside its limits, or ``None``."""
+        qa = np.asarray(q, dtype=float)
+        for i in range(3):
+            if not self.lower[i] - _LIMIT_TOL <= qa[i] <= self.upper[i] + _LIMIT_TOL:
+                return i
+        return None
+
+    def check_limits(self, q: ArrayLike, arm_label: int = 1, what: str = "the pose") -> None:
+        """Raise :class:`~qbss_pin.errors.JointLimitError` if ``q`` [rad] leaves a joint's limits.
+
+        Args:
+            q: Joint angles (3,) [rad], as :meth:`ik` returns them (each within its wrap
+                window, which lies inside the limits when they allow).
+            arm_label: Arm number used in the message (1 or 2).
+            what: What needs ``q``, for the message.
+        """
+        i = self.limit_violation(q)
+        if i is None:
+            return
+        value, lo, hi = float(np.asarray(q)[i]), float(self.lower[i]), float(self.upper[i])
+        limit = lo if value < lo else hi
+        raise JointLimitError(
+            f"arm {arm_label}: {what} needs joint {self.joint_names[i]!r} at {value:.6g} rad "
+            f"(or a multiple of 2 pi away), outside its position limits [{lo:.6g}, {hi:.6g}] "
+            f"rad by {abs(value - limit):.3g} rad (limit {limit:.6g} rad)",
+            arm=arm_label,
+            joint=self.joint_names[i],
+            value=value,
+            lower=lo,
+            upper=hi,
+        )
 
     @property
     def reach(self) -> tuple[float, float]:
@@ -123,7 +250,9 @@ class PlanarArm:
             arm_label: Arm number used in error messages (1 or 2).
 
         Returns:
-            ``q`` (3,) [rad], each wrapped to ``(-pi, pi]``.
+            ``q`` (3,) [rad], each wrapped to ``(c_i - pi, c_i + pi]`` about its wrap centre
+            (``(-pi, pi]`` for a joint limited to +-2 pi). Limits are not checked here: see
+            :meth:`check_limits`.
 
         Raises:
             UnreachablePoseError: The wrist point lies outside the reachable annulus; the
@@ -165,7 +294,12 @@ class PlanarArm:
         angle1 = math.atan2(dy, dx) - math.atan2(uy, ux)  # theta1 + q1
         q1 = angle1 - p1[2]
         q3 = f3[2] - angle1 - (theta2 + q2) - self.chain[2][2]
-        return np.array([planar.wrap_angle(q1), planar.wrap_angle(q2), planar.wrap_angle(q3)])
+        # q1..q3 so far are the planar angles theta_i; the joint angles are s_i theta_i
+        s1, s2, s3 = self.signs
+        c1, c2, c3 = self.wrap_centres
+        return np.array(
+            [_wrap_about(s1 * q1, c1), _wrap_about(s2 * q2, c2), _wrap_about(s3 * q3, c3)]
+        )
 
 
 def _read_urdf(path: Path) -> pin.Model:
@@ -174,22 +308,7 @@ def _read_urdf(path: Path) -> pin.Model:
     The file is first parsed with the standard XML parser, so that a malformed document is
     reported with its line and column rather than by Pinocchio's URDF parser.
     """
-    if not path.exists():
-        raise ModelError(f"URDF file not found: {path}")
-    if not path.is_file():
-        raise ModelError(f"URDF path {path} is not a regular file (a directory?)")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ModelError(f"cannot read URDF file {path}: {exc.strerror or exc}") from exc
-    try:
-        root = ET.fromstring(raw)
-    except ET.ParseError as exc:
-        raise ModelError(f"{path}: malformed XML: {exc}") from exc
-    except ValueError as exc:  # e.g. an encoding the parser does not know
-        raise ModelError(f"{path}: malformed XML: {exc}") from exc
-    if root.tag != "robot":
-        raise ModelError(f"{path}: not a URDF: the root element is <{root.tag}>, not <robot>")
+    check_urdf_file(path)
     try:
         return pin.buildModelFromUrdf(str(path))
     except Exception as exc:  # Pinocchio raises several unrelated types
@@ -197,7 +316,39 @@ def _read_urdf(path: Path) -> pin.Model:
         raise ModelError(f"cannot read URDF {path}: {detail}") from exc
 
 
-def _check_link_inertias(model: pin.Model, path: Path) -> None:
+def wrap_centre(lower: float, upper: float) -> float:
+    """Centre ``c`` [rad] of the IK's wrap window ``(c - pi, c + pi]`` for limits [rad].
+
+    The window lies inside ``[lower, upper]`` when the limits are at least 2 pi wide (then
+    ``c`` is the value nearest to 0 that allows it: 0 for +-2 pi, the paper's convention),
+    and contains them otherwise (``c`` their midpoint), so that an angle the limits allow is
+    returned as the equivalent within them.
+    """
+    if not (math.isfinite(lower) and math.isfinite(upper)):
+        return 0.0
+    if upper - lower >= 2.0 * math.pi:
+        return min(max(0.0, lower + math.pi), upper - math.pi)
+    return 0.5 * (lower + upper)
+
+
+def _wrap_about(angle: float, centre: float) -> float:
+    """``angle`` wrapped to ``(centre - pi, centre + pi]`` [rad]."""
+    return centre + planar.wrap_angle(angle - centre)
+
+
+def _joint_limits(model: pin.Model, joints: tuple[int, ...]) -> tuple[NDArray[np.float64], ...]:
+    """``(lower, upper, velocity, effort)`` of one-coordinate joints, from the URDF's limits."""
+    iq = [model.joints[k].idx_q for k in joints]
+    iv = [model.joints[k].idx_v for k in joints]
+    return (
+        np.array(model.lowerPositionLimit)[iq],
+        np.array(model.upperPositionLimit)[iq],
+        np.array(model.velocityLimit)[iv],
+        np.array(model.effortLimit)[iv],
+    )
+
+
+def _check_link_inertias(model: pin.Model, path: Path | str) -> None:
     """Raise ModelError unless every moving link has mass > 0 and a positive-definite inertia.
 
     The inertia checked is the rotational inertia about the centre of mass (3x3) that

@@ -22,6 +22,12 @@ class RigidObject:
         mass: ``m_o`` [kg], > 0.
         inertia: ``I_zz`` about the centre of mass [kg m^2], > 0.
         size: Box edge lengths (x, y, z) [m], used by the viewer only.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> box = qp.RigidObject.box(1.0, (0.5, 0.1, 0.05))  # 1 kg, 0.5 x 0.1 x 0.05 m
+        >>> round(box.inertia, 5)  # I_zz = m (a^2 + b^2) / 12 [kg m^2]
+        0.02167
     """
 
     mass: float = 1.0

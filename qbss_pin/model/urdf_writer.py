@@ -52,6 +52,12 @@ def planar_arm_urdf(
 
     Returns:
         The URDF document as a string.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> text = qp.planar_arm_urdf("mine", (1.0, 0.8, 0.3), (2.0, 1.5, 0.5))  # [m], [kg]
+        >>> text.count('type="revolute"'), "end_effector" in text
+        (3, True)
     """
     if len(lengths) != len(masses) or not lengths:
         raise ParameterError(
@@ -142,6 +148,12 @@ def box_object_urdf(
 
     Returns:
         The URDF document as a string; ``I_zz = m (a^2 + b^2) / 12``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> text = qp.box_object_urdf("box", (0.4, 0.1, 0.05), 0.8)  # [m], [kg]
+        >>> '<mass value="0.8"/>' in text
+        True
     """
     _check_positive("size", size)
     _check_positive("mass", [mass])

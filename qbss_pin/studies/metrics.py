@@ -65,6 +65,21 @@ METRIC_KEYS: tuple[str, ...] = (
     "observer_velocity_error_rms_first_s",
     "observer_velocity_error_rms_last_half",
     "final_weight_norm",
+    "path_width_x_m",
+    "rms_position_error_last_half_per_path_width",
+    "peak_joint_rate_fraction",
+    "peak_joint_torque_fraction",
+    "joint_limit_margin_rad",
+    "peak_joint_rate_fraction_per_joint",
+    "peak_joint_rate_fraction_per_arm",
+    "peak_joint_torque_fraction_per_joint",
+    "peak_joint_torque_fraction_per_arm",
+    "peak_joint_rate_fraction_after_1s_per_arm",
+    "peak_joint_torque_fraction_after_1s_per_arm",
+    "joint_limit_margin_rad_per_joint",
+    "joint_limit_margin_rad_per_arm",
+    "joints_within_limits",
+    "joint_limit_violation",
 )
 
 
@@ -173,6 +188,16 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
     Returns:
         Dictionary with the keys of :data:`METRIC_KEYS`: floats [SI], ``None`` where not
         applicable, booleans, strings; JSON-serialisable.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> metrics = qp.run_metrics(qp.simulate_scenario("paper", "observer", horizon=0.05))
+        >>> metrics["status"], metrics["diverged"], metrics["n_samples"]
+        ('completed', False, 11)
+        >>> round(metrics["max_position_error_m"], 3)  # [m]: the initial offset of 7 cm
+        0.071
+        >>> metrics["peak_voltage_after_1s_V"] is None  # [V]; no sample after 1 s in this run
+        True
     """
     meta = result.metadata
     t = np.asarray(result.t, dtype=float)
@@ -233,7 +258,119 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
         out["final_weight_norm"] = _float(
             np.asarray(weight_norm, dtype=float).reshape(n, -1)[-1, 0]
         )
+    out.update(_path_metrics(result, out["rms_position_error_last_half_m"]))
+    out.update(joint_limit_metrics(result))
     return out
+
+
+def _path_metrics(result: SimulationResult, rms_last_half: float | None) -> dict[str, Any]:
+    """The desired path's width in x over the run [m] and the RMS error as a fraction of it."""
+    x_d = np.asarray(result.x_d, dtype=float)
+    xs = _finite(x_d[:, 0]) if x_d.ndim == 2 and len(x_d) else np.zeros(0)
+    width = _float(xs.max() - xs.min()) if xs.size else None
+    return {
+        "path_width_x_m": width,
+        "rms_position_error_last_half_per_path_width": ratio(rms_last_half, width),
+    }
+
+
+def joint_limit_metrics(result: SimulationResult) -> dict[str, Any]:
+    """Peak joint rate and torque as fractions of the URDF limits; margins to position limits.
+
+    Over the whole run, from ``metadata["joint_limits"]`` (the limits the engine stored,
+    :mod:`~qbss_pin.simulation.joint_limits`) and the recorded ``qd`` [rad/s], ``tau``
+    (the motor torque ``K_t I`` at each joint [N m]) and unwrapped ``q`` [rad]:
+
+    - ``peak_joint_rate_fraction_per_joint`` (6,): ``max_t |qd_k| / v_max,k``; ``..._per_arm``
+      (2,): the largest of each arm's three;
+    - ``peak_joint_torque_fraction_per_joint`` / ``..._per_arm``: the same for ``|tau_k| /
+      tau_max,k``;
+    - ``peak_joint_rate_fraction_after_1s_per_arm``, ``..._torque_...``: the per-arm peaks
+      over ``t >= 1`` s, the window of the peak voltage (the start's transient, where the
+      initial error meets the gains, left out);
+    - ``joint_limit_margin_rad_per_joint`` (6,): ``min_t min(q_k - lower_k, upper_k - q_k)``
+      [rad], negative if the joint left its limits; ``..._per_arm`` (2,);
+    - ``peak_joint_rate_fraction``, ``peak_joint_torque_fraction``,
+      ``joint_limit_margin_rad``: the largest fraction and the smallest margin over all six
+      joints (scalars, for sweeps);
+    - ``joints_within_limits``: every margin >= 0; ``joint_limit_violation``: the first
+      recorded violation (time, arm, joint, value, limit) or ``None``.
+
+    Every value is ``None`` for a result without stored limits (older files) and for a limit
+    the URDF does not give.
+    """
+    table = result.metadata.get("joint_limits")
+    keys = (
+        "peak_joint_rate_fraction", "peak_joint_torque_fraction", "joint_limit_margin_rad",
+        "peak_joint_rate_fraction_per_joint", "peak_joint_rate_fraction_per_arm",
+        "peak_joint_torque_fraction_per_joint", "peak_joint_torque_fraction_per_arm",
+        "peak_joint_rate_fraction_after_1s_per_arm", "peak_joint_torque_fraction_after_1s_per_arm",
+        "joint_limit_margin_rad_per_joint", "joint_limit_margin_rad_per_arm",
+        "joints_within_limits", "joint_limit_violation",
+    )  # fmt: skip
+    out: dict[str, Any] = dict.fromkeys(keys)
+    n = len(result.t)
+    if not isinstance(table, Mapping) or n == 0:
+        return out
+
+    def limits(name: str) -> Array:
+        return np.array([np.nan if v is None else float(v) for v in table[name]])
+
+    def peaks(values: Array, bound: Array, window: Any = slice(None)) -> list[float | None]:
+        values = np.abs(np.asarray(values, dtype=float))[window]
+        if not len(values):
+            return [None] * 6
+        return [
+            _float(np.nanmax(values[:, k]) / bound[k]) if bound[k] > 0 else None for k in range(6)
+        ]
+
+    rate = peaks(result.qd, limits("velocity"))
+    torque = peaks(result.tau, limits("effort"))
+    q = np.asarray(result.q, dtype=float)
+    lower, upper = limits("lower"), limits("upper")
+    margin: list[float | None] = []
+    for k in range(6):
+        column = _finite(q[:, k])
+        sides = [
+            column.min() - lower[k] if np.isfinite(lower[k]) else np.inf,
+            upper[k] - column.max() if np.isfinite(upper[k]) else np.inf,
+        ]
+        margin.append(_float(min(sides)) if column.size else None)
+    after = np.asarray(result.t, dtype=float) >= VOLTAGE_WINDOW_START_S
+    rate_after = peaks(result.qd, limits("velocity"), after)
+    torque_after = peaks(result.tau, limits("effort"), after)
+    out["peak_joint_rate_fraction_after_1s_per_arm"] = [
+        _max_of(rate_after[:3]),
+        _max_of(rate_after[3:]),
+    ]
+    out["peak_joint_torque_fraction_after_1s_per_arm"] = [
+        _max_of(torque_after[:3]),
+        _max_of(torque_after[3:]),
+    ]
+    out["peak_joint_rate_fraction"] = _max_of(rate)
+    out["peak_joint_torque_fraction"] = _max_of(torque)
+    out["joint_limit_margin_rad"] = _min_of(margin)
+    out["peak_joint_rate_fraction_per_joint"] = rate
+    out["peak_joint_rate_fraction_per_arm"] = [_max_of(rate[:3]), _max_of(rate[3:])]
+    out["peak_joint_torque_fraction_per_joint"] = torque
+    out["peak_joint_torque_fraction_per_arm"] = [_max_of(torque[:3]), _max_of(torque[3:])]
+    out["joint_limit_margin_rad_per_joint"] = margin
+    out["joint_limit_margin_rad_per_arm"] = [_min_of(margin[:3]), _min_of(margin[3:])]
+    violation = result.metadata.get("joint_limit_violation")
+    known = [m for m in margin if m is not None]
+    out["joints_within_limits"] = violation is None and all(m >= 0.0 for m in known)
+    out["joint_limit_violation"] = violation
+    return out
+
+
+def _max_of(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return max(known) if known else None
+
+
+def _min_of(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return min(known) if known else None
 
 
 def study_metrics(results: Mapping[str, SimulationResult]) -> dict[str, dict[str, Any]]:

@@ -12,7 +12,8 @@ any simulation starts, with the file, the section and the key in the message.
 - ``[plant]``: ``disturbance_scale`` (multiplies (84)), ``voltage_limit`` [V] (omit for none);
   ``[plant.noise]``: sensor noise (standard deviations, rate, seed);
 - ``[trajectory]``: ``name`` ("lemniscate" | "paper-printed" | "constant"),
-  ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad];
+  ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad], ``center`` of the path
+  [m, m] (default the paper's (0, 1.65)) and ``scale`` of its amplitudes about it (default 1);
 - ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
   ``F_Id`` (6,) [N, N, N m];
 - ``[approximator]``: ``name`` ("qbss" | "bernstein" | "fourier" | "legendre" | "chebyshev"
@@ -47,7 +48,16 @@ APPROXIMATOR_CHOICES = ("qbss", "bernstein", "fourier", "legendre", "chebyshev",
 
 
 class ScenarioError(QbssPinError, ValueError):
-    """A scenario file or override is invalid; the message names the file and the key."""
+    """A scenario file or override is invalid; the message names the file and the key.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> try:
+        ...     qp.with_values(qp.load_scenario("paper"), {"gains.k_v": -1.0})
+        ... except qp.ScenarioError as exc:
+        ...     print(exc)
+        <values>: gains.k_v = -1.0 is out of range: must be > 0
+    """
 
 
 @dataclass(frozen=True)
@@ -85,12 +95,25 @@ class PlantSettings:
     noise: NoiseSettings = field(default_factory=NoiseSettings)
 
 
+#: Centre ``(x, y)`` [m] of the paper's path (85): ``trajectory.center`` by default.
+PAPER_PATH_CENTER = (0.0, 1.65)
+
+
 @dataclass(frozen=True)
 class TrajectorySettings:
-    """``[trajectory]``: desired path and the object's initial offset from it."""
+    """``[trajectory]``: desired path, where it is, its size, the object's initial offset.
+
+    ``center`` [m] moves the path (85) (``lemniscate``, ``paper-printed``) so that its centre
+    ``(c_x, c_y)``, the paper's ``(0, 1.65)`` by default, is there; ``scale`` multiplies its
+    amplitudes about that centre (``x_d = c_x + 0.5 s cos(t + 4) / (1 + sin^2 t)``, ...),
+    so that the lemniscate fits arms of any size; its speed and acceleration scale with it.
+    For ``constant``, ``center`` is the held position. The defaults give the paper's path.
+    """
 
     name: str = "lemniscate"
     initial_offset: tuple[float, float, float] = (0.05, -0.05, 0.0)
+    center: tuple[float, float] = PAPER_PATH_CENTER
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -155,7 +178,37 @@ class AdaptationSettings:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete study description (see the module docstring)."""
+    """A complete study description (see the module docstring).
+
+    Attributes:
+        name: Scenario name (results and reports carry it).
+        description: One line for ``qbss-pin list``.
+        cell: A shipped cell name (``default``, ...) or the absolute path of a cell file.
+        simulation: ``[simulation]``: ``horizon`` [s], ``mode``, ``rate`` [Hz], ``rtol``,
+            ``atol``, ``max_step`` [s], ``output_rate`` [Hz], ``substep`` [s], ``method``.
+        plant: ``[plant]``: ``disturbance_scale`` (times (84)), ``voltage_limit`` [V] or
+            ``None``, ``noise`` (``joint_angle_std`` [rad], ``twist_std`` [m/s, rad/s],
+            ``force_std`` [N, N m], ``rate`` [Hz], ``seed``).
+        trajectory: ``[trajectory]``: ``name``, ``initial_offset`` [m, m, rad], ``center``
+            [m, m], ``scale`` (dimensionless).
+        gains: ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` [1/s], ``k_internal``
+            (dimensionless), ``F_Id`` [N, N, N m].
+        approximator: ``[approximator]``: the basis and its input (``time_scale`` and
+            ``phase_period`` [s], ``error_scale`` [m, m, rad]).
+        adaptation: ``[adaptation]``: ``learning_rate`` (``Gamma_sigma`` per controller),
+            ``kappa``, ``Q``, ``enabled``.
+        source: The file it was read from (not compared by ``==``).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> scenario.name, scenario.cell, scenario.simulation.horizon  # horizon [s]
+        ('paper', 'default', 20.0)
+        >>> scenario.gains.k_v, scenario.trajectory.initial_offset  # [1/s]; [m, m, rad]
+        (15.0, (0.05, -0.05, 0.0))
+        >>> scenario.regressor_time_scale  # T_f of the basis input s = t / T_f [s]
+        20.0
+    """
 
     name: str = "paper"
     description: str = ""
@@ -203,6 +256,8 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "plant.noise.seed": ("int", _NONNEG),
     "trajectory.name": ("choice", ("lemniscate", "paper-printed", "constant")),
     "trajectory.initial_offset": ("vector:3", None),
+    "trajectory.center": ("vector:2", None),
+    "trajectory.scale": ("float", _POSITIVE),
     "gains.l_v": ("float", _POSITIVE),
     "gains.gamma": ("float", _POSITIVE),
     "gains.k_v": ("float", _POSITIVE),
@@ -392,7 +447,15 @@ def shipped_scenarios_directory() -> Path:
 
 
 def shipped_scenarios() -> list[str]:
-    """Names of the shipped scenarios."""
+    """Names of the shipped scenarios.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> "paper" in qp.shipped_scenarios()
+        True
+        >>> qp.load_scenario(qp.shipped_scenarios()[0]).source.endswith(".toml")
+        True
+    """
     return sorted(p.stem for p in shipped_scenarios_directory().glob("*.toml"))
 
 
@@ -439,9 +502,18 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
         name_or_path: A shipped name (``paper``) or a path to a ``.toml`` file.
         overrides: ``KEY=VALUE`` strings with dotted keys (``gains.k_v=20``).
 
+    Returns:
+        The validated scenario.
+
     Raises:
         ScenarioError: The file is missing or malformed, or a key or value is invalid (the
             message names the file and the key).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper", ["gains.k_v=20", "simulation.horizon=5"])
+        >>> scenario.gains.k_v, scenario.simulation.horizon  # [1/s], [s]
+        (20.0, 5.0)
     """
     path = scenario_path(name_or_path)
     text = read_text_file(path, ScenarioError, "scenario")
@@ -503,7 +575,20 @@ def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
 
 
 def scenario_to_toml(s: Scenario) -> str:
-    """The scenario as TOML text (complete: every field, the effective values)."""
+    """The scenario as TOML text (complete: every field, the effective values).
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> text = qp.scenario_to_toml(scenario)
+        >>> print(text.splitlines()[0])
+        name = "paper"
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "mine.toml"
+        >>> _ = path.write_text(text)
+        >>> qp.load_scenario(path) == scenario  # the text holds the whole scenario
+        True
+    """
 
     def fmt(value: Any) -> str:
         if isinstance(value, bool):
@@ -556,6 +641,12 @@ def with_horizon(s: Scenario, horizon: float) -> Scenario:
     Raises:
         ScenarioError: ``horizon`` is not positive, or is longer than the time scale of the
             time input.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> short = qp.with_horizon(qp.load_scenario("paper"), 0.5)
+        >>> short.simulation.horizon, short.regressor_time_scale  # [s]: the basis keeps T_f
+        (0.5, 20.0)
     """
     pinned = replace(s.approximator, time_scale=s.regressor_time_scale)
     return with_values(replace(s, approximator=pinned), {"simulation.horizon": horizon},
@@ -591,8 +682,20 @@ def with_values(s: Scenario, values: dict[str, Any], where: str = "<values>") ->
         values: Dotted scenario keys and their values (vectors as lists or tuples).
         where: Source named in error messages.
 
+    Returns:
+        The new, validated scenario (``s`` is unchanged).
+
     Raises:
         ScenarioError: An unknown key, a bad value or an inconsistent combination.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> changed = qp.with_values(scenario, {"gains.k_v": 20.0, "plant.voltage_limit": 24.0})
+        >>> changed.gains.k_v, changed.plant.voltage_limit  # [1/s], [V]
+        (20.0, 24.0)
+        >>> scenario.gains.k_v  # the original is unchanged (scenarios are frozen)
+        15.0
     """
     flat = _flatten(tomllib.loads(scenario_to_toml(s)), where)
     for key, value in values.items():

@@ -1,4 +1,10 @@
-"""Before a run: both arms reach the initial pose and the whole path, away from singularities."""
+"""Before a run: both arms reach the initial pose and the whole path, within their joint limits.
+
+Every sampled desired pose is solved with the closed-chain IK; each joint angle (the
+equivalent within the joint's wrap window, which lies inside its position limits when they
+allow: :func:`~qbss_pin.model.planar_arm.wrap_centre`) must be within the URDF's position
+limits, and a path that comes close to a singular configuration is warned about.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qbss_pin.errors import UnreachablePoseError, WorkspaceError
+from qbss_pin.errors import JointLimitError, UnreachablePoseError, WorkspaceError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.studies.builders import build_cell, build_trajectory
 from qbss_pin.studies.scenario import Scenario
@@ -59,20 +65,33 @@ def check_workspace(
         scenario: The study settings (trajectory, offset, horizon, cell).
         cell: The cell (built from the scenario if omitted).
         step: Sampling step along the path [s].
-        condition_warning: Condition number above which to warn.
+        condition_warning: Condition number above which to warn (dimensionless).
+
+    Returns:
+        A :class:`WorkspaceCheck`: the samples checked, the largest arm-Jacobian condition
+        number, its time [s] and its arm.
 
     Raises:
         UnreachablePoseError: The initial object pose is out of reach (names the arm and the
             shortfall [m]).
         WorkspaceError: The desired path leaves a workspace; names the first unreachable
             sampled time [s], the arm and the shortfall [m].
+        JointLimitError: The initial pose or the path needs a joint outside its position
+            limits; names the arm, the joint, the first sampled time [s], the value and the
+            limit [rad].
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> check = qp.check_workspace(qp.load_scenario("paper"))
+        >>> check.samples, round(check.max_condition_number, 1), check.worst_arm
+        (2001, 4.8, 1)
     """
     cell = cell if cell is not None else build_cell(scenario)
     trajectory = build_trajectory(scenario)
     offset = np.array(scenario.trajectory.initial_offset)
     x0 = trajectory.evaluate(0.0)[0] + offset
     try:
-        cell.ik(x0)
+        q0 = cell.ik(x0)
     except UnreachablePoseError as exc:
         raise UnreachablePoseError(
             f"initial object pose ({x0[0]:.4g}, {x0[1]:.4g}, {x0[2]:.4g}) = x_d(0) + "
@@ -82,6 +101,9 @@ def check_workspace(
             arm=exc.arm,
             shortfall=exc.shortfall,
         ) from exc
+    _check_joint_limits(
+        cell, q0, None, f"the initial object pose ({x0[0]:.4g}, {x0[1]:.4g}, {x0[2]:.4g})"
+    )
     horizon = scenario.simulation.horizon
     times = np.arange(0.0, horizon + 0.5 * step, step)
     worst = (0.0, 0.0, 1)
@@ -99,6 +121,11 @@ def check_workspace(
                 shortfall=exc.shortfall,
                 time=float(t),
             ) from exc
+        what = (
+            f"the desired path ({scenario.trajectory.name}) first at t = {t:.3f} s (x_d = "
+            f"({x_d[0]:.4g}, {x_d[1]:.4g}, {x_d[2]:.4g}))"
+        )
+        _check_joint_limits(cell, q, float(t), what)
         kappa = cell.jacobian_condition_numbers(q)
         k = int(np.argmax(kappa))
         if kappa[k] > worst[0]:
@@ -112,3 +139,23 @@ def check_workspace(
             stacklevel=2,
         )
     return WorkspaceCheck(len(times), worst[0], worst[1], worst[2])
+
+
+def _check_joint_limits(cell: CooperativeCell, q: np.ndarray, t: float | None, what: str) -> None:
+    """Raise :class:`JointLimitError` (with the time ``t`` [s]) if ``q`` leaves a joint limit."""
+    for i, arm in enumerate(cell.arms):
+        if arm.limit_violation(q[3 * i : 3 * i + 3]) is None:
+            continue
+        try:
+            arm.check_limits(q[3 * i : 3 * i + 3], arm_label=i + 1, what=what)
+        except JointLimitError as exc:
+            raise JointLimitError(
+                f"{exc}; move the path (trajectory.center, trajectory.scale), the mount or the "
+                "elbow branch",
+                arm=exc.arm,
+                joint=exc.joint,
+                value=exc.value,
+                lower=exc.lower,
+                upper=exc.upper,
+                time=t,
+            ) from None

@@ -129,8 +129,6 @@ class CellVariation:
         Raises:
             ModelError: A scaled URDF is no longer a valid planar 3R arm.
         """
-        from qbss_pin.model.cooperative_cell import CooperativeCell
-
         obj = description.rigid_object
         if self.object_mass is not None:
             ratio = self.object_mass / obj.mass
@@ -150,16 +148,9 @@ class CellVariation:
                         encoding="utf-8",
                     )
                 urdfs.append(path)
-            return CooperativeCell(
-                arm_urdfs=(urdfs[0], urdfs[1]),
-                base_poses=(description.arms[0].base, description.arms[1].base),
-                rigid_object=obj,
-                grasp_offsets=description.grasp_offsets,
-                grasp_angles=description.grasp_angles,
-                elbows=(description.arms[0].elbow, description.arms[1].elbow),
-                motors=self.motors(description.motor) if motors else None,
-                ee_frames=(description.arms[0].ee_frame, description.arms[1].ee_frame),
-                gravity=description.gravity,
+            arms = description.build_arms((urdfs[0], urdfs[1]))
+            return description.assemble(
+                arms, motors=self.motors(description.motor) if motors else None, rigid_object=obj
             )
 
     @classmethod

@@ -1,14 +1,16 @@
 """The live Meshcat viewer of recorded runs (:class:`CellViewer`, :func:`open_viewer`).
 
-:func:`open_viewer` starts a Meshcat server (bound to 127.0.0.1) as a child process
-(:mod:`~qbss_pin.viewer.server`) and prints its URL; :meth:`CellViewer.play` plays the runs
-in real time (or ``speed`` times faster); :meth:`CellViewer.close` (also a context manager)
-shuts the server down so that no orphan server remains. The scene is built on Pinocchio's
+:func:`open_viewer` starts a Meshcat server as a child process
+(:mod:`~qbss_pin.viewer.server`; web page, websocket and ZeroMQ on 127.0.0.1 unless ``host=``
+says otherwise) and prints its URL; :meth:`CellViewer.play` plays the runs in real time (or
+``speed`` times faster); :meth:`CellViewer.close` (also a context manager) shuts the server
+down so that no orphan server remains. The scene is built on Pinocchio's
 :class:`pinocchio.visualize.MeshcatVisualizer` (:mod:`~qbss_pin.viewer.scene`); for a file
 that plays offline, see :mod:`~qbss_pin.viewer.html`.
 
 In a notebook, ``CellViewer.show_inline()`` returns an ``IPython.display.HTML`` object (an
-iframe on the live server; make it the last expression of a cell), and
+iframe on the live server's URL, which the browser showing the notebook must reach: see
+:func:`open_viewer`'s ``host``; make it the last expression of a cell), and
 :func:`~qbss_pin.viewer.html.inline_html` returns one for an offline animation.
 """
 
@@ -19,7 +21,6 @@ import math
 import subprocess
 import time
 from collections.abc import Iterable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,8 +41,15 @@ from qbss_pin.viewer.scene import (
     _rgb_int,
     _Run,
     _sample,
+    cell_of_result,
 )
-from qbss_pin.viewer.server import _register_cleanup, _start_server, _stop_server
+from qbss_pin.viewer.server import (
+    DEFAULT_HOST,
+    _register_cleanup,
+    connect_visualizer,
+    start_server,
+    stop_server,
+)
 
 Array = NDArray[np.float64]
 
@@ -61,6 +69,20 @@ class CellViewer:
             ``"internal"`` (the internal forces ``F_I``): one arrow per arm at its grasp point.
         force_scale: Arrow length per newton [m/N].
         server: The server subprocess owned by this viewer (closed by :meth:`close`), if any.
+            A live viewer with its own server comes from :func:`open_viewer` (``host=``
+            chooses where that server listens).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> with qp.open_viewer() as viewer:  # its own server, on 127.0.0.1; prints the URL
+        ...     run = viewer.add_run("observer", result)  # its name in the scene
+        ...     viewer.show("observer", 0.02)  # the cell as it was at t = 0.02 s
+        ...     sorted(viewer.runs)
+        ...
+        You can open the visualizer by visiting the following URL:
+        http://127.0.0.1:.../static/
+        ['observer']
     """
 
     def __init__(
@@ -77,6 +99,8 @@ class CellViewer:
             raise ViewerError(f"forces must be None, 'grasp' or 'internal', got {forces!r}")
         self.vis = visualizer
         self.cell = cell if cell is not None else CooperativeCell.default()
+        # without a cell, the first run's own cell (its scenario metadata) is shown
+        self._cell_from_first_run = cell is None
         self.forces = forces
         self.force_scale = float(force_scale)
         self.runs: dict[str, _Run] = {}
@@ -111,9 +135,11 @@ class CellViewer:
     def _framing(self) -> tuple[float, float, float]:
         """Workspace centre ``(x, y)`` [m] and a camera distance [m] that shows it all."""
         bases = np.array([arm.base_pose[:2] for arm in self.cell.arms], dtype=float)
-        # the arms work above their bases (pedestals 0.5 m below, elbows out to the sides)
-        lo = bases.min(axis=0) - np.array([1.8, 0.6])
-        hi = bases.max(axis=0) + np.array([1.8, 1.6])
+        # the arms work above their bases (pedestals 0.5 m below, elbows out to the sides);
+        # margins for the default arms' 3 m reach, scaled to the longest arm
+        reach = max(sum(math.hypot(p[0], p[1]) for p in arm.chain[1:]) for arm in self.cell.arms)
+        lo = bases.min(axis=0) - np.array([1.8, 0.6]) * (reach / 3.0)
+        hi = bases.max(axis=0) + np.array([1.8, 1.6]) * (reach / 3.0)
         cx, cy = (lo + hi) / 2.0
         span_x, span_y = hi - lo
         half_fov = math.radians(75.0 / 2.0)  # meshcat's default camera
@@ -140,6 +166,11 @@ class CellViewer:
         """
         from pinocchio.visualize import MeshcatVisualizer
 
+        if self._cell_from_first_run and not self.runs and result is not None:
+            own = cell_of_result(result)
+            if own is not None:  # a run on another cell than the default: show that one
+                self.cell = own
+                self._setup_scene()
         index = len(self.runs)
         rgb = tuple(colour) if colour is not None else RUN_COLOURS[index % len(RUN_COLOURS)]
         node = _node_name(name)
@@ -152,8 +183,8 @@ class CellViewer:
         arm_rgba = [*rgb, 1.0]
         vizs = []
         for i, arm in enumerate(self.cell.arms):
-            model, visual = _arm_models(Path(arm.urdf_path), tuple(arm.base_pose))
-            viz = MeshcatVisualizer(model, visual, visual)
+            model, visual = _arm_models(arm)
+            viz = MeshcatVisualizer(model, None, visual)  # a collision model would be sent too
             viz.initViewer(viewer=self.vis)
             viz.loadViewerModel(rootNodeName=f"{root}/arm{i + 1}", visual_color=arm_rgba)
             vizs.append(viz)
@@ -319,7 +350,7 @@ class CellViewer:
             with contextlib.suppress(Exception):
                 sock.close(linger=0)
         if self._server is not None:
-            _stop_server(self._server)
+            stop_server(self._server)
 
     @property
     def server_process(self) -> subprocess.Popen | None:
@@ -341,30 +372,54 @@ class CellViewer:
 
 
 def open_viewer(
-    zmq_url: str | None = None, forces: str | None = None, cell: Any | None = None
+    zmq_url: str | None = None,
+    forces: str | None = None,
+    cell: Any | None = None,
+    host: str | None = None,
 ) -> CellViewer:
     """Open a live viewer and print its URL.
 
     Args:
-        zmq_url: Connect to a running server (e.g. ``meshcat-server``'s
-            ``tcp://127.0.0.1:6000``); default: start a server subprocess on 127.0.0.1
-            that :meth:`CellViewer.close` shuts down.
+        zmq_url: Connect to a running server (e.g. ``tcp://127.0.0.1:6000``); default:
+            start a server subprocess that :meth:`CellViewer.close` shuts down.
         forces: Force arrows, see :class:`CellViewer`.
         cell: The cell (default: :meth:`CooperativeCell.default`).
+        host: Where the started server's web page and websocket listen: ``127.0.0.1``
+            (default: this machine only), ``0.0.0.0`` (every IPv4 interface), ``::`` or one
+            interface's address. Any address other than loopback prints a one-line warning
+            that the viewer is then reachable from the network. Its ZeroMQ command socket
+            stays on loopback. The printed URL (and :attr:`CellViewer.url`, the notebook
+            iframe's) is the one a browser on this machine opens: ``127.0.0.1`` for
+            ``0.0.0.0``, ``[::1]`` for ``::``, else the given address.
 
     Returns:
         The viewer (use it as a context manager, or call :meth:`CellViewer.close`).
-    """
-    import meshcat
 
+    Raises:
+        ViewerError: ``host`` with ``zmq_url`` (the server is not started here), ``host``
+            not an IP address or not one of this machine, or the server did not start.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> runs = {name: qp.simulate_scenario("paper", name, horizon=0.05)
+        ...         for name in ("full", "observer")}
+        >>> with qp.open_viewer(forces="internal") as viewer:
+        ...     viewer.play(runs, speed=10.0)  # both runs overlaid, 10 x real time
+        ...     viewer.url.startswith("http://127.0.0.1:")
+        You can open the visualizer by visiting the following URL:
+        http://127.0.0.1:.../static/
+        True
+    """
     proc = None
     if zmq_url is None:
-        proc, zmq_url, _ = _start_server()
+        proc, zmq_url = start_server(DEFAULT_HOST if host is None else host)[:2]
+    elif host is not None:
+        raise ViewerError("host= applies to the server open_viewer starts; not with zmq_url=")
     try:
-        vis = meshcat.Visualizer(zmq_url=zmq_url)  # prints the URL
+        vis = connect_visualizer(zmq_url)  # prints the URL
     except BaseException:
         if proc is not None:
-            _stop_server(proc)
+            stop_server(proc)
         raise
     return CellViewer(vis, cell=cell, forces=forces, server=proc)
 

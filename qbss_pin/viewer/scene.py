@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.viewer.meshes import with_stl_normals
 
 Array = NDArray[np.float64]
 
@@ -65,24 +67,49 @@ def _rgb_int(rgb: Iterable[float]) -> int:
     return (r << 16) + (g << 8) + b
 
 
-def _planar_se3(x: float, y: float, yaw: float, z: float = 0.0) -> Any:
-    import pinocchio as pin
+def _arm_models(arm: Any) -> tuple[Any, Any]:
+    """Model and geometry of one arm placed in the cell (the arm's :attr:`display_geometry`).
 
-    c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return pin.SE3(R, np.array([x, y, z]))
+    A planar URDF arm shows its visual geometry; a robot's sub-chain the meshes of its cell
+    key ``meshes`` (collision STLs by default, normals repaired: :mod:`~qbss_pin.viewer.
+    meshes`), its locked links at their locked values. Built once per arm and kept on it.
+    """
+    cache = arm.__dict__.setdefault("_viewer_models", {})
+    kind = getattr(arm, "display_geometry", "visual")
+    if kind not in cache:
+        model, geometry = arm.display_models(kind)
+        cache[kind] = (model, with_stl_normals(geometry))
+    return cache[kind]
 
 
-def _arm_models(urdf: Path, base_pose: tuple[float, float, float]) -> tuple[Any, Any]:
-    """Model and visual model of one arm, attached to the world at its base pose."""
-    import pinocchio as pin
+def cell_of_result(result: Any) -> Any | None:
+    """The cell a result was run on, from its scenario metadata; ``None`` for the default cell.
 
-    arm = pin.buildModelFromUrdf(str(urdf))
-    geom = pin.buildGeomFromUrdf(arm, str(urdf), pin.GeometryType.VISUAL)
-    model, visual = pin.appendModel(
-        pin.Model(), arm, pin.GeometryModel(), geom, 0, _planar_se3(*base_pose)
-    )
-    return model, visual
+    A study stores the effective scenario (TOML) in ``metadata["scenario"]``; its ``cell``
+    key names a shipped cell or a cell file. ``None`` when the result has no scenario, names
+    the default cell, or its cell file is gone (the viewer then shows the default cell).
+    """
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+
+    from qbss_pin.errors import QbssPinError
+    from qbss_pin.model.cell_description import load_cell
+
+    text = getattr(result, "metadata", {}).get("scenario")
+    if not isinstance(text, str):
+        return None
+    try:
+        name = tomllib.loads(text).get("cell", "default")
+    except tomllib.TOMLDecodeError:
+        return None
+    if not isinstance(name, str) or name == "default":
+        return None
+    try:
+        return load_cell(name)
+    except QbssPinError:
+        return None
 
 
 def _object_models(size: tuple[float, float, float]) -> tuple[Any, Any]:

@@ -44,9 +44,7 @@ def test_a_shortened_paper_run_is_the_first_part_of_the_20_s_study(full_study):
 
 
 def test_the_time_scale_is_what_changes_the_controller(full_study):
-    scenario = load_scenario(
-        "paper", ["simulation.horizon=4", "approximator.time_scale=4"]
-    )
+    scenario = load_scenario("paper", ["simulation.horizon=4", "approximator.time_scale=4"])
     short = run_controller(scenario, "observer")
     expected, got = _first_part(full_study, short)
     assert np.max(np.abs(got - expected)) > 1e-4  # a basis swept five times faster
@@ -98,7 +96,7 @@ def test_a_file_without_time_scale_takes_the_horizon():
     assert shorter.regressor_time_scale == 5.0  # the file's horizon: today's behaviour
     # with_horizon shortens a run and keeps its controller, even for such a file
     assert with_horizon(scenario, 5.0).regressor_time_scale == 20.0
-    with pytest.raises(ScenarioError, match="longer than approximator.time_scale"):
+    with pytest.raises(ScenarioError, match=r"longer than approximator\.time_scale"):
         with_horizon(load_scenario("paper"), 25.0)
 
 
@@ -111,7 +109,7 @@ def test_the_controller_is_built_with_the_scenario_time_scale():
 
 @pytest.mark.parametrize("value", ["0", "-1.0", "inf", "'long'"])
 def test_bad_time_scales_are_refused_by_name(value):
-    with pytest.raises(ScenarioError, match="approximator.time_scale"):
+    with pytest.raises(ScenarioError, match=r"approximator\.time_scale"):
         load_scenario("paper", [f"approximator.time_scale={value}"])
 
 

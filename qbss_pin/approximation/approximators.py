@@ -69,14 +69,36 @@ class Approximator(abc.ABC):
     """Interface of a basis ``xi_0(s), ..., xi_{n-1}(s)`` on ``s`` in ``[0, 1]``.
 
     Subclasses implement :meth:`values_and_derivatives`; :meth:`values` and
-    :meth:`derivatives` default to it. :class:`~qbss_pin.approximation.qbss.QBSSBasis` is registered
-    as a
-    virtual subclass (it has the same methods).
+    :meth:`derivatives` default to it. :class:`~qbss_pin.approximation.qbss.QBSSBasis` is
+    registered as a virtual subclass (it has the same methods).
 
     Attributes:
         name: Registry name (``"fourier"``, ...).
         n_terms: Number of basis functions per input.
         params: The parameters that define the basis (for tables and reports).
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> class Monomials(qp.Approximator):
+        ...     # 1, s, s^2, ...: a user's basis needs only values_and_derivatives.
+        ...
+        ...     name = "monomials"
+        ...
+        ...     def __init__(self, n_terms=3):
+        ...         self.n_terms = n_terms
+        ...
+        ...     def values_and_derivatives(self, s):
+        ...         s = np.asarray(s, dtype=float)[..., None]
+        ...         k = np.arange(self.n_terms)
+        ...         return s**k, k * s ** np.maximum(k - 1, 0)
+        >>> basis = Monomials()
+        >>> basis, basis.values(0.5).tolist(), basis.derivatives(0.5).tolist()
+        (Monomials(n_terms=3), [1.0, 0.5, 0.25], [0.0, 1.0, 1.0])
+        >>> qp.Regressor(basis).size  # three axes; ready for a controller
+        9
+        >>> isinstance(qp.QBSSBasis(), qp.Approximator)  # the paper's basis has the interface
+        True
     """
 
     name: str = "approximator"
@@ -414,6 +436,16 @@ def make_approximator(name: str, n_terms: int | None = None, **params: Any) -> A
     Raises:
         ParameterError: Unknown name, a parameter the approximator does not take, or an
             invalid value (the message names the parameter and the valid range).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> fourier = qp.make_approximator("fourier", n_terms=5)
+        >>> fourier  # 1, cos 2 pi s, sin 2 pi s, cos 4 pi s, sin 4 pi s
+        FourierBasis(n_terms=5)
+        >>> fourier.values(0.1).round(6).tolist()  # s dimensionless
+        [1.0, 0.809017, 0.587785, 0.309017, 0.951057]
+        >>> qp.make_approximator("qbss", n_terms=8, p=2)  # N = n_terms - p - 1
+        QBSSBasis(N=5, p=2, alpha=0.0, beta=0.0, q=0.9)
     """
     if name not in APPROXIMATORS:
         raise ParameterError(

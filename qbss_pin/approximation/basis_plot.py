@@ -28,32 +28,30 @@ def plot_basis(
     Returns:
         The path written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     t = np.linspace(0.0, 1.0, 401)
     bases = [QBSSBasis(N=N, p=p, q=q) for q in qs]  # validates before any figure exists
-    fig, axes = plt.subplots(2, len(qs), figsize=(5.0 * len(qs), 6.5), sharex=True, squeeze=False)
+    fig = Figure(figsize=(5.0 * len(qs), 6.5))
+    axes = fig.subplots(2, len(qs), sharex=True, squeeze=False)
     try:
         _draw(fig, axes, bases, t, N, p)
         destination = Path(destination)
         with atomic_path(destination) as tmp:
             fig.savefig(tmp, dpi=120)
     finally:
-        plt.close(fig)
+        fig.clear()
     return destination
 
 
 def _draw(fig, axes, bases: list[QBSSBasis], t: np.ndarray, N: int, p: int) -> None:
     """Draw the basis panels (one column per basis)."""
-    import matplotlib.pyplot as plt
+    import matplotlib
 
     for col, basis in enumerate(bases):
         q = basis.params.q
         values, derivatives = basis.values_and_derivatives(t)
-        colours = plt.cm.viridis(np.linspace(0.0, 1.0, basis.n_terms))
+        colours = matplotlib.colormaps["viridis"](np.linspace(0.0, 1.0, basis.n_terms))
         for k in range(basis.n_terms):
             axes[0, col].plot(t, values[:, k], color=colours[k], lw=1.4, label=f"k={k}")
             axes[1, col].plot(t, derivatives[:, k], color=colours[k], lw=1.4)

@@ -61,6 +61,18 @@ class QBSSParameters:
         alpha: Stancu shift, real with ``0 <= alpha <= beta``.
         beta: Stancu scale, real with ``beta >= alpha``.
         q: q-calculus parameter, real in ``(0, 1]``; ``q = 1`` is the classical operator.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> params = qp.QBSSParameters(N=10, p=1, alpha=0.5, beta=1.0, q=0.9)
+        >>> params.m, params.n_terms  # degree N + p, number of basis functions
+        (11, 12)
+        >>> qp.QBSSBasis.from_parameters(params)
+        QBSSBasis(N=10, p=1, alpha=0.5, beta=1.0, q=0.9)
+        >>> qp.QBSSParameters(N=0)
+        Traceback (most recent call last):
+            ...
+        qbss_pin.errors.ParameterError: N = 0 is out of range: N must be an integer >= 1
     """
 
     N: int = 10
@@ -120,6 +132,17 @@ class QBSSBasis:
         nodes: ``(n_terms,)`` read-only array of the sampling nodes
             ``([k]_q + alpha) / ([N]_q + beta)``, ``k = 0..m``, in ``[0, 1 + p]``.
         coefficients: ``(n_terms,)`` read-only array of the q-binomials ``[m k]_q``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> basis = qp.QBSSBasis(N=4, q=0.9)
+        >>> basis.n_terms, basis.nodes.round(4).tolist()  # nodes [k]_q / [N]_q
+        (5, [0.0, 0.2908, 0.5525, 0.788, 1.0])
+        >>> xi = basis.values([0.0, 0.5, 1.0])  # s dimensionless; shape (3, n_terms)
+        >>> xi.shape, xi.sum(axis=-1).round(12).tolist()  # a partition of unity
+        ((3, 5), [1.0, 1.0, 1.0])
+        >>> round(float(basis.apply(lambda s: s, 0.3)), 12)  # S reproduces linear functions
+        0.3
     """
 
     name: str = "qbss"

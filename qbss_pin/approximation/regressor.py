@@ -50,7 +50,21 @@ class Basis(Protocol):
 
 
 class TimeScaleWarning(UserWarning):
-    """The time input passed the regressor's time scale: ``s = t / T_f`` is held at 1."""
+    """The time input passed the regressor's time scale: ``s = t / T_f`` is held at 1.
+
+    Examples:
+        >>> import warnings
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> regressor = qp.Regressor(qp.QBSSBasis(N=4), time_scale=2.0)  # T_f = 2 s
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always")
+        ...     Z, _ = regressor.evaluate(3.0, np.zeros(3), np.zeros(3))  # t = 3 s > T_f
+        >>> [w.category.__name__ for w in caught]
+        ['TimeScaleWarning']
+        >>> bool(np.allclose(Z[:5], qp.QBSSBasis(N=4).values(1.0)))  # s held at 1
+        True
+    """
 
 
 class Regressor:
@@ -66,7 +80,21 @@ class Regressor:
         error_scale: ``c`` (3,) for the error input [m, m, rad], > 0.
 
     Attributes:
-        n_terms: Terms per axis; ``size = 3 n_terms``.
+        n_terms: Terms per axis.
+        size: Entries of ``Z_sigma``, ``3 n_terms``.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> basis = qp.QBSSBasis(N=10)
+        >>> regressor = qp.Regressor(basis, basis_input="time", time_scale=20.0)  # T_f [s]
+        >>> regressor.n_terms, regressor.size  # 11 terms per axis, Z_sigma of 33 entries
+        (11, 33)
+        >>> Z, Z_dot = regressor.evaluate(10.0, np.zeros(3), np.zeros(3))  # s = t / T_f = 0.5
+        >>> bool(np.allclose(Z[:11], basis.values(0.5)))
+        True
+        >>> bool(np.allclose(Z_dot[:11], basis.derivatives(0.5) / 20.0))  # dZ/dt [1/s]
+        True
     """
 
     def __init__(

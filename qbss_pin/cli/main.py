@@ -72,6 +72,19 @@ def _cmd_cell(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_warmup(args: argparse.Namespace) -> int:
+    from qbss_pin.studies.warmup import warm_up
+    from qbss_pin.utils.kernel_cache import is_warm
+
+    if not is_warm():
+        print("compiling and caching the numerical kernels (once; about a minute) ...")
+    report = warm_up(announce=False)
+    print(report.summary())
+    if report.missing:
+        print(f"warning: kernels the warm-up did not reach: {', '.join(report.missing)}")
+    return 0
+
+
 def _cmd_basis(args: argparse.Namespace) -> int:
     from qbss_pin.approximation.basis_plot import plot_basis
 
@@ -94,14 +107,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from qbss_pin.studies.builders import CONTROLLER_SETS
+    from qbss_pin.studies.outputs import check_outputs
     from qbss_pin.studies.scenario import load_scenario
     from qbss_pin.studies.study import run_study
 
+    outputs = list(check_outputs(args.outputs))
+    for flag, name in ((args.no_figures, "figures"), (args.no_html, "html")):
+        if flag and name in outputs:
+            outputs.remove(name)
     scenario = load_scenario(args.scenario, args.set)
     controllers = CONTROLLER_SETS[args.controller]
     out = Path(args.out) if args.out else Path("out") / scenario.name
-    outcome = run_study(scenario, controllers, out, force=args.force, progress=args.progress)
-    print(f"wrote {outcome.out}/ (report.md, metrics.json, figures/, run.html, <controller>/)")
+    outcome = run_study(
+        scenario, controllers, out, force=args.force, progress=args.progress, outputs=outputs
+    )
+    files = {"report": "report.md", "metrics": "metrics.json", "figures": "figures/",
+             "html": "run.html", "results": "<controller>/"}  # fmt: skip
+    written = ", ".join(files[name] for name in files if name in outputs)
+    print(f"wrote {outcome.out}/ ({written or 'scenario.toml only'})")
     if outcome.diverged:
         print(f"diverged: {', '.join(outcome.diverged)} (see {outcome.out / 'report.md'})")
         return 3
@@ -179,7 +202,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from qbss_pin.viewer.cell_viewer import open_viewer
 
     results = _load_results(Path(args.result))
-    with open_viewer(forces=args.forces) as viewer:
+    with open_viewer(forces=args.forces, host=args.host) as viewer:
         for name, result in results.items():
             viewer.add_run(name, result)
         print(f"open {viewer.url} in a browser; Ctrl-C stops", flush=True)
@@ -242,12 +265,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--force", action="store_true", help="replace an existing output folder")
     run.add_argument(
+        "--outputs",
+        default="all",
+        metavar="LIST",
+        help="what to write besides scenario.toml, comma-separated from results, metrics, "
+        "figures, report, html (default: all; 'none' for scenario.toml only); qbss-pin plot "
+        "and qbss-pin html make figures and HTML later from the results",
+    )
+    run.add_argument("--no-figures", action="store_true", help="leave out the figures")
+    run.add_argument("--no-html", action="store_true", help="leave out run.html")
+    run.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
         help="progress bar (default: only on a terminal)",
     )
     run.set_defaults(func=_cmd_run)
+
+    warmup = sub.add_parser(
+        "warmup",
+        help="compile and cache every numerical kernel now (once per install)",
+        description="Compile the package's Numba kernels and keep them in Numba's cache, so "
+        "that later runs start at once. make install does it; a first run on a cold cache "
+        "does it too, after saying so.",
+    )
+    warmup.set_defaults(func=_cmd_warmup)
 
     lst = sub.add_parser("list", help="list shipped scenarios, trajectories, approximators")
     lst.set_defaults(func=_cmd_list)
@@ -277,6 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="keep the viewer open after playback until Ctrl-C (default: yes)",
+    )
+    view.add_argument(
+        "--host",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="where the viewer's web page listens (default 127.0.0.1: this machine only; "
+        "0.0.0.0: every interface, reachable from the network, with a warning)",
     )
     view.set_defaults(func=_cmd_view)
 
@@ -319,10 +368,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     basis.set_defaults(func=_cmd_basis)
     from qbss_pin.cli.compare import register_cli as register_comparison
+    from qbss_pin.cli.robots import register_cli as register_robots
     from qbss_pin.cli.stability import register_cli as register_stability
     from qbss_pin.cli.sweep import register_cli as register_sweep
 
     register_comparison(sub)
+    register_robots(sub)
     register_stability(sub)
     register_sweep(sub)
     return parser

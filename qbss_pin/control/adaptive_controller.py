@@ -51,6 +51,24 @@ class AdaptiveTaskSpaceController(Controller):
         kappa: Sigma-modification ``kappa >= 0`` (0 as in the paper's Result 1).
         F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
         adaptation_sign: +1 (the derived law) or -1 (flipped, for experiments).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+        >>> regressor = qp.build_regressor(scenario)  # 33 entries
+        >>> classes = (qp.FullStateController, qp.ObserverController, qp.FilteredErrorController)
+        >>> controllers = [
+        ...     cls(cell, trajectory, regressor, gains=qp.ControlGains(), adaptation_gain=3000.0)
+        ...     for cls in classes
+        ... ]
+        >>> [(c.name, c.n_states) for c in controllers]  # W_hat (33 x 3) adapted by each
+        [('full', 99), ('observer', 105), ('full-filtered', 99)]
+        >>> all(isinstance(c, qp.AdaptiveTaskSpaceController) for c in controllers)
+        True
+        >>> controllers[0].gains = qp.ControlGains(k_v=20.0)  # gains may change between runs
+        >>> controllers[0].gains.K_v  # [1/s]
+        25.0
     """
 
     def __init__(

@@ -27,6 +27,32 @@ class Controller(abc.ABC):
     Attributes:
         name: Short name used in results and reports.
         n_states: Number of controller states.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> class ObjectPD(qp.Controller):
+        ...     # PD on the object pose, mapped to voltages by (17); no states of its own.
+        ...
+        ...     name = "object-pd"
+        ...
+        ...     def __init__(self, cell, trajectory, kp=3000.0, kd=150.0):
+        ...         self.cell, self.trajectory, self.kp, self.kd = cell, trajectory, kp, kd
+        ...
+        ...     def reference(self, t):  # recorded as x_d, xd_d, xdd_d
+        ...         return self.trajectory.evaluate(t)
+        ...
+        ...     def evaluate(self, t, z, meas):
+        ...         x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        ...         u = xdd_d + self.kp * (x_d - meas.x_o) + self.kd * (xd_d - meas.xd_o)
+        ...         v = self.cell.task_space_voltages_from_jacobians(
+        ...             meas.J, meas.x_o[2], u, np.zeros(6))  # [V]
+        ...         return v, np.zeros(0)  # voltages (6,) and dz/dt (n_states = 0)
+        >>> scenario = qp.load_scenario("paper")
+        >>> pd = ObjectPD(qp.build_cell(scenario), qp.build_trajectory(scenario))
+        >>> result = qp.simulate_scenario(scenario, pd, horizon=0.05)
+        >>> result.completed, result.metadata["controller"], result.voltages.shape
+        (True, 'object-pd', (11, 6))
     """
 
     name: str = "controller"

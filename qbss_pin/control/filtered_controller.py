@@ -20,7 +20,20 @@ from qbss_pin.control.adaptive_controller import WeightStateController
 
 
 class FilteredErrorController(WeightStateController):
-    """``full-filtered``: (36) and (68) with measured velocity (see the module docstring)."""
+    """``full-filtered``: (36) and (68) with measured velocity (see the module docstring).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+        >>> filtered = qp.FilteredErrorController(
+        ...     cell, trajectory, qp.build_regressor(scenario), adaptation_gain=3000.0)
+        >>> filtered.name, filtered.n_states  # W_hat (33 x 3), weighted by e_dot + mu e
+        ('full-filtered', 99)
+        >>> result = qp.simulate_scenario(scenario, filtered, horizon=0.05)
+        >>> result.completed, "velocity_estimate" in result.signals  # velocity measured
+        (True, False)
+    """
 
     name = "full-filtered"
 

@@ -28,15 +28,26 @@ class FullStateController(WeightStateController):
     """``full``: control (11), adaptation (19), internal-force control (17)-(18).
 
     Args:
-        *args: As :class:`AdaptiveTaskSpaceController`.
+        *args (Any): As :class:`AdaptiveTaskSpaceController`.
         Q: The ``Q`` of (22): a scalar ``c`` for ``c I_6`` or a 6x6 SPD matrix (default I).
-        **kwargs: As :class:`AdaptiveTaskSpaceController`.
+        **kwargs (Any): As :class:`AdaptiveTaskSpaceController`.
 
     Attributes:
         Q: The ``Q`` of (22), as given.
         E: The Lyapunov solution of (22) (6x6) for the current gains (recomputed when
             ``gains`` is set).
         EB: ``E B`` (6x3), so that the adaptation weights the error by ``(E B)^T x``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+        >>> full = qp.FullStateController(
+        ...     cell, trajectory, qp.build_regressor(scenario), adaptation_gain=1e5, Q=1.0)
+        >>> full.EB[[0, 3], 0].round(6).tolist()  # x^T E B = 0.0025 e + 0.025125 e_dot per axis
+        [0.0025, 0.025125]
+        >>> qp.simulate_scenario(scenario, full, horizon=0.05).completed
+        True
     """
 
     name = "full"

@@ -23,6 +23,18 @@ class ControlGains:
         k_v: ``k_v`` [1/s] (the paper's stability proof assumes ``k_v > mu``).
         mu: ``mu`` [1/s].
         k_internal: Internal-force gain ``K_I`` (dimensionless in (18)).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> gains = qp.ControlGains(k_v=20.0)
+        >>> gains.K_v, gains.K_p  # (39) [1/s], (38) [1/s^2]
+        (25.0, 250.0)
+        >>> gains.L_v, gains.L_p  # (41) [1/s], (40) [1/s^2]
+        (55.0, 450.0)
+        >>> qp.ControlGains(mu=0.0)
+        Traceback (most recent call last):
+            ...
+        qbss_pin.errors.ParameterError: gains.mu = 0.0: must be finite and > 0
     """
 
     l_v: float = 45.0

@@ -40,6 +40,19 @@ class ObserverController(AdaptiveTaskSpaceController):
     """``observer``: (36), (37), (68)-(69), internal-force control (17)-(18).
 
     State ``z = [e_hat (3), rho (3), W_2 (3 n_terms x 3, row-major)]``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+        >>> observer = qp.ObserverController(
+        ...     cell, trajectory, qp.build_regressor(scenario),
+        ...     gains=qp.ControlGains(l_v=60.0), adaptation_gain=3000.0)
+        >>> observer.n_states  # e_hat (3), rho (3), W_2 (33 x 3)
+        105
+        >>> result = qp.simulate_scenario(scenario, observer, horizon=0.05)
+        >>> result.completed, sorted(result.signals)
+        (True, ['sigma_hat', 'u', 'velocity_estimate', 'weight_norm'])
     """
 
     name = "observer"

@@ -31,10 +31,21 @@ class TaskSpacePID(Controller):
         cell: The cell's kinematics (Jacobians, grasp matrix); its dynamics are not used.
         trajectory: Desired object trajectory.
         kp: Proportional gains (3,) or scalar [V/m, V/rad in the sense of (17)].
-        kd: Derivative gains (3,) or scalar.
-        ki: Integral gains (3,) or scalar.
-        k_internal: Internal-force gain ``K_I`` (scalar, >= 0).
+        kd: Derivative gains (3,) or scalar [V s/m, V s/rad in the same sense].
+        ki: Integral gains (3,) or scalar [V/(m s), V/(rad s) in the same sense].
+        k_internal: Internal-force gain ``K_I`` (scalar, dimensionless, >= 0).
         F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+        >>> pid = qp.TaskSpacePID(cell, trajectory, kp=5000.0, kd=200.0, ki=10000.0)
+        >>> pid.name, pid.n_states  # the integral of x_d - x_o [m s, m s, rad s]
+        ('pid', 3)
+        >>> result = qp.simulate_scenario(scenario, pid, horizon=0.05)
+        >>> result.completed, result.controller_states.shape
+        (True, (11, 3))
     """
 
     name = "pid"

@@ -30,7 +30,44 @@ Array = NDArray[np.float64]
 
 
 class Trajectory(Protocol):
-    """A desired object trajectory."""
+    """A desired object trajectory.
+
+    Any object with a ``name`` and ``evaluate(t)`` returning ``(x_d, xd_d, xdd_d)`` at time
+    ``t`` [s], three arrays (3,) in [m, m, rad], [m/s, m/s, rad/s] and [m/s^2, m/s^2,
+    rad/s^2], is a trajectory: no base class is needed.
+
+    Attributes:
+        name: Short name used in results and reports.
+
+    Examples:
+        >>> import math
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> class Circle:
+        ...     # A circle of radius r [m] about (0, 1.65) m at w [rad/s], phi_d = 0.
+        ...
+        ...     name = "circle"
+        ...
+        ...     def __init__(self, r=0.1, w=1.0):
+        ...         self.r, self.w = r, w
+        ...
+        ...     def evaluate(self, t):
+        ...         r, w = self.r, self.w
+        ...         c, s = math.cos(w * t), math.sin(w * t)
+        ...         pose = np.array([r * c, 1.65 + r * s, 0.0])  # [m, m, rad]
+        ...         twist = np.array([-r * w * s, r * w * c, 0.0])  # [m/s, m/s, rad/s]
+        ...         accel = np.array([-r * w * w * c, -r * w * w * s, 0.0])  # [m/s^2, ...]
+        ...         return pose, twist, accel
+        >>> circle = Circle()
+        >>> circle.evaluate(0.0)[0].tolist()
+        [0.1, 1.65, 0.0]
+        >>> cell = qp.build_cell(qp.load_scenario("paper"))
+        >>> plant = qp.CooperativePlant(cell)
+        >>> y0 = plant.initial_state(circle.evaluate(0.0)[0])  # start on the path, at rest
+        >>> options = qp.SimulationOptions(t_final=0.05)  # [s]
+        >>> qp.simulate(plant, qp.TaskSpacePID(cell, circle), y0, options).completed
+        True
+    """
 
     name: str
 
@@ -72,6 +109,13 @@ class Lemniscate:
         center: ``(cx, cy)`` [m]; default (0, 1.65).
         amplitude: ``(ax, ay)`` [m]; default (0.5, 0.5).
         phase: The ``4`` in ``cos(t + 4)`` [rad].
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> path = qp.Lemniscate(center=(0.0, 1.5), amplitude=(0.3, 0.3))  # [m], [m]
+        >>> x_d, xd_d, xdd_d = path.evaluate(0.0)
+        >>> x_d.round(4).tolist(), xd_d.round(4).tolist()  # [m, m, rad], [m/s, m/s, rad/s]
+        ([-0.1961, 1.5, 0.0], [0.227, 0.3, 0.0])
     """
 
     center: tuple[float, float] = (0.0, 1.65)
@@ -104,6 +148,15 @@ class PaperPrintedPath:
         center: ``(cx, cy)`` [m]; default (0, 1.65).
         amplitude: ``(ax, ay)`` [m]; default (0.5, 0.5).
         phase: The ``4`` in ``cos(t + 4)`` and ``sin(t + 4)`` [rad].
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> times = np.linspace(0.0, 2.0 * np.pi, 2001)  # one period [s]
+        >>> def highest(path):  # largest y_d over a period [m]
+        ...     return round(max(float(path.evaluate(t)[0][1]) for t in times), 2)
+        >>> highest(qp.PaperPrintedPath()), highest(qp.Lemniscate())
+        (2.84, 1.83)
     """
 
     center: tuple[float, float] = (0.0, 1.65)
@@ -130,6 +183,15 @@ class ConstantPose:
 
     Attributes:
         pose: ``(x, y, phi)`` [m, m, rad].
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> hold = qp.ConstantPose((0.1, 1.6, 0.2))  # [m, m, rad]
+        >>> [a.tolist() for a in hold.evaluate(3.0)]  # pose, twist, acceleration
+        [[0.1, 1.6, 0.2], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        >>> scenario = qp.load_scenario("paper", ["trajectory.name=constant"])
+        >>> qp.build_trajectory(scenario)  # a scenario's constant pose: the default one
+        ConstantPose(pose=(0.0, 1.65, 0.0), name='constant')
     """
 
     pose: tuple[float, float, float] = (0.0, 1.65, 0.0)

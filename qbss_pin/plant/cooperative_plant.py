@@ -107,6 +107,20 @@ class CooperativePlant:
 
     Raises:
         ParameterError: The cell has no motors, or the voltage limit is not positive.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> cell = qp.build_cell(qp.load_scenario("paper"))
+        >>> plant = qp.CooperativePlant(cell, qp.PaperDisturbance(0.5), voltage_limit=24.0)
+        >>> y = plant.initial_state([0.0, 1.65, 0.0])  # x_o [m, m, rad], at rest, holding currents
+        >>> y.shape
+        (12,)
+        >>> plant.saturate(np.array([30.0, -30.0, 5.0, 0.0, 0.0, 0.0])).tolist()  # [V]
+        [24.0, -24.0, 5.0, 0.0, 0.0, 0.0]
+        >>> dy, mech = plant.derivatives(0.0, y, plant.resistance * y[6:])  # v = R I [V]
+        >>> bool(np.allclose(dy[6:], 0.0))  # at rest, v = R I holds the currents: dI/dt = 0 [A/s]
+        True
     """
 
     def __init__(

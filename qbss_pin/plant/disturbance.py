@@ -32,6 +32,14 @@ class PaperDisturbance:
 
     Attributes:
         scale: Multiplier (dimensionless, finite); 0 switches the disturbance off.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> disturbance = qp.PaperDisturbance(scale=2.0)
+        >>> disturbance(0.0).tolist()  # tau_d(0) [N m], arm 1 then arm 2
+        [0.8, 2.0, 0.0, 0.8, 2.0, 0.0]
+        >>> qp.PaperDisturbance(0.0)(1.0).tolist() == [0.0] * 6  # scale 0: off
+        True
     """
 
     scale: float = 1.0
@@ -61,7 +69,20 @@ class PaperDisturbance:
 
 @dataclass(frozen=True)
 class NoDisturbance:
-    """Zero disturbance."""
+    """Zero disturbance.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> qp.NoDisturbance()(1.0).tolist()  # tau_d [N m]
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        >>> cell = qp.build_cell(qp.load_scenario("paper"))
+        >>> qp.CooperativePlant(cell).disturbance  # the plant's default
+        NoDisturbance()
+        >>> push = qp.CooperativePlant(cell, disturbance=lambda t: np.full(6, 0.1))  # any t -> (6,)
+        >>> push.disturbance_at(0.0).tolist()
+        [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
+    """
 
     #: Every call returns a new float64 (6,) array (the plant need not copy it).
     returns_fresh_arrays = True

@@ -36,6 +36,21 @@ class SensorNoise:
         force_std: Wrist force/torque sensor noise [N, N m].
         rate: Rate at which a new noise sample is drawn [Hz].
         seed: Seed of the noise generator.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> noise = qp.SensorNoise(force_std=0.1, rate=1000.0, seed=1)  # [N, N m], [Hz]
+        >>> noise.enabled
+        True
+        >>> cell = qp.build_cell(qp.load_scenario("paper"))
+        >>> plant = qp.CooperativePlant(cell, sensor_noise=noise)
+        >>> y = plant.initial_state([0.0, 1.65, 0.0])
+        >>> mech = plant.mechanics(0.0, y)
+        >>> a = plant.measure(0.0, y, mech).F_I  # true F_I = 0 plus noise [N, N, N m]
+        >>> b = plant.measure(0.0005, y, mech).F_I  # within the same 1 ms sample
+        >>> c = plant.measure(0.0015, y, mech).F_I  # the next sample
+        >>> bool((a == b).all()), bool((a == c).any()), bool(abs(a).max() > 0)
+        (True, False, True)
     """
 
     joint_angle_std: float = 0.0
@@ -71,7 +86,19 @@ class Measurements(NamedTuple):
         F_I: Internal force from the wrist force sensors [N, N, N m] (6,).
         currents: Armature currents [A] (6,).
         J: Planar end-effector Jacobian blocks (2, 3, 3) at the measured joint angles (the
-            kinematics a controller computes from its encoders).
+            kinematics a controller computes from its encoders) [m/rad in the position
+            rows, dimensionless in the orientation row].
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> plant = qp.CooperativePlant(qp.build_cell(qp.load_scenario("paper")))
+        >>> y = plant.initial_state([0.0, 1.65, 0.0])
+        >>> meas = plant.measure(0.0, y, plant.mechanics(0.0, y))
+        >>> meas.x_o.tolist(), meas.q.shape, meas.J.shape  # [m, m, rad]; [rad]; two arm Jacobians
+        ([0.0, 1.65, 0.0], (6,), (2, 3, 3))
+        >>> bool(np.allclose(meas.F_I, 0.0))  # holding currents: no internal force [N, N, N m]
+        True
     """
 
     t: float

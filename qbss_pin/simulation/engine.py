@@ -32,6 +32,12 @@ from qbss_pin.plant.cooperative_plant import (
     CooperativePlant,
 )
 from qbss_pin.simulation.continuous import _run_continuous, continuous_noise_warning
+from qbss_pin.simulation.joint_limits import (
+    JointLimitWarning,
+    first_violation,
+    joint_limit_table,
+    violation_message,
+)
 from qbss_pin.simulation.loop import (
     _Loop,
 )
@@ -46,6 +52,7 @@ from qbss_pin.simulation.sampled import (
     _run_sampled,
     sampled_data_warnings,
 )
+from qbss_pin.utils import kernel_cache
 
 Array = NDArray[np.float64]
 
@@ -62,7 +69,8 @@ def simulate(
     Args:
         plant: The electrically driven cell.
         controller: The controller (its initial state comes from the first measurements).
-        y0: Initial plant state (12,) (see :meth:`CooperativePlant.initial_state`).
+        y0: Initial plant state ``[x_o, xd_o, I]`` (12,) [m, m, rad, m/s, m/s, rad/s, A]
+            (see :meth:`CooperativePlant.initial_state`).
         options: How to run (continuous by default).
         metadata: Extra JSON-serialisable metadata stored with the result (e.g. the scenario).
 
@@ -73,8 +81,23 @@ def simulate(
         SimulationError: A specific subclass (non-finite state, divergence, loop closure,
             singularity, integrator failure) whose ``.result`` is the partial run, saveable,
             with ``metadata["status"] == "failed"`` and ``metadata["failure"]``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell = qp.build_cell(scenario)
+        >>> plant = qp.build_plant(scenario, cell)
+        >>> controller = qp.build_controller("observer", scenario, cell)
+        >>> y0 = qp.initial_plant_state(scenario, plant)
+        >>> options = qp.SimulationOptions(t_final=0.05, output_rate=1000.0)  # [s], [Hz]
+        >>> result = qp.simulate(plant, controller, y0, options, metadata={"note": "first try"})
+        >>> result.completed, len(result), result.metadata["note"]
+        (True, 51, 'first try')
+        >>> result.x_o.shape, result.voltages.shape  # [m, m, rad] and [V] per sample
+        ((51, 3), (51, 6))
     """
     options = options or SimulationOptions()
+    kernel_cache.announce_if_cold()  # one line on stderr before a first compilation
     y0 = np.asarray(y0, dtype=float)
     if y0.shape != (N_STATES,):
         raise ParameterError(f"y0 must be the plant state of shape ({N_STATES},), got {y0.shape}")
@@ -93,6 +116,7 @@ def simulate(
         "options": asdict(options),
         "versions": package_versions(),
         "warnings": [],
+        "joint_limits": joint_limit_table(plant.cell),
         **(metadata or {}),
     }
     if options.mode == "sampled":
@@ -120,11 +144,25 @@ def simulate(
             "time_s": exc.time,
             "quantity": exc.quantity,
         }
-        exc.result = loop.result(meta)
+        exc.result = _with_limit_check(loop.result(meta))
         raise
     progress.close()
     meta.update(_finish(loop, start, "completed"))
-    return loop.result(meta)
+    return _with_limit_check(loop.result(meta))
+
+
+def _with_limit_check(result: SimulationResult) -> SimulationResult:
+    """``result`` with ``metadata["joint_limit_violation"]`` set; warn if a joint left its limits.
+
+    See :mod:`~qbss_pin.simulation.joint_limits` for why a violation warns and does not stop.
+    """
+    violation = first_violation(result.t, result.q, result.metadata["joint_limits"])
+    result.metadata["joint_limit_violation"] = violation
+    if violation is not None:
+        message = violation_message(violation)
+        result.metadata["warnings"].append(message)
+        warnings.warn(message, JointLimitWarning, stacklevel=3)
+    return result
 
 
 def _finish(loop: _Loop, start: float, status: str) -> dict[str, Any]:

@@ -47,9 +47,27 @@ class DivergenceLimits:
         max_object_speed: Largest object speed [m/s].
         max_angular_rate: Largest object angular rate [rad/s].
         max_current: Largest armature current [A].
-        max_condition_number: Largest arm-Jacobian condition number (singularity guard).
+        max_condition_number: Largest arm-Jacobian condition number (dimensionless;
+            singularity guard).
         max_closure_residual: Largest loop-closure residual [m or rad].
-        max_controller_state: Largest absolute controller state.
+        max_controller_state: Largest absolute controller state (in the controller's own
+            units).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper")
+        >>> cell = qp.build_cell(scenario)
+        >>> plant = qp.build_plant(scenario, cell)
+        >>> controller = qp.build_controller("observer", scenario, cell)
+        >>> y0 = qp.initial_plant_state(scenario, plant)
+        >>> qp.DivergenceLimits().max_current  # the default bound [A]
+        1000.0
+        >>> tight = qp.SimulationOptions(t_final=0.05, limits=qp.DivergenceLimits(max_current=1.0))
+        >>> try:  # the paper's initial state already needs 1.4 A of holding current
+        ...     qp.simulate(plant, controller, y0, tight)
+        ... except qp.DivergenceError as exc:
+        ...     print(exc)
+        diverged at t = 0 s: currents reached 1.423 A, beyond the limit 1 A
     """
 
     max_object_speed: float = 20.0
@@ -71,8 +89,8 @@ class SimulationOptions:
         method: Solver for continuous mode: ``BDF`` (default; SciPy's BDF with compiled
             step arithmetic, :mod:`qbss_pin.simulation.bdf`), ``scipy-BDF`` (SciPy's own),
             ``Radau``, ``LSODA``, or the explicit ``RK45``/``DOP853`` for non-stiff loops.
-        rtol: Relative tolerance (continuous mode).
-        atol: Absolute tolerance (continuous mode).
+        rtol: Relative tolerance (continuous mode; dimensionless).
+        atol: Absolute tolerance (continuous mode), in the units of each state.
         max_step: Largest solver step [s] (continuous mode).
         min_step: Step size [s] below which the continuous-mode solver counts as stalled when
             it stays there for 50 accepted steps in a row (near a workspace boundary the
@@ -85,6 +103,23 @@ class SimulationOptions:
         progress: Show a progress bar: ``None`` = only on a terminal and only for runs that
             last more than two seconds.
         limits: Divergence bounds.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper-sampled-1khz")  # K_I = 0.3: stable at 1 kHz
+        >>> cell = qp.build_cell(scenario)
+        >>> plant = qp.build_plant(scenario, cell)
+        >>> controller = qp.build_controller("observer", scenario, cell)
+        >>> y0 = qp.initial_plant_state(scenario, plant)
+        >>> options = qp.SimulationOptions(t_final=0.05, mode="sampled", rate=1000.0)  # [s], [Hz]
+        >>> result = qp.simulate(plant, controller, y0, options)
+        >>> result.metadata["mode"], len(result)  # recorded at output_rate = 200 Hz
+        ('sampled', 11)
+        >>> try:
+        ...     qp.SimulationOptions(mode="fast")
+        ... except qp.ParameterError as exc:
+        ...     print(exc)
+        SimulationOptions.mode = 'fast': valid modes are 'continuous', 'sampled'
     """
 
     t_final: float = 20.0

@@ -79,6 +79,18 @@ class SimulationResult:
             ``status`` ("completed" or "failed"), ``failure`` (``kind``, ``message``,
             ``time_s``, ``quantity``) for a failed run, ``warnings``, ``versions``,
             ``scenario`` (filled by the study), ``wall_time_s``.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> len(result), round(float(result.t[-1]), 3), result.completed  # samples, [s]
+        (11, 0.05, True)
+        >>> error = np.hypot(*result.position_error[:, :2].T)  # |(x, y) - (x_d, y_d)| [m]
+        >>> round(float(error[0]), 4)  # the initial offset (0.05, -0.05) m
+        0.0707
+        >>> result.currents.shape, result.metadata["controller"]  # (n, 6) [A]
+        ((11, 6), 'observer')
     """
 
     t: Array
@@ -185,3 +197,28 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def load_result(path: str | Path) -> SimulationResult:
+    """Load a run saved by :meth:`SimulationResult.save` (``result.npz`` + ``result.json``).
+
+    Args:
+        path: The ``.npz`` file (its ``.json`` sibling holds the metadata), e.g.
+            ``out/paper/observer/result.npz`` of a study.
+
+    Returns:
+        The run, with every recorded signal and its metadata.
+
+    Raises:
+        ResultFileError: The file is missing, unreadable or not a qbss_pin result.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> import qbss_pin as qp
+        >>> run = qp.simulate_scenario("paper", "full", horizon=0.05)
+        >>> path = run.save(pathlib.Path(tempfile.mkdtemp()) / "full.npz")
+        >>> again = qp.load_result(path)
+        >>> bool((again.x_o == run.x_o).all()), again.metadata["controller"]
+        (True, 'full')
+    """
+    return SimulationResult.load(path)

@@ -205,6 +205,16 @@ def compare_approximators(
         ParameterError: An unknown approximator or controller, or an invalid size.
         ComparisonOutputExistsError: ``out`` already holds the files and ``force`` is false.
         UnreachablePoseError, WorkspaceError: The scenario's path is out of reach.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.with_horizon(qp.load_scenario("paper"), 0.05)  # [s]
+        >>> rows = qp.compare_approximators(
+        ...     scenario, sizes=[5], names=["qbss", "fourier"], log=lambda message: None)
+        >>> [(r["approximator"], r["regressor_size"], r["diverged"]) for r in rows]
+        [('qbss', 15, False), ('fourier', 15, False)]
+        >>> rows[0]["params"], round(rows[1]["gram_condition_number"], 6)
+        ('N=4, p=0, alpha=0, beta=0, q=0.9', 2.0)
     """
     from qbss_pin.studies.builders import build_cell
     from qbss_pin.studies.workspace_check import check_workspace
@@ -346,10 +356,7 @@ def _plot_comparison(
     controllers: Sequence[str],
 ) -> list[Path]:
     """Write ``approximators_rms.png`` and ``approximators_eval_time.png`` to ``folder``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     written = []
     specs = (
@@ -359,9 +366,8 @@ def _plot_comparison(
          "controller.evaluate time [us]"),
     )  # fmt: skip
     for filename, key, scale, label in specs:
-        fig, axes = plt.subplots(
-            1, len(controllers), figsize=(4.2 * len(controllers), 3.4), squeeze=False
-        )
+        fig = Figure(figsize=(4.2 * len(controllers), 3.4))
+        axes = fig.subplots(1, len(controllers), squeeze=False)
         try:
             for ax, c in zip(axes[0], controllers, strict=True):
                 for i, name in enumerate(names):
@@ -390,7 +396,7 @@ def _plot_comparison(
                 fig.savefig(tmp, format="png", dpi=90)
             written.append(folder / filename)
         finally:
-            plt.close(fig)
+            fig.clear()
     return written
 
 
@@ -517,12 +523,10 @@ def _write_parameter_study(
     Ns: Sequence[int],
     ps: Sequence[int],
 ) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax_rms, ax_cond) = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    fig = Figure(figsize=(9.0, 3.6))
+    ax_rms, ax_cond = fig.subplots(1, 2)
     try:
         styles = ("-", "--", ":", "-.")
         for i, p in enumerate(ps):
@@ -552,7 +556,7 @@ def _write_parameter_study(
         with atomic_path(out / "figures" / "qbss_parameters.png") as tmp:
             fig.savefig(tmp, format="png", dpi=90)
     finally:
-        plt.close(fig)
+        fig.clear()
     payload = {"scenario": scenario.name, "controller": controller, "rows": rows}
     write_text_atomic(
         out / "qbss_parameters.json", json.dumps(payload, indent=2, allow_nan=False) + "\n"

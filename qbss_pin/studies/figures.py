@@ -128,6 +128,15 @@ def plot_study(
 
     Raises:
         ParameterError: An unknown format or figure name.
+
+    Examples:
+        >>> import tempfile
+        >>> import qbss_pin as qp
+        >>> results = {"observer": qp.simulate_scenario("paper", "observer", horizon=0.05)}
+        >>> folder = tempfile.mkdtemp()
+        >>> paths = qp.plot_study(results, folder, formats=["png", "svg"], only=["fig1_xy_path"])
+        >>> [p.name for p in paths]
+        ['fig1_xy_path.png', 'fig1_xy_path.svg']
     """
     formats = tuple(str(f).lower().lstrip(".") for f in formats)
     bad = [f for f in formats if f not in FORMATS]
@@ -139,10 +148,6 @@ def plot_study(
     unknown = [stem for stem in wanted if stem not in FIGURE_CAPTIONS]
     if unknown:
         raise ParameterError(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURE_CAPTIONS)}")
-    import matplotlib
-
-    matplotlib.use("Agg")
-
     folder = Path(folder)
     runs = {name: r for name, r in results.items() if len(r.t) > 0}
     names = list(results)
@@ -174,14 +179,12 @@ def plot_study(
 # ---------------------------------------------------------------------- plumbing
 @contextlib.contextmanager
 def _figure(fig: Any) -> Iterator[Any]:
-    """Close ``fig`` (if any) whatever happens while it is saved."""
+    """Release ``fig``'s artists (if any) whatever happens while it is saved."""
     try:
         yield fig
     finally:
         if fig is not None:
-            import matplotlib.pyplot as plt
-
-            plt.close(fig)
+            fig.clear()
 
 
 def _save(fig: Any, destination: Path, fmt: str) -> Path:
@@ -282,11 +285,11 @@ def _finish_axes(ax: Any, xlabel: str | None, ylabel: str, legend: bool = True) 
 
 
 def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
-    import matplotlib.pyplot as plt
+    """A figure and its axes, without pyplot (no global backend, no figure registry)."""
+    from matplotlib.figure import Figure
 
-    return plt.subplots(
-        rows, cols, figsize=(width * cols, height * rows + 0.6), sharex=True, squeeze=False
-    )
+    fig = Figure(figsize=(width * cols, height * rows + 0.6))
+    return fig, fig.subplots(rows, cols, sharex=True, squeeze=False)
 
 
 def _desired_run(runs: Mapping[str, SimulationResult]) -> SimulationResult | None:

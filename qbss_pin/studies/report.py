@@ -67,6 +67,14 @@ def write_report(
 
     Returns:
         The path of the report.
+
+    Examples:
+        >>> import tempfile
+        >>> import qbss_pin as qp
+        >>> results = {"observer": qp.simulate_scenario("paper", "observer", horizon=0.05)}
+        >>> path = qp.write_report(results, None, tempfile.mkdtemp(), None, figure_paths=[])
+        >>> path.name, path.read_text().splitlines()[0]
+        ('report.md', '# qbss_pin study report')
     """
     folder = Path(folder)
     if metrics is None:

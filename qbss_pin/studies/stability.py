@@ -475,7 +475,8 @@ def stability_report(
         out_dir: Output folder (created).
         controllers: Controllers to analyse.
         rate: Controller rate [Hz] of the sampled-data ``K_I`` limit.
-        gains: Adaptation gains of the eigenvalue table and the complex-plane plot.
+        gains: Adaptation gains ``1 / Gamma_sigma`` of the eigenvalue table and the
+            complex-plane plot.
         low: Lower end of the adaptation-gain brackets.
         high: Upper end of the adaptation-gain brackets.
         horizon: Length of the short runs [s].
@@ -486,6 +487,18 @@ def stability_report(
         eigenvalue at ``t = 0`` for each of ``gains``, the max real part along the first
         second at the scenario gain, the predicted and simulated gain limits; and the
         sampled-data ``K_I`` limit at ``rate`` with its two confirming runs.
+
+    Examples:
+        >>> import tempfile
+        >>> import qbss_pin as qp
+        >>> report = qp.stability_report(  # doctest: +SKIP
+        ...     qp.load_scenario("paper"), tempfile.mkdtemp(), controllers=["observer"],
+        ...     gains=[3000.0], low=1e3, high=1e4, horizon=0.05)  # short runs of 0.05 s
+        >>> c = report["controllers"]["observer"]  # doctest: +SKIP
+        >>> round(c["scenario_gain"]), c["scenario_gain_predicted_stable"]  # doctest: +SKIP
+        (3000, True)
+        >>> round(report["sampled"]["predicted_k_internal_limit"], 2)  # doctest: +SKIP
+        0.37
     """
     out = Path(out_dir)
     report: dict[str, Any] = {
@@ -548,14 +561,13 @@ def _plot(
 ) -> Path:
     """Complex-plane eigenvalues at t = 0 per gain, and max real part vs gain."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     names = list(spectra)
-    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 3.8))
+    fig = Figure(figsize=(4.2 * (len(names) + 1), 3.8))
+    axes = fig.subplots(1, len(names) + 1)
     axes = np.atleast_1d(axes)
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     for ax, name in zip(axes, names, strict=False):
         gains = sorted(spectra[name])
         for i, g in enumerate(gains):
@@ -583,7 +595,7 @@ def _plot(
     fig.tight_layout()
     with atomic_path(destination) as tmp:
         fig.savefig(tmp, dpi=80)
-    plt.close(fig)
+    fig.clear()
     return destination
 
 

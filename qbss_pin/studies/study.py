@@ -22,9 +22,11 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from qbss_pin.control.controller import Controller
 from qbss_pin.errors import QbssPinError, SimulationError
@@ -32,14 +34,15 @@ from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.result import SimulationResult
 from qbss_pin.studies.builders import (
-    _CLASSES,
     build_cell,
     build_controller,
     build_plant,
+    controller_names,
     initial_plant_state,
     simulation_options,
 )
-from qbss_pin.studies.scenario import CONTROLLERS, Scenario, ScenarioError, scenario_to_toml
+from qbss_pin.studies.outputs import STUDY_OUTPUTS
+from qbss_pin.studies.scenario import Scenario, ScenarioError, scenario_to_toml
 from qbss_pin.studies.workspace_check import check_workspace
 from qbss_pin.utils.atomic_io import write_text_atomic
 
@@ -57,6 +60,17 @@ class StudyOutcome:
         metrics: ``run_metrics`` of each run.
         out: The output folder.
         diverged: Names of the runs that stopped early.
+
+    Examples:
+        >>> import pathlib
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> outcome = qp.StudyOutcome(  # what run_study returns, here assembled by hand
+        ...     results={"observer": result}, metrics={"observer": qp.run_metrics(result)},
+        ...     out=pathlib.Path("out/paper"), diverged=[])
+        >>> for name, m in outcome.metrics.items():
+        ...     print(name, m["status"], round(m["max_position_error_m"], 3))  # [m]
+        observer completed 0.071
     """
 
     results: dict[str, SimulationResult]
@@ -79,7 +93,9 @@ def run_controller(
         scenario: The study settings.
         name: ``full``, ``observer`` or ``full-filtered`` (ignored if ``controller`` given).
         progress: Progress bar (``None``: on a terminal only).
-        controller: Use this controller instead of building ``name`` (e.g. a flipped sign).
+        controller: Use this controller instead of building ``name`` (e.g. a flipped sign,
+            or one of your own). The object starts at rest at ``x_d(0) + initial_offset``
+            of the controller's ``reference(0)`` when it has one, else of the scenario's path.
         check: Run :func:`check_workspace` first (raises before any simulation).
         plant_cell: The true cell of the plant, when it differs from the scenario's cell
             (a perturbed copy, see :mod:`qbss_pin.sweeps.cell_variation`); the controller keeps
@@ -91,7 +107,13 @@ def run_controller(
         check_workspace(scenario, true_cell)
     plant = build_plant(scenario, true_cell)
     ctrl = controller or build_controller(name, scenario, cell)
-    y0 = initial_plant_state(scenario, plant)
+    reference = ctrl.reference(0.0)  # a controller's own path: the object starts near it
+    if reference is None:
+        y0 = initial_plant_state(scenario, plant)
+    else:
+        y0 = plant.initial_state(
+            np.asarray(reference[0], dtype=float) + np.array(scenario.trajectory.initial_offset)
+        )
     meta = {
         "scenario": scenario_to_toml(scenario),
         "scenario_name": scenario.name,
@@ -105,51 +127,175 @@ def run_controller(
         return exc.result
 
 
+def simulate_scenario(
+    scenario: Scenario | str,
+    controller: str | Controller = "observer",
+    horizon: float | None = None,
+    progress: bool | None = None,
+    check: bool = True,
+) -> SimulationResult:
+    """Simulate one controller on a scenario: the quickest way from a scenario to a result.
+
+    Builds the cell, the plant (disturbance (84), voltage limit, sensor noise), the
+    trajectory and the controller from the scenario, checks that both arms reach the path,
+    and runs the engine in the scenario's mode (continuous or sampled).
+
+    Args:
+        scenario: A :class:`~qbss_pin.studies.scenario.Scenario`, or the name or path of a
+            scenario file (:func:`~qbss_pin.studies.scenario.load_scenario`).
+        controller: ``full``, ``observer``, ``full-filtered``, a name given to
+            :func:`~qbss_pin.studies.builders.register_controller`, or a controller
+            object of your own (a :class:`~qbss_pin.control.controller.Controller`).
+        horizon: Simulated time [s] instead of the scenario's; the regressor keeps the
+            scenario's time scale, so a shorter run is the first part of the full one
+            (:func:`~qbss_pin.studies.scenario.with_horizon`).
+        progress: Progress bar on stderr (``None``: on a terminal, for runs over 2 s).
+        check: Check first that the arms reach the initial pose and the path.
+
+    Returns:
+        The recorded run. A run that diverged is returned too, cut at the failure:
+        ``result.completed`` is false and ``result.failure`` says what and when.
+
+    Raises:
+        ScenarioError: Unknown controller or bad scenario values.
+        UnreachablePoseError, WorkspaceError: The path is out of reach (with ``check``).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> result.completed, round(float(result.t[-1]), 3)
+        (True, 0.05)
+    """
+    from qbss_pin.studies.scenario import load_scenario, with_horizon
+    from qbss_pin.studies.warmup import ensure_warm
+
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario(scenario)
+    if horizon is not None:
+        scenario = with_horizon(scenario, horizon)
+    ensure_warm()  # a cold cache: one line, then every kernel compiled once
+    if isinstance(controller, Controller):
+        return run_controller(scenario, controller.name, progress, controller, check)
+    if not isinstance(controller, str):
+        raise ScenarioError(
+            f"controller = {controller!r}: give a controller name ({', '.join(controller_names())})"
+            " or a qbss_pin Controller"
+        )
+    return run_controller(scenario, controller, progress, check=check)
+
+
+def _study_controllers(
+    controllers: Sequence[str | Controller],
+) -> list[tuple[str, Controller | None]]:
+    """``(name, controller or None)`` of each entry of :func:`run_study`'s ``controllers``."""
+    if isinstance(controllers, (str, Controller)):
+        controllers = [controllers]
+    entries: list[tuple[str, Controller | None]] = []
+    for item in controllers:
+        if isinstance(item, Controller):
+            entries.append((item.name, item))
+        elif isinstance(item, str) and item in controller_names():
+            entries.append((item, None))
+        else:
+            raise ScenarioError(
+                f"unknown controller {item!r}; valid: {', '.join(controller_names())}, or a "
+                "qbss_pin Controller object"
+            )
+    names = [name for name, _ in entries]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ScenarioError(
+            f"controllers {twice} appear twice in the study; give each run its own name "
+            "(a controller object's .name)"
+        )
+    return entries
+
+
 def run_study(
-    scenario: Scenario,
-    controllers: Sequence[str],
+    scenario: Scenario | str,
+    controllers: Sequence[str | Controller],
     out: str | Path,
     force: bool = False,
     progress: bool | None = None,
     log: Callable[[str], None] = print,
+    horizon: float | None = None,
+    outputs: Collection[str] | str = STUDY_OUTPUTS,
 ) -> StudyOutcome:
     """Run ``controllers`` on ``scenario`` and write results, metrics, figures and report.
+
+    Args:
+        scenario: The study settings, or the name or path of a scenario file.
+        controllers: Controller names (``full``, ``observer``, ``full-filtered``, or
+            registered with :func:`~qbss_pin.studies.builders.register_controller`) and
+            controller objects of your own, in any mix; each run is named by its
+            controller's name.
+        out: Output folder (see the module docstring for what it holds).
+        force: Replace an existing, non-empty ``out``.
+        progress: Progress bars on stderr (``None``: on a terminal only).
+        log: Where the one-line progress messages go (``print`` by default).
+        horizon: Simulated time [s] instead of the scenario's (the regressor keeps the
+            scenario's time scale: the first part of the full study).
+        outputs: What to write besides ``scenario.toml``: names of
+            :data:`~qbss_pin.studies.outputs.STUDY_OUTPUTS` (``results``, ``metrics``,
+            ``figures``, ``report``, ``html``), or one comma-separated string; all by
+            default. ``qbss-pin plot`` and ``qbss-pin html`` make figures and HTML later.
+
+    Returns:
+        The results (reloaded from ``out``), their metrics, ``out`` and the diverged runs.
 
     Raises:
         OutputExistsError: ``out`` exists, is not empty, and ``force`` is false.
         CellDescriptionError, ModelError: The scenario's cell is invalid.
         UnreachablePoseError, WorkspaceError: The initial pose or the desired path is out
             of reach (checked before any simulation, see :func:`check_workspace`).
-    """
-    from qbss_pin.studies.figures import plot_study
-    from qbss_pin.studies.metrics import run_metrics
-    from qbss_pin.studies.report import write_report
-    from qbss_pin.viewer.html import write_html
 
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "study"
+        >>> outcome = qp.run_study("paper", ["observer"], out, horizon=0.05)  # doctest: +SKIP
+        running observer (0.05 s, continuous) ...
+          done in 0.3 s: RMS position error over the last half 57.19 mm, peak voltage after 1 s n/a
+        >>> sorted(p.name for p in out.iterdir())  # doctest: +SKIP
+        ['figures', 'metrics.json', 'observer', 'report.md', 'run.html', 'scenario.toml']
+        >>> outcome.diverged, outcome.results["observer"].completed  # doctest: +SKIP
+        ([], True)
+    """
+    from qbss_pin.studies.metrics import run_metrics
+    from qbss_pin.studies.outputs import check_outputs, draw_figures_and_html
+    from qbss_pin.studies.report import write_report
+    from qbss_pin.studies.scenario import load_scenario, with_horizon
+    from qbss_pin.studies.warmup import ensure_warm
+
+    wanted = check_outputs(outputs)
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario(scenario)
+    if horizon is not None:
+        scenario = with_horizon(scenario, horizon)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
         raise OutputExistsError(
             f"output folder {out} exists and is not empty; choose another --out or pass "
             "--force to replace it"
         )
-    for name in controllers:
-        if name not in _CLASSES:
-            raise ScenarioError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    entries = _study_controllers(controllers)
+    ensure_warm()  # a cold cache: one line, then every kernel compiled once
     check_workspace(scenario, build_cell(scenario))  # before any simulation or output
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         results: dict[str, SimulationResult] = {}
         metrics: dict[str, dict] = {}
-        for name in controllers:
+        for name, controller in entries:
             mode = scenario.simulation.mode
             rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
             log(f"running {name} ({scenario.simulation.horizon:g} s, {mode}{rate}) ...")
             start = time.perf_counter()
-            result = run_controller(scenario, name, progress, check=False)  # checked above
+            result = run_controller(scenario, name, progress, controller, check=False)
             results[name] = result
             metrics[name] = run_metrics(result)
-            result.save(staging / name / "result.npz")
+            if "results" in wanted:
+                result.save(staging / name / "result.npz")
             m = metrics[name]
             if m["diverged"]:
                 log(f"  DIVERGED: {result.failure['message']}")
@@ -159,19 +305,23 @@ def run_study(
                     f"last half {_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}, "
                     f"peak voltage after 1 s {_format(m['peak_voltage_after_1s_V'], 1.0, 'V')}"
                 )
-        write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+        if "metrics" in wanted:
+            write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
         text = scenario_to_toml(scenario)
         write_text_atomic(staging / "scenario.toml", text)
-        figures = plot_study(results, staging / "figures")
-        write_html(results, staging / "run.html")  # Meshcat playback of every run, offline
-        write_report(results, metrics, staging, text, figures)
+        figures = draw_figures_and_html(
+            results, staging, figures="figures" in wanted, html="html" in wanted
+        )
+        if "report" in wanted:
+            write_report(results, metrics, staging, text, figures)
         _replace_folder(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     diverged = [n for n, m in metrics.items() if m["diverged"]]
-    reloaded = {n: SimulationResult.load(out / n / "result.npz") for n in results}
-    return StudyOutcome(reloaded, metrics, out, diverged)
+    if "results" in wanted:  # what the folder holds, as a later reader will see it
+        results = {n: SimulationResult.load(out / n / "result.npz") for n in results}
+    return StudyOutcome(results, metrics, out, diverged)
 
 
 def _format(value: float | None, scale: float, unit: str) -> str:

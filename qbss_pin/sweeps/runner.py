@@ -170,12 +170,23 @@ RunFunction = Callable[[RunTask], Outcome]
 
 @dataclass(frozen=True)
 class _Job:
-    """``execute_run`` with the sweep's metrics and bound bound in (picklable)."""
+    """``execute_run`` with the sweep's metrics and bound bound in (picklable).
+
+    ``factories`` are the registered controllers of the sweep (``(name, factory)``), which
+    a worker process registers before its first run (a spawned worker or a Dask worker
+    does not share this process's registry).
+    """
 
     metrics: tuple[str, ...]
     tracking_bound: float
+    factories: tuple[tuple[str, Callable[..., Any]], ...] = ()
 
     def __call__(self, task: RunTask) -> Outcome:
+        if self.factories:
+            from qbss_pin.studies.builders import register_controller
+
+            for name, factory in self.factories:
+                register_controller(name, factory, replace=True)
         return execute_run(task, self.metrics, self.tracking_bound)
 
 
@@ -304,9 +315,14 @@ class _PoolOutcomes:
         future.add_done_callback(self._handed_in)
 
     def _handed_in(self, future: Future) -> None:
-        """Done-callback (the pool's thread): queue the outcome, give the child its next."""
+        """Done-callback (the pool's thread): queue the outcome, give the child its next.
+
+        A child interrupted by Ctrl-C (its run raised ``KeyboardInterrupt``) gets no next
+        task: this process, interrupted too, is about to close the pool, and a run handed
+        to the child meanwhile would hold this process's exit until that run ended.
+        """
         self._done.put(future)
-        if not future.cancelled():
+        if not future.cancelled() and not isinstance(future.exception(), KeyboardInterrupt):
             self.feed()
 
     def __iter__(self) -> Iterator[Outcome]:
@@ -371,8 +387,15 @@ def _dask(
                     n_workers=workers,
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=None,
                     silence_logs=40,
+                    # Every socket on loopback (scheduler, nannies, workers), no dashboard.
+                    # The scheduler's HTTP server (health, metrics) runs even without a
+                    # dashboard, on port 8787 by default (a port-only address such as
+                    # ":8787" would bind every interface): on 127.0.0.1, on a free port.
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    worker_dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                 )
             )
             client = stack.enter_context(Client(cluster))
@@ -406,6 +429,26 @@ class SweepOutcome:
         counts: Rows per status (``completed``, ``diverged``, ``failed``).
         successes: Rows with ``success = true``.
         wall_time_s: Wall time of this call [s].
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> spec = qp.sweep_from_text('''
+        ... scenario = "paper"
+        ... controllers = ["observer"]
+        ... tracking_bound = 0.1  # [m]
+        ... [set]
+        ... "simulation.horizon" = 0.05  # [s]
+        ... [grid]
+        ... "gains.k_v" = [10.0, 20.0]  # [1/s]
+        ... ''')
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "sweep"
+        >>> first = qp.run_sweep(spec, out, summary=False, progress=False, max_runs=1)
+        >>> first.executed, first.skipped, first.n_runs  # stopped after one run
+        (1, 0, 2)
+        >>> again = qp.run_sweep(spec, out, summary=False, progress=False)  # resumes
+        >>> again.executed, again.skipped, again.counts["completed"], again.wall_time_s > 0  # [s]
+        (1, 1, 2, True)
     """
 
     out: Path
@@ -464,6 +507,27 @@ def run_sweep(
     Raises:
         SweepError: Bad options, or ``out`` holds the table of another sweep.
         SweepInterrupted: Ctrl-C; the finished rows are kept.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> spec = qp.sweep_from_text('''
+        ... scenario = "paper"
+        ... controllers = ["observer"]
+        ... tracking_bound = 0.1  # [m]
+        ... [set]
+        ... "simulation.horizon" = 0.05  # [s]
+        ... [grid]
+        ... "gains.k_v" = [10.0, 20.0]  # [1/s]
+        ... ''')
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "sweep"
+        >>> outcome = qp.run_sweep(spec, out, workers=1, progress=False, summary=False)
+        >>> outcome.n_runs, outcome.counts["completed"], outcome.successes
+        (2, 2, 2)
+        >>> sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+        ['results.csv', 'spec.toml', 'sweep.json', 'timing.csv']
+        >>> qp.read_sweep_table(out)[["gains.k_v", "status"]].values.tolist()
+        [[10.0, 'completed'], [20.0, 'completed']]
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise SweepError(f"workers = {workers!r} must be an integer >= 1")
@@ -471,6 +535,9 @@ def run_sweep(
         raise SweepError(f"max_runs = {max_runs!r} must be an integer >= 0")
     if scheduler is not None:
         _require_distributed()
+    from qbss_pin.studies.warmup import ensure_warm
+
+    ensure_warm()  # compile once here (a cold cache), not once per worker
     start = time.perf_counter()
     out = Path(out) if out is not None else default_output(spec)
     with _exclusive(out):
@@ -521,7 +588,7 @@ def _run(
     _write_manifest(spec, out, columns, rows, "running", workers, scheduler)
     table = AppendOnlyTable(out / "results.csv", columns, rows)
     timing = AppendOnlyTable(out / "timing.csv", TIMING_COLUMNS, timings)
-    job = _Job(spec.metrics, spec.tracking_bound)
+    job = _Job(spec.metrics, spec.tracking_bound, _factories(spec, workers, scheduler))
     if scheduler is not None:
         outcomes = _dask(todo, job, scheduler, workers, spec.fingerprint())
     elif workers == 1 or len(todo) <= 1:
@@ -575,6 +642,41 @@ def _run(
         successes=sum(r["success"] == "true" for r in table.rows),
         wall_time_s=time.perf_counter() - start,
     )
+
+
+def _factories(
+    spec: SweepSpec, workers: int, scheduler: str | None
+) -> tuple[tuple[str, Callable[..., Any]], ...]:
+    """The registered controllers the sweep runs, checked to reach other processes.
+
+    Raises:
+        SweepError: A factory cannot be pickled for the workers (a lambda, a local function).
+    """
+    from qbss_pin.studies.builders import registered_factories
+
+    factories = registered_factories(spec.controllers)
+    if not factories or (workers == 1 and scheduler is None):
+        return factories
+    import pickle
+
+    try:
+        dumps = pickle.dumps
+        if scheduler is not None:
+            import cloudpickle  # Dask's serialiser: also lambdas and local functions
+
+            dumps = cloudpickle.dumps
+    except ImportError:  # pragma: no cover - Dask brings cloudpickle
+        pass
+    for name, factory in factories:
+        try:
+            dumps(factory)
+        except Exception as exc:
+            raise SweepError(
+                f"the factory of controller {name!r} cannot be sent to the sweep's worker "
+                f"processes ({type(exc).__name__}: {exc}); define it at the top level of a "
+                "module or of your script, or run the sweep with workers=1"
+            ) from exc
+    return factories
 
 
 def _counts(rows: Sequence[dict[str, str]]) -> dict[str, int]:

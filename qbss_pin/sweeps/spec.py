@@ -93,6 +93,16 @@ SWEEP_METRICS: tuple[str, ...] = tuple(
         "rms_error_whole_per_axis",
         "max_error_per_axis",
         "max_error_last_half_per_axis",
+        "peak_joint_rate_fraction_per_joint",
+        "peak_joint_rate_fraction_per_arm",
+        "peak_joint_torque_fraction_per_joint",
+        "peak_joint_torque_fraction_per_arm",
+        "peak_joint_rate_fraction_after_1s_per_arm",
+        "peak_joint_torque_fraction_after_1s_per_arm",
+        "joint_limit_margin_rad_per_joint",
+        "joint_limit_margin_rad_per_arm",
+        "joints_within_limits",
+        "joint_limit_violation",
     }
 )
 #: Recorded when the file has no ``metrics`` list.
@@ -133,7 +143,16 @@ _TOP_KEYS = {
 
 
 class SweepError(QbssPinError, ValueError):
-    """A sweep file, its table or its options are invalid; the message names what and where."""
+    """A sweep file, its table or its options are invalid; the message names what and where.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> try:
+        ...     qp.sweep_from_text("sampels = 4")
+        ... except qp.SweepError as exc:
+        ...     print(exc)
+        <text>: unknown key 'sampels'; valid keys: name, description, scenario, ...
+    """
 
 
 class SweepWarning(UserWarning):
@@ -233,6 +252,23 @@ class SweepSpec:
         tracking_bound: Success threshold on :data:`TRACKING_METRIC` [m].
         source: The file it was read from.
         text: The file's text (copied next to the table).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> spec = qp.sweep_from_text('''
+        ... scenario = "paper"
+        ... controllers = ["full", "observer"]
+        ... samples = 2
+        ... [random]
+        ... "cell.object_mass" = { uniform = [0.5, 2.0] }  # [kg]
+        ... ''')
+        >>> spec.n_runs  # grid points x samples x controllers
+        4
+        >>> [(t.run_id, t.controller, t.sample) for t in spec.tasks()]
+        [(0, 'full', 0), (1, 'observer', 0), (2, 'full', 1), (3, 'observer', 1)]
+        >>> tasks = spec.tasks()  # both controllers see the same random plant of a sample
+        >>> tasks[0].values == tasks[1].values != tasks[2].values
+        True
     """
 
     name: str
@@ -356,9 +392,23 @@ def sweep_path(name_or_path: str | Path) -> Path:
 def load_sweep(name_or_path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (shipped name or path).
 
+    Args:
+        name_or_path: A shipped sweep name (``robustness``, ...) or a ``.toml`` path.
+
+    Returns:
+        The validated sweep.
+
     Raises:
         SweepError: Missing file, bad TOML, unknown key, bad value or distribution (the
             message names the file and the key).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> spec = qp.load_sweep("robustness")  # a shipped sweep, or the path of a .toml file
+        >>> spec.n_runs, spec.samples, spec.controllers
+        (96, 32, ('full', 'observer', 'full-filtered'))
+        >>> spec.scenario.simulation.horizon, spec.tracking_bound  # [s], [m]
+        (10.0, 0.02)
     """
     path = sweep_path(name_or_path)
     text = read_text_file(path, SweepError, "sweep")
@@ -366,7 +416,30 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
 
 
 def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = ".") -> SweepSpec:
-    """Validated :class:`SweepSpec` from TOML text (see :func:`load_sweep`)."""
+    """Validated :class:`SweepSpec` from TOML text (see :func:`load_sweep`).
+
+    Args:
+        text: The sweep file's TOML text.
+        where: Name of the source used in messages.
+        base_dir: Folder a relative ``scenario`` path resolves against.
+
+    Raises:
+        SweepError: As :func:`load_sweep`.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> spec = qp.sweep_from_text('''
+        ... name = "k_v"
+        ... scenario = "paper"
+        ... controllers = ["observer"]
+        ... [set]
+        ... "simulation.horizon" = 0.05
+        ... [grid]
+        ... "gains.k_v" = [10.0, 20.0]
+        ... ''')
+        >>> spec.name, spec.n_runs, spec.parameters
+        ('k_v', 2, ('gains.k_v',))
+    """
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -567,10 +640,14 @@ def _controllers(value: Any, where: str) -> tuple[str, ...]:
         value = list(CONTROLLERS) if value == "all" else [value]
     if not isinstance(value, list) or not value:
         raise SweepError(f"{where}: controllers = {value!r} must be a non-empty list")
+    from qbss_pin.studies.builders import controller_names
+
+    valid = controller_names()
     for c in value:
-        if c not in CONTROLLERS:
+        if c not in valid:
             raise SweepError(
-                f"{where}: controllers: unknown controller {c!r}; valid: {', '.join(CONTROLLERS)}"
+                f"{where}: controllers: unknown controller {c!r}; valid: {', '.join(valid)} "
+                "(register your own with qbss_pin.register_controller before loading the sweep)"
             )
     if len(set(value)) != len(value):
         raise SweepError(f"{where}: controllers = {value!r} lists a controller twice")

@@ -152,10 +152,7 @@ def _log_if_wide(ax: Any, values: Sequence[float | None]) -> None:
 
 
 def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     metrics, controllers = manifest["metrics"], manifest["controllers"]
     colours = {c: f"C{k}" for k, c in enumerate(controllers)}
@@ -164,7 +161,8 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
     n = len(metrics)
     cols = min(3, n)
     nrows = math.ceil(n / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.2 * nrows), squeeze=False)
+    fig = Figure(figsize=(4.2 * cols, 3.2 * nrows))
+    axes = fig.subplots(nrows, cols, squeeze=False)
     for ax, metric in zip(axes.flat, metrics, strict=False):
         for c in controllers:
             values = [
@@ -188,14 +186,15 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
     path = folder / "distributions.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    fig.clear()
     written.append(path)
 
     for name in manifest["parameters"]:
         numbers = [parse_float(r[name]) for r in rows]
         categorical = any(x is None for x in numbers)
         categories = list(dict.fromkeys(r[name] for r in rows)) if categorical else []
-        fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows), squeeze=False)
+        fig = Figure(figsize=(4.2 * cols, 3.4 * nrows))
+        axes = fig.subplots(nrows, cols, squeeze=False)
         for ax in list(axes.flat)[n:]:
             ax.set_visible(False)
         for ax, metric in zip(axes.flat, metrics, strict=False):
@@ -233,7 +232,7 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
         path = folder / f"metric_vs_{_safe(name)}.png"
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=110)
-        plt.close(fig)
+        fig.clear()
         written.append(path)
     return written
 
@@ -241,8 +240,31 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
 def write_summary(out: str | Path) -> list[Path]:
     """Write ``OUT/summary/`` (see the module docstring); return the files written.
 
+    Args:
+        out: The sweep's output folder.
+
+    Returns:
+        The files written (``success.csv``, ``success.md`` and, with rows, the figures).
+
     Raises:
         SweepError: ``out`` is not a sweep folder.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> spec = qp.sweep_from_text('''
+        ... scenario = "paper"
+        ... controllers = ["observer"]
+        ... tracking_bound = 0.1  # [m]
+        ... [set]
+        ... "simulation.horizon" = 0.05  # [s]
+        ... [grid]
+        ... "gains.k_v" = [10.0, 20.0]  # [1/s]
+        ... ''')
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "sweep"
+        >>> _ = qp.run_sweep(spec, out, summary=False, progress=False)
+        >>> [p.name for p in qp.write_summary(out)]
+        ['success.csv', 'success.md', 'distributions.png', 'metric_vs_gains.k_v.png']
     """
     out = Path(out)
     manifest, rows = load_table(out)

@@ -279,13 +279,39 @@ def write_html(
 
     Returns:
         The path written.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "run.html"
+        >>> qp.write_html({"observer": result}, path, fps=20.0, forces="internal") == path
+        True
+        >>> "MeshCat" in path.read_text()  # one self-contained page: Meshcat inlined, offline
+        True
     """
     text = build_animation_html(results, fps=fps, forces=forces, cell=cell, trail=trail)
     return write_text_atomic(Path(path), text)
 
 
 def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float = 30.0) -> Any:
-    """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks."""
+    """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks.
+
+    Args:
+        results: ``{name: SimulationResult}`` or one result.
+        height: Height of the frame [px].
+        fps: Animation frame rate [Hz].
+
+    Returns:
+        The ``IPython.display.HTML`` object (the page of :func:`write_html`, inlined).
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> result = qp.simulate_scenario("paper", "observer", horizon=0.05)
+        >>> page = qp.inline_html(result, height=400)  # in a notebook: the last line of a cell
+        >>> type(page).__name__, page.data.startswith('<div style="height:400px')
+        ('HTML', True)
+    """
     from IPython.display import HTML
 
     page = build_animation_html(results, fps=fps)

@@ -1,0 +1,101 @@
+"""What a study writes besides its results, and writing it in parallel where that is safe.
+
+A study's outputs are named (:data:`STUDY_OUTPUTS`) so that ``run_study(outputs=...)`` and
+``qbss-pin run --outputs`` can leave some out while iterating on gains: the results, the
+metrics, the figures, the report and the HTML playback. ``qbss-pin plot`` and ``qbss-pin
+html`` make the figures and the HTML later from the saved results.
+
+The figures (one task each) and the HTML file are drawn by forked children when this process
+may fork (:func:`qbss_pin.utils.forking.fork_is_safe`), one per core, longest first; else
+here, one after the other. The files are the same either way (each task draws the same
+data into the same file).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Collection, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.studies.scenario import ScenarioError
+from qbss_pin.utils.forking import run_forked
+
+#: What a study can write: ``results`` (each run's ``result.npz`` and ``.json``), ``metrics``
+#: (``metrics.json``), ``figures`` (``figures/*.png``), ``report`` (``report.md``) and
+#: ``html`` (``run.html``). ``scenario.toml`` is always written.
+STUDY_OUTPUTS = ("results", "metrics", "figures", "report", "html")
+
+
+def check_outputs(outputs: Collection[str] | str) -> tuple[str, ...]:
+    """``outputs`` as a tuple of known names, in :data:`STUDY_OUTPUTS` order.
+
+    Args:
+        outputs: Names from :data:`STUDY_OUTPUTS`, as a collection or one comma-separated
+            string (``"results,metrics,report"``); ``"all"`` for every one, ``"none"`` for
+            only ``scenario.toml``.
+
+    Raises:
+        ScenarioError: An unknown name (the message lists the valid ones).
+    """
+    if isinstance(outputs, str):
+        text = outputs.strip()
+        if text == "all":
+            return STUDY_OUTPUTS
+        names = [] if text in ("", "none") else [n.strip() for n in text.split(",")]
+    else:
+        names = list(outputs)
+    unknown = [n for n in names if n not in STUDY_OUTPUTS]
+    if unknown:
+        raise ScenarioError(
+            f"unknown study output(s) {unknown}; valid: {', '.join(STUDY_OUTPUTS)} (or all, none)"
+        )
+    return tuple(n for n in STUDY_OUTPUTS if n in names)
+
+
+def draw_figures_and_html(
+    results: Mapping[str, SimulationResult],
+    folder: Path,
+    figures: bool,
+    html: bool,
+) -> list[Path]:
+    """Draw the study's figures into ``folder/figures`` and its playback into ``folder/run.html``.
+
+    Args:
+        results: The study's runs by name.
+        folder: The study folder.
+        figures: Draw the figures.
+        html: Write ``run.html``.
+
+    Returns:
+        The figure files written, in :data:`~qbss_pin.studies.figures.FIGURE_CAPTIONS` order.
+    """
+    import matplotlib.figure  # noqa: F401 - imported once here, inherited by the children
+    import meshcat  # noqa: F401
+
+    from qbss_pin.studies.figures import FIGURE_CAPTIONS
+    from qbss_pin.viewer.html import write_html
+
+    tasks: list[Callable[[], Any]] = []
+    if html:  # the longest task first
+
+        def draw_html() -> list[Path]:
+            write_html(results, folder / "run.html")  # Meshcat playback of every run, offline
+            return []
+
+        tasks.append(draw_html)
+    if figures:
+        for stem in FIGURE_CAPTIONS:
+            tasks.append(_figure_task(results, folder / "figures", stem))
+    written = run_forked(tasks)
+    paths = [path for paths in written for path in paths]
+    order = {stem: k for k, stem in enumerate(FIGURE_CAPTIONS)}
+    return sorted(paths, key=lambda p: order.get(p.stem, len(order)))
+
+
+def _figure_task(
+    results: Mapping[str, SimulationResult], folder: Path, stem: str
+) -> Callable[[], Sequence[Path]]:
+    from qbss_pin.studies.figures import plot_study
+
+    return lambda: plot_study(results, folder, only=[stem])

@@ -1,0 +1,123 @@
+"""Choosing a study's outputs, and drawing them in parallel: the same files, the same data.
+
+``run_study(outputs=...)`` / ``qbss-pin run --outputs`` leave outputs out; the figures and the
+HTML file are drawn by forked children when that is safe. Checked: only the chosen files
+are written; bad names are refused by name; figures and HTML drawn in children are the
+files drawn here, byte for byte; and a figure plots the recorded samples themselves.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from html_content import html_commands
+
+import qbss_pin as qp
+from qbss_pin.cli import main
+from qbss_pin.studies import figures as figures_module
+from qbss_pin.studies.outputs import STUDY_OUTPUTS, check_outputs
+
+
+@pytest.fixture(scope="module")
+def runs():
+    scenario = qp.load_scenario("paper")
+    return {
+        name: qp.simulate_scenario(scenario, name, horizon=0.6) for name in ("full", "observer")
+    }
+
+
+def _contents(folder: Path) -> dict[str, object]:
+    """Each file's digest; for run.html, its decoded commands (meshcat's UUIDs masked)."""
+    return {
+        str(p.relative_to(folder)): (
+            html_commands(p.read_text()) if p.suffix == ".html" else
+            hashlib.sha256(p.read_bytes()).hexdigest()
+        )
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }  # fmt: skip
+
+
+def test_only_the_chosen_outputs_are_written(tmp_path):
+    qp.run_study("paper", ["full"], tmp_path / "a", horizon=0.3, log=lambda _: None,
+                 outputs="results,metrics")  # fmt: skip
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == ["full", "metrics.json", "scenario.toml"]
+    outcome = qp.run_study("paper", ["full"], tmp_path / "b", horizon=0.3,
+                           log=lambda _: None, outputs="none")  # fmt: skip
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["scenario.toml"]
+    assert outcome.results["full"].completed  # the runs are returned all the same
+
+
+def test_unknown_outputs_are_refused_with_the_valid_ones(tmp_path, capsys):
+    with pytest.raises(qp.ScenarioError, match=r"unknown study output.*'plots'.*figures"):
+        check_outputs("results,plots")
+    assert check_outputs("all") == STUDY_OUTPUTS
+    assert check_outputs(["report", "results"]) == ("results", "report")
+    status = main(["run", "paper", "--controller", "full", "--out", str(tmp_path / "c"),
+                   "--outputs", "results,plots", "--no-progress"])  # fmt: skip
+    assert status == 2 and "valid: results, metrics, figures, report, html" in (
+        capsys.readouterr().err
+    )
+
+
+def test_the_cli_leaves_out_figures_and_html(tmp_path, capsys):
+    out = tmp_path / "d"
+    status = main(["run", "paper", "--controller", "full", "--out", str(out), "--no-progress",
+                   "--set", "simulation.horizon=0.3", "--no-figures", "--no-html"])  # fmt: skip
+    assert status == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "full",
+        "metrics.json",
+        "report.md",
+        "scenario.toml",
+    ]
+    assert "wrote" in capsys.readouterr().out
+    # the rest later, from the saved results
+    assert main(["plot", str(out)]) == 0 and (out / "figures" / "fig1_xy_path.png").is_file()
+    assert main(["html", str(out)]) == 0 and (out / "run.html").is_file()
+
+
+_DRAW_BOTH_WAYS = """
+import sys
+from pathlib import Path
+
+import qbss_pin as qp
+from qbss_pin.studies.outputs import draw_figures_and_html
+from qbss_pin.utils import forking
+
+out = Path(sys.argv[1])
+scenario = qp.load_scenario("paper")
+runs = {n: qp.simulate_scenario(scenario, n, horizon=0.6) for n in ("full", "observer")}
+assert forking.fork_is_safe()  # a fresh, single-threaded process: the children draw
+parallel = draw_figures_and_html(runs, out / "parallel", figures=True, html=True)
+forking.fork_is_safe = lambda: False  # the same, drawn here
+serial = draw_figures_and_html(runs, out / "serial", figures=True, html=True)
+assert [p.relative_to(out / "parallel") for p in parallel] == [
+    p.relative_to(out / "serial") for p in serial
+]
+print(len(serial))
+"""
+
+
+def test_drawing_in_children_writes_the_files_drawn_here(tmp_path):
+    # in a fresh process: this test process may run threads (then nothing is forked)
+    done = subprocess.run([sys.executable, "-c", _DRAW_BOTH_WAYS, str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout.split()[-1]) == 9  # every figure
+    parallel, serial = _contents(tmp_path / "parallel"), _contents(tmp_path / "serial")
+    assert parallel == serial and len(serial) == 10  # nine figures and run.html
+
+
+def test_a_figure_plots_the_recorded_samples(runs):
+    fig = figures_module._fig_xy_path(runs, list(runs))
+    lines = {line.get_label(): line.get_xydata() for line in fig.axes[0].get_lines()}
+    for name, result in runs.items():
+        drawn = next(xy for label, xy in lines.items() if label.startswith(name))
+        np.testing.assert_array_equal(drawn, result.x_o[:, :2])  # every sample, none thinned

@@ -2,7 +2,8 @@
 
 Prints the time per call and its ratio to the bare Pinocchio calls each function makes,
 timed in the same run, interleaved (the "Pinocchio-call floor", :mod:`pinocchio_floor`). Targets:
-forward_dynamics given q within 3x its floor (issue 2); the plant right-hand side
+forward_dynamics given q within 2x its floor and object_space_dynamics within 3x of its own
+(issue 17: the public calls through the engine's compiled algebra); the plant right-hand side
 (``CooperativePlant.state_derivative``) and the closed-loop right-hand sides (``_Loop.rhs``:
 plant + task-space PID, and plant + each of the paper's controllers) within 2x the floor of
 ``chain_terms`` (issue 8). The closed loop adds the controller law, the voltage map (17) and
@@ -110,11 +111,12 @@ def main() -> dict[str, float]:
     print(
         f"  forward_dynamics (given q) : {results['forward_dynamics_us']:7.2f} us/call, "
         f"floor {results['forward_dynamics_floor_us']:6.2f} us, ratio {fd_ratio:4.2f}x "
-        f"(target <= 3x: {'met' if fd_ratio <= 3 else 'NOT met'})"
+        f"(target <= 2x: {'met' if fd_ratio <= 2 else 'NOT met'})"
     )
     print(
         f"  object_space_dynamics      : {results['object_space_dynamics_us']:7.2f} us/call, "
-        f"floor {results['object_space_dynamics_floor_us']:6.2f} us, ratio {osd_ratio:4.2f}x"
+        f"floor {results['object_space_dynamics_floor_us']:6.2f} us, ratio {osd_ratio:4.2f}x "
+        f"(target <= 3x: {'met' if osd_ratio <= 3 else 'NOT met'})"
     )
     print(f"  ik (both arms, closed form): {results['ik_us']:7.2f} us/call")
     floor = results["forward_dynamics_floor_us"]

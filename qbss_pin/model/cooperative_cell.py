@@ -48,6 +48,7 @@ from qbss_pin.model.kernels import (
     closed_chain_velocity_block,
     closure_errors,
     frame_condition_numbers,
+    object_space_terms,
     task_space_voltages_from_jacobians,
     velocity_buffers,
 )
@@ -225,6 +226,10 @@ class CooperativeCell:
             [np.diag(self.reflected_inertia[:3]), np.diag(self.reflected_inertia[3:])]
         )
         self._zeros6 = np.zeros(6)
+        # scratch of the public calls whose buffers do not escape (forward and object-space
+        # dynamics): the velocity block and the state it is computed at
+        self._scratch_velocity = velocity_buffers()
+        self._scratch_state = np.zeros(6)
         # constants of the compiled acceleration kernel: M_o (9), G_o (3), J_r (6), B_r (6)
         self._constants = np.concatenate(
             [self.M_o.ravel(), self.G_o, self.reflected_inertia, self.reflected_damping]
@@ -432,28 +437,31 @@ class CooperativeCell:
             q: Joint angles (6,) consistent with ``x_o``; solved by :meth:`ik` if omitted.
         """
         xd = np.asarray(xd_o, dtype=float)
-        q = self.ik(x_o) if q is None else np.asarray(q, dtype=float)
-        phi = _pose(x_o)[2]
+        x = _pose(x_o)
+        q = self.ik(x) if q is None else np.asarray(q, dtype=float)
         model, data = self.model, self.data
-        kin = self._kinematics(q, phi, xd)
-        A, At = kin.A, kin.A.transpose(0, 2, 1)
-        Mbar = self._mass_blocks(pin.crba(model, data, q))
-        C = pin.computeCoriolisMatrix(model, data, q, kin.qd)
-        C_blocks = np.stack([C[:3, :3], C[3:, 3:]]) + np.stack(
-            [np.diag(self.reflected_damping[:3]), np.diag(self.reflected_damping[3:])]
-        )
-        G = pin.computeGeneralizedGravity(model, data, q).reshape(2, 3, 1)
-        Jdot = self.jacobian_ee_time_variation(q, kin.qd)
-        Jdot_blocks = np.stack([Jdot[:3, :3], Jdot[3:, 3:]])
-        omega = xd[2]
-        rho = self._rho(phi)
-        Jdot_o = np.zeros((2, 3, 3))
-        Jdot_o[:, 0, 2] = -omega * rho[:, 0]
-        Jdot_o[:, 1, 2] = -omega * rho[:, 1]
-        A_dot = kin.J_inv @ (Jdot_o - Jdot_blocks @ A)
-        M_c = self.M_o + (At @ Mbar @ A).sum(axis=0)
-        C_c = (At @ C_blocks @ A + At @ Mbar @ A_dot).sum(axis=0)
-        G_c = self.G_o + (At @ G).sum(axis=0)[:, 0]
+        f1, f2 = self.ee_frame_ids
+        velocity, state = self._scratch_velocity, self._scratch_state
+        state[2], state[3:6] = x[2], xd
+        _joint_jacobians(model, data, q)
+        singular = closed_chain_velocity_block(
+            _frame_jacobian(model, data, f1, _LWA),
+            _frame_jacobian(model, data, f2, _LWA),
+            state, self.grasp_offsets, velocity.block,
+        )  # fmt: skip
+        if singular:
+            _raise_singular(velocity.J, singular, q)
+        qd = velocity.qd
+        M = _crba(model, data, q)
+        C = pin.computeCoriolisMatrix(model, data, q, qd)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)
+        Jdot1 = pin.getFrameJacobianTimeVariation(model, data, f1, _LWA)
+        Jdot2 = pin.getFrameJacobianTimeVariation(model, data, f2, _LWA)
+        M_c, C_c, G_c = object_space_terms(
+            velocity.J_inv, velocity.A, M, C, G, Jdot1, Jdot2, velocity.rho, float(xd[2]),
+            self._constants,
+        )  # fmt: skip
         return ObjectSpaceDynamics(M_c, C_c, G_c)
 
     def forward_dynamics(
@@ -488,8 +496,14 @@ class CooperativeCell:
         tau = np.asarray(tau, dtype=float)
         if tau_d is not None:
             tau = tau - np.asarray(tau_d, dtype=float)
-        chain = self.closed_chain_dynamics(x, np.asarray(xd_o, dtype=float), tau, q)
-        return chain.xdd_o, chain.F
+        xd = np.asarray(xd_o, dtype=float)
+        velocity, state = self._scratch_velocity, self._scratch_state  # nothing escapes
+        state[0:3], state[3:6] = x, xd
+        M, h, bias1, bias2 = self._chain_terms(q, state, velocity)
+        return closed_chain_acceleration(
+            velocity.J_inv, velocity.A, velocity.qd, M, h, bias1, bias2, velocity.rho,
+            float(xd[2]), tau, self._constants,
+        )  # fmt: skip
 
     def closed_chain_dynamics(
         self, x_o: Array, xd_o: Array, tau_net: Array, q: Array

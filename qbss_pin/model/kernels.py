@@ -213,6 +213,79 @@ def closed_chain_acceleration(
 
 
 @njit(cache=True)
+def object_space_terms(
+    J_inv: np.ndarray,
+    A: np.ndarray,
+    M: np.ndarray,
+    C: np.ndarray,
+    G: np.ndarray,
+    Jdot1_full: np.ndarray,
+    Jdot2_full: np.ndarray,
+    rho: np.ndarray,
+    omega: float,
+    constants: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """The object-space model ``(M_c, C_c, G_c)`` from the arms' joint-space terms.
+
+    With ``A_i = J_i^-1 J_o,i`` (so ``qd_i = A_i xd_o``), ``Mbar_i = M_i + J_r,i`` and
+    ``Cbar_i = C_i + B_r,i`` (the reflected rotor inertia and damping on the diagonal):
+    ``M_c = M_o + sum_i A_i^T Mbar_i A_i``, ``C_c = sum_i A_i^T (Cbar_i A_i + Mbar_i Adot_i)``
+    with ``Adot_i = J_i^-1 (Jdot_o,i - Jdot_i A_i)``, and ``G_c = G_o + sum_i A_i^T G_i``.
+
+    Args:
+        J_inv: Inverse planar Jacobian blocks (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        A: Blocks of ``J_e^-1 J_o`` (2, 3, 3), from :func:`closed_chain_velocity_into`.
+        M: 6x6 joint-space inertia from ``crba`` (block diagonal) [kg m^2].
+        C: 6x6 Coriolis matrix from ``computeCoriolisMatrix`` (block diagonal) [kg m^2/s].
+        G: Generalized gravity (6,) [N m].
+        Jdot1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian time variation of end
+            effector 1 (all joints).
+        Jdot2_full: Same for end effector 2.
+        rho: (2, 2) grasp points relative to the object origin [m].
+        omega: Object angular rate [rad/s].
+        constants: The cell's constants (see :func:`closed_chain_acceleration`).
+
+    Returns:
+        ``M_c`` (3x3) [kg, kg m, kg m^2], ``C_c`` (3x3) and ``G_c`` (3,) [N, N, N m].
+    """
+    M_c = constants[0:9].reshape(3, 3).copy()
+    G_c = constants[9:12].copy()
+    J_r = constants[12:18]
+    B_r = constants[18:24]
+    C_c = np.zeros((3, 3))
+    rows = (0, 1, 5)
+    for i in range(2):
+        o = 3 * i
+        Jd_full = Jdot1_full if i == 0 else Jdot2_full
+        Mb = np.empty((3, 3))
+        Cb = np.empty((3, 3))
+        Jd = np.empty((3, 3))
+        for r in range(3):
+            for c in range(3):
+                Mb[r, c] = M[o + r, o + c]
+                Cb[r, c] = C[o + r, o + c]
+                Jd[r, c] = Jd_full[rows[r], o + c]
+            Mb[r, r] += J_r[o + r]
+            Cb[r, r] += B_r[o + r]
+        Ai = A[i]
+        # Jdot_o,i xd_o has -omega rho_i in its linear rows: column 2 of Jdot_o,i
+        D = np.zeros((3, 3))
+        D[0, 2] = -omega * rho[i, 0]
+        D[1, 2] = -omega * rho[i, 1]
+        D -= Jd @ Ai
+        A_dot = J_inv[i] @ D
+        At = Ai.T
+        M_c += At @ Mb @ Ai
+        C_c += At @ (Cb @ Ai + Mb @ A_dot)
+        for r in range(3):
+            s = 0.0
+            for k in range(3):
+                s += At[r, k] * G[o + k]
+            G_c[r] += s
+    return M_c, C_c, G_c
+
+
+@njit(cache=True)
 def closed_chain_acceleration_into(
     J_inv: np.ndarray,
     A: np.ndarray,

@@ -13,7 +13,6 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip "setuptools>=77" wheel
 	$(PY) -m pip install --quiet -e ".[test]"
-	@echo "compiling and caching the numerical kernels once (about a minute) ..."
 	$(VENV)/bin/qbss-pin warmup
 	touch $(STAMP)
 

@@ -6,20 +6,18 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from qbss_pin.approximation.approximators import APPROXIMATOR_NAMES
-from qbss_pin.studies.approximator_comparison import DEFAULT_SIZES, compare_approximators
-from qbss_pin.studies.scenario import CONTROLLERS
+from qbss_pin.studies.scenario import APPROXIMATOR_CHOICES, CONTROLLERS
 
 
-# ---------------------------------------------------------------------- command line
 def _cmd_compare(args: argparse.Namespace) -> int:
+    from qbss_pin.studies.approximator_comparison import DEFAULT_SIZES, compare_approximators
     from qbss_pin.studies.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set)
     out = Path(args.out) if args.out else Path("out") / f"{scenario.name}-approximators"
     rows = compare_approximators(
         scenario,
-        sizes=tuple(args.sizes),
+        sizes=tuple(args.sizes) if args.sizes else DEFAULT_SIZES,
         names=tuple(args.approximators),
         controllers=tuple(args.controller),
         out=out,
@@ -64,12 +62,12 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
         "scenario", nargs="?", default="paper", help="shipped scenario name or path to a .toml"
     )
     cmd.add_argument(
-        "--sizes", nargs="+", type=_positive_int, default=list(DEFAULT_SIZES),
-        help="terms per axis (default 5 11 21)",
+        "--sizes", nargs="+", type=_positive_int, default=None,
+        help="terms per axis (default: the comparison's, 5 11 21)",
     )  # fmt: skip
     cmd.add_argument(
-        "--approximators", nargs="+", choices=APPROXIMATOR_NAMES,
-        default=list(APPROXIMATOR_NAMES), help="approximators (default: all)",
+        "--approximators", nargs="+", choices=APPROXIMATOR_CHOICES,
+        default=list(APPROXIMATOR_CHOICES), help="approximators (default: all)",
     )  # fmt: skip
     cmd.add_argument(
         "--controller", nargs="+", choices=CONTROLLERS, default=["observer"],

@@ -77,7 +77,7 @@ def _cmd_warmup(args: argparse.Namespace) -> int:
     from qbss_pin.utils.kernel_cache import is_warm
 
     if not is_warm():
-        print("compiling and caching the numerical kernels (once; about a minute) ...")
+        print("compiling and caching the numerical kernels (once; about 40 s on 2 cores) ...")
     report = warm_up(announce=False)
     print(report.summary())
     if report.missing:

@@ -7,12 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from qbss_pin.studies.scenario import CONTROLLERS
-from qbss_pin.studies.stability import print_report, stability_report
 
 
-# ---------------------------------------------------------------------- command line
 def _cmd_stability(args: argparse.Namespace) -> int:
     from qbss_pin.studies.scenario import load_scenario
+    from qbss_pin.studies.stability import print_report, stability_report
 
     scenario = load_scenario(args.scenario, args.set)
     controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]

@@ -70,9 +70,8 @@ def draw_figures_and_html(
     Returns:
         The figure files written, in :data:`~qbss_pin.studies.figures.FIGURE_CAPTIONS` order.
     """
-    import matplotlib.figure  # noqa: F401 - imported once here, inherited by the children
-    import meshcat  # noqa: F401
-
+    if not (figures or html):
+        return []
     from qbss_pin.studies.figures import FIGURE_CAPTIONS
     from qbss_pin.viewer.html import write_html
 

@@ -107,6 +107,9 @@ def run_controller(
         check_workspace(scenario, true_cell)
     plant = build_plant(scenario, true_cell)
     ctrl = controller or build_controller(name, scenario, cell)
+    from qbss_pin.studies.warmup import ensure_warm
+
+    ensure_warm()  # checked input, cold cache: one line, then every kernel compiled once
     reference = ctrl.reference(0.0)  # a controller's own path: the object starts near it
     if reference is None:
         y0 = initial_plant_state(scenario, plant)
@@ -167,13 +170,11 @@ def simulate_scenario(
         (True, 0.05)
     """
     from qbss_pin.studies.scenario import load_scenario, with_horizon
-    from qbss_pin.studies.warmup import ensure_warm
 
     if isinstance(scenario, (str, Path)):
         scenario = load_scenario(scenario)
     if horizon is not None:
         scenario = with_horizon(scenario, horizon)
-    ensure_warm()  # a cold cache: one line, then every kernel compiled once
     if isinstance(controller, Controller):
         return run_controller(scenario, controller.name, progress, controller, check)
     if not isinstance(controller, str):
@@ -265,7 +266,6 @@ def run_study(
     from qbss_pin.studies.outputs import check_outputs, draw_figures_and_html
     from qbss_pin.studies.report import write_report
     from qbss_pin.studies.scenario import load_scenario, with_horizon
-    from qbss_pin.studies.warmup import ensure_warm
 
     wanted = check_outputs(outputs)
     if isinstance(scenario, (str, Path)):
@@ -279,7 +279,6 @@ def run_study(
             "--force to replace it"
         )
     entries = _study_controllers(controllers)
-    ensure_warm()  # a cold cache: one line, then every kernel compiled once
     check_workspace(scenario, build_cell(scenario))  # before any simulation or output
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))

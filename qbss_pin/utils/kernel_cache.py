@@ -38,8 +38,8 @@ KERNEL_MODULES = (
 )
 
 #: Wall time [s] of compiling every kernel on the 2-core machine of the documented figures
-#: (``benchmarks/bench_first_run.py`` measures it); the cold-cache message quotes it.
-COMPILE_ESTIMATE_S = 60.0
+#: (``qbss-pin warmup`` on a fresh clone: 33 s, idle); the cold-cache message quotes it.
+COMPILE_ESTIMATE_S = 40.0
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _announced = False

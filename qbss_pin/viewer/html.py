@@ -49,6 +49,83 @@ class _Node:
         self.animation: bytes | None = None
 
 
+def _pack(data: Any) -> bytes:
+    """``data`` as msgpack with single-precision floats, as meshcat's server packs it.
+
+    With the ``msgpack`` C extension when it is installed (Dask brings it; the bytes are
+    those of ``umsgpack``, meshcat's own packer, about 30 times sooner), else ``umsgpack``.
+    """
+    try:
+        import msgpack
+    except ImportError:  # pragma: no cover - the dask extra is not installed
+        import umsgpack
+
+        return umsgpack.packb(data, force_float_precision="single")
+    return msgpack.packb(data, use_single_float=True, default=_msgpack_ext)
+
+
+def _msgpack_ext(value: Any) -> Any:
+    """Meshcat's typed arrays (``umsgpack.Ext``) as msgpack extension types."""
+    import msgpack
+    import umsgpack
+
+    if isinstance(value, umsgpack.Ext):
+        return msgpack.ExtType(value.type, value.data)
+    raise TypeError(f"cannot pack {type(value).__name__}")
+
+
+def _quaternion(matrix: Array) -> list[float]:
+    """The rotation of a homogeneous ``matrix`` as meshcat's ``[x, y, z, w]``, ``w >= 0``.
+
+    A rigid placement (an orthonormal rotation: the arms' links and the object) takes the
+    exact closed form (Shepperd's method, 30 times sooner); a scaled one (a mesh with a scale)
+    the nearest quaternion, as meshcat's animation computes it for every matrix
+    (``meshcat.transformations.quaternion_from_matrix``). Both give the same quaternion to
+    rounding (``tests/test_viewer_html_frames.py``).
+    """
+    R = np.asarray(matrix, dtype=float)[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() >= 1e-9:
+        import meshcat.transformations as tf
+
+        q = tf.quaternion_from_matrix(matrix)  # (w, x, y, z), w >= 0
+        return [q[1], q[2], q[3], q[0]]
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    trace = r00 + r11 + r22
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    return [x, y, z, w]
+
+
+def _animation_frame_class() -> type:
+    """Meshcat's frame of an animation, with :func:`_quaternion` for its transforms."""
+    import meshcat.animation as ma
+
+    class Frame(ma.AnimationFrameVisualizer):
+        __slots__ = ()
+
+        def set_transform(self, matrix: Array) -> None:
+            clip = self.get_clip()
+            clip.set_property(self.current_frame, "position", "vector3", list(matrix[:3, 3]))
+            clip.set_property(self.current_frame, "quaternion", "quaternion", _quaternion(matrix))
+
+        def __getitem__(self, path: str) -> Any:
+            return Frame(self.animation, self.path.append(path), self.current_frame)
+
+    return Frame
+
+
 class _RecordingWindow:
     """Stands in for ``meshcat.visualizer.ViewerWindow``: keeps the scene like the server.
 
@@ -64,11 +141,9 @@ class _RecordingWindow:
         self.nodes: dict[tuple[str, ...], _Node] = {}
 
     def send(self, command: Any) -> None:
-        import umsgpack
-
         data = command.lower()
         path = tuple(p for p in str(data.get("path", "")).split("/") if p)
-        packed = umsgpack.packb(data, force_float_precision="single")
+        packed = _pack(data)
         kind = data["type"]
         if kind == "delete":
             for key in [k for k in self.nodes if k[: len(path)] == path]:
@@ -191,8 +266,9 @@ def build_animation_html(
     times = _frame_times(horizon, fps)
     anim = ma.Animation(default_framerate=fps)
     real = {n: (r.arms, r.obj) for n, r in viewer.runs.items()}
+    Frame = _animation_frame_class()
     for k, t in enumerate(times):
-        with anim.at_frame(vis, k) as frame:
+        with Frame(anim, vis.path, k) as frame:
             viewer.vis = frame
             for run in viewer.runs.values():
                 for viz in (*run.arms, run.obj):

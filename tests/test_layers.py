@@ -154,3 +154,23 @@ def test_each_layer_says_what_it_is_and_what_it_may_import(layer: str):
         f"qbss_pin/{layer}/__init__.py declares {declared}; the layers below it are "
         f"{list(LAYERS[: LAYERS.index(layer)])}"
     )
+
+
+def test_every_compiled_kernel_lives_in_its_layers_kernel_module():
+    # "each layer's compiled kernels in one place": Numba's decorators appear only there
+    from qbss_pin.utils.kernel_cache import KERNEL_MODULES
+
+    allowed = {PACKAGE / name for name in KERNEL_MODULES}
+    compiled = set()
+    for path in MODULES:
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for decorator in node.decorator_list:
+                    target = decorator.func if isinstance(decorator, ast.Call) else decorator
+                    name = getattr(target, "id", getattr(target, "attr", ""))
+                    if name in ("njit", "jit", "vectorize", "guvectorize", "cfunc"):
+                        compiled.add(path)
+    assert compiled, "the checker found no kernel at all"
+    assert compiled <= allowed, f"compiled code outside the kernel modules: {compiled - allowed}"
+    assert allowed <= compiled, f"kernel modules without a kernel: {allowed - compiled}"

@@ -61,6 +61,10 @@ def installed_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return site
 
 
+def test_wheel_marks_the_package_typed(installed_wheel: Path) -> None:
+    assert (installed_wheel / "qbss_pin" / "py.typed").is_file()  # PEP 561: hints are used
+
+
 def test_wheel_contains_urdfs(installed_wheel: Path) -> None:
     shipped = sorted(
         p.name for p in (installed_wheel / "qbss_pin" / "model" / "urdf").glob("*.urdf")

@@ -35,10 +35,17 @@ BASIS_INPUTS = ("time", "phase", "error")
 
 
 class Basis(Protocol):
-    """What the regressor needs from an approximator's basis."""
+    """What the regressor needs from an approximator's basis (attributes may be read-only)."""
 
-    name: str
-    n_terms: int
+    @property
+    def name(self) -> str:
+        """Short name of the basis, for tables and reports."""
+        ...
+
+    @property
+    def n_terms(self) -> int:
+        """Number of basis functions per input."""
+        ...
 
     def values_and_derivatives(self, t: Array) -> tuple[Array, Array]:
         """Basis values and their derivatives, shape ``t.shape + (n_terms,)``."""

@@ -32,12 +32,9 @@ Array = NDArray[np.float64]
 class Trajectory(Protocol):
     """A desired object trajectory.
 
-    Any object with a ``name`` and ``evaluate(t)`` returning ``(x_d, xd_d, xdd_d)`` at time
-    ``t`` [s], three arrays (3,) in [m, m, rad], [m/s, m/s, rad/s] and [m/s^2, m/s^2,
-    rad/s^2], is a trajectory: no base class is needed.
-
-    Attributes:
-        name: Short name used in results and reports.
+    Any object with ``evaluate(t)`` returning ``(x_d, xd_d, xdd_d)`` at time ``t`` [s], three
+    arrays (3,) in [m, m, rad], [m/s, m/s, rad/s] and [m/s^2, m/s^2, rad/s^2], is a
+    trajectory: no base class is needed. (The shipped ones also have a ``name``.)
 
     Examples:
         >>> import math
@@ -45,8 +42,6 @@ class Trajectory(Protocol):
         >>> import qbss_pin as qp
         >>> class Circle:
         ...     # A circle of radius r [m] about (0, 1.65) m at w [rad/s], phi_d = 0.
-        ...
-        ...     name = "circle"
         ...
         ...     def __init__(self, r=0.1, w=1.0):
         ...         self.r, self.w = r, w
@@ -68,8 +63,6 @@ class Trajectory(Protocol):
         >>> qp.simulate(plant, qp.TaskSpacePID(cell, circle), y0, options).completed
         True
     """
-
-    name: str
 
     def evaluate(self, t: float) -> tuple[Array, Array, Array]:
         """Return ``(x_d, xd_d, xdd_d)`` at time ``t`` [s]."""

@@ -19,6 +19,8 @@ import pytest
 pytest.importorskip("meshcat")
 pytest.importorskip("pinocchio")
 
+from chromium import chromium_executable
+
 from qbss_pin.studies.scenario import load_scenario, with_horizon
 from qbss_pin.studies.study import run_controller
 from qbss_pin.viewer.cell_viewer import open_viewer
@@ -130,30 +132,6 @@ def test_live_server_serves_and_closes(short_results):
     viewer.close()  # idempotent
 
 
-def _chromium() -> str:
-    exe = shutil.which("chromium") or shutil.which("chromium-browser")
-    if exe:
-        return exe
-    if os.geteuid() != 0 or not shutil.which("apt-get"):
-        pytest.skip("chromium is not installed and cannot be installed (not root / no apt-get)")
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    try:
-        subprocess.run(["apt-get", "update"], check=True, timeout=300, env=env, capture_output=True)
-        subprocess.run(
-            ["apt-get", "install", "-y", "chromium"],
-            check=True,
-            timeout=600,
-            env=env,
-            capture_output=True,
-        )
-    except (subprocess.SubprocessError, OSError) as exc:
-        pytest.skip(f"chromium could not be installed: {exc}")
-    exe = shutil.which("chromium")
-    if not exe:
-        pytest.skip("apt-get install chromium did not provide a chromium executable")
-    return exe
-
-
 def _screenshot(exe: str, url: str, out: Path) -> np.ndarray:
     from matplotlib.image import imread
 
@@ -183,7 +161,7 @@ def _screenshot(exe: str, url: str, out: Path) -> np.ndarray:
 
 
 def test_browser_renders_and_animates(long_html):
-    exe = _chromium()
+    exe = chromium_executable()
     ARTIFACTS.mkdir(exist_ok=True)
     base = long_html.resolve().as_uri()
     a = _screenshot(exe, base + "#t=1", ARTIFACTS / "meshcat_t1.png")
@@ -205,7 +183,7 @@ def test_browser_renders_and_animates(long_html):
 
 @pytest.mark.parametrize("host", [None, "0.0.0.0"])
 def test_browser_renders_the_live_viewer_through_its_printed_url(short_results, capsys, host):
-    exe = _chromium()
+    exe = chromium_executable()
     ARTIFACTS.mkdir(exist_ok=True)
     viewer = open_viewer(host=host)
     try:

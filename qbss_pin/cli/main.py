@@ -393,6 +393,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except QbssPinError as exc:
         print(f"qbss-pin: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left (qbss-pin list | head): nothing more to say
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

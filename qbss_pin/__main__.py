@@ -1,0 +1,7 @@
+"""``python -m qbss_pin``: the ``qbss-pin`` command."""
+
+import sys
+
+from qbss_pin.cli.main import main
+
+sys.exit(main())

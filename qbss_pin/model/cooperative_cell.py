@@ -222,9 +222,6 @@ class CooperativeCell:
         )
         self.M_o: Array = rigid_object.mass_matrix()
         self.G_o: Array = rigid_object.gravity_vector(self.gravity)
-        self._J_r = np.stack(
-            [np.diag(self.reflected_inertia[:3]), np.diag(self.reflected_inertia[3:])]
-        )
         self._zeros6 = np.zeros(6)
         # scratch of the public calls whose buffers do not escape (forward and object-space
         # dynamics): the velocity block and the state it is computed at
@@ -499,11 +496,7 @@ class CooperativeCell:
         xd = np.asarray(xd_o, dtype=float)
         velocity, state = self._scratch_velocity, self._scratch_state  # nothing escapes
         state[0:3], state[3:6] = x, xd
-        M, h, bias1, bias2 = self._chain_terms(q, state, velocity)
-        return closed_chain_acceleration(
-            velocity.J_inv, velocity.A, velocity.qd, M, h, bias1, bias2, velocity.rho,
-            float(xd[2]), tau, self._constants,
-        )  # fmt: skip
+        return self._accelerate(q, state, velocity, tau)
 
     def closed_chain_dynamics(
         self, x_o: Array, xd_o: Array, tau_net: Array, q: Array
@@ -520,12 +513,28 @@ class CooperativeCell:
             Object acceleration, grasp wrenches on the object, joint rates and grasp points.
         """
         velocity = velocity_buffers()  # fresh: the result keeps qd, rho and J
-        M, h, bias1, bias2 = self._chain_terms(q, np.concatenate((x_o, xd_o)), velocity)
-        _, J_arm, J_inv, A, qd, rho = velocity
-        xdd, F = closed_chain_acceleration(
-            J_inv, A, qd, M, h, bias1, bias2, rho, float(xd_o[2]), tau_net, self._constants
-        )
-        return ChainDynamics(xdd, F, qd, rho, J_arm)
+        xdd, F = self._accelerate(q, np.concatenate((x_o, xd_o)), velocity, tau_net)
+        return ChainDynamics(xdd, F, velocity.qd, velocity.rho, velocity.J)
+
+    def _accelerate(
+        self, q: Array, state: Array, velocity: VelocityBuffers, tau_net: Array
+    ) -> tuple[Array, Array]:
+        """Object acceleration and grasp wrenches at the plant state (internal).
+
+        Args:
+            q: Joint angles (6,) [rad], float64.
+            state: Starts with the object pose and twist (the plant state ``y``), float64.
+            velocity: Buffers that receive the velocity-level terms.
+            tau_net: Actuator torques minus disturbance torques (6,) [N m], float64.
+
+        Returns:
+            ``(xdd_o, F)`` (3,) [m/s^2, m/s^2, rad/s^2] and (6,) [N, N, N m].
+        """
+        M, h, bias1, bias2 = self._chain_terms(q, state, velocity)
+        return closed_chain_acceleration(
+            velocity.J_inv, velocity.A, velocity.qd, M, h, bias1, bias2, velocity.rho,
+            float(state[5]), tau_net, self._constants,
+        )  # fmt: skip
 
     def chain_terms(
         self,
@@ -689,10 +698,6 @@ class CooperativeCell:
             out[i, :2] = a.linear[:2]
             out[i, 2] = a.angular[2]
         return out
-
-    def _mass_blocks(self, M: Array) -> Array:
-        """Diagonal blocks of the 6x6 joint inertia plus reflected rotor inertia (2, 3, 3)."""
-        return np.stack([M[:3, :3], M[3:, 3:]]) + self._J_r
 
     def _kinematics(self, q: Array, phi: float, xd: Array) -> _Kinematics:
         """Planar Jacobians, ``A = J_e^-1 J_o`` and ``qd`` at ``q`` (internal)."""

@@ -60,6 +60,7 @@ from qbss_pin.sweeps.cell_variation import CellVariation
 from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
 from qbss_pin.utils.atomic_io import write_text_atomic
+from qbss_pin.utils.forking import fork_is_safe
 
 #: Columns of every table before the parameters.
 ID_COLUMNS = ("run_id", "controller", "grid_index", "sample", "sample_seed")
@@ -247,10 +248,7 @@ def _start_method() -> str:
     kernel, a Meshcat server, a progress monitor), children are spawned. Both give the same
     table: a run depends only on its task.
     """
-    forkable = (
-        sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
-    )
-    return "fork" if forkable and threading.active_count() == 1 else "spawn"
+    return "fork" if fork_is_safe() else "spawn"
 
 
 def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> _PoolOutcomes:

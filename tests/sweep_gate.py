@@ -49,6 +49,6 @@ def _gated_execute_run(task: Any, *args: Any, **kwargs: Any) -> Any:
 runner.execute_run = _gated_execute_run
 
 if __name__ == "__main__":
-    from qbss_pin.cli.main import main
+    from qbss_pin.cli.commands import main
 
     sys.exit(main(sys.argv[1:]))

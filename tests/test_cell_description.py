@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.errors import (
     CellDescriptionError,
     ModelError,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qbss_pin.cli.main import PAPER_INITIAL_POSE, main
+from qbss_pin.cli.commands import PAPER_INITIAL_POSE, main
 
 
 def test_demo_writes_dynamics_and_basis_plot(tmp_path: Path, capsys) -> None:

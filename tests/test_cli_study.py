@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.simulation.result import SimulationResult
 from qbss_pin.studies.scenario import shipped_scenarios_directory
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.control.adaptive_controller import INPUT_MATRIX
 from qbss_pin.plant.measurements import Measurements
 from qbss_pin.simulation.options import SampledDataWarning

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.errors import (
     CellDescriptionError,

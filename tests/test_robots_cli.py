@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.model.cell_description import load_cell_description
 from qbss_pin.studies.scenario import load_scenario
 from qbss_pin.studies.workspace_check import check_workspace

@@ -9,6 +9,7 @@ files drawn here, byte for byte; and a figure plots the recorded samples themsel
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -121,3 +122,72 @@ def test_a_figure_plots_the_recorded_samples(runs):
     for name, result in runs.items():
         drawn = next(xy for label, xy in lines.items() if label.startswith(name))
         np.testing.assert_array_equal(drawn, result.x_o[:, :2])  # every sample, none thinned
+
+
+_STUDY_BOTH_WAYS = """
+import sys
+from pathlib import Path
+
+import qbss_pin as qp
+from qbss_pin.studies import outputs, study
+from qbss_pin.utils import forking
+
+out = Path(sys.argv[1])
+lines = []
+assert forking.fork_is_safe()  # a fresh process: runs side by side, drawing helper
+qp.run_study("paper", ["full", "observer", "full-filtered"], out / "parallel", horizon=0.4,
+             log=lines.append)
+never = lambda: False  # noqa: E731 - the same study, every step here, one after the other
+forking.fork_is_safe = study.fork_is_safe = outputs.fork_is_safe = never
+qp.run_study("paper", ["full", "observer", "full-filtered"], out / "serial", horizon=0.4,
+             log=lines.append)
+print("\\n".join(lines))
+"""
+
+
+def _without_wall_times(folder: Path) -> dict[str, object]:
+    """``_contents`` with each run's arrays, and without what depends on the clock."""
+    contents = _contents(folder)
+    for name in ("metrics.json", "report.md"):
+        contents.pop(name)
+    for npz in sorted(folder.glob("*/result.npz")):
+        contents.pop(str(npz.relative_to(folder)))
+        contents.pop(str(npz.with_suffix(".json").relative_to(folder)))
+        result = qp.load_result(npz)
+        contents[npz.parent.name] = (
+            result.t,
+            result.x_o,
+            result.q,
+            result.controller_states,
+            result.voltages,
+            result.F_I,
+            *result.signals.values(),
+        )
+    return contents
+
+
+def test_a_study_run_side_by_side_writes_what_it_writes_one_run_at_a_time(tmp_path):
+    done = subprocess.run([sys.executable, "-c", _STUDY_BOTH_WAYS, str(tmp_path)],
+                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    log = done.stdout.splitlines()
+    assert log[0] == "running full, observer, full-filtered (0.4 s, continuous), 2 at a time ..."
+    assert sorted(line.split()[0] for line in log[1:4]) == ["full", "full-filtered", "observer"]
+    assert log[4] == "running full (0.4 s, continuous) ..."  # then one at a time
+    parallel = _without_wall_times(tmp_path / "parallel")
+    serial = _without_wall_times(tmp_path / "serial")
+    assert parallel.keys() == serial.keys()
+    assert len(parallel) == 14  # 9 figures, run.html, scenario.toml, 3 runs
+    for key, value in serial.items():
+        if isinstance(value, tuple):  # the same computation wherever it ran: bit for bit
+            for a, b in zip(parallel[key], value, strict=True):
+                np.testing.assert_array_equal(a, b)
+        else:
+            assert parallel[key] == value, key
+    metrics = [
+        json.loads((tmp_path / way / "metrics.json").read_text()) for way in ("parallel", "serial")
+    ]
+    for m in metrics:
+        for run in m.values():
+            run.pop("wall_time_s")
+    assert metrics[0] == metrics[1]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli.commands import main
 from qbss_pin.sweeps import runner as sweep_module
 from qbss_pin.sweeps.runner import run_sweep, table_columns
 from qbss_pin.sweeps.spec import SweepError, sweep_from_text

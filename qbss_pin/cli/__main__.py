@@ -2,6 +2,6 @@
 
 import sys
 
-from qbss_pin.cli.main import main
+from qbss_pin.cli import main
 
 sys.exit(main())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -12,6 +13,19 @@ from qbss_pin.simulation.options import (
 )
 
 Array = NDArray[np.float64]
+
+
+#: The line (below the cursor) and the name of this process's bars (see :func:`set_bar_slot`).
+_SLOT: dict[str, Any] = {"position": 0, "label": "simulating"}
+
+
+def set_bar_slot(position: int, label: str) -> None:
+    """Draw this process's simulation bars on line ``position``, named ``label``.
+
+    A study that runs its controllers side by side, in forked children, gives each child
+    its own line, named for its controller.
+    """
+    _SLOT.update(position=position, label=label)
 
 
 class _Progress:
@@ -32,7 +46,8 @@ class _Progress:
                 total=options.t_final,
                 unit="s",
                 unit_scale=False,
-                desc="simulating",
+                desc=_SLOT["label"],
+                position=_SLOT["position"],
                 delay=self.DELAY,
                 leave=False,
                 bar_format=(

@@ -26,8 +26,8 @@ the y-range follows the completed runs and the axis says that the diverged run i
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+import io
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -168,25 +168,32 @@ def plot_study(
     for stem, draw in drawers.items():
         if stem not in wanted:
             continue
-        with _figure(draw(runs, names)) as fig:
-            if fig is None:
-                continue
-            for fmt in formats:
-                written.append(_save(fig, folder / f"{stem}.{fmt}", fmt))
+        fig = draw(runs, names)  # no pyplot: nothing else holds the figure once it is saved
+        if fig is None:
+            continue
+        for fmt in formats:
+            written.append(_save(fig, folder / f"{stem}.{fmt}", fmt))
     return written
 
 
+def warm_up() -> None:
+    """Load what every figure needs by drawing one small figure into memory.
+
+    Matplotlib, its Agg backend and PNG writer, the fonts and the mathtext parser are
+    loaded once; a process forked afterwards (a study's drawing children, see
+    :mod:`qbss_pin.studies.outputs`) starts with them, instead of spending about a second
+    importing Matplotlib in each child.
+    """
+    fig, axes = _subplots(1, 1, width=2.0, height=1.5)
+    ax = axes[0, 0]
+    ax.plot([0.0, 1.0], [1e-3, 1.0], label=r"$\hat\sigma$", **_DESIRED_STYLE)
+    ax.set_yscale("log")  # log tick labels are mathtext
+    ax.set_title(r"$F_{Id}$ warm-up")
+    _finish_axes(ax, "time t [s]", r"$e_{x}$ [m/s$^2$]")
+    fig.savefig(io.BytesIO(), format="png", dpi=_DPI)
+
+
 # ---------------------------------------------------------------------- plumbing
-@contextlib.contextmanager
-def _figure(fig: Any) -> Iterator[Any]:
-    """Release ``fig``'s artists (if any) whatever happens while it is saved."""
-    try:
-        yield fig
-    finally:
-        if fig is not None:
-            fig.clear()
-
-
 def _save(fig: Any, destination: Path, fmt: str) -> Path:
     with atomic_path(destination) as tmp:
         fig.savefig(tmp, format=fmt, dpi=_DPI)
@@ -284,11 +291,33 @@ def _finish_axes(ax: Any, xlabel: str | None, ylabel: str, legend: bool = True) 
         ax.legend(fontsize=7, loc="best")
 
 
+#: Fixed figure margins [in]: left (tick labels and the y label), right, top (the title),
+#: bottom (tick labels and the x label), and the gaps between rows and between columns.
+_MARGINS = {"left": 1.05, "right": 0.2, "top": 0.4, "bottom": 0.55, "row_gap": 0.18, "col_gap": 1.1}
+
+
 def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
-    """A figure and its axes, without pyplot (no global backend, no figure registry)."""
+    """A figure and its axes, without pyplot (no global backend, no figure registry).
+
+    The axes sit at fixed margins (:data:`_MARGINS`, in inches) wide enough for the labels
+    of these figures, instead of a tight layout: that measures every text once more before
+    the drawing and cost a third of a figure's time. Rows share their time axis.
+    """
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width * cols, height * rows + 0.6))
+    fig_w, fig_h = width * cols, height * rows + 0.6
+    m = _MARGINS
+    fig = Figure(figsize=(fig_w, fig_h))
+    axes_w = (fig_w - m["left"] - m["right"] - (cols - 1) * m["col_gap"]) / cols
+    axes_h = (fig_h - m["top"] - m["bottom"] - (rows - 1) * m["row_gap"]) / rows
+    fig.subplots_adjust(
+        left=m["left"] / fig_w,
+        right=1.0 - m["right"] / fig_w,
+        bottom=m["bottom"] / fig_h,
+        top=1.0 - m["top"] / fig_h,
+        wspace=m["col_gap"] / axes_w,
+        hspace=m["row_gap"] / axes_h,
+    )
     return fig, fig.subplots(rows, cols, sharex=True, squeeze=False)
 
 
@@ -322,7 +351,6 @@ def _fig_xy_path(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> 
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title("Fig. 1: object trajectory tracking in the XY plane")
     _finish_axes(ax, "x [m]", "y [m]")
-    fig.tight_layout()
     return fig
 
 
@@ -339,7 +367,6 @@ def _fig_arm_voltages(runs: Mapping[str, SimulationResult], names: Sequence[str]
         _finish_axes(ax, "time t [s]" if j == 2 else None, f"$v_{{{arm},{j + 1}}}$ [V]", j == 0)
     number = 1 + arm
     axes[0, 0].set_title(f"Fig. {number}: motor voltages (control signals) of arm {arm}")
-    fig.tight_layout()
     return fig
 
 
@@ -369,7 +396,6 @@ def _fig_internal_force(
         _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
     number = 3 + arm
     axes[0, 0].set_title(f"Fig. {number}: internal force of arm {arm} (desired $F_{{Id}}$)")
-    fig.tight_layout()
     return fig
 
 
@@ -390,7 +416,6 @@ def _fig_velocity_estimation_error(
         ylabel = rf"$\hat{{\dot e}}_{{{axis}}} - \dot e_{{{axis}}}$ [{_TWIST_UNITS[k]}]"
         _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
     axes[0, 0].set_title("Fig. 6: velocity estimation error of the observer-based controller")
-    fig.tight_layout()
     return fig
 
 
@@ -422,7 +447,6 @@ def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Seque
             ylabel = rf"$\sigma_{{{_POSE_AXES[k]}}}$ [{_ACCEL_UNITS[k]}]"
             _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, k == 0)
         axes[0, col].set_title(f"Fig. 7: estimate of $\\sigma(t)$, {name}")
-    fig.tight_layout()
     return fig
 
 
@@ -451,7 +475,6 @@ def _fig_tracking_error(runs: Mapping[str, SimulationResult], names: Sequence[st
         _limit_to_completed(ax, runs, values)
         ylabel = f"$e_{{{_POSE_AXES[k]}}}$ [{units[k]}]"
         _finish_axes(ax, "time t [s]" if k == 2 else None, ylabel, legend=False)
-    fig.tight_layout()
     return fig
 
 
@@ -470,5 +493,4 @@ def _fig_weights(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> 
     _limit_to_completed(ax, runs, norms)
     ax.set_title(r"Adaptive weights: Frobenius norm $\|\hat W\|_F$ (not in the paper)")
     _finish_axes(ax, "time t [s]", r"$\|\hat W\|_F$ [m/s$^2$ | rad/s$^2$]")
-    fig.tight_layout()
     return fig

@@ -7,19 +7,22 @@ html`` make the figures and the HTML later from the saved results.
 
 The figures (one task each) and the HTML file are drawn by forked children when this process
 may fork (:func:`qbss_pin.utils.forking.fork_is_safe`), one per core, longest first; else
-here, one after the other. The files are the same either way (each task draws the same
-data into the same file).
+here, one after the other. A study forks a helper before it simulates
+(:func:`start_drawing_helper`): it imports Matplotlib and Meshcat on an idle core while the
+runs go on, and the drawing children are forked from it. The files are the same either way
+(each task draws the same data into the same file).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Mapping, Sequence
+import functools
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
 
 from qbss_pin.simulation.result import SimulationResult
 from qbss_pin.studies.scenario import ScenarioError
-from qbss_pin.utils.forking import run_forked
+from qbss_pin.utils.forking import WarmHelper, fork_is_safe, run_forked
 
 #: What a study can write: ``results`` (each run's ``result.npz`` and ``.json``), ``metrics``
 #: (``metrics.json``), ``figures`` (``figures/*.png``), ``report`` (``report.md``) and
@@ -53,11 +56,42 @@ def check_outputs(outputs: Collection[str] | str) -> tuple[str, ...]:
     return tuple(n for n in STUDY_OUTPUTS if n in names)
 
 
+def start_drawing_helper(figures: bool, html: bool) -> WarmHelper | None:
+    """A forked helper that imports the drawing libraries now, while the study simulates.
+
+    The figures and ``run.html`` are drawn later by children of this helper, which start
+    with Matplotlib and Meshcat loaded (about a second each that a child forked from here
+    would spend importing them, after the simulations). ``None`` when there is nothing to
+    draw or this process may not fork (:func:`qbss_pin.utils.forking.fork_is_safe`); the
+    drawing then happens as without it.
+
+    Args:
+        figures: The study will draw figures.
+        html: The study will write ``run.html``.
+    """
+    if not (figures or html) or not fork_is_safe():
+        return None
+    return WarmHelper(warm=functools.partial(_warm_up, figures, html))
+
+
+def _warm_up(figures: bool, html: bool) -> None:
+    """Load what the drawing tasks use (run in the helper, see :func:`start_drawing_helper`)."""
+    if figures:
+        from qbss_pin.studies.figures import warm_up
+
+        warm_up()
+    if html:
+        from qbss_pin.viewer.html import warm_up as warm_up_html
+
+        warm_up_html()
+
+
 def draw_figures_and_html(
     results: Mapping[str, SimulationResult],
     folder: Path,
     figures: bool,
     html: bool,
+    helper: WarmHelper | None = None,
 ) -> list[Path]:
     """Draw the study's figures into ``folder/figures`` and its playback into ``folder/run.html``.
 
@@ -66,35 +100,32 @@ def draw_figures_and_html(
         folder: The study folder.
         figures: Draw the figures.
         html: Write ``run.html``.
+        helper: Draw in the children of this helper (:func:`start_drawing_helper`), which
+            receives ``results`` pickled; else in children forked from here, or here.
 
     Returns:
         The figure files written, in :data:`~qbss_pin.studies.figures.FIGURE_CAPTIONS` order.
     """
     if not (figures or html):
         return []
-    from qbss_pin.studies.figures import FIGURE_CAPTIONS
-    from qbss_pin.viewer.html import write_html
+    from qbss_pin.studies.figures import FIGURE_CAPTIONS, plot_study
 
+    results = dict(results)
     tasks: list[Callable[[], Any]] = []
     if html:  # the longest task first
-
-        def draw_html() -> list[Path]:
-            write_html(results, folder / "run.html")  # Meshcat playback of every run, offline
-            return []
-
-        tasks.append(draw_html)
+        tasks.append(functools.partial(_write_html, results, folder / "run.html"))
     if figures:
         for stem in FIGURE_CAPTIONS:
-            tasks.append(_figure_task(results, folder / "figures", stem))
-    written = run_forked(tasks)
+            tasks.append(functools.partial(plot_study, results, folder / "figures", only=[stem]))
+    written = helper.run(tasks) if helper is not None else run_forked(tasks)
     paths = [path for paths in written for path in paths]
     order = {stem: k for k, stem in enumerate(FIGURE_CAPTIONS)}
     return sorted(paths, key=lambda p: order.get(p.stem, len(order)))
 
 
-def _figure_task(
-    results: Mapping[str, SimulationResult], folder: Path, stem: str
-) -> Callable[[], Sequence[Path]]:
-    from qbss_pin.studies.figures import plot_study
+def _write_html(results: Mapping[str, SimulationResult], path: Path) -> list[Path]:
+    """Meshcat playback of every run, offline (a drawing task: returns no figure)."""
+    from qbss_pin.viewer.html import write_html
 
-    return lambda: plot_study(results, folder, only=[stem])
+    write_html(results, path)
+    return []

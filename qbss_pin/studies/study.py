@@ -17,6 +17,7 @@ is replaced only with ``force=True``.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -32,6 +33,7 @@ from qbss_pin.control.controller import Controller
 from qbss_pin.errors import QbssPinError, SimulationError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.progress import set_bar_slot
 from qbss_pin.simulation.result import SimulationResult
 from qbss_pin.studies.builders import (
     build_cell,
@@ -45,6 +47,7 @@ from qbss_pin.studies.outputs import STUDY_OUTPUTS
 from qbss_pin.studies.scenario import Scenario, ScenarioError, scenario_to_toml
 from qbss_pin.studies.workspace_check import check_workspace
 from qbss_pin.utils.atomic_io import write_text_atomic
+from qbss_pin.utils.forking import fork_is_safe, run_forked, usable_cores
 
 
 class OutputExistsError(QbssPinError):
@@ -262,8 +265,11 @@ def run_study(
         >>> outcome.diverged, outcome.results["observer"].completed  # doctest: +SKIP
         ([], True)
     """
-    from qbss_pin.studies.metrics import run_metrics
-    from qbss_pin.studies.outputs import check_outputs, draw_figures_and_html
+    from qbss_pin.studies.outputs import (
+        check_outputs,
+        draw_figures_and_html,
+        start_drawing_helper,
+    )
     from qbss_pin.studies.report import write_report
     from qbss_pin.studies.scenario import load_scenario, with_horizon
 
@@ -282,45 +288,116 @@ def run_study(
     check_workspace(scenario, build_cell(scenario))  # before any simulation or output
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    draw = {"figures": "figures" in wanted, "html": "html" in wanted}
+    helper = start_drawing_helper(**draw)  # imports Matplotlib while the runs go on
     try:
-        results: dict[str, SimulationResult] = {}
-        metrics: dict[str, dict] = {}
-        for name, controller in entries:
-            mode = scenario.simulation.mode
-            rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
-            log(f"running {name} ({scenario.simulation.horizon:g} s, {mode}{rate}) ...")
-            start = time.perf_counter()
-            result = run_controller(scenario, name, progress, controller, check=False)
-            results[name] = result
-            metrics[name] = run_metrics(result)
-            if "results" in wanted:
-                result.save(staging / name / "result.npz")
-            m = metrics[name]
-            if m["diverged"]:
-                log(f"  DIVERGED: {result.failure['message']}")
-            else:
-                log(
-                    f"  done in {time.perf_counter() - start:.1f} s: RMS position error over the "
-                    f"last half {_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}, "
-                    f"peak voltage after 1 s {_format(m['peak_voltage_after_1s_V'], 1.0, 'V')}"
-                )
+        save_to = staging if "results" in wanted else None
+        results, metrics = _simulate_all(scenario, entries, progress, log, save_to)
         if "metrics" in wanted:
             write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
         text = scenario_to_toml(scenario)
         write_text_atomic(staging / "scenario.toml", text)
-        figures = draw_figures_and_html(
-            results, staging, figures="figures" in wanted, html="html" in wanted
-        )
+        figures = draw_figures_and_html(results, staging, helper=helper, **draw)
         if "report" in wanted:
             write_report(results, metrics, staging, text, figures)
         _replace_folder(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
+    finally:
+        if helper is not None:
+            helper.close()
     diverged = [n for n, m in metrics.items() if m["diverged"]]
     if "results" in wanted:  # what the folder holds, as a later reader will see it
         results = {n: SimulationResult.load(out / n / "result.npz") for n in results}
     return StudyOutcome(results, metrics, out, diverged)
+
+
+def _simulate_all(
+    scenario: Scenario,
+    entries: Sequence[tuple[str, Controller | None]],
+    progress: bool | None,
+    log: Callable[[str], None],
+    save_to: Path | None,
+) -> tuple[dict[str, SimulationResult], dict[str, dict]]:
+    """Run every controller of a study; side by side, one per core, when this process may fork.
+
+    Each run is the same computation wherever it happens (a forked child starts as a copy
+    of this process), so the results do not depend on how many run at a time.
+
+    Args:
+        scenario: The study settings.
+        entries: ``(name, controller or None)`` of each run (see :func:`_study_controllers`).
+        progress: Progress bars on stderr (``None``: on a terminal only), one line per run.
+        log: Where the one-line messages go.
+        save_to: Folder in which each run writes ``<name>/result.npz`` (``None``: not saved).
+
+    Returns:
+        ``(results, metrics)`` by run name, in the order of ``entries``.
+    """
+    from qbss_pin.studies.warmup import ensure_warm
+
+    mode = scenario.simulation.mode
+    rate = f" at {scenario.simulation.rate:g} Hz" if mode == "sampled" else ""
+    what = f"({scenario.simulation.horizon:g} s, {mode}{rate})"
+    workers = min(len(entries), usable_cores())
+    names = [name for name, _ in entries]
+    ensure_warm()  # a cold cache compiles here, once, not in every child
+    if workers > 1 and fork_is_safe():
+        log(f"running {', '.join(names)} {what}, {workers} at a time ...")
+        tasks = [
+            functools.partial(_run_entry, scenario, name, controller, progress, save_to, k)
+            for k, (name, controller) in enumerate(entries)
+        ]
+
+        def report(k: int, outcome: tuple[SimulationResult, dict, float]) -> None:
+            log(f"  {names[k]} {_summary(*outcome)}")
+
+        outcomes = run_forked(tasks, workers, on_result=report)
+    else:
+        outcomes = []
+        for name, controller in entries:
+            log(f"running {name} {what} ...")
+            outcomes.append(_run_entry(scenario, name, controller, progress, save_to))
+            log(f"  {_summary(*outcomes[-1])}")
+    results = {name: outcome[0] for name, outcome in zip(names, outcomes, strict=True)}
+    metrics = {name: outcome[1] for name, outcome in zip(names, outcomes, strict=True)}
+    return results, metrics
+
+
+def _run_entry(
+    scenario: Scenario,
+    name: str,
+    controller: Controller | None,
+    progress: bool | None,
+    save_to: Path | None,
+    bar_line: int | None = None,
+) -> tuple[SimulationResult, dict, float]:
+    """One run of a study: ``(result, run_metrics, wall time [s])``, its result saved.
+
+    ``bar_line``: the line of its progress bar (runs side by side each have their own).
+    """
+    from qbss_pin.studies.metrics import run_metrics
+
+    if bar_line is not None:
+        set_bar_slot(bar_line, name)
+    start = time.perf_counter()
+    result = run_controller(scenario, name, progress, controller, check=False)
+    metrics = run_metrics(result)
+    if save_to is not None:
+        result.save(save_to / name / "result.npz")
+    return result, metrics, time.perf_counter() - start
+
+
+def _summary(result: SimulationResult, m: dict, seconds: float) -> str:
+    """The one-line outcome of a run: its errors and voltage, or why it diverged."""
+    if m["diverged"]:
+        return f"DIVERGED: {result.failure['message']}"
+    return (
+        f"done in {seconds:.1f} s: RMS position error over the last half "
+        f"{_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}, "
+        f"peak voltage after 1 s {_format(m['peak_voltage_after_1s_V'], 1.0, 'V')}"
+    )
 
 
 def _format(value: float | None, scale: float, unit: str) -> str:

@@ -332,6 +332,25 @@ def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[
     return pieces
 
 
+def warm_up() -> None:
+    """Import what :func:`write_html` uses (Meshcat, its geometry and animation, msgpack).
+
+    Called by a study's drawing helper while the study simulates, so that the child that
+    writes ``run.html`` starts with them loaded (see :mod:`qbss_pin.studies.outputs`).
+    """
+    import meshcat
+    import meshcat.animation
+    import meshcat.geometry
+    import meshcat.transformations  # noqa: F401
+    import umsgpack  # noqa: F401
+
+    try:
+        import msgpack  # noqa: F401
+    except ImportError:  # pragma: no cover - the dask extra is not installed
+        pass
+    _page([], "warm-up", "")  # reads meshcat's inlined script once
+
+
 def write_html(
     results: Mapping[str, Any] | Any,
     path: str | Path,

@@ -369,11 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     basis.set_defaults(func=_cmd_basis)
     from qbss_pin.cli.compare import register_cli as register_comparison
     from qbss_pin.cli.robots import register_cli as register_robots
+    from qbss_pin.cli.serve import register_cli as register_serve
     from qbss_pin.cli.stability import register_cli as register_stability
     from qbss_pin.cli.sweep import register_cli as register_sweep
 
     register_comparison(sub)
     register_robots(sub)
+    register_serve(sub)
     register_stability(sub)
     register_sweep(sub)
     return parser

@@ -1,0 +1,158 @@
+"""The ``qbss-pin`` command's side of a resident server (``qbss-pin serve``).
+
+When a server started by ``qbss-pin serve`` runs for this installation, the ``qbss-pin``
+command hands it its arguments, working folder, environment, umask and its three standard
+streams (passed as file descriptors over a Unix socket), and waits for the exit status. The
+server forks a child that already holds the imported libraries and the loaded kernels and
+runs the command there, writing straight to this command's terminal or pipes; Ctrl-C and
+SIGTERM given to this command are passed on to that child. Without a server, or with
+``QBSS_PIN_NO_SERVER=1``, the command runs in its own process as always.
+
+A server serves only commands that would behave the same in it: the same Python, the same
+package files (their paths, sizes and modification times), and the same values of the
+environment variables read once at import (``NUMBA_*``, ``QBSS_PIN_*``, ``MPL*``,
+``PYTHON*``, the BLAS thread counts, ``XDG_CACHE_HOME``). Those form the server's key, part
+of its socket's name; anything else (a new release, an edited module) finds no server.
+
+This module imports only the standard library: it runs before anything else of the command.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import socket
+import struct
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+#: Environment variables whose value is read at import: part of the server's key.
+KEY_ENV_PREFIXES = ("NUMBA_", "QBSS_PIN_", "MPL", "PYTHON", "OMP_", "OPENBLAS_", "MKL_")
+KEY_ENV_NAMES = ("XDG_CACHE_HOME", "MATPLOTLIBRC")
+#: Set to run every command in its own process even when a server is up.
+NO_SERVER_ENV = "QBSS_PIN_NO_SERVER"
+#: Signals this command passes on to the server's child that runs it.
+FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+_HEADER = struct.Struct("!Q")  # length of the JSON request that follows
+
+
+def package_root() -> Path:
+    """The folder of the installed ``qbss_pin`` package."""
+    return Path(__file__).resolve().parent.parent
+
+
+def server_key(environ: dict[str, str] | None = None) -> str:
+    """What a server must share with a command to run it (16 hex digits).
+
+    A digest of the Python executable, every file of the package (path, size, modification
+    time) and the environment variables named by :data:`KEY_ENV_PREFIXES` and
+    :data:`KEY_ENV_NAMES`.
+    """
+    env = os.environ if environ is None else environ
+    digest = hashlib.sha256()
+    digest.update(os.path.realpath(sys.executable).encode())
+    digest.update(sys.version.encode())
+    files = []
+    for folder, dirs, names in os.walk(package_root()):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]
+        files.extend(os.path.join(folder, name) for name in names)
+    for path in sorted(files):
+        stat = os.stat(path)
+        digest.update(f"{path}:{stat.st_size}:{stat.st_mtime_ns}\n".encode())
+    for name in sorted(env):
+        if name != NO_SERVER_ENV and (name.startswith(KEY_ENV_PREFIXES) or name in KEY_ENV_NAMES):
+            digest.update(f"{name}={env[name]}\n".encode())
+    return digest.hexdigest()[:16]
+
+
+def socket_folder() -> Path:
+    """Where servers listen: ``$XDG_RUNTIME_DIR/qbss_pin``, else the user's cache folder.
+
+    Created private (mode 0700) by the server; a folder that others may enter is refused.
+    """
+    runtime = os.environ.get("XDG_RUNTIME_DIR")
+    if runtime and os.path.isdir(runtime):
+        return Path(runtime) / "qbss_pin"
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(cache) / "qbss_pin" / "serve"
+
+
+def socket_path(key: str | None = None) -> Path:
+    """The socket of this installation's server (``<socket_folder>/<key>.sock``)."""
+    return socket_folder() / f"{key or server_key()}.sock"
+
+
+def private_folder_problem(folder: Path) -> str | None:
+    """Why ``folder`` may not hold a server's socket (``None``: it may)."""
+    stat = folder.stat()
+    if stat.st_uid != os.getuid():
+        return f"{folder} belongs to user {stat.st_uid}, not to you ({os.getuid()})"
+    if stat.st_mode & 0o077:
+        return f"{folder} is open to other users (mode {oct(stat.st_mode & 0o777)}; need 0700)"
+    return None
+
+
+def forward(argv: Sequence[str]) -> int | None:
+    """Run the command ``argv`` in this installation's server; its exit status.
+
+    ``None`` when no server runs for this installation (or ``QBSS_PIN_NO_SERVER`` is set,
+    or the command is ``serve``): the caller runs the command itself.
+    """
+    if os.environ.get(NO_SERVER_ENV) or (argv and argv[0] == "serve"):
+        return None
+    path = socket_path()
+    if not path.exists():
+        return None
+    if private_folder_problem(path.parent) is not None:
+        return None  # not ours to trust: run here (the server refuses such a folder too)
+    connection = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        connection.connect(str(path))
+    except OSError:  # a server that ended without removing its socket
+        connection.close()
+        return None
+    with connection:
+        return _run_remotely(connection, list(argv))
+
+
+def _run_remotely(connection: socket.socket, argv: list[str]) -> int:
+    """Send the request, pass signals on to the child that runs it, return its status."""
+    umask = os.umask(0)
+    os.umask(umask)
+    request = json.dumps(
+        {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": umask}
+    ).encode()
+    try:
+        socket.send_fds(connection, [_HEADER.pack(len(request)) + request], [0, 1, 2])
+    except OSError:
+        return _lost()
+    reader = connection.makefile("r", encoding="utf-8")
+    first = reader.readline().split()
+    if first[:1] != ["pid"]:
+        return _lost()
+    child = int(first[1])
+
+    def pass_on(signum: int, _frame: object) -> None:
+        try:
+            os.kill(child, signum)
+        except ProcessLookupError:
+            pass
+
+    for signum in FORWARDED_SIGNALS:
+        signal.signal(signum, pass_on)
+    last = reader.readline().split()
+    if last[:1] != ["exit"]:
+        return _lost()
+    return int(last[1])
+
+
+def _lost() -> int:
+    print(
+        "qbss-pin: error: the resident server (qbss-pin serve) ended without an exit status; "
+        f"run again, or set {NO_SERVER_ENV}=1 to run without it",
+        file=sys.stderr,
+    )
+    return 1

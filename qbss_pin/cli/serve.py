@@ -1,0 +1,363 @@
+"""``qbss-pin serve``: a resident server that runs ``qbss-pin`` commands without a cold start.
+
+A ``qbss-pin`` process spends about a second starting Python and importing NumPy, SciPy,
+Pinocchio, Numba and Matplotlib, and half a second loading the compiled kernels, before
+its first simulated step: as long as the whole 20 s paper run of one controller. While
+iterating on gains, that is most of the wait. ``qbss-pin serve`` pays it once: it imports
+everything, loads every kernel (:func:`~qbss_pin.studies.warmup.warm_up`) and warms the
+figure and HTML writers, then waits on a private Unix socket. Each ``qbss-pin`` command
+started meanwhile (:mod:`qbss_pin.cli.resident_client`) is run by a child forked from the
+server, a copy that starts with all of it loaded, in the command's own folder, environment
+and umask, writing to the command's own terminal or pipes; its exit status is the
+command's. The results are those of a command run on its own: the same code on the same
+inputs, in a fresh copy of a process that has run nothing but the warm-up.
+
+The server listens on ``<socket folder>/<key>.sock`` (mode 0600 in a 0700 folder, see
+:func:`~qbss_pin.cli.resident_client.socket_folder`) and serves only the user who started
+it (checked on each connection with ``SO_PEERCRED``). It stops after ``--idle`` minutes
+without a command (30 by default), on ``qbss-pin serve --stop``, or on Ctrl-C; a command
+already running finishes first. Editing the package, reinstalling it or changing the
+environment variables read at import gives a new key: commands then run on their own until
+a server is started for it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import gc
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from qbss_pin.cli.resident_client import (
+    _HEADER,
+    private_folder_problem,
+    server_key,
+    socket_folder,
+    socket_path,
+)
+
+#: Minutes without a command after which a server stops.
+DEFAULT_IDLE_MINUTES = 30.0
+#: Seconds a connected command has to send its request.
+_REQUEST_TIMEOUT = 10.0
+_STOP = b"stop"
+
+
+def register_cli(sub: Any) -> None:
+    """Add ``qbss-pin serve`` to the sub-command parsers ``sub``."""
+    serve = sub.add_parser(
+        "serve",
+        help="keep a warm server that runs later qbss-pin commands without a cold start",
+        description="Import every library and load every compiled kernel once, then run "
+        "each qbss-pin command started meanwhile, by this user and for this installation, "
+        "in a forked copy of this warm process: a command then costs little more than its "
+        "runs. Stops after --idle minutes without a command, on --stop, or on Ctrl-C. "
+        "Set QBSS_PIN_NO_SERVER=1 to run a command on its own.",
+    )
+    serve.add_argument(
+        "--idle",
+        type=float,
+        default=DEFAULT_IDLE_MINUTES,
+        metavar="MINUTES",
+        help=f"stop after this many minutes without a command (default {DEFAULT_IDLE_MINUTES:g})",
+    )
+    serve.add_argument(
+        "--background", action="store_true", help="detach, and return once the server is ready"
+    )
+    serve.add_argument("--stop", action="store_true", help="stop this installation's server")
+    serve.add_argument(
+        "--status", action="store_true", help="say whether a server runs for this installation"
+    )
+    serve.set_defaults(func=_cmd_serve)
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from qbss_pin.errors import QbssPinError
+
+    if args.idle <= 0:
+        raise QbssPinError(f"--idle {args.idle:g}: give a positive number of minutes")
+    path = socket_path()
+    if args.stop:
+        if not _answers(path):
+            print(f"no server runs for this installation ({path})")
+            return 0
+        _send_stop(path)
+        print(f"stopped the server at {path}")
+        return 0
+    if args.status:
+        state = "runs" if _answers(path) else "does not run"
+        print(f"a server {state} for this installation ({path})")
+        return 0
+    if args.background:
+        return _start_in_background(path, args.idle)
+    return serve(args.idle * 60.0)
+
+
+def serve(idle_s: float, path: Path | None = None) -> int:
+    """Warm up, then serve commands until ``idle_s`` seconds pass without one.
+
+    Args:
+        idle_s: Idle time [s] after which the server stops.
+        path: Socket path (default: this installation's, :func:`socket_path`).
+
+    Returns:
+        The exit status: 0 after a stop, 1 if a server already answers at ``path``.
+    """
+    from qbss_pin.errors import QbssPinError
+    from qbss_pin.utils.forking import fork_is_safe
+
+    path = path or socket_path(server_key())
+    _private_folder(path.parent)
+    if _answers(path):
+        print(f"qbss-pin serve: a server already runs at {path}", file=sys.stderr)
+        return 1
+    print("qbss-pin serve: warming up (imports, compiled kernels, figures) ...", flush=True)
+    start = time.perf_counter()
+    _warm_up()
+    if not fork_is_safe():
+        raise QbssPinError("qbss-pin serve needs a single-threaded Linux process to fork from")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    with contextlib.suppress(FileNotFoundError):
+        path.unlink()  # a stale socket: nothing answered above
+    old_mask = os.umask(0o177)  # the socket is created 0600
+    try:
+        listener.bind(str(path))
+    finally:
+        os.umask(old_mask)
+    listener.listen(16)
+    listener.settimeout(0.5)
+    stopping = {"now": False}
+
+    def stop(_signum: int, _frame: object) -> None:
+        stopping["now"] = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(
+        f"qbss-pin serve: ready in {time.perf_counter() - start:.1f} s at {path} (pid "
+        f"{os.getpid()}); commands by this user run here until {idle_s / 60:g} min pass "
+        "without one, qbss-pin serve --stop, or Ctrl-C",
+        flush=True,
+    )
+    children: set[int] = set()
+    last = time.monotonic()
+    try:
+        while not stopping["now"] and (children or time.monotonic() - last < idle_s):
+            _reap(children)
+            try:
+                connection, _ = listener.accept()
+            except (TimeoutError, InterruptedError):
+                continue
+            with connection:
+                request = _read_request(connection)
+                if request is None:
+                    continue
+                if request == _STOP:
+                    stopping["now"] = True
+                    continue
+                payload, fds = request
+                pid = os.fork()
+                if pid == 0:  # the child: run the command, then leave without cleanup
+                    listener.close()
+                    os._exit(_run_command(connection, payload, fds))
+                for fd in fds:
+                    os.close(fd)
+                children.add(pid)
+                last = time.monotonic()
+                print(f"qbss-pin serve: {' '.join(payload['argv'])} (pid {pid})", flush=True)
+    finally:
+        listener.close()
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+        for pid in children:  # let running commands finish; they hold their own sockets
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
+    print("qbss-pin serve: stopped", flush=True)
+    return 0
+
+
+def _warm_up() -> None:
+    """Import and load everything a command may use, so that each child starts with it."""
+    import qbss_pin.cli.commands  # noqa: F401 - every command's module
+    from qbss_pin.studies.figures import plot_study
+    from qbss_pin.studies.figures import warm_up as warm_up_figures
+    from qbss_pin.studies.scenario import CONTROLLERS
+    from qbss_pin.studies.study import simulate_scenario
+    from qbss_pin.studies.warmup import warm_up
+    from qbss_pin.viewer.html import warm_up as warm_up_html
+    from qbss_pin.viewer.html import write_html
+
+    warm_up()  # every compiled kernel (compiled once if the cache is cold)
+    warm_up_figures()
+    warm_up_html()
+    # a short study drawn once: the figures' and the page's code paths, fonts and labels
+    results = {
+        name: simulate_scenario("paper", name, horizon=0.05, progress=False) for name in CONTROLLERS
+    }
+    with tempfile.TemporaryDirectory(prefix="qbss-pin-serve-") as folder:
+        plot_study(results, folder)
+        write_html(results, Path(folder) / "run.html")
+    gc.collect()
+    gc.freeze()  # the children's collector leaves the warm objects alone (see forking)
+
+
+def _private_folder(folder: Path) -> None:
+    """Create ``folder`` (mode 0700) or check that it is private to this user."""
+    from qbss_pin.errors import QbssPinError
+
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    problem = private_folder_problem(folder)
+    if problem is not None:
+        raise QbssPinError(f"cannot serve from {folder}: {problem}")
+
+
+def _answers(path: Path) -> bool:
+    """Whether a server accepts connections at ``path``."""
+    if not path.exists():
+        return False
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+        try:
+            probe.connect(str(path))
+        except OSError:
+            return False
+        probe.sendall(_HEADER.pack(0))  # an empty request: the server drops it
+    return True
+
+
+def _send_stop(path: Path) -> None:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
+        connection.connect(str(path))
+        connection.sendall(_HEADER.pack(len(_STOP)) + _STOP)
+    for _ in range(200):  # the server removes its socket as it stops
+        if not path.exists():
+            return
+        time.sleep(0.05)
+
+
+def _read_request(connection: socket.socket) -> tuple[dict, list[int]] | bytes | None:
+    """The request of a connection: ``(payload, fds)``, :data:`_STOP`, or ``None`` (dropped).
+
+    Only this user's commands are read (the peer's uid, ``SO_PEERCRED``).
+    """
+    creds = connection.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    _pid, uid, _gid = struct.unpack("3i", creds)
+    if uid != os.getuid():
+        return None
+    connection.settimeout(_REQUEST_TIMEOUT)
+    fds: list[int] = []
+    try:
+        data, fds, _flags, _addr = socket.recv_fds(connection, 1 << 16, 3)
+        if len(data) < _HEADER.size:
+            raise ValueError("short request")
+        (size,) = _HEADER.unpack(data[: _HEADER.size])
+        body = data[_HEADER.size :]
+        while len(body) < size:
+            chunk = connection.recv(size - len(body))
+            if not chunk:
+                raise ValueError("truncated request")
+            body += chunk
+        if body == _STOP or size == 0:
+            for fd in fds:
+                os.close(fd)
+            return _STOP if body == _STOP else None
+        payload = json.loads(body)
+        if len(fds) != 3 or not isinstance(payload.get("argv"), list):
+            raise ValueError("a request needs argv and three file descriptors")
+    except (OSError, ValueError):
+        for fd in fds:
+            os.close(fd)
+        return None
+    connection.settimeout(None)
+    return payload, fds
+
+
+def _run_command(connection: socket.socket, payload: dict, fds: list[int]) -> int:
+    """In the forked child: become the command's process, run it, report its status."""
+    gc.freeze()  # what the server allocated since its warm-up
+    os.setpgid(0, 0)  # out of the server's process group: its Ctrl-C is not ours
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for target, fd in enumerate(fds):
+        os.dup2(fd, target)
+        os.close(fd)
+    sys.stdout.reconfigure(line_buffering=os.isatty(1))
+    os.chdir(payload["cwd"])
+    os.environ.clear()
+    os.environ.update(payload["env"])
+    os.umask(int(payload["umask"]))
+    sys.argv = ["qbss-pin", *payload["argv"]]
+    with contextlib.suppress(OSError):
+        connection.sendall(f"pid {os.getpid()}\n".encode())
+    code = _status_of(payload["argv"])
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    with contextlib.suppress(OSError):
+        connection.sendall(f"exit {code}\n".encode())
+    return 0
+
+
+def _status_of(argv: list[str]) -> int:
+    """Run ``qbss-pin argv`` here; its exit status, as a process of its own would end."""
+    from qbss_pin.cli.commands import main
+
+    try:
+        return int(main(argv))
+    except SystemExit as exc:  # argparse errors and --help
+        if exc.code is None or isinstance(exc.code, int):
+            return int(exc.code or 0)
+        print(exc.code, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        traceback.print_exc()
+        return 130
+    except BaseException:
+        traceback.print_exc()
+        return 1
+
+
+def _reap(children: set[int]) -> None:
+    for pid in list(children):
+        with contextlib.suppress(ChildProcessError):
+            done, _status = os.waitpid(pid, os.WNOHANG)
+            if not done:
+                continue
+        children.discard(pid)
+
+
+def _start_in_background(path: Path, idle_minutes: float) -> int:
+    """Start ``qbss-pin serve`` detached (its log beside the socket); wait until it answers."""
+    if _answers(path):
+        print(f"a server already runs for this installation ({path})")
+        return 0
+    _private_folder(path.parent)
+    log = path.with_suffix(".log")
+    with open(log, "ab") as sink:
+        child = subprocess.Popen(
+            [sys.executable, "-m", "qbss_pin", "serve", "--idle", f"{idle_minutes:g}"],
+            stdin=subprocess.DEVNULL,
+            stdout=sink,
+            stderr=sink,
+            start_new_session=True,
+        )
+    while not _answers(path):  # the warm-up takes seconds (a minute on a cold kernel cache)
+        if child.poll() is not None:
+            print(f"qbss-pin: error: the server did not start; see {log}", file=sys.stderr)
+            return 1
+        time.sleep(0.1)
+    print(f"server ready at {path} (pid {child.pid}, log {log}); stop it: qbss-pin serve --stop")
+    return 0
+
+
+__all__ = ["DEFAULT_IDLE_MINUTES", "register_cli", "serve", "socket_folder"]

@@ -1,0 +1,230 @@
+"""``qbss-pin serve``: commands run by a warm resident server, as they would run on their own.
+
+A server is started for the module in a private runtime folder (``XDG_RUNTIME_DIR``, which
+is not part of the server's key). Checked against the same command run on its own
+(``QBSS_PIN_NO_SERVER=1``): the same results bit for bit, the same figures byte for byte,
+the same output and exit statuses; the command's working folder and umask; Ctrl-C given to
+the command reaching the served run; the key following the package files and the
+environment; a private socket folder; ``--status``, ``--stop`` and ``--idle``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import qbss_pin as qp
+from qbss_pin.cli import resident_client
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork on Linux")
+
+QBSS_PIN = str(Path(sys.executable).with_name("qbss-pin"))
+_READY_TIMEOUT = 900.0  # a cold kernel cache compiles first; a loaded machine is slow
+
+
+class Server:
+    """A ``qbss-pin serve`` process and the lines it prints (read by a thread)."""
+
+    def __init__(self, env: dict[str, str], *args: str) -> None:
+        self.env = env
+        self.process = subprocess.Popen(
+            [QBSS_PIN, "serve", *args], env=env, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put("")  # the end
+
+    def wait_for(self, pattern: str, timeout: float = _READY_TIMEOUT) -> str:
+        """The first line matching ``pattern`` (lines before it are kept in ``seen``)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=1.0)
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            if re.search(pattern, line):
+                return line
+            if line == "" and self.process.poll() is not None:
+                break
+        pytest.fail(f"server never printed {pattern!r}; it printed: {self.seen}")
+
+
+@pytest.fixture(scope="module")
+def runtime(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runtime")
+    folder.chmod(0o700)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def server(runtime):
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(runtime)}
+    env.pop(resident_client.NO_SERVER_ENV, None)
+    served = Server(env, "--idle", "30")
+    served.wait_for(r"qbss-pin serve: ready in")
+    yield served
+    if served.process.poll() is None:
+        subprocess.run([QBSS_PIN, "serve", "--stop"], env=env, timeout=120, check=False)
+        served.process.wait(timeout=120)
+
+
+def _cli(
+    env: dict[str, str], *args: str, own: bool = False, **kwargs
+) -> subprocess.CompletedProcess:
+    env = {**env, resident_client.NO_SERVER_ENV: "1"} if own else env
+    return subprocess.run([QBSS_PIN, *args], env=env, capture_output=True, text=True,
+                          timeout=900, **kwargs)  # fmt: skip
+
+
+def _without_times(text: str) -> str:
+    return re.sub(r"done in [0-9.]+ s", "done in T s", text)
+
+
+def test_a_served_study_is_the_study_run_on_its_own(server, tmp_path):
+    study = ["run", "paper", "--controller", "both", "--set", "simulation.horizon=0.3",
+             "--no-progress", "--out"]  # fmt: skip
+    served = _cli(server.env, *study, str(tmp_path / "served"))
+    server.wait_for(r"qbss-pin serve: run paper --controller both")  # it did serve it
+    own = _cli(server.env, *study, str(tmp_path / "own"), own=True)
+    assert served.returncode == own.returncode == 0, served.stderr + own.stderr
+    as_own = served.stdout.replace(str(tmp_path / "served"), str(tmp_path / "own"))
+    # the same lines; runs side by side finish in either order
+    assert sorted(_without_times(as_own).splitlines()) == sorted(
+        _without_times(own.stdout).splitlines()
+    )
+    assert served.stderr == own.stderr
+    for name in ("full", "observer"):  # the same computation: bit for bit
+        a, b = (qp.load_result(tmp_path / way / name / "result.npz") for way in ("served", "own"))
+        for field in ("t", "x_o", "q", "voltages", "F_I", "controller_states"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    figures = [
+        {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+         for p in sorted((tmp_path / way / "figures").iterdir())}
+        for way in ("served", "own")
+    ]  # fmt: skip
+    assert figures[0] == figures[1] and len(figures[0]) == 9
+    metrics = [json.loads((tmp_path / w / "metrics.json").read_text()) for w in ("served", "own")]
+    for m in metrics:
+        for run in m.values():
+            run.pop("wall_time_s")
+    assert metrics[0] == metrics[1]
+
+
+def test_exit_statuses_and_messages_are_those_of_the_command(server):
+    for args in (["run", "no-such-scenario"], ["run", "--controller", "bogus"], ["list"]):
+        served, own = _cli(server.env, *args), _cli(server.env, *args, own=True)
+        assert (served.returncode, served.stdout, served.stderr) == (
+            own.returncode,
+            own.stdout,
+            own.stderr,
+        ), args
+    assert _cli(server.env, "run", "no-such-scenario").returncode == 2
+
+
+def test_a_served_command_works_in_its_own_folder_with_its_own_umask(server, tmp_path):
+    done = _cli(server.env, "run", "paper", "--controller", "full", "--outputs", "metrics",
+                "--set", "simulation.horizon=0.1", "--out", "relative",
+                cwd=tmp_path, preexec_fn=lambda: os.umask(0o077))  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    metrics = tmp_path / "relative" / "metrics.json"
+    assert metrics.is_file() and metrics.stat().st_mode & 0o777 == 0o600
+
+
+def test_ctrl_c_given_to_the_command_stops_the_served_run(server, tmp_path):
+    out = tmp_path / "long"
+    # 200 s of simulated time: minutes of work, so the run is still going when signalled
+    client = subprocess.Popen([QBSS_PIN, "run", "paper", "--controller", "full", "--no-progress",
+                               "--set", "simulation.horizon=200", "--set",
+                               "approximator.time_scale=200", "--out", str(out)],
+                              env=server.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    try:
+        assert client.stdout.readline().startswith("running full (200 s")
+        server.wait_for(r"qbss-pin serve: run paper --controller full --no-progress")
+        assert client.poll() is None and not out.exists()  # provably unfinished
+        client.send_signal(signal.SIGINT)
+        assert client.wait(timeout=300) == 130
+        assert "KeyboardInterrupt" in client.stderr.read()
+        assert not out.exists() and not list(tmp_path.glob(".long.*"))  # staging removed
+    finally:
+        client.kill()
+        client.wait()
+
+
+def test_the_server_key_follows_the_package_files_and_the_import_time_environment(
+    tmp_path, monkeypatch
+):
+    env = {"HOME": "/home/x", "PATH": "/bin"}
+    key = resident_client.server_key(env)
+    assert resident_client.server_key({**env, "PATH": "/usr/bin", "TERM": "dumb"}) == key
+    assert resident_client.server_key({**env, "NUMBA_OPT": "1"}) != key
+    assert resident_client.server_key({**env, "XDG_CACHE_HOME": "/c"}) != key
+    assert resident_client.server_key({**env, resident_client.NO_SERVER_ENV: "1"}) == key
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "a.py").write_text("x = 1\n")
+    monkeypatch.setattr(resident_client, "package_root", lambda: package)
+    before = resident_client.server_key(env)
+    (package / "a.py").write_text("x = 22\n")  # an edited module: another size
+    assert resident_client.server_key(env) != before
+
+
+def test_importing_the_command_line_loads_no_numerical_library():
+    code = ("import sys, qbss_pin.cli, qbss_pin.cli.resident_client; print(sorted(m for m in "
+            "sys.modules if m.split('.')[0] in {'numpy', 'scipy', 'pinocchio', 'numba', "
+            "'matplotlib'}))")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip() == "[]", done.stderr
+
+
+def test_the_socket_is_private_and_a_shared_folder_is_refused(server, runtime, tmp_path):
+    status = _cli(server.env, "serve", "--status")
+    assert status.returncode == 0 and "a server runs" in status.stdout
+    sockets = list((runtime / "qbss_pin").glob("*.sock"))
+    assert len(sockets) == 1 and sockets[0].stat().st_mode & 0o777 == 0o600
+    assert (runtime / "qbss_pin").stat().st_mode & 0o777 == 0o700
+    shared = tmp_path / "shared"
+    (shared / "qbss_pin").mkdir(parents=True)
+    (shared / "qbss_pin").chmod(0o755)
+    refused = _cli({**server.env, "XDG_RUNTIME_DIR": str(shared)}, "serve")
+    assert refused.returncode == 2
+    assert "is open to other users (mode 0o755; need 0700)" in refused.stderr
+    assert _cli(server.env, "serve", "--idle", "0").returncode == 2
+
+
+def test_a_server_stops_when_idle_and_on_stop(tmp_path):
+    runtime = tmp_path / "rt"
+    runtime.mkdir(mode=0o700)
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(runtime)}
+    env.pop(resident_client.NO_SERVER_ENV, None)
+    idle = Server(env, "--idle", "0.01")  # 0.6 s without a command
+    idle.wait_for(r"ready in")
+    idle.wait_for(r"qbss-pin serve: stopped", timeout=300)
+    assert idle.process.wait(timeout=60) == 0
+    assert not list((runtime / "qbss_pin").glob("*.sock"))
+    assert "does not run" in _cli(env, "serve", "--status").stdout
+    started = _cli(env, "serve", "--background", "--idle", "5")
+    assert started.returncode == 0 and "server ready at" in started.stdout, started.stderr
+    assert "a server runs" in _cli(env, "serve", "--status").stdout
+    stopped = _cli(env, "serve", "--stop")
+    assert stopped.returncode == 0 and "stopped the server" in stopped.stdout
+    assert "does not run" in _cli(env, "serve", "--status").stdout

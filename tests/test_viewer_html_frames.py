@@ -8,6 +8,8 @@ the quaternions, the packed bytes, and the decoded commands of a whole file.
 
 from __future__ import annotations
 
+import dataclasses
+
 import meshcat.animation as ma
 import meshcat.transformations as tf
 import numpy as np
@@ -16,6 +18,7 @@ import umsgpack
 from html_content import html_commands
 
 import qbss_pin as qp
+from qbss_pin.viewer import cell_viewer, scene
 from qbss_pin.viewer import html as html_module
 
 RNG = np.random.default_rng(7)
@@ -71,20 +74,71 @@ def test_the_packer_writes_umsgpacks_bytes(runs, monkeypatch):
         assert html_module._pack(data) == umsgpack.packb(data, force_float_precision="single")
 
 
-def test_the_file_holds_what_meshcats_own_animation_frames_give(runs, monkeypatch):
-    ours = html_commands(html_module.build_animation_html(runs, forces="grasp"))
+def _stepwise(anim, vis, viewer, times, forces):
+    """The reference: Pinocchio's ``display`` frame by frame into meshcat's stock frames."""
+    for k, t in enumerate(times):
+        frame = ma.AnimationFrameVisualizer(anim, vis.path, k)
+        viewer.vis = frame
+        for run in viewer.runs.values():
+            for viz in (*run.arms, run.obj):
+                viz.viewer = frame
+            x_o, q, F, F_I = scene._sample(run.result, float(t))
+            viewer.display(run.name, x_o, q)
+            if forces is not None:
+                arrows = viewer._arrow_transforms(x_o, F if forces == "grasp" else F_I)
+                for i, (T, length) in enumerate(arrows):
+                    arrow = frame[f"qbss_pin/{run.node}/forces/arm{i + 1}"]
+                    arrow.set_transform(T)
+                    arrow.set_property("scale", "vector3", [1.0, length, 1.0])
+    viewer.vis = vis
+    for run in viewer.runs.values():
+        for viz in (*run.arms, run.obj):
+            viz.viewer = vis
+
+
+def _diverged(result, at: float):
+    """``result`` with every pose and joint angle not finite from ``at`` [s] on."""
+    x_o, q = result.x_o.copy(), result.q.copy()
+    x_o[result.t >= at] = np.nan
+    q[result.t >= at] = np.nan
+    return dataclasses.replace(result, x_o=x_o, q=q)
+
+
+def _scaled_models(arm):
+    """The arm's display models, its last (moving) body mirrored by its mesh scale.
+
+    A positive scale leaves the quaternion meshcat takes unchanged; a mirror does not.
+    """
+    model, geometry = scene._arm_models(arm)
+    geometry.geometryObjects[-1].meshScale = np.array([2.0, -1.0, 0.5])  # mirrored in y
+    return model, geometry
+
+
+@pytest.mark.parametrize(("forces", "scaled"), [("grasp", False), (None, True)])
+def test_the_file_holds_what_meshcats_own_animation_frames_give(runs, monkeypatch, forces, scaled):
+    runs = {**runs, "diverged": _diverged(runs["observer"], 0.3)}  # keys stop at 0.3 s
+    if scaled:
+        monkeypatch.setattr(cell_viewer, "_arm_models", _scaled_models)
+    ours = html_commands(html_module.build_animation_html(runs, forces=forces))
+    monkeypatch.setattr(html_module, "_record_runs", _stepwise)
     monkeypatch.setattr(
         html_module,
         "_animation_frame_class",
         lambda: lambda animation, path, frame: ma.AnimationFrameVisualizer(animation, path, frame),
     )
-    stock = html_commands(html_module.build_animation_html(runs, forces="grasp"))
+    stock = html_commands(html_module.build_animation_html(runs, forces=forces))
     assert ours[:-1] == stock[:-1]  # the scene: objects, properties, transforms
     animation, reference = ours[-1]["animations"], stock[-1]["animations"]
     assert [a["path"] for a in animation] == [a["path"] for a in reference]
+    shorter = 0
     for a, b in zip(animation, reference, strict=True):
         for track, expected in zip(a["clip"]["tracks"], b["clip"]["tracks"], strict=True):
             assert track["name"] == expected["name"]
+            assert [key["time"] for key in track["keys"]] == [
+                key["time"] for key in expected["keys"]
+            ]
             values = np.array([key["value"] for key in track["keys"]], dtype=float)
             wanted = np.array([key["value"] for key in expected["keys"]], dtype=float)
             np.testing.assert_allclose(values, wanted, atol=1e-6)  # single precision
+            shorter += len(track["keys"]) < len(animation[0]["clip"]["tracks"][0]["keys"])
+    assert shorter > 0  # the diverged run's bodies have fewer keys

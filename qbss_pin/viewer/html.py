@@ -265,26 +265,7 @@ def build_animation_html(
     horizon = max(float(r.t[-1]) for r in runs.values())
     times = _frame_times(horizon, fps)
     anim = ma.Animation(default_framerate=fps)
-    real = {n: (r.arms, r.obj) for n, r in viewer.runs.items()}
-    Frame = _animation_frame_class()
-    for k, t in enumerate(times):
-        with Frame(anim, vis.path, k) as frame:
-            viewer.vis = frame
-            for run in viewer.runs.values():
-                for viz in (*run.arms, run.obj):
-                    viz.viewer = frame
-                x_o, q, F, F_I = _sample(run.result, float(t))
-                viewer.display(run.name, x_o, q)
-                if forces is not None:
-                    Fs = F if forces == "grasp" else F_I
-                    for i, (T, length) in enumerate(viewer._arrow_transforms(x_o, Fs)):
-                        arrow = frame[f"qbss_pin/{run.node}/forces/arm{i + 1}"]
-                        arrow.set_transform(T)
-                        arrow.set_property("scale", "vector3", [1.0, length, 1.0])
-    viewer.vis = vis
-    for arms, obj in real.values():
-        for viz in (*arms, obj):
-            viz.viewer = vis
+    _record_runs(anim, vis, viewer, times, forces)
     # A trail piece has scale ~0 (a dot) until its first frame, then 1. The scale track
     # interpolates between keys, so the piece grows within one frame (1 / fps).
     hidden, shown = [1e-6, 1e-6, 1e-6], [1.0, 1.0, 1.0]
@@ -299,6 +280,162 @@ def build_animation_html(
     vis.set_animation(anim, play=True, repetitions=1)
     title, overlay = _legend(viewer.runs.values(), horizon)
     return _page(window.commands(), title, overlay)
+
+
+def _record_runs(anim: Any, vis: Any, viewer: CellViewer, times: Array, forces: str | None) -> None:
+    """Every run's keyframes at ``times``: its arms and object, then its force arrows.
+
+    The placements of all frames of one arm are computed together: Pinocchio's forward
+    kinematics frame by frame, then the positions and quaternions of each body at once
+    (:func:`_quaternions`). The keys are those that Pinocchio's ``MeshcatVisualizer.display``
+    records through meshcat's ``AnimationFrameVisualizer`` frame by frame (the same
+    placements, scalings and quaternions, in the same clips and tracks, in the same order),
+    at a fifth of the time (``tests/test_viewer_html_frames.py`` compares the two). A frame
+    where a run is not finite (after a divergence) has no key: the run stays where it was.
+    """
+    for run in viewer.runs.values():
+        samples = [_sample(run.result, float(t)) for t in times]
+        finite = [
+            k for k, (x, q, _, _) in enumerate(samples)
+            if np.all(np.isfinite(x)) and np.all(np.isfinite(q))
+        ]  # fmt: skip
+        q = np.array([samples[k][1] for k in finite], dtype=float).reshape(len(finite), -1)
+        x = np.array([samples[k][0] for k in finite], dtype=float).reshape(len(finite), -1)
+        if finite:
+            pose = np.column_stack([x[:, 0], x[:, 1], np.cos(x[:, 2]), np.sin(x[:, 2])])
+            for viz, configs in (
+                (run.arms[0], q[:, :3]),
+                (run.arms[1], q[:, 3:6]),
+                (run.obj, pose),
+            ):
+                _record_placements(anim, vis.path, viz, finite, configs)
+        if forces is not None:
+            Frame = _animation_frame_class()
+            for k, (x_o, _, F, F_I) in enumerate(samples):
+                transforms = viewer._arrow_transforms(x_o, F if forces == "grasp" else F_I)
+                for i, (T, length) in enumerate(transforms):
+                    arrow = Frame(anim, vis.path, k)[f"qbss_pin/{run.node}/forces/arm{i + 1}"]
+                    arrow.set_transform(T)
+                    arrow.set_property("scale", "vector3", [1.0, length, 1.0])
+
+
+def _record_placements(anim: Any, root: Any, viz: Any, frames: list[int], configs: Array) -> None:
+    """The keys of one Pinocchio ``MeshcatVisualizer`` at ``frames``, configurations ``configs``.
+
+    What ``viz.display(q)`` records frame by frame (``updatePlacements``): the collision
+    and then the visual geometries as displayed, and the static objects; each placement
+    ``oMg`` (a plane or half-space moved along its normal), scaled by the mesh scale.
+    """
+    import meshcat.animation as ma
+    import pinocchio as pin
+
+    kinds = []
+    if viz.display_collisions:
+        kinds.append((pin.GeometryType.COLLISION, viz.collision_model, viz.collision_data))
+    if viz.display_visuals:
+        kinds.append((pin.GeometryType.VISUAL, viz.visual_model, viz.visual_data))
+    bodies = [_drawn_bodies(viz, kind, model) for kind, model, _ in kinds]
+    scale_of = {name: scale for drawn in bodies for name, _, _, scale in drawn}
+    static = {viz.getViewerNodeName(g, pin.GeometryType.VISUAL): g for g in viz.static_objects}
+    keys: dict[str, list[tuple[int, Array]]] = {}  # node name: (frame, placement) in order
+    for frame, config in zip(frames, configs, strict=True):
+        pin.forwardKinematics(viz.model, viz.data, config)
+        for (_, model, data), drawn in zip(kinds, bodies, strict=True):
+            pin.updateGeometryPlacements(viz.model, viz.data, model, data)
+            for name, index, flat, _ in drawn:
+                if index is None:
+                    placement = static[name].placement.homogeneous
+                elif flat:
+                    placement = _moved_along_normal(model.geometryObjects[index], data.oMg[index])
+                else:
+                    placement = data.oMg[index].homogeneous
+                keys.setdefault(name, []).append((frame, placement))
+    for name, pairs in keys.items():
+        at = [frame for frame, _ in pairs]
+        T = np.array([placement for _, placement in pairs])
+        T[:, :, :3] *= np.asarray(scale_of[name], dtype=float).reshape(3)  # T @ diag(scale, 1)
+        clip = anim.clips.setdefault(
+            root.append(name), ma.AnimationClip(fps=anim.default_framerate)
+        )
+        clip.tracks["position"] = ma.AnimationTrack("position", "vector3", at, T[:, :3, 3].tolist())
+        clip.tracks["quaternion"] = ma.AnimationTrack(
+            "quaternion", "quaternion", list(at), _quaternions(T).tolist()
+        )
+
+
+def _drawn_bodies(viz: Any, kind: Any, model: Any) -> list[tuple[str, int | None, bool, Any]]:
+    """What ``updatePlacements(kind)`` draws: ``(node name, geometry index, flat, scale)``.
+
+    The geometries of ``model`` in order, then the static objects (index ``None``).
+    """
+    import pinocchio as pin
+
+    drawn: list[tuple[str, int | None, bool, Any]] = [
+        (viz.getViewerNodeName(g, kind), index, _is_flat(g), g.meshScale)
+        for index, g in enumerate(model.geometryObjects)
+    ]
+    drawn += [
+        (viz.getViewerNodeName(g, pin.GeometryType.VISUAL), None, False, g.meshScale)
+        for g in viz.static_objects
+    ]
+    return drawn
+
+
+def _is_flat(geometry: Any) -> bool:
+    """A plane or half-space: Pinocchio's visualiser moves it along its normal."""
+    try:
+        import coal
+    except ImportError:  # pragma: no cover - coal comes with Pinocchio 3
+        return False
+    return isinstance(geometry.geometry, (coal.Plane, coal.Halfspace))
+
+
+def _moved_along_normal(geometry: Any, placement: Any) -> Array:
+    """The 4x4 placement Pinocchio's visualiser draws a plane or half-space at."""
+    moved = placement.copy()
+    moved.translation += placement.rotation @ (geometry.geometry.d * geometry.geometry.n)
+    return moved.homogeneous
+
+
+def _quaternions(T: Array) -> Array:
+    """:func:`_quaternion` of each homogeneous matrix of ``T`` (n, 4, 4), as (n, 4).
+
+    The closed form's branches, taken element by element with the same operations in the
+    same order: the same doubles as :func:`_quaternion` gives one matrix at a time.
+    """
+    R = T[:, :3, :3]
+    out = np.empty((len(T), 4))
+    rigid = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) < 1e-9
+    for k in np.flatnonzero(~rigid):
+        out[k] = _quaternion(T[k])
+    r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+    r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+    r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
+    trace = r00 + r11 + r22
+    first = trace > 0.0
+    second = ~first & (r00 > r11) & (r00 > r22)
+    third = ~first & ~second & (r11 > r22)
+    fourth = ~first & ~second & ~third
+    w, x, y, z = (np.empty(len(T)) for _ in range(4))
+    with np.errstate(invalid="ignore", divide="ignore"):  # each branch is kept where it holds
+        s = 2.0 * np.sqrt(trace + 1.0)
+        _take(first, (w, x, y, z), (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s))
+        s = 2.0 * np.sqrt(1.0 + r00 - r11 - r22)
+        _take(second, (w, x, y, z), ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s))
+        s = 2.0 * np.sqrt(1.0 + r11 - r00 - r22)
+        _take(third, (w, x, y, z), ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s))
+        s = 2.0 * np.sqrt(1.0 + r22 - r00 - r11)
+        _take(fourth, (w, x, y, z), ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s))
+    flip = w < 0.0
+    quats = np.column_stack([x, y, z, w])
+    quats[flip] = -quats[flip]
+    out[rigid] = quats[rigid]
+    return out
+
+
+def _take(mask: NDArray[np.bool_], into: tuple[Array, ...], values: tuple[Array, ...]) -> None:
+    for target, value in zip(into, values, strict=True):
+        target[mask] = value[mask]
 
 
 def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[str, int]]:

@@ -37,7 +37,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from qbss_pin._version import __version__
+#: The installed version (read from the package metadata on first access, like the names below).
+__version__: str
 
 #: Every public name and the module that defines it (loaded on first access).
 _EXPORTS: dict[str, str] = {
@@ -239,7 +240,7 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     """Load a public name from its module on first access (PEP 562)."""
-    module = _EXPORTS.get(name)
+    module = "qbss_pin._version" if name == "__version__" else _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'qbss_pin' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)

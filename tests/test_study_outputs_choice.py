@@ -9,6 +9,7 @@ files drawn here, byte for byte; and a figure plots the recorded samples themsel
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from html_content import html_commands
 import qbss_pin as qp
 from qbss_pin.cli import main
 from qbss_pin.studies import figures as figures_module
+from qbss_pin.studies.metrics import tracking_error
 from qbss_pin.studies.outputs import STUDY_OUTPUTS, check_outputs
 
 
@@ -122,6 +124,66 @@ def test_a_figure_plots_the_recorded_samples(runs):
     for name, result in runs.items():
         drawn = next(xy for label, xy in lines.items() if label.startswith(name))
         np.testing.assert_array_equal(drawn, result.x_o[:, :2])  # every sample, none thinned
+
+
+def _run_lines(ax, name):
+    """The y data of run ``name``'s curve in ``ax`` (its label starts with the name)."""
+    return next(line.get_ydata() for line in ax.get_lines() if line.get_label().startswith(name))
+
+
+def test_every_time_figure_plots_each_recorded_series(runs):
+    names = list(runs)
+    voltages = figures_module._fig_arm_voltages(runs, names, arm=2)
+    forces = figures_module._fig_internal_force(runs, names, arm=1)
+    errors = figures_module._fig_tracking_error(runs, names)
+    for name, result in runs.items():
+        e = tracking_error(result)  # [m, m, rad], drawn in mm and mrad
+        for j in range(3):
+            np.testing.assert_array_equal(
+                _run_lines(voltages.axes[j], name), result.voltages[:, 3 + j]
+            )
+            np.testing.assert_array_equal(_run_lines(forces.axes[j], name), result.F_I[:, j])
+        for k in range(3):
+            np.testing.assert_array_equal(_run_lines(errors.axes[k + 1], name), e[:, k] * 1e3)
+
+
+def test_the_fixed_margins_hold_every_label(runs, tmp_path):
+    # a diverged run gives the longest legend entries; every visible text must be drawn
+    # inside the figure (fixed margins replaced the tight layout, which guaranteed it)
+    import dataclasses
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    failure = {"kind": "diverged", "message": "test", "time_s": 0.4, "quantity": "state"}
+    metadata = {**runs["observer"].metadata, "status": "failed", "failure": failure}
+    failed = dataclasses.replace(runs["observer"], metadata=metadata)
+    study = {"full": runs["full"], "observer": failed}
+    drawers = {
+        "fig1": lambda: figures_module._fig_xy_path(study, list(study)),
+        "fig2": lambda: figures_module._fig_arm_voltages(study, list(study), arm=1),
+        "fig5": lambda: figures_module._fig_internal_force(study, list(study), arm=2),
+        "fig6": lambda: figures_module._fig_velocity_estimation_error(study, list(study)),
+        "fig7": lambda: figures_module._fig_uncertainty_estimate(study, list(study)),
+        "tracking": lambda: figures_module._fig_tracking_error(study, list(study)),
+        "weights": lambda: figures_module._fig_weights(study, list(study)),
+    }
+    for label, draw in drawers.items():
+        fig = draw()
+        canvas = FigureCanvasAgg(fig)
+        fig.set_dpi(120)
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        width, height = canvas.get_width_height()
+        for ax in fig.axes:  # what is drawn of each axes: labels, drawn ticks, title, legend
+            box = ax.get_tightbbox(renderer)
+            inside = box.x0 >= 0 and box.y0 >= 0 and box.x1 <= width and box.y1 <= height
+            assert inside, (
+                f"{label}: axes {ax.get_ylabel()!r} drawn at {box}, figure {width}x{height}"
+            )
+        boxes = [ax.get_tightbbox(renderer) for ax in fig.axes]
+        for upper, lower in itertools.pairwise(boxes):  # rows one above the other
+            if abs(upper.x0 - lower.x0) < 50:
+                assert upper.y0 >= lower.y1 - 1, f"{label}: rows overlap"
 
 
 _STUDY_BOTH_WAYS = """

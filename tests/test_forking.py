@@ -174,3 +174,41 @@ def _is_zombie(pid: int) -> bool:
             return stat.read().rsplit(")", 1)[1].split()[0] == "Z"
     except FileNotFoundError:
         return True
+
+
+def test_ctrl_c_while_waiting_stops_the_children_at_once(tmp_path):
+    # the first task signals its parent only once it runs; both tasks would never end, so
+    # run_forked returns only if it stops its children instead of waiting for them
+    done = _python(
+        """
+        import functools, os, signal, sys, time
+        from pathlib import Path
+        from qbss_pin.utils.forking import run_forked
+
+        folder = Path(sys.argv[1])
+
+        def forever(k):
+            (folder / f"{k}.pid").write_text(str(os.getpid()))
+            if k == 0:
+                while not (folder / "1.pid").exists():  # both children inside their task
+                    time.sleep(0.01)
+                os.kill(os.getppid(), signal.SIGINT)
+            while True:
+                time.sleep(1)
+
+        try:
+            run_forked([functools.partial(forever, k) for k in range(2)], workers=2)
+        except KeyboardInterrupt:
+            pids = [int((folder / f"{k}.pid").read_text()) for k in range(2)]
+            gone = []
+            for pid in pids:
+                try:
+                    os.kill(pid, 0)
+                    gone.append(False)
+                except ProcessLookupError:
+                    gone.append(True)
+            print("interrupted", gone)
+    """,
+        str(tmp_path),
+    )
+    assert done.stdout.strip() == "interrupted [True, True]"

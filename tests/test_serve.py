@@ -149,17 +149,22 @@ def test_a_served_command_works_in_its_own_folder_with_its_own_umask(server, tmp
     assert metrics.is_file() and metrics.stat().st_mode & 0o777 == 0o600
 
 
-def test_ctrl_c_given_to_the_command_stops_the_served_run(server, tmp_path):
+@pytest.mark.parametrize(
+    ("controller", "first_line"),
+    [("full", "running full (200 s"), ("both", "running full, observer (200 s")],
+)
+def test_ctrl_c_given_to_the_command_stops_the_served_run(server, tmp_path, controller, first_line):
     out = tmp_path / "long"
-    # 200 s of simulated time: minutes of work, so the run is still going when signalled
-    client = subprocess.Popen([QBSS_PIN, "run", "paper", "--controller", "full", "--no-progress",
-                               "--set", "simulation.horizon=200", "--set",
+    # 200 s of simulated time: many seconds of work, so the run is still going when signalled;
+    # "both" runs side by side in children of the served process, which the signal misses
+    client = subprocess.Popen([QBSS_PIN, "run", "paper", "--controller", controller,
+                               "--no-progress", "--set", "simulation.horizon=200", "--set",
                                "approximator.time_scale=200", "--out", str(out)],
                               env=server.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True)  # fmt: skip
     try:
-        assert client.stdout.readline().startswith("running full (200 s")
-        server.wait_for(r"qbss-pin serve: run paper --controller full --no-progress")
+        assert client.stdout.readline().startswith(first_line)
+        server.wait_for(rf"qbss-pin serve: run paper --controller {controller} --no-progress")
         assert client.poll() is None and not out.exists()  # provably unfinished
         client.send_signal(signal.SIGINT)
         assert client.wait(timeout=300) == 130

@@ -119,23 +119,31 @@ def run_forked(
                 on_result(k, results[-1])
         return results
     _TASKS = tasks
+    pool = ProcessPoolExecutor(
+        n,
+        mp_context=multiprocessing.get_context("fork"),
+        initializer=_start_child,
+        initargs=(os.getpid(),),
+    )
     try:
-        with ProcessPoolExecutor(
-            n,
-            mp_context=multiprocessing.get_context("fork"),
-            initializer=_start_child,
-            initargs=(os.getpid(),),
-        ) as pool:
-            futures = [pool.submit(_run_task, k) for k in range(len(tasks))]
-            index = {future: k for k, future in enumerate(futures)}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=index.__getitem__):
-                    if on_result is not None and future.exception() is None:
-                        on_result(index[future], future.result())
-            return [future.result() for future in futures]
+        futures = [pool.submit(_run_task, k) for k in range(len(tasks))]
+        index = {future: k for k, future in enumerate(futures)}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=index.__getitem__):
+                if on_result is not None and future.exception() is None:
+                    on_result(index[future], future.result())
+        return [future.result() for future in futures]
+    except BaseException:
+        # Ctrl-C or an error here: stop the children now rather than wait for their tasks
+        # (a signal given to this process alone, as a served command gets it, reaches no child)
+        for process in list(getattr(pool, "_processes", None) or {}):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(process, signal.SIGTERM)
+        raise
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         _TASKS = ()
 
 

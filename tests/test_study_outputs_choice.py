@@ -253,3 +253,14 @@ def test_a_study_run_side_by_side_writes_what_it_writes_one_run_at_a_time(tmp_pa
         for run in m.values():
             run.pop("wall_time_s")
     assert metrics[0] == metrics[1]
+
+
+@pytest.mark.parametrize("stem", list(figures_module.FIGURE_CAPTIONS))
+def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
+    figures_module.warm_up(runs=len(runs))  # an empty figure of each layout, drawn once
+    prepared = dict(figures_module._PREPARED)
+    with_prepared = figures_module.plot_study(runs, tmp_path / "prepared", only=[stem])
+    assert len(figures_module._PREPARED) == len(prepared) - 1  # this figure took its layout's
+    fresh = figures_module.plot_study(runs, tmp_path / "fresh", only=[stem])  # a new figure
+    assert [p.read_bytes() for p in with_prepared] == [p.read_bytes() for p in fresh]
+    figures_module._PREPARED.clear()

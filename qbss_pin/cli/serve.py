@@ -199,7 +199,6 @@ def _warm_up() -> None:
     from qbss_pin.viewer.html import write_html
 
     warm_up()  # every compiled kernel (compiled once if the cache is cold)
-    warm_up_figures()
     warm_up_html()
     # a short study drawn once: the figures' and the page's code paths, fonts and labels
     results = {
@@ -208,6 +207,7 @@ def _warm_up() -> None:
     with tempfile.TemporaryDirectory(prefix="qbss-pin-serve-") as folder:
         plot_study(results, folder)
         write_html(results, Path(folder) / "run.html")
+    warm_up_figures(runs=len(CONTROLLERS))  # then an empty figure of each layout, for them
     gc.collect()
     gc.freeze()  # the children's collector leaves the warm objects alone (see forking)
 

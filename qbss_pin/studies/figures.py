@@ -176,21 +176,33 @@ def plot_study(
     return written
 
 
-def warm_up() -> None:
-    """Load what every figure needs by drawing one small figure into memory.
+def warm_up(runs: int = 3) -> None:
+    """Load what every figure needs, and prepare an empty figure of each layout, in memory.
 
-    Matplotlib, its Agg backend and PNG writer, the fonts and the mathtext parser are
-    loaded once; a process forked afterwards (a study's drawing children, see
-    :mod:`qbss_pin.studies.outputs`) starts with them, instead of spending about a second
-    importing Matplotlib in each child.
+    Matplotlib, its Agg backend and PNG writer, the fonts and the mathtext parser are loaded
+    by drawing one small figure. Then one figure of each layout the study's figures use
+    (:data:`_LAYOUTS`; Fig. 7 with 1 to ``runs`` columns) is made and drawn once, empty,
+    into memory, which creates its axes, ticks and renderer. A process forked afterwards (a
+    study's drawing children, see :mod:`qbss_pin.studies.outputs`) starts with them: its
+    first figure of a layout takes the prepared one (:func:`_subplots`) and is drawn in
+    about three quarters of the time, to the same bytes. Calling it again prepares nothing
+    twice.
+
+    Args:
+        runs: The most runs a study of this process will draw (Fig. 7 has a column each).
     """
-    fig, axes = _subplots(1, 1, width=2.0, height=1.5)
+    fig, axes = _new_subplots(1, 1, width=2.0, height=1.5)
     ax = axes[0, 0]
     ax.plot([0.0, 1.0], [1e-3, 1.0], label=r"$\hat\sigma$", **_DESIRED_STYLE)
     ax.set_yscale("log")  # log tick labels are mathtext
     ax.set_title(r"$F_{Id}$ warm-up")
     _finish_axes(ax, "time t [s]", r"$e_{x}$ [m/s$^2$]")
     fig.savefig(io.BytesIO(), format="png", dpi=_DPI)
+    layouts = {*_LAYOUTS.values(), *((3, n, 6.0, 2.4) for n in range(1, runs + 1))}
+    for layout in sorted(layouts - set(_PREPARED)):
+        fig, axes = _new_subplots(*layout)
+        fig.savefig(io.BytesIO(), format="png", dpi=_DPI)  # axes, ticks, the Agg renderer
+        _PREPARED[layout] = (fig, axes)
 
 
 # ---------------------------------------------------------------------- plumbing
@@ -296,12 +308,34 @@ def _finish_axes(ax: Any, xlabel: str | None, ylabel: str, legend: bool = True) 
 _MARGINS = {"left": 1.05, "right": 0.2, "top": 0.4, "bottom": 0.55, "row_gap": 0.18, "col_gap": 1.1}
 
 
-def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
-    """A figure and its axes, without pyplot (no global backend, no figure registry).
+#: The figures' layouts ``(rows, cols, width, height)`` [-, -, in, in] (Fig. 7: 3 rows and
+#: a column per run, 6 in wide each).
+_LAYOUTS: dict[str, tuple[int, int, float, float]] = {
+    "xy_path": (1, 1, 7.0, 6.0),  # Fig. 1
+    "three_rows": (3, 1, 8.0, 2.4),  # Figs. 2-6
+    "four_rows": (4, 1, 8.0, 2.4),  # tracking error
+    "one_row": (1, 1, 8.0, 3.6),  # weights
+}
+#: Empty figures drawn once, by layout, for the first figure of that layout (see warm_up).
+_PREPARED: dict[tuple[int, int, float, float], tuple[Any, Any]] = {}
 
-    The axes sit at fixed margins (:data:`_MARGINS`, in inches) wide enough for the labels
-    of these figures, instead of a tight layout: that measures every text once more before
-    the drawing and cost a third of a figure's time. Rows share their time axis.
+
+def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
+    """A figure and its axes: the prepared one of this layout if there is one, else new.
+
+    A prepared figure (:func:`warm_up`) is taken once: a forked child has its own copy.
+    """
+    prepared = _PREPARED.pop((rows, cols, float(width), float(height)), None)
+    return prepared if prepared is not None else _new_subplots(rows, cols, width, height)
+
+
+def _new_subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
+    """A new figure and its axes, without pyplot (no global backend, no figure registry).
+
+    Each axes is ``width`` x ``height`` inches with its margins; the axes sit at fixed
+    margins (:data:`_MARGINS`, in inches) wide enough for the labels of these figures,
+    instead of a tight layout: that measures every text once more before the drawing and
+    cost a third of a figure's time. Rows share their time axis.
     """
     from matplotlib.figure import Figure
 
@@ -333,7 +367,7 @@ def _desired_run(runs: Mapping[str, SimulationResult]) -> SimulationResult | Non
 
 # ---------------------------------------------------------------------- figures
 def _fig_xy_path(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
-    fig, axes = _subplots(1, 1, width=7.0, height=6.0)
+    fig, axes = _subplots(*_LAYOUTS["xy_path"])
     ax = axes[0, 0]
     reference = _desired_run(runs)
     if reference is not None:
@@ -355,7 +389,7 @@ def _fig_xy_path(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> 
 
 
 def _fig_arm_voltages(runs: Mapping[str, SimulationResult], names: Sequence[str], arm: int) -> Any:
-    fig, axes = _subplots(3)
+    fig, axes = _subplots(*_LAYOUTS["three_rows"])
     for j in range(3):
         ax = axes[j, 0]
         column = 3 * (arm - 1) + j
@@ -373,7 +407,7 @@ def _fig_arm_voltages(runs: Mapping[str, SimulationResult], names: Sequence[str]
 def _fig_internal_force(
     runs: Mapping[str, SimulationResult], names: Sequence[str], arm: int
 ) -> Any:
-    fig, axes = _subplots(3)
+    fig, axes = _subplots(*_LAYOUTS["three_rows"])
     t_end = max(float(r.t[-1]) for r in runs.values())
     t_start = min(float(r.t[0]) for r in runs.values())
     for k, (symbol, unit) in enumerate(_WRENCH):
@@ -406,7 +440,7 @@ def _fig_velocity_estimation_error(
     errors = {n: e for n, e in errors.items() if e is not None}
     if not errors:
         return None
-    fig, axes = _subplots(3)
+    fig, axes = _subplots(*_LAYOUTS["three_rows"])
     for k in range(3):
         ax = axes[k, 0]
         for name, error in errors.items():
@@ -451,7 +485,7 @@ def _fig_uncertainty_estimate(runs: Mapping[str, SimulationResult], names: Seque
 
 
 def _fig_tracking_error(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> Any:
-    fig, axes = _subplots(4)
+    fig, axes = _subplots(*_LAYOUTS["four_rows"])
     errors = {n: tracking_error(r) for n, r in runs.items()}
     ax = axes[0, 0]
     norms = {}
@@ -486,7 +520,7 @@ def _fig_weights(runs: Mapping[str, SimulationResult], names: Sequence[str]) -> 
             norms[name] = value[:, 0]
     if not norms:
         return None
-    fig, axes = _subplots(1, height=3.6)
+    fig, axes = _subplots(*_LAYOUTS["one_row"])
     ax = axes[0, 0]
     for name, norm in norms.items():
         _plot_run(ax, name, names, runs[name], runs[name].t, norm)

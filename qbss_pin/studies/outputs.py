@@ -56,7 +56,7 @@ def check_outputs(outputs: Collection[str] | str) -> tuple[str, ...]:
     return tuple(n for n in STUDY_OUTPUTS if n in names)
 
 
-def start_drawing_helper(figures: bool, html: bool) -> WarmHelper | None:
+def start_drawing_helper(figures: bool, html: bool, runs: int = 3) -> WarmHelper | None:
     """A forked helper that imports the drawing libraries now, while the study simulates.
 
     The figures and ``run.html`` are drawn later by children of this helper, which start
@@ -66,20 +66,22 @@ def start_drawing_helper(figures: bool, html: bool) -> WarmHelper | None:
     drawing then happens as without it.
 
     Args:
-        figures: The study will draw figures.
+        figures: The study will draw figures (the helper also prepares an empty figure of
+            each layout, :func:`qbss_pin.studies.figures.warm_up`).
         html: The study will write ``run.html``.
+        runs: The study's runs (Fig. 7 has a column each).
     """
     if not (figures or html) or not fork_is_safe():
         return None
-    return WarmHelper(warm=functools.partial(_warm_up, figures, html))
+    return WarmHelper(warm=functools.partial(_warm_up, figures, html, runs))
 
 
-def _warm_up(figures: bool, html: bool) -> None:
+def _warm_up(figures: bool, html: bool, runs: int) -> None:
     """Load what the drawing tasks use (run in the helper, see :func:`start_drawing_helper`)."""
     if figures:
         from qbss_pin.studies.figures import warm_up
 
-        warm_up()
+        warm_up(runs)
     if html:
         from qbss_pin.viewer.html import warm_up as warm_up_html
 

@@ -289,7 +289,7 @@ def run_study(
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     draw = {"figures": "figures" in wanted, "html": "html" in wanted}
-    helper = start_drawing_helper(**draw)  # imports Matplotlib while the runs go on
+    helper = start_drawing_helper(**draw, runs=len(entries))  # Matplotlib, during the runs
     try:
         save_to = staging if "results" in wanted else None
         results, metrics = _simulate_all(scenario, entries, progress, log, save_to)

@@ -233,3 +233,49 @@ def test_a_server_stops_when_idle_and_on_stop(tmp_path):
     stopped = _cli(env, "serve", "--stop")
     assert stopped.returncode == 0 and "stopped the server" in stopped.stdout
     assert "does not run" in _cli(env, "serve", "--status").stdout
+
+
+def _strays(server_pid: int) -> list[int]:
+    """Processes forked from the server (its command line) that are not its children."""
+    strays = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == server_pid:
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
+        except (FileNotFoundError, ProcessLookupError, ValueError):
+            continue
+        if b"serve" in cmdline and any(b"qbss-pin" in part for part in cmdline):
+            if int(ppid) != server_pid and state != "Z":
+                strays.append(int(entry.name))
+    return strays
+
+
+def test_ctrl_c_stops_a_served_sweep_and_leaves_no_worker_behind(server, tmp_path):
+    out = tmp_path / "sweep"
+    sweep = ["sweep", "gains", "--workers", "2", "--out", str(out), "--no-summary", "--no-progress"]
+    client = subprocess.Popen([QBSS_PIN, *sweep], env=server.env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        table = out / "results.csv"
+        for _ in range(6000):  # two rows recorded: the 32-run sweep is under way
+            if table.is_file() and len(table.read_text().splitlines()) >= 3:
+                break
+            assert client.poll() is None, client.stderr.read()
+            time.sleep(0.05)
+        assert len(table.read_text().splitlines()) < 33  # provably unfinished
+        client.send_signal(signal.SIGINT)
+        assert client.wait(timeout=300) == 130
+        for _ in range(600):  # the workers get SIGTERM as the sweep stops
+            if not _strays(server.process.pid):
+                break
+            time.sleep(0.1)
+        strays = _strays(server.process.pid)
+        for pid in strays:  # (they would hold the command's stderr open)
+            os.kill(pid, signal.SIGKILL)
+        assert not strays
+        assert "run the same command again to resume" in client.stderr.read()
+    finally:
+        client.kill()
+        client.wait()

@@ -341,10 +341,23 @@ class _PoolOutcomes:
             self.close()
 
     def close(self) -> None:
-        """Cancel the tasks the pool holds and let the children exit (idempotent)."""
+        """Cancel the tasks the pool holds and let the children exit (idempotent).
+
+        Closed before every outcome was handed out (Ctrl-C, SIGTERM, an error), the runs
+        still in the children will not be recorded: the children are ended at once rather
+        than left to finish them. A Ctrl-C at a terminal reaches them anyway; a signal to
+        this process alone (``kill -INT``, or a command served by ``qbss-pin serve``, whose
+        process ends without waiting for its pool) would otherwise leave them running.
+        """
         with self._lock:
             self._closed = True
+        unfinished = self._remaining > 0
+        children = list(getattr(self._pool, "_processes", None) or {})  # pid -> process
         self._pool.shutdown(wait=False, cancel_futures=True)
+        if unfinished:
+            for pid in children:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGTERM)
 
 
 def _pool_result(future: Future) -> Outcome:

@@ -212,3 +212,25 @@ def test_ctrl_c_while_waiting_stops_the_children_at_once(tmp_path):
         str(tmp_path),
     )
     assert done.stdout.strip() == "interrupted [True, True]"
+
+
+def test_the_helper_prepares_only_while_no_tasks_have_come():
+    # _serve with a pipe stand-in that has tasks waiting once the first step has run
+    done = _python("""
+        import functools, os
+        from qbss_pin.utils import forking
+
+        ran = []
+
+        class Pipe:
+            def poll(self):
+                return len(ran) >= 1
+            def recv(self):
+                return [functools.partial(abs, -5)]
+            def send(self, answer):
+                print(answer, ran)
+
+        steps = [functools.partial(ran.append, k) for k in range(3)]
+        forking._serve(Pipe(), lambda: steps, os.getppid())
+    """)
+    assert done.stdout.strip() == "(True, [5]) [0]"

@@ -26,6 +26,7 @@ the y-range follows the completed runs and the axis says that the diverged run i
 
 from __future__ import annotations
 
+import functools
 import io
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -182,15 +183,22 @@ def warm_up(runs: int = 3) -> None:
     Matplotlib, its Agg backend and PNG writer, the fonts and the mathtext parser are loaded
     by drawing one small figure. Then one figure of each layout the study's figures use
     (:data:`_LAYOUTS`; Fig. 7 with 1 to ``runs`` columns) is made and drawn once, empty,
-    into memory, which creates its axes, ticks and renderer. A process forked afterwards (a
-    study's drawing children, see :mod:`qbss_pin.studies.outputs`) starts with them: its
-    first figure of a layout takes the prepared one (:func:`_subplots`) and is drawn in
-    about three quarters of the time, to the same bytes. Calling it again prepares nothing
-    twice.
+    into memory (:func:`preparation_steps`), which creates its axes, ticks and renderer. A
+    process forked afterwards (a study's drawing children, see
+    :mod:`qbss_pin.studies.outputs`) starts with them: its first figure of a layout takes
+    the prepared one (:func:`_subplots`) and is drawn in about three quarters of the time,
+    to the same bytes. Calling it again prepares nothing twice.
 
     Args:
         runs: The most runs a study of this process will draw (Fig. 7 has a column each).
     """
+    load_matplotlib()
+    for step in preparation_steps(runs):
+        step()
+
+
+def load_matplotlib() -> None:
+    """Import Matplotlib and draw one small figure: fonts, mathtext parser, PNG writer."""
     fig, axes = _new_subplots(1, 1, width=2.0, height=1.5)
     ax = axes[0, 0]
     ax.plot([0.0, 1.0], [1e-3, 1.0], label=r"$\hat\sigma$", **_DESIRED_STYLE)
@@ -198,8 +206,25 @@ def warm_up(runs: int = 3) -> None:
     ax.set_title(r"$F_{Id}$ warm-up")
     _finish_axes(ax, "time t [s]", r"$e_{x}$ [m/s$^2$]")
     fig.savefig(io.BytesIO(), format="png", dpi=_DPI)
-    layouts = {*_LAYOUTS.values(), *((3, n, 6.0, 2.4) for n in range(1, runs + 1))}
-    for layout in sorted(layouts - set(_PREPARED)):
+
+
+def preparation_steps(runs: int = 3) -> list[Callable[[], None]]:
+    """One step per layout not prepared yet: make its empty figure and draw it once.
+
+    In the order of their use: the three-row layout serves five figures (each drawing
+    child takes its own copy), then the others.
+
+    Args:
+        runs: The most runs a study will draw (Fig. 7 has a column each).
+    """
+    wanted = [_LAYOUTS["three_rows"], _LAYOUTS["four_rows"]]
+    wanted += [(3, n, 6.0, 2.4) for n in range(runs, 0, -1)]
+    wanted += [_LAYOUTS["xy_path"], _LAYOUTS["one_row"]]
+    return [functools.partial(_prepare, layout) for layout in wanted if layout not in _PREPARED]
+
+
+def _prepare(layout: tuple[int, int, float, float]) -> None:
+    if layout not in _PREPARED:
         fig, axes = _new_subplots(*layout)
         fig.savefig(io.BytesIO(), format="png", dpi=_DPI)  # axes, ticks, the Agg renderer
         _PREPARED[layout] = (fig, axes)

@@ -76,16 +76,23 @@ def start_drawing_helper(figures: bool, html: bool, runs: int = 3) -> WarmHelper
     return WarmHelper(warm=functools.partial(_warm_up, figures, html, runs))
 
 
-def _warm_up(figures: bool, html: bool, runs: int) -> None:
-    """Load what the drawing tasks use (run in the helper, see :func:`start_drawing_helper`)."""
-    if figures:
-        from qbss_pin.studies.figures import warm_up
+def _warm_up(figures: bool, html: bool, runs: int) -> list[Callable[[], None]]:
+    """Load what the drawing tasks use (run in the helper, see :func:`start_drawing_helper`).
 
-        warm_up(runs)
+    Returns the optional steps: an empty figure of each layout, which the helper prepares
+    while the runs go on (:func:`qbss_pin.studies.figures.preparation_steps`).
+    """
+    steps: list[Callable[[], None]] = []
+    if figures:
+        from qbss_pin.studies.figures import load_matplotlib, preparation_steps
+
+        load_matplotlib()
+        steps = preparation_steps(runs)
     if html:
         from qbss_pin.viewer.html import warm_up as warm_up_html
 
         warm_up_html()
+    return steps
 
 
 def draw_figures_and_html(

@@ -29,7 +29,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
@@ -162,7 +162,9 @@ class WarmHelper:
 
     Args:
         warm: What the child does first; an exception there is ignored (the tasks then
-            pay for it themselves).
+            pay for it themselves). It may return further steps (callables without
+            arguments), optional preparation: the child runs them one by one until the
+            tasks arrive, so that they never wait for it.
 
     Examples:
         >>> import functools, math
@@ -171,7 +173,7 @@ class WarmHelper:
         [2.0, 3]
     """
 
-    def __init__(self, warm: Callable[[], None]) -> None:
+    def __init__(self, warm: Callable[[], Iterable[Callable[[], Any]] | None]) -> None:
         if not fork_is_safe():
             raise RuntimeError("WarmHelper needs a single-threaded Linux process (fork_is_safe)")
         parent_pid = os.getpid()
@@ -235,11 +237,17 @@ class WarmHelper:
         self.close()
 
 
-def _serve(conn: Any, warm: Callable[[], None], parent_pid: int) -> None:
+def _serve(conn: Any, warm: Callable[[], Any], parent_pid: int) -> None:
     """The helper's life: warm up, wait for one batch, run it, answer, end."""
     _start_child(parent_pid)
+    more: Iterable[Callable[[], Any]] = ()
     with contextlib.suppress(Exception):
-        warm()
+        more = warm() or ()
+    for step in more:  # optional preparation, while the tasks have not come
+        if conn.poll():
+            break
+        with contextlib.suppress(Exception):
+            step()
     try:
         tasks = conn.recv()
     except (EOFError, OSError):  # the parent closed its end: nothing to do

@@ -279,3 +279,38 @@ def test_ctrl_c_stops_a_served_sweep_and_leaves_no_worker_behind(server, tmp_pat
     finally:
         client.kill()
         client.wait()
+
+
+def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
+    # a request that bypasses the client, with a working folder that does not exist
+    import socket
+
+    path = next((runtime / "qbss_pin").glob("*.sock"))
+    request = json.dumps({"argv": ["list"], "cwd": "/no/such/folder", "env": {}, "umask": 18})
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
+        connection.connect(str(path))
+        header = resident_client._HEADER.pack(len(request))
+        socket.send_fds(connection, [header + request.encode()], [0, 1, 2])
+        answer = connection.makefile("r").read()  # until the child closes the connection
+    assert answer == ""  # the child failed at once (chdir), without a status
+    for _ in range(600):  # and it ended: it did not go on in the server's loop
+        if not _children(server.process.pid):
+            break
+        time.sleep(0.1)
+    assert not _children(server.process.pid)
+    assert path.exists()  # its socket is still there (the child did not unwind the server)
+    assert "a server runs" in _cli(server.env, "serve", "--status").stdout
+
+
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) child processes of ``pid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            if int(ppid) == pid and state != "Z":
+                found.append(int(entry.name))
+    return found

@@ -115,6 +115,10 @@ def forward(argv: Sequence[str]) -> int | None:
         connection.close()
         return None
     with connection:
+        try:
+            os.getcwd()
+        except OSError:  # the working folder is gone: let the command say so itself
+            return None
         return _run_remotely(connection, list(argv))
 
 

@@ -168,9 +168,13 @@ def serve(idle_s: float, path: Path | None = None) -> int:
                     continue
                 payload, fds = request
                 pid = os.fork()
-                if pid == 0:  # the child: run the command, then leave without cleanup
-                    listener.close()
-                    os._exit(_run_command(connection, payload, fds))
+                if pid == 0:  # the child: run the command, then leave, whatever happens
+                    status = 1
+                    try:
+                        listener.close()
+                        status = _run_command(connection, payload, fds)
+                    finally:
+                        os._exit(status)  # never back into this loop
                 for fd in fds:
                     os.close(fd)
                 children.add(pid)

@@ -235,20 +235,24 @@ def test_a_server_stops_when_idle_and_on_stop(tmp_path):
     assert "does not run" in _cli(env, "serve", "--status").stdout
 
 
-def _strays(server_pid: int) -> list[int]:
-    """Processes forked from the server (its command line) that are not its children."""
+def _strays(server: Server) -> list[int]:
+    """Processes forked from ``server`` (its environment) that are no longer its children.
+
+    A fork keeps the environment block its program started with, so the server's private
+    ``XDG_RUNTIME_DIR`` names its descendants, even orphaned ones, and no other server's.
+    """
+    mark = f"XDG_RUNTIME_DIR={server.env['XDG_RUNTIME_DIR']}".encode()
     strays = []
     for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == server_pid:
+        if not entry.name.isdigit() or int(entry.name) == server.process.pid:
             continue
         try:
-            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            environ = (entry / "environ").read_bytes().split(b"\0")
             state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
-        except (FileNotFoundError, ProcessLookupError, ValueError):
+        except (FileNotFoundError, ProcessLookupError, PermissionError, ValueError):
             continue
-        if b"serve" in cmdline and any(b"qbss-pin" in part for part in cmdline):
-            if int(ppid) != server_pid and state != "Z":
-                strays.append(int(entry.name))
+        if mark in environ and int(ppid) != server.process.pid and state != "Z":
+            strays.append(int(entry.name))
     return strays
 
 
@@ -268,10 +272,10 @@ def test_ctrl_c_stops_a_served_sweep_and_leaves_no_worker_behind(server, tmp_pat
         client.send_signal(signal.SIGINT)
         assert client.wait(timeout=300) == 130
         for _ in range(600):  # the workers get SIGTERM as the sweep stops
-            if not _strays(server.process.pid):
+            if not _strays(server):
                 break
             time.sleep(0.1)
-        strays = _strays(server.process.pid)
+        strays = _strays(server)
         for pid in strays:  # (they would hold the command's stderr open)
             os.kill(pid, signal.SIGKILL)
         assert not strays

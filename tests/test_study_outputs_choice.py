@@ -264,3 +264,51 @@ def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
     fresh = figures_module.plot_study(runs, tmp_path / "fresh", only=[stem])  # a new figure
     assert [p.read_bytes() for p in with_prepared] == [p.read_bytes() for p in fresh]
     figures_module._PREPARED.clear()
+
+
+_OBJECT_RUNS_HERE = """
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import qbss_pin as qp
+
+scenario = qp.load_scenario("paper")
+
+
+class CountingPD(qp.Controller):
+    # a PD on the object (the Controller docstring's), counting its calls on the object
+
+    name = "counting-pd"
+
+    def __init__(self, cell, trajectory):
+        self.cell, self.trajectory, self.calls = cell, trajectory, 0
+
+    def reference(self, t):
+        return self.trajectory.evaluate(t)
+
+    def evaluate(self, t, z, meas):
+        self.calls += 1
+        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        u = xdd_d + 100.0 * (x_d - meas.x_o) + 20.0 * (xd_d - meas.xd_o)
+        v = self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, np.zeros(6))
+        return v, np.zeros(0)
+
+
+lines = []
+mine = CountingPD(qp.build_cell(scenario), qp.build_trajectory(scenario))
+qp.run_study(scenario, ["full", mine], Path(sys.argv[1]), horizon=0.2, log=lines.append,
+             outputs="metrics")
+print(lines[0])
+print(mine.calls > 0)
+"""
+
+
+def test_a_controller_object_runs_here_and_keeps_its_state(tmp_path):
+    done = subprocess.run([sys.executable, "-c", _OBJECT_RUNS_HERE, str(tmp_path / "s")],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    first, counted = done.stdout.splitlines()[-2:]
+    assert first == "running full (0.2 s, continuous) ..."  # one after the other
+    assert counted == "True"  # the object that ran is the one passed

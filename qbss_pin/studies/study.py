@@ -232,7 +232,9 @@ def run_study(
         controllers: Controller names (``full``, ``observer``, ``full-filtered``, or
             registered with :func:`~qbss_pin.studies.builders.register_controller`) and
             controller objects of your own, in any mix; each run is named by its
-            controller's name.
+            controller's name. Named controllers run side by side, one per core, where
+            this process may fork (Linux, one thread); with a controller object among
+            them, the runs go one after the other, here.
         out: Output folder (see the module docstring for what it holds).
         force: Replace an existing, non-empty ``out``.
         progress: Progress bars on stderr (``None``: on a terminal only).
@@ -323,7 +325,9 @@ def _simulate_all(
     """Run every controller of a study; side by side, one per core, when this process may fork.
 
     Each run is the same computation wherever it happens (a forked child starts as a copy
-    of this process), so the results do not depend on how many run at a time.
+    of this process), so the results do not depend on how many run at a time. Controller
+    objects of your own run here, one after the other, as they always did: a run in a child
+    would leave the object you passed as it was before the run.
 
     Args:
         scenario: The study settings.
@@ -343,7 +347,8 @@ def _simulate_all(
     workers = min(len(entries), usable_cores())
     names = [name for name, _ in entries]
     ensure_warm()  # a cold cache compiles here, once, not in every child
-    if workers > 1 and fork_is_safe():
+    by_name = all(controller is None for _, controller in entries)
+    if workers > 1 and by_name and fork_is_safe():
         log(f"running {', '.join(names)} {what}, {workers} at a time ...")
         tasks = [
             functools.partial(_run_entry, scenario, name, controller, progress, save_to, k)

@@ -77,35 +77,10 @@ def _msgpack_ext(value: Any) -> Any:
 def _quaternion(matrix: Array) -> list[float]:
     """The rotation of a homogeneous ``matrix`` as meshcat's ``[x, y, z, w]``, ``w >= 0``.
 
-    A rigid placement (an orthonormal rotation: the arms' links and the object) takes the
-    exact closed form (Shepperd's method, 30 times sooner); a scaled one (a mesh with a scale)
-    the nearest quaternion, as meshcat's animation computes it for every matrix
-    (``meshcat.transformations.quaternion_from_matrix``). Both give the same quaternion to
-    rounding (``tests/test_viewer_html_frames.py``).
+    One matrix of :func:`_quaternions` (the closed form for a rigid placement, meshcat's
+    nearest quaternion for a scaled one).
     """
-    R = np.asarray(matrix, dtype=float)[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() >= 1e-9:
-        import meshcat.transformations as tf
-
-        q = tf.quaternion_from_matrix(matrix)  # (w, x, y, z), w >= 0
-        return [q[1], q[2], q[3], q[0]]
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    trace = r00 + r11 + r22
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    return [x, y, z, w]
+    return _quaternions(np.asarray(matrix, dtype=float)[None])[0].tolist()
 
 
 def _animation_frame_class() -> type:
@@ -398,16 +373,24 @@ def _moved_along_normal(geometry: Any, placement: Any) -> Array:
 
 
 def _quaternions(T: Array) -> Array:
-    """:func:`_quaternion` of each homogeneous matrix of ``T`` (n, 4, 4), as (n, 4).
+    """The rotation of each homogeneous matrix of ``T`` (n, 4, 4) as meshcat's ``[x, y, z, w]``.
 
-    The closed form's branches, taken element by element with the same operations in the
-    same order: the same doubles as :func:`_quaternion` gives one matrix at a time.
+    A rigid placement (an orthonormal rotation: the arms' links and the object) takes the
+    exact closed form (Shepperd's method, its four branches taken element by element; 30
+    times sooner than meshcat's eigenvalue problem per matrix); a scaled one (a mesh with a
+    scale) the nearest quaternion, as meshcat's animation computes it for every matrix
+    (``meshcat.transformations.quaternion_from_matrix``). Both give the same quaternion to
+    rounding (``tests/test_viewer_html_frames.py``); ``w >= 0``. Returns (n, 4).
     """
     R = T[:, :3, :3]
     out = np.empty((len(T), 4))
     rigid = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) < 1e-9
-    for k in np.flatnonzero(~rigid):
-        out[k] = _quaternion(T[k])
+    if not rigid.all():
+        import meshcat.transformations as tf
+
+        for k in np.flatnonzero(~rigid):
+            q = tf.quaternion_from_matrix(T[k])  # (w, x, y, z), w >= 0
+            out[k] = [q[1], q[2], q[3], q[0]]
     r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
     r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
     r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]

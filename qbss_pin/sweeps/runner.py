@@ -60,7 +60,7 @@ from qbss_pin.sweeps.cell_variation import CellVariation
 from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
 from qbss_pin.utils.atomic_io import write_text_atomic
-from qbss_pin.utils.forking import fork_is_safe
+from qbss_pin.utils.forking import end_workers, fork_is_safe
 
 #: Columns of every table before the parameters.
 ID_COLUMNS = ("run_id", "controller", "grid_index", "sample", "sample_seed")
@@ -351,13 +351,9 @@ class _PoolOutcomes:
         """
         with self._lock:
             self._closed = True
-        unfinished = self._remaining > 0
-        children = list(getattr(self._pool, "_processes", None) or {})  # pid -> process
+        if self._remaining > 0:
+            end_workers(self._pool)
         self._pool.shutdown(wait=False, cancel_futures=True)
-        if unfinished:
-            for pid in children:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGTERM)
 
 
 def _pool_result(future: Future) -> Outcome:

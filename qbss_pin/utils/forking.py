@@ -138,13 +138,23 @@ def run_forked(
     except BaseException:
         # Ctrl-C or an error here: stop the children now rather than wait for their tasks
         # (a signal given to this process alone, as a served command gets it, reaches no child)
-        for process in list(getattr(pool, "_processes", None) or {}):
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(process, signal.SIGTERM)
+        end_workers(pool)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         _TASKS = ()
+
+
+def end_workers(pool: ProcessPoolExecutor) -> None:
+    """Send SIGTERM to the worker processes of ``pool`` now, whatever they are running.
+
+    For a pool whose remaining results will not be used (Ctrl-C, an error): shutting it
+    down would wait for the tasks in its workers, which a signal given to this process
+    alone never reaches. Call it before ``pool.shutdown``, which forgets the workers.
+    """
+    for pid in list(getattr(pool, "_processes", None) or {}):  # pid -> process
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)
 
 
 class WarmHelper:

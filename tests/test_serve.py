@@ -293,7 +293,7 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
     request = json.dumps({"argv": ["list"], "cwd": "/no/such/folder", "env": {}, "umask": 18})
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
-        header = resident_client._HEADER.pack(len(request))
+        header = resident_client.REQUEST_HEADER.pack(len(request))
         socket.send_fds(connection, [header + request.encode()], [0, 1, 2])
         answer = connection.makefile("r").read()  # until the child closes the connection
     assert answer == ""  # the child failed at once (chdir), without a status

@@ -36,7 +36,8 @@ KEY_ENV_NAMES = ("XDG_CACHE_HOME", "MATPLOTLIBRC")
 NO_SERVER_ENV = "QBSS_PIN_NO_SERVER"
 #: Signals this command passes on to the server's child that runs it.
 FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
-_HEADER = struct.Struct("!Q")  # length of the JSON request that follows
+#: Before each request: the length of the JSON that follows (the protocol of qbss-pin serve).
+REQUEST_HEADER = struct.Struct("!Q")
 
 
 def package_root() -> Path:
@@ -103,6 +104,10 @@ def forward(argv: Sequence[str]) -> int | None:
     """
     if os.environ.get(NO_SERVER_ENV) or (argv and argv[0] == "serve"):
         return None
+    try:
+        cwd = os.getcwd()
+    except OSError:  # the working folder is gone: let the command say so itself
+        return None
     path = socket_path()
     if not path.exists():
         return None
@@ -115,22 +120,18 @@ def forward(argv: Sequence[str]) -> int | None:
         connection.close()
         return None
     with connection:
-        try:
-            os.getcwd()
-        except OSError:  # the working folder is gone: let the command say so itself
-            return None
-        return _run_remotely(connection, list(argv))
+        return _run_remotely(connection, list(argv), cwd)
 
 
-def _run_remotely(connection: socket.socket, argv: list[str]) -> int:
+def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
     """Send the request, pass signals on to the child that runs it, return its status."""
     umask = os.umask(0)
     os.umask(umask)
     request = json.dumps(
-        {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": umask}
+        {"argv": argv, "cwd": cwd, "env": dict(os.environ), "umask": umask}
     ).encode()
     try:
-        socket.send_fds(connection, [_HEADER.pack(len(request)) + request], [0, 1, 2])
+        socket.send_fds(connection, [REQUEST_HEADER.pack(len(request)) + request], [0, 1, 2])
     except OSError:
         return _lost()
     reader = connection.makefile("r", encoding="utf-8")

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from qbss_pin.cli.resident_client import (
-    _HEADER,
+    REQUEST_HEADER,
     private_folder_problem,
     server_key,
     socket_folder,
@@ -235,14 +235,14 @@ def _answers(path: Path) -> bool:
             probe.connect(str(path))
         except OSError:
             return False
-        probe.sendall(_HEADER.pack(0))  # an empty request: the server drops it
+        probe.sendall(REQUEST_HEADER.pack(0))  # an empty request: the server drops it
     return True
 
 
 def _send_stop(path: Path) -> None:
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
-        connection.sendall(_HEADER.pack(len(_STOP)) + _STOP)
+        connection.sendall(REQUEST_HEADER.pack(len(_STOP)) + _STOP)
     for _ in range(200):  # the server removes its socket as it stops
         if not path.exists():
             return
@@ -262,10 +262,10 @@ def _read_request(connection: socket.socket) -> tuple[dict, list[int]] | bytes |
     fds: list[int] = []
     try:
         data, fds, _flags, _addr = socket.recv_fds(connection, 1 << 16, 3)
-        if len(data) < _HEADER.size:
+        if len(data) < REQUEST_HEADER.size:
             raise ValueError("short request")
-        (size,) = _HEADER.unpack(data[: _HEADER.size])
-        body = data[_HEADER.size :]
+        (size,) = REQUEST_HEADER.unpack(data[: REQUEST_HEADER.size])
+        body = data[REQUEST_HEADER.size :]
         while len(body) < size:
             chunk = connection.recv(size - len(body))
             if not chunk:

@@ -149,6 +149,12 @@ def test_a_served_command_works_in_its_own_folder_with_its_own_umask(server, tmp
     assert metrics.is_file() and metrics.stat().st_mode & 0o777 == 0o600
 
 
+def _sigint_as_at_a_terminal() -> None:
+    """A shell running this suite in the background ignores SIGINT, and children inherit it
+    (a command started so ignores Ctrl-C, served or not): give the command the default."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("controller", "first_line"),
     [("full", "running full (200 s"), ("both", "running full, observer (200 s")],
@@ -161,7 +167,7 @@ def test_ctrl_c_given_to_the_command_stops_the_served_run(server, tmp_path, cont
                                "--no-progress", "--set", "simulation.horizon=200", "--set",
                                "approximator.time_scale=200", "--out", str(out)],
                               env=server.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True)  # fmt: skip
+                              text=True, preexec_fn=_sigint_as_at_a_terminal)  # fmt: skip
     try:
         assert client.stdout.readline().startswith(first_line)
         server.wait_for(rf"qbss-pin serve: run paper --controller {controller} --no-progress")
@@ -260,7 +266,8 @@ def test_ctrl_c_stops_a_served_sweep_and_leaves_no_worker_behind(server, tmp_pat
     out = tmp_path / "sweep"
     sweep = ["sweep", "gains", "--workers", "2", "--out", str(out), "--no-summary", "--no-progress"]
     client = subprocess.Popen([QBSS_PIN, *sweep], env=server.env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+                              stderr=subprocess.PIPE, text=True,
+                              preexec_fn=_sigint_as_at_a_terminal)  # fmt: skip
     try:
         table = out / "results.csv"
         for _ in range(6000):  # two rows recorded: the 32-run sweep is under way
@@ -318,3 +325,41 @@ def _children(pid: int) -> list[int]:
             if int(ppid) == pid and state != "Z":
                 found.append(int(entry.name))
     return found
+
+
+def test_a_signal_before_the_childs_pid_is_passed_on_once_it_comes(tmp_path):
+    # a stand-in server: it takes the request (the command catches its signals before it
+    # sends one), lets the test signal the command, and only then names a "child": a
+    # sleeping process, which must get the SIGINT the command received before it knew it
+    import socket
+
+    runtime = tmp_path / "rt"
+    (runtime / "qbss_pin").mkdir(parents=True, mode=0o700)
+    runtime.chmod(0o700)
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(runtime)}
+    env.pop(resident_client.NO_SERVER_ENV, None)
+    path = runtime / "qbss_pin" / f"{resident_client.server_key(env)}.sock"
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as listener:
+        listener.bind(str(path))
+        listener.listen(1)
+        client = subprocess.Popen([QBSS_PIN, "list"], env=env, stdout=subprocess.PIPE,
+                                  preexec_fn=_sigint_as_at_a_terminal)  # fmt: skip
+        try:
+            listener.settimeout(300)
+            connection, _ = listener.accept()
+            with connection:
+                _data, fds, _flags, _address = socket.recv_fds(connection, 1 << 16, 3)
+                for fd in fds:
+                    os.close(fd)
+                client.send_signal(signal.SIGINT)  # the command has no child's pid yet
+                time.sleep(0.5)  # (nothing to wait for: it must keep the signal, not lose it)
+                connection.sendall(f"pid {sleeper.pid}\n".encode())
+                assert sleeper.wait(timeout=300) == -signal.SIGINT  # passed on
+                connection.sendall(b"exit 130\n")
+            assert client.wait(timeout=300) == 130
+        finally:
+            sleeper.kill()
+            client.kill()
+            sleeper.wait()
+            client.wait()

@@ -124,7 +124,27 @@ def forward(argv: Sequence[str]) -> int | None:
 
 
 def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
-    """Send the request, pass signals on to the child that runs it, return its status."""
+    """Send the request, pass signals on to the child that runs it, return its status.
+
+    The signals are caught before the request leaves: one that arrives before the child's
+    pid does is passed on as soon as it does. A signal this command was started ignoring
+    (a background job's SIGINT) stays ignored, as it would in a command on its own.
+    """
+    child: list[int] = []  # the child's pid, once known
+    early: list[int] = []  # signals caught before that
+
+    def pass_on(signum: int, _frame: object) -> None:
+        if not child:
+            early.append(signum)
+            return
+        try:
+            os.kill(child[0], signum)
+        except ProcessLookupError:
+            pass
+
+    for signum in FORWARDED_SIGNALS:
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, pass_on)
     umask = os.umask(0)
     os.umask(umask)
     request = json.dumps(
@@ -138,16 +158,9 @@ def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
     first = reader.readline().split()
     if first[:1] != ["pid"]:
         return _lost()
-    child = int(first[1])
-
-    def pass_on(signum: int, _frame: object) -> None:
-        try:
-            os.kill(child, signum)
-        except ProcessLookupError:
-            pass
-
-    for signum in FORWARDED_SIGNALS:
-        signal.signal(signum, pass_on)
+    child.append(int(first[1]))
+    for signum in early:
+        pass_on(signum, None)
     last = reader.readline().split()
     if last[:1] != ["exit"]:
         return _lost()

@@ -19,6 +19,7 @@ import numpy as np
 
 from qbss_pin.errors import QbssPinError
 from qbss_pin.utils.atomic_io import write_text_atomic
+from qbss_pin.utils.interrupts import interrupts_restored
 
 #: Initial object pose of the paper study: x_d(0) of the lemniscate (85) + (0.05, -0.05, 0).
 PAPER_INITIAL_POSE = (0.5 * np.cos(4.0) + 0.05, 1.65 - 0.05, 0.0)
@@ -389,7 +390,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"qbss-pin: warning: {message}", file=sys.stderr, flush=True)
 
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), interrupts_restored():
             warnings.showwarning = show
             return int(args.func(args))
     except QbssPinError as exc:

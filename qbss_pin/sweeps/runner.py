@@ -61,6 +61,7 @@ from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.utils.forking import end_workers, fork_is_safe
+from qbss_pin.utils.interrupts import reraise_interrupt
 
 #: Columns of every table before the parameters.
 ID_COLUMNS = ("run_id", "controller", "grid_index", "sample", "sample_seed")
@@ -144,6 +145,7 @@ def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) ->
             error_kind = measured.get("failure_kind") or ""
             error_message = measured.get("failure_message") or ""
         except Exception as exc:  # a failing run is a result, not the end of the sweep
+            reraise_interrupt(exc)  # unless it is a Ctrl-C that a compiled kernel caught
             status, error_kind, error_message = "failed", type(exc).__name__, str(exc)
     tracking = measured.get(TRACKING_METRIC)
     stable = status == "completed" and tracking is not None
@@ -216,7 +218,8 @@ def _warm_worker() -> None:
             scenario = with_horizon(load_scenario("paper"), 0.01)
             for name in CONTROLLERS:
                 run_controller(scenario, name, progress=False)
-        except Exception:  # a failed warm-up costs only speed
+        except Exception as exc:  # a failed warm-up costs only speed
+            reraise_interrupt(exc)
             return
     _warmed = True
 

@@ -30,6 +30,7 @@ from qbss_pin.errors import (
     UnknownJointError,
     UnknownRobotError,
     UnreachablePoseError,
+    WorkspaceError,
 )
 from qbss_pin.model.cell_description import (
     cell_description_from_text,
@@ -227,6 +228,26 @@ def test_a_path_that_needs_a_joint_outside_its_limits(tmp_path: Path, capsys) ->
                  "--out", str(tmp_path / "out")])  # fmt: skip
     err = capsys.readouterr().err
     assert code == 2 and "joint 'panda_joint2'" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("unreachable_at", "error"), [(1.6, JointLimitError), (1.0, WorkspaceError)]
+)
+def test_the_first_sampled_time_that_fails_is_the_one_reported(unreachable_at, error) -> None:
+    """A joint limit first left at 1.51 s, and (made up) a pose out of reach after or before."""
+    scenario = with_values(load_scenario("panda-pair"), {"trajectory.center": [0.3, 0.4]})
+    cell, trajectory = build_cell(scenario), build_trajectory(scenario)
+    out_of_reach, solve = trajectory.evaluate(unreachable_at)[0], cell.ik
+
+    def ik(x_o):
+        if np.allclose(x_o, out_of_reach):
+            raise UnreachablePoseError("made up", arm=1, shortfall=0.01)
+        return solve(x_o)
+
+    cell.ik = ik
+    with pytest.raises(error) as info:
+        check_workspace(scenario, cell)
+    assert info.value.time == pytest.approx(min(1.51, unreachable_at))
 
 
 # --------------------------------------------------------------------------- trajectory

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import platform
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.options import SimulationOptions
-from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult
+from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult, write_npz
 
 ARRAYS = ("t", *ARRAY_FIELDS, "controller_states")
 
@@ -110,10 +111,14 @@ def test_failing_save_leaves_the_earlier_result_intact(tmp_path: Path, monkeypat
     earlier.save(tmp_path / "run")
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
 
-    def disk_full(*args, **kwargs):
-        raise OSError("No space left on device")
+    write = zipfile.ZipFile.writestr
 
-    monkeypatch.setattr(np, "savez_compressed", disk_full)
+    def disk_full(archive, *args, **kwargs):  # the first member is written, then the disk fills
+        if archive.namelist():
+            raise OSError("No space left on device")
+        write(archive, *args, **kwargs)
+
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", disk_full)
     with pytest.raises(OSError, match="No space left"):
         synthetic(9, seed=4).save(tmp_path / "run")
     after = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
@@ -180,3 +185,32 @@ def test_load_of_a_damaged_result_raises_result_file_error(tmp_path: Path, damag
         path.with_suffix(".json").write_text("{not json")
     with pytest.raises(ResultFileError, match=r"run\.npz"):
         SimulationResult.load(path)
+
+
+def test_an_npz_member_is_compressed_only_when_it_compresses(tmp_path: Path):
+    rng = np.random.default_rng(7)
+    arrays = {
+        "noise": rng.normal(size=(4001, 6)),  # measured series: incompressible
+        "weights": np.repeat(rng.normal(size=(1, 99)), 4001, axis=0),  # repetitive
+        "with_nan": np.where(rng.random((50, 3)) < 0.2, np.nan, 1.0),
+        "empty": np.empty((0, 6)),
+        "flags": rng.random(300) < 0.5,
+        "index": np.arange(-5, 5, dtype=np.int32),
+    }
+    write_npz(tmp_path / "r.npz", arrays)
+    with np.load(tmp_path / "r.npz") as loaded, np.load(_reference(tmp_path, arrays)) as ref:
+        assert loaded.files == ref.files == list(arrays)
+        for name, value in arrays.items():  # numpy reads what savez_compressed writes
+            assert loaded[name].dtype == ref[name].dtype == value.dtype
+            np.testing.assert_array_equal(loaded[name], value)
+            np.testing.assert_array_equal(ref[name], value)
+    methods = {i.filename: i.compress_type for i in zipfile.ZipFile(tmp_path / "r.npz").infolist()}
+    assert methods["noise.npy"] == zipfile.ZIP_STORED
+    assert methods["weights.npy"] == zipfile.ZIP_DEFLATED
+    sizes = {i.filename: i.compress_size for i in zipfile.ZipFile(tmp_path / "r.npz").infolist()}
+    assert sizes["weights.npy"] < 0.1 * arrays["weights"].nbytes
+
+
+def _reference(folder: Path, arrays: dict[str, np.ndarray]) -> Path:
+    np.savez_compressed(folder / "reference.npz", **arrays)
+    return folder / "reference.npz"

@@ -213,6 +213,19 @@ def test_the_pandas_other_elbow_branch_is_outside_joint_4s_limits(cells) -> None
         panda.elbow = 1
 
 
+def test_the_batch_limit_check_agrees_with_the_one_pose_check(cells) -> None:
+    panda = cells["ur5-panda"].arms[1]  # finite limits on every kept joint
+    rng = np.random.default_rng(11)
+    span = panda.upper - panda.lower
+    q = panda.lower + span * rng.uniform(-0.1, 1.1, size=(400, 3))
+    q[:30] = np.where(rng.random((30, 3)) < 0.5, panda.lower, panda.upper)  # on a limit
+    q[30:40] = panda.upper + 5e-10  # within the tolerance
+    q[40:50] = panda.lower - 2e-9  # beyond it
+    expected = [panda.limit_violation(row) is None for row in q]
+    np.testing.assert_array_equal(panda.within_limits(q), expected)
+    assert 0 < sum(expected) < len(q)
+
+
 def test_standing_mount() -> None:
     """Root z along cell +y, the common axis on the plane normal, the ee in z = 0."""
     robot = load_robot("ur5")

@@ -208,6 +208,16 @@ class PlanarArm:
                 return i
         return None
 
+    def within_limits(self, q: ArrayLike) -> NDArray[np.bool_]:
+        """Whether each row of ``q`` (n, 3) [rad] lies within the joint limits (n,).
+
+        The batch form of :meth:`limit_violation` (same tolerance): row ``k`` is ``True``
+        exactly when ``limit_violation(q[k])`` is ``None``.
+        """
+        qa = np.asarray(q, dtype=float)
+        lower, upper = self.lower - _LIMIT_TOL, self.upper + _LIMIT_TOL
+        return np.all((lower <= qa) & (qa <= upper), axis=-1)
+
     def check_limits(self, q: ArrayLike, arm_label: int = 1, what: str = "the pose") -> None:
         """Raise :class:`~qbss_pin.errors.JointLimitError` if ``q`` [rad] leaves a joint's limits.
 

@@ -106,30 +106,42 @@ def check_workspace(
     )
     horizon = scenario.simulation.horizon
     times = np.arange(0.0, horizon + 0.5 * step, step)
-    worst = (0.0, 0.0, 1)
-    for t in times:
-        x_d = trajectory.evaluate(float(t))[0]
+    poses = np.empty((len(times), 3))
+    joints = np.empty((len(times), 6))
+    unreachable: UnreachablePoseError | None = None
+    for k, t in enumerate(times):  # up to the first unreachable sample
+        poses[k] = trajectory.evaluate(float(t))[0]
         try:
-            q = cell.ik(x_d)
+            joints[k] = cell.ik(poses[k])
         except UnreachablePoseError as exc:
-            raise WorkspaceError(
-                f"the desired path ({scenario.trajectory.name}) leaves the workspace of arm "
-                f"{exc.arm} first at t = {t:.3f} s (x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}, "
-                f"{x_d[2]:.4g})), out of reach by {exc.shortfall:.3g} m; the cell "
-                f"{scenario.cell!r} does not cover the path ({exc})",
-                arm=exc.arm,
-                shortfall=exc.shortfall,
-                time=float(t),
-            ) from exc
-        what = (
-            f"the desired path ({scenario.trajectory.name}) first at t = {t:.3f} s (x_d = "
-            f"({x_d[0]:.4g}, {x_d[1]:.4g}, {x_d[2]:.4g}))"
+            unreachable = exc
+            break
+    reached = k if unreachable is not None else len(times)
+
+    def where(k: int) -> str:
+        x_d = poses[k]
+        return (
+            f"the desired path ({scenario.trajectory.name}) first at t = {times[k]:.3f} s "
+            f"(x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}, {x_d[2]:.4g}))"
         )
-        _check_joint_limits(cell, q, float(t), what)
-        kappa = cell.jacobian_condition_numbers(q)
-        k = int(np.argmax(kappa))
-        if kappa[k] > worst[0]:
-            worst = (float(kappa[k]), float(t), k + 1)
+
+    outside = _first_outside_limits(cell, joints[:reached])  # an earlier sample fails first
+    if outside is not None:
+        _check_joint_limits(cell, joints[outside], float(times[outside]), where(outside))
+    if unreachable is not None:
+        t, x_d, exc = float(times[reached]), poses[reached], unreachable
+        raise WorkspaceError(
+            f"the desired path ({scenario.trajectory.name}) leaves the workspace of arm "
+            f"{exc.arm} first at t = {t:.3f} s (x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}, "
+            f"{x_d[2]:.4g})), out of reach by {exc.shortfall:.3g} m; the cell "
+            f"{scenario.cell!r} does not cover the path ({exc})",
+            arm=exc.arm,
+            shortfall=exc.shortfall,
+            time=t,
+        ) from exc
+    kappa = np.array([cell.jacobian_condition_numbers(q) for q in joints])  # (samples, arm)
+    k, arm = np.unravel_index(int(np.argmax(np.nan_to_num(kappa, nan=-np.inf))), kappa.shape)
+    worst = (float(kappa[k, arm]), float(times[k]), int(arm) + 1)  # first sample, first arm
     if worst[0] > condition_warning:
         warnings.warn(
             f"the desired path brings arm {worst[2]} close to a singular configuration: "
@@ -139,6 +151,18 @@ def check_workspace(
             stacklevel=2,
         )
     return WorkspaceCheck(len(times), worst[0], worst[1], worst[2])
+
+
+def _first_outside_limits(cell: CooperativeCell, joints: np.ndarray) -> int | None:
+    """Row of ``joints`` (samples, 6) [rad] where an arm first leaves a joint limit, or ``None``.
+
+    The batch form of :meth:`~qbss_pin.model.planar_arm.PlanarArm.limit_violation`.
+    """
+    inside = np.ones(len(joints), dtype=bool)
+    for i, arm in enumerate(cell.arms):
+        inside &= arm.within_limits(joints[:, 3 * i : 3 * i + 3])
+    rows = np.flatnonzero(~inside)
+    return int(rows[0]) if len(rows) else None
 
 
 def _check_joint_limits(cell: CooperativeCell, q: np.ndarray, t: float | None, what: str) -> None:

@@ -266,6 +266,51 @@ def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
     figures_module._PREPARED.clear()
 
 
+@pytest.mark.parametrize("stem", list(figures_module.FIGURE_CAPTIONS))
+def test_kept_mathtext_parses_draw_the_pixels_of_matplotlibs_own(runs, tmp_path, monkeypatch, stem):
+    from PIL import Image
+
+    kept = figures_module.plot_study(runs, tmp_path / "kept", only=[stem])
+    again = figures_module.plot_study(runs, tmp_path / "again", only=[stem])  # from the cache
+    monkeypatch.setattr(figures_module, "_kept_parser", lambda parser: parser)
+    monkeypatch.setattr(figures_module, "_PNG_OPTIONS", {})  # Pillow's default level, too
+    stock = figures_module.plot_study(runs, tmp_path / "stock", only=[stem])
+    assert [p.read_bytes() for p in kept] == [p.read_bytes() for p in again]
+    for ours, theirs in zip(kept, stock, strict=True):
+        assert np.array_equal(np.asarray(Image.open(ours)), np.asarray(Image.open(theirs)))
+
+
+_DRAW_HERE_THEN_IN_CHILDREN = """
+import sys
+from pathlib import Path
+
+import qbss_pin as qp
+from qbss_pin.studies import figures
+from qbss_pin.studies.outputs import draw_figures_and_html
+from qbss_pin.utils import forking
+
+out = Path(sys.argv[1])
+runs = {n: qp.simulate_scenario("paper", n, horizon=0.6) for n in ("full", "observer")}
+here = figures.plot_study(runs, out / "here" / "figures")  # drawn here: its parses are kept
+assert forking.fork_is_safe()  # a fresh, single-threaded process: the children draw
+in_child = forking.run_forked([figures._kept_parse_count] * 2)
+children = draw_figures_and_html(runs, out / "children", figures=True, html=False)
+print(len(here), len(children), figures._kept_parse_count(), *in_child)
+"""
+
+
+def test_a_forked_child_parses_its_labels_again_and_draws_the_same(tmp_path):
+    """Kept parses hold FreeType fonts, which a forked child may not use (they crashed a
+    served study's figure, now and then: ``FT_Load_Glyph ... invalid outline``)."""
+    done = subprocess.run([sys.executable, "-c", _DRAW_HERE_THEN_IN_CHILDREN, str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    drawn_here, drawn_in_children, kept_here, *kept_in_children = map(int, done.stdout.split())
+    assert drawn_here == drawn_in_children == 9
+    assert kept_here > 20 and kept_in_children == [0, 0]
+    assert _contents(tmp_path / "here") == _contents(tmp_path / "children")
+
+
 _OBJECT_RUNS_HERE = """
 import sys
 from pathlib import Path

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import io
+import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -231,10 +232,87 @@ def _prepare(layout: tuple[int, int, float, float]) -> None:
 
 
 # ---------------------------------------------------------------------- plumbing
+#: Pillow's PNG options: zlib level 1 writes a figure in 60 % of the default level's time
+#: (6), for a file about 13 % larger; the pixels are the same.
+_PNG_OPTIONS: dict[str, Any] = {"compress_level": 1}
+
+
 def _save(fig: Any, destination: Path, fmt: str) -> Path:
+    options = {"pil_kwargs": dict(_PNG_OPTIONS)} if fmt == "png" else {}
     with atomic_path(destination) as tmp:
-        fig.savefig(tmp, format=fmt, dpi=_DPI)
+        fig.savefig(tmp, format=fmt, dpi=_DPI, **options)
     return destination
+
+
+@functools.cache
+def _agg_canvas_class() -> type:
+    """The Agg canvas of these figures, whose renderers share their mathtext parses.
+
+    A figure made without pyplot has a blank canvas, and each PNG it saves is drawn by a
+    new Agg canvas and renderer; each renderer has its own mathtext parser, and Matplotlib
+    caches a parsed label per parser (50 labels in all, fewer than one study draws), so
+    every ``$F_{I,1}$ $f_x$ [N]`` was parsed again for every figure, 8 ms each, a sixth of a
+    figure's time. These figures keep an Agg canvas of this class: its renderer is kept
+    from one drawing to the next (a prepared figure's, too) and parses mathtext with
+    :func:`_kept_parser`, whose parses last for the process (not into a forked child). The
+    pixels are the same (the same parser, once).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    class StudyCanvas(FigureCanvasAgg):
+        def get_renderer(self) -> Any:
+            renderer = super().get_renderer()
+            renderer.mathtext_parser = _kept_parser(renderer.mathtext_parser)
+            return renderer
+
+    return StudyCanvas
+
+
+#: The kept mathtext parsers, by the settings of the parser each stands for.
+_KEPT_PARSERS: dict[tuple[tuple[str, Any], ...], Any] = {}
+
+
+def _kept_parser(parser: Any) -> Any:
+    """A parser like ``parser`` (same settings) whose parsed labels are kept for the process.
+
+    It caches by label, dpi, font and hinting, as Matplotlib's parser does (its private
+    ``_parse_cached``), with room for 1024 labels. Should a Matplotlib release change that
+    method, ``parser`` itself is returned: the figures draw the same, a little slower.
+    """
+    settings = tuple(sorted(vars(parser).items()))
+    kept = _KEPT_PARSERS.get(settings)
+    if kept is None:
+        kept_class = _kept_parser_class(type(parser))
+        if kept_class is None:
+            return parser
+        kept = object.__new__(kept_class)
+        vars(kept).update(vars(parser))
+        _KEPT_PARSERS[settings] = kept
+    return kept
+
+
+def _kept_parse_count() -> int:
+    """How many parsed labels the kept parsers hold in this process."""
+    classes = {type(parser) for parser in _KEPT_PARSERS.values()}
+    return sum(cls._parse_cached.cache_info().currsize for cls in classes)
+
+
+@functools.cache
+def _kept_parser_class(parser_class: type) -> type | None:
+    parse = getattr(getattr(parser_class, "_parse_cached", None), "__wrapped__", None)
+    if parse is None:
+        return None
+
+    class KeptMathTextParser(parser_class):  # type: ignore[misc, valid-type]
+        @functools.lru_cache(1024)  # noqa: B019 - a few parsers, for the process's life
+        def _parse_cached(self, *key: Any) -> Any:
+            return parse(self, *key)
+
+    # a parse holds FreeType fonts, which a forked child may not use (Matplotlib empties
+    # its own font cache there for the same reason): a child parses its labels again
+    if hasattr(os, "register_at_fork"):
+        os.register_at_fork(after_in_child=KeptMathTextParser._parse_cached.cache_clear)
+    return KeptMathTextParser
 
 
 def _failure_time(result: SimulationResult) -> float | None:
@@ -367,6 +445,7 @@ def _new_subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 
     fig_w, fig_h = width * cols, height * rows + 0.6
     m = _MARGINS
     fig = Figure(figsize=(fig_w, fig_h))
+    _agg_canvas_class()(fig)  # kept: PNGs are drawn by its renderer (see _agg_canvas_class)
     axes_w = (fig_w - m["left"] - m["right"] - (cols - 1) * m["col_gap"]) / cols
     axes_h = (fig_h - m["top"] - m["bottom"] - (rows - 1) * m["row_gap"]) / rows
     fig.subplots_adjust(

@@ -234,3 +234,49 @@ def test_the_helper_prepares_only_while_no_tasks_have_come():
         forking._serve(Pipe(), lambda: steps, os.getppid())
     """)
     assert done.stdout.strip() == "(True, [5]) [0]"
+
+
+#: A Ctrl-C that arrives while this process forks, as one in the hooks Python runs then
+#: would: the first fork's after-fork hook in this process signals it (deterministically).
+_CTRL_C_DURING_A_FORK = """
+    import os, signal, sys
+    from qbss_pin.utils import forking
+
+    armed = [True]
+
+    def ctrl_c_now():
+        if armed[0]:
+            armed[0] = False
+            os.kill(os.getpid(), signal.SIGINT)
+
+    os.register_at_fork(after_in_parent=ctrl_c_now)
+    assert forking.fork_is_safe()
+    try:
+        if sys.argv[1] == "run_forked":
+            forking.run_forked([lambda: 1, lambda: 2], workers=2)
+        elif sys.argv[1] == "helper":
+            forking.WarmHelper(warm=lambda: None).close()
+        else:
+            from qbss_pin.sweeps.runner import run_sweep
+            from qbss_pin.sweeps.spec import sweep_from_text
+
+            spec = sweep_from_text(
+                'name = "two"\\nscenario = "paper"\\ncontrollers = ["full"]\\n'
+                '[set]\\n"simulation.horizon" = 0.2\\n[grid]\\n"gains.k_v" = [10.0, 15.0, 20.0]\\n',
+                "two.toml",
+            )
+            run_sweep(spec, sys.argv[2], workers=2, progress=False, summary=False)
+    except KeyboardInterrupt:
+        print("interrupted", armed[0])
+    else:
+        print("went on", armed[0])
+"""
+
+
+@pytest.mark.parametrize("forker", ["run_forked", "helper", "sweep"])
+def test_a_ctrl_c_while_forking_interrupts_instead_of_being_lost(tmp_path, forker):
+    # before: Python raised it inside its own at-fork hook (logging's), printed it as
+    # "Exception ignored" and went on; a served study ran to its end after a Ctrl-C
+    done = _python(_CTRL_C_DURING_A_FORK, forker, str(tmp_path / "sweep"))
+    assert done.stdout.split() == ["interrupted", "False"], done.stderr
+    assert "Exception ignored" not in done.stderr

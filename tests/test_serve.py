@@ -173,8 +173,9 @@ def test_ctrl_c_given_to_the_command_stops_the_served_run(server, tmp_path, cont
         server.wait_for(rf"qbss-pin serve: run paper --controller {controller} --no-progress")
         assert client.poll() is None and not out.exists()  # provably unfinished
         client.send_signal(signal.SIGINT)
-        assert client.wait(timeout=300) == 130
-        assert "KeyboardInterrupt" in client.stderr.read()
+        code, stderr = client.wait(timeout=300), client.stderr.read()
+        assert code == 130, stderr
+        assert "KeyboardInterrupt" in stderr
         assert not out.exists() and not list(tmp_path.glob(".long.*"))  # staging removed
     finally:
         client.kill()
@@ -277,7 +278,7 @@ def test_ctrl_c_stops_a_served_sweep_and_leaves_no_worker_behind(server, tmp_pat
             time.sleep(0.05)
         assert len(table.read_text().splitlines()) < 33  # provably unfinished
         client.send_signal(signal.SIGINT)
-        assert client.wait(timeout=300) == 130
+        assert client.wait(timeout=300) == 130, client.stderr.read()
         for _ in range(600):  # the workers get SIGTERM as the sweep stops
             if not _strays(server):
                 break

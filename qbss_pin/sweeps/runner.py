@@ -60,7 +60,7 @@ from qbss_pin.sweeps.cell_variation import CellVariation
 from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
 from qbss_pin.utils.atomic_io import write_text_atomic
-from qbss_pin.utils.forking import end_workers, fork_is_safe
+from qbss_pin.utils.forking import end_workers, fork_is_safe, held_signals, release_signals
 from qbss_pin.utils.interrupts import reraise_interrupt
 
 #: Columns of every table before the parameters.
@@ -236,6 +236,7 @@ def _forked_child() -> None:
     what it was told and stops the others).
     """
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    release_signals()  # forked while this process held them (see _processes)
 
 
 def _start_method() -> str:
@@ -273,8 +274,10 @@ def _processes(tasks: Sequence[RunTask], job: RunFunction, workers: int) -> _Poo
     )
     outcomes = _PoolOutcomes(pool, tasks, job)
     try:
-        for _ in range(workers - 1):  # a fork pool forks all its children at its first task
-            outcomes.feed()
+        # a fork pool forks all its children at its first task (a Ctrl-C then is held)
+        with held_signals() if method == "fork" else contextlib.nullcontext():
+            for _ in range(workers - 1):
+                outcomes.feed()
     except BaseException:
         outcomes.close()
         raise

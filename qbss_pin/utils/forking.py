@@ -29,7 +29,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
@@ -47,6 +47,39 @@ def usable_cores() -> int:
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
+
+
+#: The signals :func:`held_signals` holds: Ctrl-C and the stop requests a command honours.
+HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM/SIGHUP while this process forks; they arrive when it ends.
+
+    Python runs the at-fork hooks of the libraries it has loaded (``logging``'s, for one)
+    in this process just before and after a fork; a Ctrl-C handled there raises its
+    ``KeyboardInterrupt`` inside the hook, where Python prints it as ignored and goes on: a
+    served ``qbss-pin run`` interrupted while it forked its runs' children ran to its end,
+    one Ctrl-C in four 10 ms after its first line. Held (the thread's signal mask), the
+    signal is delivered as the block ends, and raises in this code. A child forked
+    meanwhile starts with them held too: unless it leaves the block itself (after
+    ``os.fork``), it calls :func:`release_signals` (a pool's initializer does).
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def release_signals() -> None:
+    """In a child forked within :func:`held_signals`: receive those signals again."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
 
 #: ``prctl`` option: the signal this process gets when its parent ends (Linux).
@@ -77,6 +110,7 @@ def _start_child(parent_pid: int) -> None:
     gc.freeze()
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    release_signals()  # forked within held_signals
 
 
 #: The tasks of the current :func:`run_forked` call, read by the forked children.
@@ -126,7 +160,8 @@ def run_forked(
         initargs=(os.getpid(),),
     )
     try:
-        futures = [pool.submit(_run_task, k) for k in range(len(tasks))]
+        with held_signals():  # the first submit forks the children
+            futures = [pool.submit(_run_task, k) for k in range(len(tasks))]
         index = {future: k for k, future in enumerate(futures)}
         pending = set(futures)
         while pending:
@@ -190,7 +225,8 @@ class WarmHelper:
         self._conn, child_end = multiprocessing.Pipe()
         # os.fork, not multiprocessing.Process: a multiprocessing child may not have
         # children of its own when daemonic, and a non-daemonic one is joined at exit
-        self._pid = os.fork()
+        with held_signals():
+            self._pid = os.fork()
         if self._pid == 0:  # the helper
             code = 0
             try:

@@ -60,8 +60,8 @@ def held_signals() -> Iterator[None]:
     Python runs the at-fork hooks of the libraries it has loaded (``logging``'s, for one)
     in this process just before and after a fork; a Ctrl-C handled there raises its
     ``KeyboardInterrupt`` inside the hook, where Python prints it as ignored and goes on: a
-    served ``qbss-pin run`` interrupted while it forked its runs' children ran to its end,
-    one Ctrl-C in four 10 ms after its first line. Held (the thread's signal mask), the
+    served ``qbss-pin run`` interrupted while it forked its runs' children ran to its end
+    (9 of 40 Ctrl-C given 0-1 s after its first line). Held (the thread's signal mask), the
     signal is delivered as the block ends, and raises in this code. A child forked
     meanwhile starts with them held too: unless it leaves the block itself (after
     ``os.fork``), it calls :func:`release_signals` (a pool's initializer does).

@@ -53,12 +53,12 @@ from qbss_pin.simulation.sampled import (
     sampled_data_warnings,
 )
 from qbss_pin.utils import kernel_cache
-from qbss_pin.utils.interrupts import restores_interrupts
+from qbss_pin.utils.interrupts import interrupts_restored
 
 Array = NDArray[np.float64]
 
 
-@restores_interrupts  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
+@interrupts_restored()  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
 def simulate(
     plant: CooperativePlant,
     controller: Controller,

@@ -48,7 +48,7 @@ from qbss_pin.studies.scenario import Scenario, ScenarioError, scenario_to_toml
 from qbss_pin.studies.workspace_check import check_workspace
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.utils.forking import fork_is_safe, run_forked, usable_cores
-from qbss_pin.utils.interrupts import restores_interrupts
+from qbss_pin.utils.interrupts import interrupts_restored
 
 
 class OutputExistsError(QbssPinError):
@@ -83,7 +83,7 @@ class StudyOutcome:
     diverged: list[str]
 
 
-@restores_interrupts  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
+@interrupts_restored()  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
 def run_controller(
     scenario: Scenario,
     name: str,
@@ -217,7 +217,7 @@ def _study_controllers(
     return entries
 
 
-@restores_interrupts
+@interrupts_restored()
 def run_study(
     scenario: Scenario | str,
     controllers: Sequence[str | Controller],

@@ -13,8 +13,9 @@ would then record the interrupt as a failure and go on.
 :func:`reraise_interrupt` turns such an exception back into the interrupt it stands for.
 The places that catch broad exceptions (a sweep's run) call it first; the entry points of a
 run (:func:`~qbss_pin.simulation.engine.simulate`, the studies' ``run_controller`` and
-``run_study``, the command line) are wrapped by :func:`restores_interrupts`, so that a
-script's or a terminal's Ctrl-C comes out as ``KeyboardInterrupt``.
+``run_study``, the command line) run within :func:`interrupts_restored` (a context manager
+that also decorates, ``@interrupts_restored()``), so that a script's or a terminal's Ctrl-C
+comes out as ``KeyboardInterrupt``.
 
 Foundation layer: imports nothing of the package.
 """
@@ -22,12 +23,7 @@ Foundation layer: imports nothing of the package.
 from __future__ import annotations
 
 import contextlib
-import functools
-from collections.abc import Callable, Iterator
-from typing import ParamSpec, TypeVar
-
-_P = ParamSpec("_P")
-_R = TypeVar("_R")
+from collections.abc import Iterator
 
 
 def interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
@@ -61,7 +57,10 @@ def reraise_interrupt(exc: BaseException) -> None:
 
 @contextlib.contextmanager
 def interrupts_restored() -> Iterator[None]:
-    """Within the block, a ``SystemError`` that stands for a Ctrl-C is raised as that Ctrl-C."""
+    """Within the block, a ``SystemError`` that stands for a Ctrl-C is raised as that Ctrl-C.
+
+    Also a decorator (``@interrupts_restored()``): the whole function runs within it.
+    """
     try:
         yield
     except SystemError as exc:
@@ -69,15 +68,4 @@ def interrupts_restored() -> Iterator[None]:
         raise
 
 
-def restores_interrupts(function: Callable[_P, _R]) -> Callable[_P, _R]:
-    """``function`` run within :func:`interrupts_restored` (a decorator)."""
-
-    @functools.wraps(function)
-    def run(*args: _P.args, **kwargs: _P.kwargs) -> _R:
-        with interrupts_restored():
-            return function(*args, **kwargs)
-
-    return run
-
-
-__all__ = ["interrupt_behind", "interrupts_restored", "reraise_interrupt", "restores_interrupts"]
+__all__ = ["interrupt_behind", "interrupts_restored", "reraise_interrupt"]

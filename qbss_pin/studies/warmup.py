@@ -1,5 +1,8 @@
 """Compile every numerical kernel once, ahead of the first run (``qbss-pin warmup``).
 
+It also byte-compiles the package's modules where their ``.pyc`` are missing
+(:mod:`qbss_pin.utils.bytecode`: an editable install has none).
+
 ``make install`` runs it; a pip user runs ``qbss-pin warmup`` once, or lets the first study
 do it: :func:`ensure_warm` (called by ``qbss-pin run``, :func:`~qbss_pin.studies.study.
 simulate_scenario`, :func:`~qbss_pin.studies.study.run_study` and the sweeps) prints one
@@ -39,6 +42,7 @@ from qbss_pin.studies.builders import (
 from qbss_pin.studies.scenario import CONTROLLERS, load_scenario, with_horizon
 from qbss_pin.studies.study import run_controller
 from qbss_pin.utils import kernel_cache
+from qbss_pin.utils.bytecode import compile_package
 
 Array = NDArray[np.float64]
 
@@ -60,6 +64,8 @@ class WarmupReport:
         seconds: Wall time of the warm-up [s].
         cache_folder: Where the compiled kernels are kept.
         missing: Kernels the workload did not reach (should be empty).
+        byte_compiled: The package's modules byte-compiled now (their ``.pyc`` were
+            missing or stale, :func:`~qbss_pin.utils.bytecode.compile_package`).
     """
 
     kernels: int
@@ -68,6 +74,7 @@ class WarmupReport:
     seconds: float
     cache_folder: Path
     missing: tuple[str, ...]
+    byte_compiled: int = 0
 
     def summary(self) -> str:
         """One line for the command line."""
@@ -75,6 +82,8 @@ class WarmupReport:
             how = f"{self.compiled} compiled and cached, {self.loaded} loaded from the cache"
         else:
             how = "loaded from the cache"
+        if self.byte_compiled:
+            how += f"; {self.byte_compiled} modules byte-compiled"
         return (
             f"{self.kernels} numerical kernels ready in {self.seconds:.1f} s ({how}; cache: "
             f"{self.cache_folder})"
@@ -190,6 +199,7 @@ def warm_up(announce: bool = True) -> WarmupReport:
     """
     kernel_cache.announce_if_cold(show=announce)  # once: not again from the runs below
     start = time.perf_counter()
+    byte_compiled = compile_package()  # later processes import without compiling
     dispatchers = kernel_dispatchers()
     before = _counts(dispatchers)
     with warnings.catch_warnings():
@@ -207,6 +217,7 @@ def warm_up(announce: bool = True) -> WarmupReport:
         seconds=seconds,
         cache_folder=kernel_cache.cache_folder(),
         missing=missing,
+        byte_compiled=byte_compiled,
     )
 
 

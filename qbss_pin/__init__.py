@@ -35,7 +35,8 @@ Examples:
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing (4 ms of each command)
 
 #: The installed version (read from the package metadata on first access, like the names below).
 __version__: str
@@ -238,7 +239,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     """Load a public name from its module on first access (PEP 562)."""
     module = "qbss_pin._version" if name == "__version__" else _EXPORTS.get(name)
     if module is None:

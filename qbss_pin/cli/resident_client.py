@@ -14,7 +14,9 @@ environment variables read once at import (``NUMBA_*``, ``QBSS_PIN_*``, ``MPL*``
 ``PYTHON*``, the BLAS thread counts, ``XDG_CACHE_HOME``). Those form the server's key, part
 of its socket's name; anything else (a new release, an edited module) finds no server.
 
-This module imports only the standard library: it runs before anything else of the command.
+This module imports only the standard library, and only the small part of it a command
+needs to reach the server (no :mod:`pathlib`: paths are strings here until a caller asks for
+a :class:`~pathlib.Path`): it runs before anything else of the command.
 """
 
 from __future__ import annotations
@@ -27,7 +29,10 @@ import socket
 import struct
 import sys
 from collections.abc import Sequence
-from pathlib import Path
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing (4 ms of each command)
+if TYPE_CHECKING:
+    from pathlib import Path
 
 #: Environment variables whose value is read at import: part of the server's key.
 KEY_ENV_PREFIXES = ("NUMBA_", "QBSS_PIN_", "MPL", "PYTHON", "OMP_", "OPENBLAS_", "MKL_")
@@ -40,9 +45,9 @@ FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUI
 REQUEST_HEADER = struct.Struct("!Q")
 
 
-def package_root() -> Path:
+def package_root() -> str:
     """The folder of the installed ``qbss_pin`` package."""
-    return Path(__file__).resolve().parent.parent
+    return os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 
 
 def server_key(environ: dict[str, str] | None = None) -> str:
@@ -74,21 +79,33 @@ def socket_folder() -> Path:
 
     Created private (mode 0700) by the server; a folder that others may enter is refused.
     """
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime and os.path.isdir(runtime):
-        return Path(runtime) / "qbss_pin"
-    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(cache) / "qbss_pin" / "serve"
+    from pathlib import Path
+
+    return Path(_socket_folder())
 
 
 def socket_path(key: str | None = None) -> Path:
     """The socket of this installation's server (``<socket_folder>/<key>.sock``)."""
-    return socket_folder() / f"{key or server_key()}.sock"
+    from pathlib import Path
+
+    return Path(_socket_path(key))
 
 
-def private_folder_problem(folder: Path) -> str | None:
+def _socket_folder() -> str:
+    runtime = os.environ.get("XDG_RUNTIME_DIR")
+    if runtime and os.path.isdir(runtime):
+        return os.path.join(runtime, "qbss_pin")
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(cache, "qbss_pin", "serve")
+
+
+def _socket_path(key: str | None = None) -> str:
+    return os.path.join(_socket_folder(), f"{key or server_key()}.sock")
+
+
+def private_folder_problem(folder: str | Path) -> str | None:
     """Why ``folder`` may not hold a server's socket (``None``: it may)."""
-    stat = folder.stat()
+    stat = os.stat(folder)
     if stat.st_uid != os.getuid():
         return f"{folder} belongs to user {stat.st_uid}, not to you ({os.getuid()})"
     if stat.st_mode & 0o077:
@@ -108,14 +125,14 @@ def forward(argv: Sequence[str]) -> int | None:
         cwd = os.getcwd()
     except OSError:  # the working folder is gone: let the command say so itself
         return None
-    path = socket_path()
-    if not path.exists():
+    path = _socket_path()
+    if not os.path.exists(path):
         return None
-    if private_folder_problem(path.parent) is not None:
+    if private_folder_problem(os.path.dirname(path)) is not None:
         return None  # not ours to trust: run here (the server refuses such a folder too)
     connection = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
-        connection.connect(str(path))
+        connection.connect(path)
     except OSError:  # a server that ended without removing its socket
         connection.close()
         return None

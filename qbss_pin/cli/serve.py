@@ -193,7 +193,7 @@ def serve(idle_s: float, path: Path | None = None) -> int:
 
 def _warm_up() -> None:
     """Import and load everything a command may use, so that each child starts with it."""
-    import qbss_pin.cli.commands  # noqa: F401 - every command's module
+    from qbss_pin.cli.commands import build_parser
     from qbss_pin.studies.figures import plot_study
     from qbss_pin.studies.figures import warm_up as warm_up_figures
     from qbss_pin.studies.scenario import CONTROLLERS
@@ -202,6 +202,7 @@ def _warm_up() -> None:
     from qbss_pin.viewer.html import warm_up as warm_up_html
     from qbss_pin.viewer.html import write_html
 
+    build_parser()  # the modules the commands are registered from, argparse's translations
     warm_up()  # every compiled kernel (compiled once if the cache is cold)
     warm_up_html()
     # a short study drawn once: the figures' and the page's code paths, fonts and labels

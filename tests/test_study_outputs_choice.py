@@ -57,6 +57,29 @@ def test_only_the_chosen_outputs_are_written(tmp_path):
     assert outcome.results["full"].completed  # the runs are returned all the same
 
 
+def test_the_returned_results_are_the_saved_ones_read_on_first_use(tmp_path, monkeypatch):
+    from qbss_pin.simulation.result import SimulationResult
+    from qbss_pin.studies.study import SavedResults
+
+    reads = []
+    load = SimulationResult.load.__func__
+    monkeypatch.setattr(SimulationResult, "load",
+                        classmethod(lambda cls, path: reads.append(path) or load(cls, path)))  # fmt: skip
+    outcome = qp.run_study("paper", ["full", "observer"], tmp_path / "s", horizon=0.2,
+                           log=lambda _: None, outputs="results")  # fmt: skip
+    assert isinstance(outcome.results, SavedResults) and reads == []  # nothing read yet
+    assert "full" in outcome.results and "pid" not in outcome.results and reads == []
+    assert list(outcome.results) == ["full", "observer"] and len(outcome.results) == 2
+    observer = outcome.results["observer"]
+    assert reads == [tmp_path / "s" / "observer" / "result.npz"]
+    assert outcome.results["observer"] is observer and len(reads) == 1  # read once
+    saved = qp.load_result(tmp_path / "s" / "observer" / "result.npz")
+    assert np.array_equal(observer.t, saved.t) and np.array_equal(observer.x_o, saved.x_o)
+    assert observer.metadata == saved.metadata
+    with pytest.raises(KeyError, match="pid"):
+        outcome.results["pid"]
+
+
 def test_unknown_outputs_are_refused_with_the_valid_ones(tmp_path, capsys):
     with pytest.raises(qp.ScenarioError, match=r"unknown study output.*'plots'.*figures"):
         check_outputs("results,plots")
@@ -258,9 +281,14 @@ def test_a_study_run_side_by_side_writes_what_it_writes_one_run_at_a_time(tmp_pa
 @pytest.mark.parametrize("stem", list(figures_module.FIGURE_CAPTIONS))
 def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
     figures_module.warm_up(runs=len(runs))  # an empty figure of each layout, drawn once
-    prepared = dict(figures_module._PREPARED)
+    assert figures_module.is_prepared(runs=len(runs))
+
+    def count() -> int:
+        return sum(len(kept) for kept in figures_module._PREPARED.values())
+
+    prepared = count()
     with_prepared = figures_module.plot_study(runs, tmp_path / "prepared", only=[stem])
-    assert len(figures_module._PREPARED) == len(prepared) - 1  # this figure took its layout's
+    assert count() == prepared - 1  # this figure took one of its layout's
     fresh = figures_module.plot_study(runs, tmp_path / "fresh", only=[stem])  # a new figure
     assert [p.read_bytes() for p in with_prepared] == [p.read_bytes() for p in fresh]
     figures_module._PREPARED.clear()
@@ -281,8 +309,25 @@ def test_kept_mathtext_parses_draw_the_pixels_of_matplotlibs_own(runs, tmp_path,
 
 
 _DRAW_HERE_THEN_IN_CHILDREN = """
+import functools
+import os
 import sys
 from pathlib import Path
+
+import matplotlib.mathtext as mathtext
+
+parsed = [0]  # the labels this process parsed itself
+_parse = mathtext.MathTextParser._parse_cached.__wrapped__
+
+
+def counted(self, *key):
+    parsed[0] += 1
+    return _parse(self, *key)
+
+
+mathtext.MathTextParser._parse_cached = functools.lru_cache(50)(counted)
+
+from matplotlib.font_manager import get_font
 
 import qbss_pin as qp
 from qbss_pin.studies import figures
@@ -292,23 +337,57 @@ from qbss_pin.utils import forking
 out = Path(sys.argv[1])
 runs = {n: qp.simulate_scenario("paper", n, horizon=0.6) for n in ("full", "observer")}
 here = figures.plot_study(runs, out / "here" / "figures")  # drawn here: its parses are kept
+parsed_here = parsed[0]
+
+
+def draw_in_child(k):
+    before = parsed[0]
+    figures.plot_study(runs, out / f"child{k}" / "figures")
+    mine = [parse for pid, parse in figures._KEPT_PARSES.values() if pid == os.getpid()]
+    fonts = [glyph[0] for parse in mine for glyph in parse.glyphs]
+    own = all(font is get_font(font.fname) for font in fonts)  # opened in this child
+    return parsed[0] - before, len(mine), len(fonts), int(own)
+
+
 assert forking.fork_is_safe()  # a fresh, single-threaded process: the children draw
-in_child = forking.run_forked([figures._kept_parse_count] * 2)
+in_child = forking.run_forked([functools.partial(draw_in_child, k) for k in range(2)])
 children = draw_figures_and_html(runs, out / "children", figures=True, html=False)
-print(len(here), len(children), figures._kept_parse_count(), *in_child)
+print(len(here), len(children), parsed_here, figures._kept_parse_count(),
+      *[value for child in in_child for value in child])
 """
 
 
-def test_a_forked_child_parses_its_labels_again_and_draws_the_same(tmp_path):
-    """Kept parses hold FreeType fonts, which a forked child may not use (they crashed a
-    served study's figure, now and then: ``FT_Load_Glyph ... invalid outline``)."""
+def test_a_forked_child_draws_the_kept_labels_with_its_own_fonts(tmp_path):
+    """Kept parses list FreeType fonts, which a forked child may not read: their file
+    offset is shared with the other children (they crashed a served study's figure now
+    and then, ``FT_Load_Glyph ... invalid outline``). A child draws them with its own."""
     done = subprocess.run([sys.executable, "-c", _DRAW_HERE_THEN_IN_CHILDREN, str(tmp_path)],
                           capture_output=True, text=True, timeout=600)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    drawn_here, drawn_in_children, kept_here, *kept_in_children = map(int, done.stdout.split())
+    drawn_here, drawn_in_children, parsed_here, kept_here, *children = map(int, done.stdout.split())
     assert drawn_here == drawn_in_children == 9
-    assert kept_here > 20 and kept_in_children == [0, 0]
+    assert parsed_here == kept_here > 20  # every label parsed once here, and kept
+    for k in range(2):
+        parsed, used, fonts, own = children[4 * k : 4 * k + 4]
+        assert parsed == 0 and used == kept_here and fonts > used and own == 1
+    for k in range(2):
+        assert _contents(tmp_path / f"child{k}") == _contents(tmp_path / "here")
     assert _contents(tmp_path / "here") == _contents(tmp_path / "children")
+
+
+def test_a_parse_of_another_shape_is_parsed_again_in_a_child():
+    from collections import namedtuple
+
+    from matplotlib.font_manager import findfont, get_font
+
+    Parse = namedtuple("Parse", "width height depth glyphs rects")
+    font = get_font(findfont("DejaVu Sans"))
+    glyph = (font, 10.0, "x", 91, 0.0, 0.0)
+    moved = figures_module._in_this_process(Parse(1.0, 2.0, 0.5, [glyph], []))
+    assert moved.glyphs == [glyph] and moved.width == 1.0  # this process's face, the rest kept
+    assert figures_module._in_this_process(Parse(1.0, 2.0, 0.5, [("not a font", 1)], [])) is None
+    Raster = namedtuple("Raster", "ox oy width height depth image")
+    assert figures_module._in_this_process(Raster(0, 0, 1, 1, 0, np.zeros((1, 1)))) is None
 
 
 _OBJECT_RUNS_HERE = """

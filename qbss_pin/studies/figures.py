@@ -184,11 +184,11 @@ def warm_up(runs: int = 3) -> None:
     Matplotlib, its Agg backend and PNG writer, the fonts and the mathtext parser are loaded
     by drawing one small figure. Then one figure of each layout the study's figures use
     (:data:`_LAYOUTS`; Fig. 7 with 1 to ``runs`` columns) is made and drawn once, empty,
-    into memory (:func:`preparation_steps`), which creates its axes, ticks and renderer. A
-    process forked afterwards (a study's drawing children, see
-    :mod:`qbss_pin.studies.outputs`) starts with them: its first figure of a layout takes
-    the prepared one (:func:`_subplots`) and is drawn in about three quarters of the time,
-    to the same bytes. Calling it again prepares nothing twice.
+    into memory (:func:`preparation_steps`), which creates its axes, ticks and renderer; the
+    three-row layout, which five figures use, has five copies. A process forked afterwards
+    (a study's drawing children, see :mod:`qbss_pin.studies.outputs`) starts with them:
+    each figure takes a prepared one (:func:`_subplots`) and is drawn in about three
+    quarters of the time, to the same bytes. Calling it again prepares nothing twice.
 
     Args:
         runs: The most runs a study of this process will draw (Fig. 7 has a column each).
@@ -207,13 +207,28 @@ def load_matplotlib() -> None:
     ax.set_title(r"$F_{Id}$ warm-up")
     _finish_axes(ax, "time t [s]", r"$e_{x}$ [m/s$^2$]")
     fig.savefig(io.BytesIO(), format="png", dpi=_DPI)
+    global _loaded
+    _loaded = True
+
+
+_loaded = False
+
+
+def is_prepared(runs: int = 3) -> bool:
+    """Whether this process has done all of :func:`warm_up` for studies of ``runs`` runs.
+
+    Args:
+        runs: The runs of the study to draw (Fig. 7 has a column each).
+    """
+    return _loaded and not preparation_steps(runs)
 
 
 def preparation_steps(runs: int = 3) -> list[Callable[[], None]]:
-    """One step per layout not prepared yet: make its empty figure and draw it once.
+    """One step per prepared figure still to make: an empty figure of a layout, drawn once.
 
-    In the order of their use: the three-row layout serves five figures (each drawing
-    child takes its own copy), then the others.
+    A figure of each layout first, in the order of their use, then a copy more of the
+    three-row layout for each of the other figures that use it (Figs. 2-6): a drawing
+    child draws several figures, and each takes a prepared figure of its own.
 
     Args:
         runs: The most runs a study will draw (Fig. 7 has a column each).
@@ -221,14 +236,32 @@ def preparation_steps(runs: int = 3) -> list[Callable[[], None]]:
     wanted = [_LAYOUTS["three_rows"], _LAYOUTS["four_rows"]]
     wanted += [(3, n, 6.0, 2.4) for n in range(runs, 0, -1)]
     wanted += [_LAYOUTS["xy_path"], _LAYOUTS["one_row"]]
-    return [functools.partial(_prepare, layout) for layout in wanted if layout not in _PREPARED]
+    wanted += [_LAYOUTS["three_rows"]] * (_THREE_ROW_FIGURES - 1)
+    steps, seen = [], dict.fromkeys(wanted, 0)
+    for layout in wanted:
+        seen[layout] += 1
+        if len(_PREPARED.get(layout, ())) < seen[layout]:
+            steps.append(functools.partial(_prepare, layout, seen[layout]))
+    return steps
 
 
-def _prepare(layout: tuple[int, int, float, float]) -> None:
-    if layout not in _PREPARED:
+#: The figures drawn on the three-row layout: Figs. 2-6.
+_THREE_ROW_FIGURES = 5
+#: Major ticks made ahead on each axis of a prepared figure: a figure's axes need up to
+#: about ten, and making a tick (two lines, a grid line, two labels) is most of an axis's
+#: drawing time; an axis draws only the ticks its locator asks for.
+_TICK_POOL = 12
+
+
+def _prepare(layout: tuple[int, int, float, float], copies: int = 1) -> None:
+    kept = _PREPARED.setdefault(layout, [])
+    while len(kept) < copies:
         fig, axes = _new_subplots(*layout)
         fig.savefig(io.BytesIO(), format="png", dpi=_DPI)  # axes, ticks, the Agg renderer
-        _PREPARED[layout] = (fig, axes)
+        for ax in axes.flat:
+            ax.xaxis.get_major_ticks(_TICK_POOL)
+            ax.yaxis.get_major_ticks(_TICK_POOL)
+        kept.append((fig, axes))
 
 
 # ---------------------------------------------------------------------- plumbing
@@ -254,8 +287,8 @@ def _agg_canvas_class() -> type:
     every ``$F_{I,1}$ $f_x$ [N]`` was parsed again for every figure, 8 ms each, a sixth of a
     figure's time. These figures keep an Agg canvas of this class: its renderer is kept
     from one drawing to the next (a prepared figure's, too) and parses mathtext with
-    :func:`_kept_parser`, whose parses last for the process (not into a forked child). The
-    pixels are the same (the same parser, once).
+    :func:`_kept_parser`, whose parses last for the process and serve its forked children
+    (with their own fonts). The pixels are the same (the same parser, once).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -270,14 +303,21 @@ def _agg_canvas_class() -> type:
 
 #: The kept mathtext parsers, by the settings of the parser each stands for.
 _KEPT_PARSERS: dict[tuple[tuple[str, Any], ...], Any] = {}
+#: The kept parses: ``(parser, label, dpi, font, ...) -> (pid, parse)``, the process whose
+#: fonts the parse draws with first (see :func:`_in_this_process`).
+_KEPT_PARSES: dict[tuple[Any, ...], tuple[int, Any]] = {}
+#: At most this many kept parses (a study draws about 40 labels).
+_KEPT_PARSE_LIMIT = 1024
 
 
 def _kept_parser(parser: Any) -> Any:
     """A parser like ``parser`` (same settings) whose parsed labels are kept for the process.
 
     It caches by label, dpi, font and hinting, as Matplotlib's parser does (its private
-    ``_parse_cached``), with room for 1024 labels. Should a Matplotlib release change that
-    method, ``parser`` itself is returned: the figures draw the same, a little slower.
+    ``_parse_cached``), with room for :data:`_KEPT_PARSE_LIMIT` labels, and its parses
+    serve the processes forked from this one too (:func:`_in_this_process`). Should a
+    Matplotlib release change that method, ``parser`` itself is returned: the figures draw
+    the same, a little slower.
     """
     settings = tuple(sorted(vars(parser).items()))
     kept = _KEPT_PARSERS.get(settings)
@@ -291,10 +331,10 @@ def _kept_parser(parser: Any) -> Any:
     return kept
 
 
-def _kept_parse_count() -> int:
-    """How many parsed labels the kept parsers hold in this process."""
-    classes = {type(parser) for parser in _KEPT_PARSERS.values()}
-    return sum(cls._parse_cached.cache_info().currsize for cls in classes)
+def _kept_parse_count(made_here: bool = False) -> int:
+    """How many parsed labels this process keeps (``made_here``: parsed in this process)."""
+    pid = os.getpid()
+    return sum(1 for made_in, _ in _KEPT_PARSES.values() if not made_here or made_in == pid)
 
 
 @functools.cache
@@ -304,15 +344,48 @@ def _kept_parser_class(parser_class: type) -> type | None:
         return None
 
     class KeptMathTextParser(parser_class):  # type: ignore[misc, valid-type]
-        @functools.lru_cache(1024)  # noqa: B019 - a few parsers, for the process's life
         def _parse_cached(self, *key: Any) -> Any:
-            return parse(self, *key)
+            pid = os.getpid()
+            entry = _KEPT_PARSES.get((self, *key))
+            if entry is not None:
+                made_in, kept = entry
+                if made_in != pid:  # parsed before this process was forked
+                    kept = _in_this_process(kept)
+                if kept is not None:
+                    _KEPT_PARSES[(self, *key)] = (pid, kept)
+                    return kept
+            result = parse(self, *key)
+            if len(_KEPT_PARSES) < _KEPT_PARSE_LIMIT:
+                _KEPT_PARSES[(self, *key)] = (pid, result)
+            return result
 
-    # a parse holds FreeType fonts, which a forked child may not use (Matplotlib empties
-    # its own font cache there for the same reason): a child parses its labels again
-    if hasattr(os, "register_at_fork"):
-        os.register_at_fork(after_in_child=KeptMathTextParser._parse_cached.cache_clear)
     return KeptMathTextParser
+
+
+def _in_this_process(parse: Any) -> Any | None:
+    """A parse made in the process this one was forked from, drawing with this one's fonts.
+
+    Agg's parses (Matplotlib's ``VectorParse``) list their glyphs as ``(font, size, char,
+    glyph index, x, y)``; the fonts are FreeType faces that read their file on demand, and
+    a face inherited through a fork shares its file offset with its copies in the other
+    processes: two children drawing at once read each other's glyph data (``FT_Load_Glyph
+    ... invalid outline``). Matplotlib opens its faces again in a forked child (it empties
+    its font cache there); this gives the parse the child's face of each file, so that no
+    inherited face is read. The glyph indices, sizes and positions stay: the pixels are
+    those of the child's own parse. ``None`` for a parse of another shape (another
+    Matplotlib): the child then parses the label itself.
+    """
+    from matplotlib.font_manager import get_font
+    from matplotlib.ft2font import FT2Font
+
+    glyphs = getattr(parse, "glyphs", None)
+    if not hasattr(parse, "_replace") or not isinstance(glyphs, list):
+        return None
+    if not all(isinstance(glyph[0], FT2Font) for glyph in glyphs):
+        return None
+    if any(isinstance(value, FT2Font) for value in parse if value is not glyphs):
+        return None
+    return parse._replace(glyphs=[(get_font(g[0].fname), *g[1:]) for g in glyphs])
 
 
 def _failure_time(result: SimulationResult) -> float | None:
@@ -419,17 +492,17 @@ _LAYOUTS: dict[str, tuple[int, int, float, float]] = {
     "four_rows": (4, 1, 8.0, 2.4),  # tracking error
     "one_row": (1, 1, 8.0, 3.6),  # weights
 }
-#: Empty figures drawn once, by layout, for the first figure of that layout (see warm_up).
-_PREPARED: dict[tuple[int, int, float, float], tuple[Any, Any]] = {}
+#: Empty figures drawn once, by layout, each for one figure of that layout (see warm_up).
+_PREPARED: dict[tuple[int, int, float, float], list[tuple[Any, Any]]] = {}
 
 
 def _subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:
-    """A figure and its axes: the prepared one of this layout if there is one, else new.
+    """A figure and its axes: a prepared one of this layout if one is left, else new.
 
-    A prepared figure (:func:`warm_up`) is taken once: a forked child has its own copy.
+    A prepared figure (:func:`warm_up`) is taken once: a forked child has its own copies.
     """
-    prepared = _PREPARED.pop((rows, cols, float(width), float(height)), None)
-    return prepared if prepared is not None else _new_subplots(rows, cols, width, height)
+    prepared = _PREPARED.get((rows, cols, float(width), float(height)))
+    return prepared.pop() if prepared else _new_subplots(rows, cols, width, height)
 
 
 def _new_subplots(rows: int, cols: int = 1, width: float = 8.0, height: float = 2.4) -> Any:

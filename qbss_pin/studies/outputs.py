@@ -16,7 +16,7 @@ runs go on, and the drawing children are forked from it. The files are the same 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +73,11 @@ def start_drawing_helper(figures: bool, html: bool, runs: int = 3) -> WarmHelper
     """
     if not (figures or html) or not fork_is_safe():
         return None
+    from qbss_pin.studies.figures import is_prepared
+    from qbss_pin.viewer.html import is_warm
+
+    if (not figures or is_prepared(runs)) and (not html or is_warm()):
+        return None  # this process is warm already (qbss-pin serve): draw in its children
     return WarmHelper(warm=functools.partial(_warm_up, figures, html, runs))
 
 
@@ -95,12 +100,27 @@ def _warm_up(figures: bool, html: bool, runs: int) -> list[Callable[[], None]]:
     return steps
 
 
+def save_task(result: SimulationResult, path: Path) -> Callable[[], list[Path]]:
+    """A task of :func:`draw_figures_and_html` that saves ``result`` to ``path`` (``.npz``).
+
+    A study that draws saves the runs it made in its own process this way: while the other
+    drawing tasks run, instead of before them all (0.05 s for a 20 s run).
+    """
+    return functools.partial(_save, result, path)
+
+
+def _save(result: SimulationResult, path: Path) -> list[Path]:
+    result.save(path)
+    return []  # no figure
+
+
 def draw_figures_and_html(
     results: Mapping[str, SimulationResult],
     folder: Path,
     figures: bool,
     html: bool,
     helper: WarmHelper | None = None,
+    first: Sequence[Callable[[], list[Path]]] = (),
 ) -> list[Path]:
     """Draw the study's figures into ``folder/figures`` and its playback into ``folder/run.html``.
 
@@ -111,16 +131,19 @@ def draw_figures_and_html(
         html: Write ``run.html``.
         helper: Draw in the children of this helper (:func:`start_drawing_helper`), which
             receives ``results`` pickled; else in children forked from here, or here.
+        first: Tasks of the same batch, handed out before the drawing (such as
+            :func:`save_task`); picklable, like the drawing tasks, when there is a helper.
+            They run even when nothing is drawn.
 
     Returns:
         The figure files written, in :data:`~qbss_pin.studies.figures.FIGURE_CAPTIONS` order.
     """
-    if not (figures or html):
+    if not (figures or html or first):
         return []
     from qbss_pin.studies.figures import FIGURE_CAPTIONS, plot_study
 
     results = dict(results)
-    tasks: list[Callable[[], Any]] = []
+    tasks: list[Callable[[], Any]] = list(first)
     if html:  # the longest task first
         tasks.append(functools.partial(_write_html, results, folder / "run.html"))
     if figures:

@@ -23,7 +23,7 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,12 +55,61 @@ class OutputExistsError(QbssPinError):
     """The output folder exists and is not empty (pass ``force=True`` / ``--force``)."""
 
 
+class SavedResults(Mapping[str, SimulationResult]):
+    """The runs of a study folder by name, each read from its ``result.npz`` on first use.
+
+    What :func:`run_study` returns as :attr:`StudyOutcome.results`: the runs as the folder
+    holds them, as a later :func:`~qbss_pin.simulation.result.load_result` reads them, at
+    no cost to a caller that does not look (``qbss-pin run``). A run is read once.
+
+    Args:
+        folder: The study folder (``<folder>/<name>/result.npz``).
+        names: The runs, in study order.
+    """
+
+    def __init__(self, folder: Path, names: Sequence[str]) -> None:
+        self._folder = Path(folder)
+        self._names = list(names)
+        self._loaded: dict[str, SimulationResult] = {}
+
+    def __getitem__(self, name: str) -> SimulationResult:
+        """The run ``name``, read from the folder the first time.
+
+        Raises:
+            KeyError: No such run in the study.
+            ResultFileError: Its files are gone or unreadable.
+        """
+        if name not in self._loaded:
+            if name not in self._names:
+                raise KeyError(name)
+            self._loaded[name] = SimulationResult.load(self._folder / name / "result.npz")
+        return self._loaded[name]
+
+    def __contains__(self, name: object) -> bool:
+        """Whether the study has a run ``name`` (without reading it)."""
+        return name in self._names
+
+    def __iter__(self) -> Iterator[str]:
+        """The run names, in study order."""
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        """The number of runs."""
+        return len(self._names)
+
+    def __repr__(self) -> str:
+        """The folder and the run names."""
+        return f"SavedResults({str(self._folder)!r}, {self._names!r})"
+
+
 @dataclass
 class StudyOutcome:
     """What :func:`run_study` produced.
 
     Attributes:
-        results: Simulation result of each controller run (partial for a diverged run).
+        results: Simulation result of each controller run (partial for a diverged run);
+            from :func:`run_study`, a :class:`SavedResults` that reads each run from the
+            folder on first use (in memory when the results were not written).
         metrics: ``run_metrics`` of each run.
         out: The output folder.
         diverged: Names of the runs that stopped early.
@@ -77,7 +126,7 @@ class StudyOutcome:
         observer completed 0.071
     """
 
-    results: dict[str, SimulationResult]
+    results: Mapping[str, SimulationResult]
     metrics: dict[str, dict]
     out: Path
     diverged: list[str]
@@ -250,7 +299,8 @@ def run_study(
             default. ``qbss-pin plot`` and ``qbss-pin html`` make figures and HTML later.
 
     Returns:
-        The results (reloaded from ``out``), their metrics, ``out`` and the diverged runs.
+        The results (read from ``out`` on first use, :class:`SavedResults`), their
+        metrics, ``out`` and the diverged runs.
 
     Raises:
         OutputExistsError: ``out`` exists, is not empty, and ``force`` is false.
@@ -273,6 +323,7 @@ def run_study(
     from qbss_pin.studies.outputs import (
         check_outputs,
         draw_figures_and_html,
+        save_task,
         start_drawing_helper,
     )
     from qbss_pin.studies.report import write_report
@@ -297,12 +348,16 @@ def run_study(
     helper = start_drawing_helper(**draw, runs=len(entries))  # Matplotlib, during the runs
     try:
         save_to = staging if "results" in wanted else None
-        results, metrics = _simulate_all(scenario, entries, progress, log, save_to)
+        drawing = draw["figures"] or draw["html"]  # a batch of tasks the saving can join
+        results, metrics, unsaved = _simulate_all(
+            scenario, entries, progress, log, save_to, save_here=not drawing
+        )
         if "metrics" in wanted:
             write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
         text = scenario_to_toml(scenario)
         write_text_atomic(staging / "scenario.toml", text)
-        figures = draw_figures_and_html(results, staging, helper=helper, **draw)
+        saving = [save_task(results[name], staging / name / "result.npz") for name in unsaved]
+        figures = draw_figures_and_html(results, staging, helper=helper, first=saving, **draw)
         if "report" in wanted:
             write_report(results, metrics, staging, text, figures)
         _replace_folder(staging, out)
@@ -314,7 +369,7 @@ def run_study(
             helper.close()
     diverged = [n for n, m in metrics.items() if m["diverged"]]
     if "results" in wanted:  # what the folder holds, as a later reader will see it
-        results = {n: SimulationResult.load(out / n / "result.npz") for n in results}
+        return StudyOutcome(SavedResults(out, list(results)), metrics, out, diverged)
     return StudyOutcome(results, metrics, out, diverged)
 
 
@@ -324,7 +379,8 @@ def _simulate_all(
     progress: bool | None,
     log: Callable[[str], None],
     save_to: Path | None,
-) -> tuple[dict[str, SimulationResult], dict[str, dict]]:
+    save_here: bool = True,
+) -> tuple[dict[str, SimulationResult], dict[str, dict], list[str]]:
     """Run every controller of a study; side by side, one per core, when this process may fork.
 
     Each run is the same computation wherever it happens (a forked child starts as a copy
@@ -338,9 +394,12 @@ def _simulate_all(
         progress: Progress bars on stderr (``None``: on a terminal only), one line per run.
         log: Where the one-line messages go.
         save_to: Folder in which each run writes ``<name>/result.npz`` (``None``: not saved).
+        save_here: Save the runs made in this process too; ``False`` leaves them to the
+            caller (runs made side by side always save in their own process).
 
     Returns:
-        ``(results, metrics)`` by run name, in the order of ``entries``.
+        ``(results, metrics, unsaved)``: results and metrics by run name, in the order of
+        ``entries``, and the runs of ``save_to`` left to the caller to save.
     """
     from qbss_pin.studies.warmup import ensure_warm
 
@@ -362,15 +421,18 @@ def _simulate_all(
             log(f"  {names[k]} {_summary(*outcome)}")
 
         outcomes = run_forked(tasks, workers, on_result=report)
+        unsaved = []
     else:
         outcomes = []
+        here_to = save_to if save_here else None
         for name, controller in entries:
             log(f"running {name} {what} ...")
-            outcomes.append(_run_entry(scenario, name, controller, progress, save_to))
+            outcomes.append(_run_entry(scenario, name, controller, progress, here_to))
             log(f"  {_summary(*outcomes[-1])}")
+        unsaved = names if save_to is not None and not save_here else []
     results = {name: outcome[0] for name, outcome in zip(names, outcomes, strict=True)}
     metrics = {name: outcome[1] for name, outcome in zip(names, outcomes, strict=True)}
-    return results, metrics
+    return results, metrics, unsaved
 
 
 def _run_entry(

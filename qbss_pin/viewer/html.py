@@ -469,6 +469,16 @@ def warm_up() -> None:
     except ImportError:  # pragma: no cover - the dask extra is not installed
         pass
     _page([], "warm-up", "")  # reads meshcat's inlined script once
+    global _warm
+    _warm = True
+
+
+_warm = False
+
+
+def is_warm() -> bool:
+    """Whether :func:`warm_up` has run in this process (or in the one it was forked from)."""
+    return _warm
 
 
 def write_html(

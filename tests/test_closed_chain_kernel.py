@@ -29,6 +29,26 @@ def test_compiled_ik_equals_reference_solver(cell: CooperativeCell) -> None:
         np.testing.assert_allclose(cell.ik(x), reference, rtol=0, atol=1e-12)
 
 
+def test_ik_of_many_poses_is_the_ik_of_each_up_to_the_first_out_of_reach(
+    cell: CooperativeCell,
+) -> None:
+    from qbss_pin.errors import ParameterError, UnreachablePoseError
+
+    poses = np.array(POSES)
+    q, reached = cell.ik_rows(poses)
+    assert reached == len(poses)
+    np.testing.assert_array_equal(q, np.array([cell.ik(x) for x in POSES]))
+    far = poses.copy()
+    far[57] = (3.0, 3.0, 0.0)  # out of both arms' reach
+    q, reached = cell.ik_rows(far)
+    assert reached == 57
+    np.testing.assert_array_equal(q[:57], np.array([cell.ik(x) for x in POSES[:57]]))
+    with pytest.raises(UnreachablePoseError):
+        cell.ik(far[57])
+    with pytest.raises(ParameterError, match=r"shape \(n, 3\)"):
+        cell.ik_rows(poses[:, :2])
+
+
 def test_compiled_internal_force_equals_projector(cell: CooperativeCell) -> None:
     for x in POSES[:30]:
         F = RNG.normal(scale=10.0, size=6)

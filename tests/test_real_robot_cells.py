@@ -244,7 +244,14 @@ def test_the_first_sampled_time_that_fails_is_the_one_reported(unreachable_at, e
             raise UnreachablePoseError("made up", arm=1, shortfall=0.01)
         return solve(x_o)
 
-    cell.ik = ik
+    rows = cell.ik_rows
+
+    def ik_rows(poses):
+        q, reached = rows(poses)
+        hits = np.flatnonzero(np.all(np.isclose(poses, out_of_reach), axis=1))
+        return q, min(reached, int(hits[0])) if len(hits) else reached
+
+    cell.ik, cell.ik_rows = ik, ik_rows
     with pytest.raises(error) as info:
         check_workspace(scenario, cell)
     assert info.value.time == pytest.approx(min(1.51, unreachable_at))

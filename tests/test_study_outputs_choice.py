@@ -63,8 +63,12 @@ def test_the_returned_results_are_the_saved_ones_read_on_first_use(tmp_path, mon
 
     reads = []
     load = SimulationResult.load.__func__
-    monkeypatch.setattr(SimulationResult, "load",
-                        classmethod(lambda cls, path: reads.append(path) or load(cls, path)))  # fmt: skip
+
+    def counted(cls, path):
+        reads.append(path)
+        return load(cls, path)
+
+    monkeypatch.setattr(SimulationResult, "load", classmethod(counted))
     outcome = qp.run_study("paper", ["full", "observer"], tmp_path / "s", horizon=0.2,
                            log=lambda _: None, outputs="results")  # fmt: skip
     assert isinstance(outcome.results, SavedResults) and reads == []  # nothing read yet

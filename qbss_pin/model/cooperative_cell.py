@@ -45,6 +45,7 @@ from qbss_pin.model.kernels import (
     VelocityBuffers,
     closed_chain_acceleration,
     closed_chain_ik,
+    closed_chain_ik_rows,
     closed_chain_velocity_block,
     closure_errors,
     frame_condition_numbers,
@@ -313,6 +314,24 @@ class CooperativeCell:
             for i, arm in enumerate(self.arms):  # the reference solver raises the error
                 arm.ik(tuple(poses[i]), arm_label=i + 1)
         return q
+
+    def ik_rows(self, poses: ArrayLike) -> tuple[Array, int]:
+        """:meth:`ik` of many object poses, up to the first one out of reach.
+
+        Args:
+            poses: Object poses (n, 3) [m, m, rad].
+
+        Returns:
+            ``(q, reached)``: joint angles (n, 6) [rad], valid in the first ``reached`` rows;
+            ``reached < n`` is the first pose an arm cannot reach (:meth:`ik` of that pose
+            raises the error that says which arm and by how much).
+        """
+        x = np.ascontiguousarray(poses, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ParameterError(f"object poses must have shape (n, 3), got {x.shape}")
+        q = np.zeros((len(x), 6))
+        reached = closed_chain_ik_rows(x, self._ik_table, q, np.empty((len(x), 2)))
+        return q, int(reached)
 
     def end_effector_poses(self, q: ArrayLike) -> Array:
         """Forward kinematics of both arms: (2, 3) end-effector poses [m, m, rad]."""

@@ -494,6 +494,23 @@ def closed_chain_ik_into(
 
 
 @njit(cache=True)
+def closed_chain_ik_rows(
+    poses: np.ndarray, table: np.ndarray, q: np.ndarray, cos_betas: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_ik_into` for each row of ``poses`` (n, 3), up to the first out of reach.
+
+    Writes ``q`` (n, 6) [rad] and ``cos_betas`` (n, 2) row by row.
+
+    Returns:
+        The first row an arm cannot reach (its ``q`` row is not valid), or ``n``.
+    """
+    for k in range(poses.shape[0]):
+        if not closed_chain_ik_into(poses[k], table, q[k], cos_betas[k]):
+            return k
+    return poses.shape[0]
+
+
+@njit(cache=True)
 def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no cover
     """``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` for grasp points ``rho`` (2, 2) [m], ``F`` (6,)."""
     out = np.empty(6)

@@ -251,6 +251,9 @@ _THREE_ROW_FIGURES = 5
 #: about ten, and making a tick (two lines, a grid line, two labels) is most of an axis's
 #: drawing time; an axis draws only the ticks its locator asks for.
 _TICK_POOL = 12
+#: Minor ticks made ahead, by layout and axes: the logarithmic y axis of the tracking
+#: error's first row draws about 40 (eight per decade).
+_MINOR_TICK_POOLS: dict[str, dict[tuple[int, int], int]] = {"four_rows": {(0, 0): 48}}
 
 
 def _prepare(layout: tuple[int, int, float, float], copies: int = 1) -> None:
@@ -261,6 +264,9 @@ def _prepare(layout: tuple[int, int, float, float], copies: int = 1) -> None:
         for ax in axes.flat:
             ax.xaxis.get_major_ticks(_TICK_POOL)
             ax.yaxis.get_major_ticks(_TICK_POOL)
+        for name, pools in _MINOR_TICK_POOLS.items():
+            for (row, col), count in pools.items() if _LAYOUTS[name] == layout else ():
+                axes[row, col].yaxis.get_minor_ticks(count)
         kept.append((fig, axes))
 
 

@@ -106,17 +106,19 @@ def check_workspace(
     )
     horizon = scenario.simulation.horizon
     times = np.arange(0.0, horizon + 0.5 * step, step)
-    poses = np.empty((len(times), 3))
-    joints = np.empty((len(times), 6))
-    unreachable: UnreachablePoseError | None = None
-    for k, t in enumerate(times):  # up to the first unreachable sample
-        poses[k] = trajectory.evaluate(float(t))[0]
-        try:
-            joints[k] = cell.ik(poses[k])
-        except UnreachablePoseError as exc:
-            unreachable = exc
-            break
-    reached = k if unreachable is not None else len(times)
+    poses = np.array([trajectory.evaluate(float(t))[0] for t in times]).reshape(-1, 3)
+    joints = np.zeros((len(times), 6))
+    reached, unreachable = 0, None  # samples solved; the first unreachable one's error
+    while reached < len(times) and unreachable is None:
+        rows, k = cell.ik_rows(poses[reached:])
+        joints[reached : reached + k] = rows[:k]
+        reached += k
+        if reached < len(times):
+            try:  # the reference solver decides, and names the arm and the shortfall
+                joints[reached] = cell.ik(poses[reached])
+                reached += 1
+            except UnreachablePoseError as exc:
+                unreachable = exc
 
     def where(k: int) -> str:
         x_d = poses[k]

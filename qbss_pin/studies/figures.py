@@ -264,9 +264,9 @@ def _prepare(layout: tuple[int, int, float, float], copies: int = 1) -> None:
         for ax in axes.flat:
             ax.xaxis.get_major_ticks(_TICK_POOL)
             ax.yaxis.get_major_ticks(_TICK_POOL)
-        for name, pools in _MINOR_TICK_POOLS.items():
-            for (row, col), count in pools.items() if _LAYOUTS[name] == layout else ():
-                axes[row, col].yaxis.get_minor_ticks(count)
+        minor = next((p for n, p in _MINOR_TICK_POOLS.items() if _LAYOUTS[n] == layout), {})
+        for (row, col), count in minor.items():
+            axes[row, col].yaxis.get_minor_ticks(count)
         kept.append((fig, axes))
 
 
@@ -337,10 +337,9 @@ def _kept_parser(parser: Any) -> Any:
     return kept
 
 
-def _kept_parse_count(made_here: bool = False) -> int:
-    """How many parsed labels this process keeps (``made_here``: parsed in this process)."""
-    pid = os.getpid()
-    return sum(1 for made_in, _ in _KEPT_PARSES.values() if not made_here or made_in == pid)
+def _kept_parse_count() -> int:
+    """How many parsed labels this process keeps."""
+    return len(_KEPT_PARSES)
 
 
 @functools.cache

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import io
 import json
 import platform
 import zipfile
@@ -19,9 +21,11 @@ from qbss_pin.control.trajectories import Lemniscate
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.simulation import npz_writer
 from qbss_pin.simulation.engine import simulate
+from qbss_pin.simulation.npz_writer import write_npz
 from qbss_pin.simulation.options import SimulationOptions
-from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult, write_npz
+from qbss_pin.simulation.result import ARRAY_FIELDS, ResultFileError, SimulationResult
 
 ARRAYS = ("t", *ARRAY_FIELDS, "controller_states")
 
@@ -111,14 +115,15 @@ def test_failing_save_leaves_the_earlier_result_intact(tmp_path: Path, monkeypat
     earlier.save(tmp_path / "run")
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
 
-    write = zipfile.ZipFile.writestr
+    class FillingDisk(io.FileIO):
+        """A file on a disk that fills after its first kilobyte."""
 
-    def disk_full(archive, *args, **kwargs):  # the first member is written, then the disk fills
-        if archive.namelist():
-            raise OSError("No space left on device")
-        write(archive, *args, **kwargs)
+        def write(self, data) -> int:
+            if self.tell() + len(data) > 1024:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return super().write(data)
 
-    monkeypatch.setattr(zipfile.ZipFile, "writestr", disk_full)
+    monkeypatch.setattr(npz_writer, "open", FillingDisk, raising=False)
     with pytest.raises(OSError, match="No space left"):
         synthetic(9, seed=4).save(tmp_path / "run")
     after = {p.name: p.read_bytes() for p in tmp_path.iterdir()}

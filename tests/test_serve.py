@@ -298,6 +298,8 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
     import socket
 
     path = next((runtime / "qbss_pin").glob("*.sock"))
+    spare = _children(server.process.pid)  # the child forked ahead for the next command
+    assert len(spare) == 1
     request = json.dumps({"argv": ["list"], "cwd": "/no/such/folder", "env": {}, "umask": 18})
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
@@ -305,11 +307,12 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
         socket.send_fds(connection, [header + request.encode()], [0, 1, 2])
         answer = connection.makefile("r").read()  # until the child closes the connection
     assert answer == ""  # the child failed at once (chdir), without a status
-    for _ in range(600):  # and it ended: it did not go on in the server's loop
-        if not _children(server.process.pid):
+    for _ in range(600):  # it ended (it did not go on in the server's loop); a new spare waits
+        if len(_children(server.process.pid)) == 1 and _children(server.process.pid) != spare:
             break
         time.sleep(0.1)
-    assert not _children(server.process.pid)
+    assert len(_children(server.process.pid)) == 1
+    assert _children(server.process.pid) != spare
     assert path.exists()  # its socket is still there (the child did not unwind the server)
     assert "a server runs" in _cli(server.env, "serve", "--status").stdout
 
@@ -364,3 +367,45 @@ def test_a_signal_before_the_childs_pid_is_passed_on_once_it_comes(tmp_path):
             client.kill()
             sleeper.wait()
             client.wait()
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has ended (a zombie left for its parent counts as ended)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state == "Z"
+
+
+@pytest.mark.parametrize("how", ["stop", "kill -9"])
+def test_the_spare_child_ends_with_its_server(tmp_path, how):
+    runtime = tmp_path / "rt"
+    runtime.mkdir(mode=0o700)
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(runtime)}
+    env.pop(resident_client.NO_SERVER_ENV, None)
+    served = Server(env, "--idle", "10")
+    served.wait_for(r"ready in")
+    try:
+        for _ in range(600):  # the spare is forked just after the server says it is ready
+            spares = _children(served.process.pid)
+            if spares:
+                break
+            time.sleep(0.1)
+        assert len(spares) == 1
+        assert _cli(env, "list").returncode == 0  # a command taken by the spare, a new spare
+        spare = _children(served.process.pid)
+        assert len(spare) == 1 and spare != spares
+        if how == "stop":
+            assert _cli(env, "serve", "--stop").returncode == 0
+        else:
+            served.process.kill()
+        assert served.process.wait(timeout=120) in (0, -signal.SIGKILL)
+        for _ in range(600):  # the spare sees its pipe to the server close, and ends
+            if _gone(spare[0]):
+                break
+            time.sleep(0.1)
+        assert _gone(spare[0])
+    finally:
+        served.process.kill()
+        served.process.wait()

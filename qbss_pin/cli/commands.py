@@ -8,6 +8,7 @@ still written), 1 on an unexpected error.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -382,9 +383,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@functools.cache
+def command_parser() -> argparse.ArgumentParser:
+    """The parser :func:`main` reads arguments with, built once per process.
+
+    Building it costs about 10 ms (every sub-command's options and help); a served command
+    finds it built by the server's warm-up. Parsing leaves a parser as it was.
+    """
+    return build_parser()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``qbss-pin`` with ``argv`` (default: the process arguments); return the status."""
-    args = build_parser().parse_args(argv)
+    args = command_parser().parse_args(argv)
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
         print(f"qbss-pin: warning: {message}", file=sys.stderr, flush=True)

@@ -21,7 +21,6 @@ a :class:`~pathlib.Path`): it runs before anything else of the command.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import signal
@@ -29,6 +28,11 @@ import socket
 import struct
 import sys
 from collections.abc import Sequence
+
+try:  # hashlib's BLAKE2, without the OpenSSL that importing hashlib loads (4 ms a command)
+    from _blake2 import blake2b
+except ImportError:  # pragma: no cover - a Python built without its own BLAKE2
+    from hashlib import blake2b
 
 TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing (4 ms of each command)
 if TYPE_CHECKING:
@@ -58,7 +62,7 @@ def server_key(environ: dict[str, str] | None = None) -> str:
     :data:`KEY_ENV_NAMES`.
     """
     env = os.environ if environ is None else environ
-    digest = hashlib.sha256()
+    digest = blake2b(digest_size=8)
     digest.update(os.path.realpath(sys.executable).encode())
     digest.update(sys.version.encode())
     files = []
@@ -71,7 +75,7 @@ def server_key(environ: dict[str, str] | None = None) -> str:
     for name in sorted(env):
         if name != NO_SERVER_ENV and (name.startswith(KEY_ENV_PREFIXES) or name in KEY_ENV_NAMES):
             digest.update(f"{name}={env[name]}\n".encode())
-    return digest.hexdigest()[:16]
+    return digest.hexdigest()
 
 
 def socket_folder() -> Path:

@@ -28,6 +28,7 @@ import contextlib
 import gc
 import json
 import os
+import select
 import signal
 import socket
 import struct
@@ -136,7 +137,7 @@ def serve(idle_s: float, path: Path | None = None) -> int:
     finally:
         os.umask(old_mask)
     listener.listen(16)
-    listener.settimeout(0.5)
+    listener.setblocking(False)  # a spare that loses a connection to another goes on waiting
     stopping = {"now": False}
 
     def stop(_signum: int, _frame: object) -> None:
@@ -150,40 +151,27 @@ def serve(idle_s: float, path: Path | None = None) -> int:
         "without one, qbss-pin serve --stop, or Ctrl-C",
         flush=True,
     )
-    children: set[int] = set()
+    spare = _Spare(listener)
+    children: set[int] = set()  # the commands running
     last = time.monotonic()
     try:
+        spare.fork()
         while not stopping["now"] and (children or time.monotonic() - last < idle_s):
             _reap(children)
-            try:
-                connection, _ = listener.accept()
-            except (TimeoutError, InterruptedError):
-                continue
-            with connection:
-                request = _read_request(connection)
-                if request is None:
-                    continue
-                if request == _STOP:
-                    stopping["now"] = True
-                    continue
-                payload, fds = request
-                pid = os.fork()
-                if pid == 0:  # the child: run the command, then leave, whatever happens
-                    status = 1
-                    try:
-                        listener.close()
-                        status = _run_command(connection, payload, fds)
-                    finally:
-                        os._exit(status)  # never back into this loop
-                for fd in fds:
-                    os.close(fd)
-                children.add(pid)
-                last = time.monotonic()
-                print(f"qbss-pin serve: {' '.join(payload['argv'])} (pid {pid})", flush=True)
+            for news, pid in spare.wait(0.5):
+                if news == _TOOK:
+                    children.add(pid)
+                    last = time.monotonic()
+                stopping["now"] |= news == _STOPPED
+                if pid == spare.pid and not stopping["now"]:
+                    spare.fork()  # the next command's
+            if not stopping["now"] and not spare.alive():
+                spare.fork()  # the spare ended before it said so (a quick command), or died
     finally:
-        listener.close()
         with contextlib.suppress(FileNotFoundError):
-            path.unlink()
+            path.unlink()  # new commands run on their own from now on
+        spare.close()  # (one it was already reading runs to its end)
+        listener.close()
         for pid in children:  # let running commands finish; they hold their own sockets
             with contextlib.suppress(ChildProcessError):
                 os.waitpid(pid, 0)
@@ -191,9 +179,106 @@ def serve(idle_s: float, path: Path | None = None) -> int:
     return 0
 
 
+#: What a spare tells the server (a line ``<word> <its pid>`` on a pipe): it took a
+#: command; it got a stop request.
+_TOOK, _STOPPED = "took", "stop"
+
+
+class _Spare:
+    """The server's spare: a child forked ahead of time, which takes the next command.
+
+    A fork of the warm server copies the page tables of its 400 MB: 10-15 ms that a command
+    would wait for if the server forked on its request. Instead one spare, forked while the
+    server waits, takes the next connection itself (:func:`_take_next`), tells the server
+    (a line on a pipe) and runs the command; the server forks the next spare meanwhile. A
+    spare ends when the server closes its end of the other pipe (a stop, or the server
+    killed: the pipe closes with it), without taking a command.
+    """
+
+    def __init__(self, listener: socket.socket) -> None:
+        self.listener = listener
+        self.news, self._news_in = os.pipe()  # spare -> server: _TOOK or _STOPPED lines
+        self._end, self._ended = os.pipe()  # server -> spare: closed when the server stops
+        self._partial = b""  # the start of a line not read whole yet
+        self.pid = 0
+
+    def fork(self) -> None:
+        """Fork the next spare."""
+        pid = os.fork()
+        if pid == 0:  # the spare: wait for a command, run it, then leave, whatever happens
+            status = 1
+            try:
+                os.close(self.news)
+                os.close(self._ended)
+                status = _take_next(self.listener, self._news_in, self._end)
+            finally:
+                os._exit(status)  # never back into the server's loop
+        self.pid = pid
+
+    def wait(self, timeout: float) -> list[tuple[str, int]]:
+        """What the spares said within ``timeout`` seconds: ``(_TOOK or _STOPPED, pid)``."""
+        ready, _, _ = select.select([self.news], [], [], timeout)
+        if not ready:
+            return []
+        *lines, self._partial = (self._partial + os.read(self.news, 4096)).split(b"\n")
+        return [(word.decode(), int(pid)) for word, pid in (line.split() for line in lines)]
+
+    def alive(self) -> bool:
+        """Whether the current spare still waits (it ends only on a command or a stop)."""
+        if not self.pid:
+            return False
+        with contextlib.suppress(ChildProcessError):
+            done, _status = os.waitpid(self.pid, os.WNOHANG)
+            return not done
+        return False
+
+    def close(self) -> None:
+        """End the waiting spare (it sees its pipe close) and wait for it."""
+        os.close(self._ended)
+        os.close(self._end)
+        if self.alive():
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(self.pid, 0)
+        os.close(self.news)
+        os.close(self._news_in)
+
+
+def _take_next(listener: socket.socket, news: int, end: int) -> int:
+    """In a spare: take the next command and run it; 0 when the server stops first.
+
+    Requests that carry no command (a ``--status`` probe, another user's connection) are
+    dropped and the spare goes on waiting; a stop request is passed on to the server.
+    """
+    gc.freeze()  # what the server allocated since its warm-up
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: it ends us
+    while True:
+        ready, _, _ = select.select([listener, end], [], [])
+        if end in ready:  # the server closed its end: it stops
+            return 0
+        try:
+            connection, _ = listener.accept()
+        except (BlockingIOError, InterruptedError):
+            continue
+        with connection:
+            request = _read_request(connection)
+            if request is None:
+                continue
+            if request == _STOP:
+                os.write(news, f"{_STOPPED} {os.getpid()}\n".encode())
+                return 0
+            payload, fds = request
+            print(f"qbss-pin serve: {' '.join(payload['argv'])} (pid {os.getpid()})", flush=True)
+            os.write(news, f"{_TOOK} {os.getpid()}\n".encode())
+            os.close(news)
+            os.close(end)
+            listener.close()
+            return _run_command(connection, payload, fds)
+
+
 def _warm_up() -> None:
     """Import and load everything a command may use, so that each child starts with it."""
-    from qbss_pin.cli.commands import build_parser
+    from qbss_pin.cli.commands import command_parser
     from qbss_pin.studies.figures import plot_study
     from qbss_pin.studies.figures import warm_up as warm_up_figures
     from qbss_pin.studies.scenario import CONTROLLERS
@@ -202,7 +287,7 @@ def _warm_up() -> None:
     from qbss_pin.viewer.html import warm_up as warm_up_html
     from qbss_pin.viewer.html import write_html
 
-    build_parser()  # the modules the commands are registered from, argparse's translations
+    command_parser()  # the commands' parser, with the modules they are registered from
     warm_up()  # every compiled kernel (compiled once if the cache is cold)
     warm_up_html()
     # a short study drawn once: the figures' and the page's code paths, fonts and labels

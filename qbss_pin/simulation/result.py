@@ -1,19 +1,17 @@
 """One simulation run: time series, controller signals and metadata; saved and loaded whole.
 
 A :class:`SimulationResult` is written as two files side by side: ``NAME.npz`` (the arrays;
-those that compress are compressed, see :func:`write_npz`) and ``NAME.json`` (the metadata:
-scenario, options, package versions, status and, for a failed run, what failed and when).
-Both are written atomically, the JSON last, so a reader that finds the JSON finds a complete
-pair.
+those that compress are compressed, on every core: :mod:`~qbss_pin.simulation.npz_writer`)
+and ``NAME.json`` (the metadata: scenario, options, package versions, status and, for a
+failed run, what failed and when). Both are written atomically, the JSON last, so a reader
+that finds the JSON finds a complete pair.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import platform
 import zipfile
-import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -22,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import QbssPinError
+from qbss_pin.simulation.npz_writer import write_npz
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]
@@ -67,44 +66,6 @@ def package_versions() -> dict[str, str]:
         "numba": numba.__version__,
         "python": platform.python_version(),
     }
-
-
-#: A member is compressed when a sample of it shrinks below this fraction of its size.
-COMPRESSED_BELOW = 0.85
-#: Bytes sampled (at the start, the middle and the end of an array) to make that choice.
-_PROBE = 3 * 4096
-
-
-def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write ``arrays`` to the ``.npz`` file ``path``, compressing the members that compress.
-
-    The file is what :func:`numpy.savez_compressed` writes (one ``NAME.npy`` member per
-    array, read by :func:`numpy.load`), except that each member is deflated (zlib level 1)
-    only if a sample of its bytes shrinks below :data:`COMPRESSED_BELOW` of its size, and
-    stored as is otherwise. A simulation's measured series (poses, joint angles, currents,
-    voltages) shrink by 4-6 % at any level and cost 60 % of the compression time; the
-    controller's adapted weights shrink to a third. For a 20 s ``full`` paper run: 0.055 s
-    instead of ``savez_compressed``'s 0.13 s, for a file 4 % larger (3.36 MB, not 3.23 MB).
-    """
-    with zipfile.ZipFile(path, "w", allowZip64=True) as archive:
-        for name, value in arrays.items():
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
-            data = buffer.getbuffer()
-            method = zipfile.ZIP_DEFLATED if _compresses(data) else zipfile.ZIP_STORED
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            archive.writestr(info, data, compress_type=method, compresslevel=1)
-
-
-def _compresses(data: memoryview) -> bool:
-    """Whether ``data`` shrinks below :data:`COMPRESSED_BELOW` (judged on a sample)."""
-    if len(data) <= _PROBE:
-        sample = bytes(data)
-    else:
-        third = _PROBE // 3
-        middle = len(data) // 2
-        sample = b"".join((data[:third], data[middle : middle + third], data[-third:]))
-    return len(zlib.compress(sample, 1)) < COMPRESSED_BELOW * len(sample)
 
 
 @dataclass

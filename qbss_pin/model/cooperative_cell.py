@@ -43,6 +43,7 @@ from qbss_pin.errors import ParameterError, SingularConfigurationError
 from qbss_pin.model import planar
 from qbss_pin.model.kernels import (
     VelocityBuffers,
+    arm_condition_numbers_rows,
     closed_chain_acceleration,
     closed_chain_ik,
     closed_chain_ik_rows,
@@ -655,6 +656,19 @@ class CooperativeCell:
             pin.getFrameJacobian(model, data, f1, _LWA),
             pin.getFrameJacobian(model, data, f2, _LWA),
         )
+
+    def jacobian_condition_number_rows(self, q: ArrayLike) -> Array:
+        """:meth:`jacobian_condition_numbers` at each row of ``q`` (n, 6) [rad]: (n, 2).
+
+        One compiled call for all rows, from the arms' planar chains (the same Jacobians
+        as Pinocchio's, without a Pinocchio call per row).
+        """
+        rows = np.ascontiguousarray(q, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != 6:
+            raise ParameterError(f"joint angles must have shape (n, 6), got {rows.shape}")
+        out = np.empty((len(rows), 2))
+        arm_condition_numbers_rows(rows, self._ik_table, out)
+        return out
 
     def planar_jacobians(self, q: ArrayLike) -> Array:
         """Planar end-effector Jacobian blocks ``J_1, J_2`` (2, 3, 3) at ``q``."""

@@ -511,6 +511,50 @@ def closed_chain_ik_rows(
 
 
 @njit(cache=True)
+def arm_condition_numbers_rows(
+    q: np.ndarray, table: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`condition_numbers` of both arms' planar Jacobians at each row of ``q`` (n, 6).
+
+    The Jacobians come from the planar chain of the IK ``table`` (see
+    :func:`closed_chain_ik`), not from Pinocchio: joint ``j`` of an arm turns about its
+    origin ``o_j`` with the rate ``s_j qd_j``, so its column at the end effector's point
+    ``e`` is ``s_j (-(e_y - o_jy), e_x - o_jx, 1)`` (rows ``x, y, theta``).
+
+    Args:
+        q: Joint angles (n, 6) [rad].
+        table: (2, 26) per-arm parameters in the order of :data:`IK_FIELDS`.
+        out: Condition numbers (n, 2), written (inf where an arm is singular).
+    """
+    J = np.empty((2, 3, 3))
+    origins = np.empty((3, 2))
+    for k in range(q.shape[0]):
+        for i in range(2):
+            p = table[i]
+            # link 1: joint 1 at the chain's origin, turned by theta_1 = s_1 q_1
+            angle = p[2] + p[20] * q[k, 3 * i]
+            origins[0, 0], origins[0, 1] = p[0], p[1]
+            c, s = np.cos(angle), np.sin(angle)
+            origins[1, 0] = p[0] + c * p[3] - s * p[4]
+            origins[1, 1] = p[1] + s * p[3] + c * p[4]
+            angle += p[5] + p[21] * q[k, 3 * i + 1]
+            c, s = np.cos(angle), np.sin(angle)
+            origins[2, 0] = origins[1, 0] + c * p[6] - s * p[7]
+            origins[2, 1] = origins[1, 1] + s * p[6] + c * p[7]
+            angle += p[8] + p[22] * q[k, 3 * i + 2]  # the link-3 frame's orientation
+            # end effector: link 3 * inverse(ee_inverse); its angle is angle - eith
+            c, s = np.cos(angle - p[11]), np.sin(angle - p[11])
+            ex = origins[2, 0] - (c * p[9] - s * p[10])
+            ey = origins[2, 1] - (s * p[9] + c * p[10])
+            for j in range(3):
+                sign = p[20 + j]
+                J[i, 0, j] = -sign * (ey - origins[j, 1])
+                J[i, 1, j] = sign * (ex - origins[j, 0])
+                J[i, 2, j] = sign
+        out[k] = condition_numbers(J)
+
+
+@njit(cache=True)
 def internal_force(rho: np.ndarray, F: np.ndarray) -> np.ndarray:  # pragma: no cover
     """``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` for grasp points ``rho`` (2, 2) [m], ``F`` (6,)."""
     out = np.empty(6)

@@ -141,7 +141,7 @@ def check_workspace(
             shortfall=exc.shortfall,
             time=t,
         ) from exc
-    kappa = np.array([cell.jacobian_condition_numbers(q) for q in joints])  # (samples, arm)
+    kappa = cell.jacobian_condition_number_rows(joints)  # (samples, arm)
     k, arm = np.unravel_index(int(np.argmax(np.nan_to_num(kappa, nan=-np.inf))), kappa.shape)
     worst = (float(kappa[k, arm]), float(times[k]), int(arm) + 1)  # first sample, first arm
     if worst[0] > condition_warning:

@@ -7,10 +7,11 @@ iterating on gains, that is most of the wait. ``qbss-pin serve`` pays it once: i
 everything, loads every kernel (:func:`~qbss_pin.studies.warmup.warm_up`) and warms the
 figure and HTML writers, then waits on a private Unix socket. Each ``qbss-pin`` command
 started meanwhile (:mod:`qbss_pin.cli.resident_client`) is run by a child forked from the
-server, a copy that starts with all of it loaded, in the command's own folder, environment
-and umask, writing to the command's own terminal or pipes; its exit status is the
-command's. The results are those of a command run on its own: the same code on the same
-inputs, in a fresh copy of a process that has run nothing but the warm-up.
+server ahead of time (a spare, which takes the next connection itself: :class:`_Spare`), a
+copy that starts with all of it loaded, in the command's own folder, environment and umask,
+writing to the command's own terminal or pipes; its exit status is the command's. The
+results are those of a command run on its own: the same code on the same inputs, in a fresh
+copy of a process that has run nothing but the warm-up.
 
 The server listens on ``<socket folder>/<key>.sock`` (mode 0600 in a 0700 folder, see
 :func:`~qbss_pin.cli.resident_client.socket_folder`) and serves only the user who started

@@ -298,8 +298,7 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
     import socket
 
     path = next((runtime / "qbss_pin").glob("*.sock"))
-    spare = _children(server.process.pid)  # the child forked ahead for the next command
-    assert len(spare) == 1
+    spare = _spare(server.process.pid)  # the child forked ahead for the next command
     request = json.dumps({"argv": ["list"], "cwd": "/no/such/folder", "env": {}, "umask": 18})
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
@@ -307,12 +306,8 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
         socket.send_fds(connection, [header + request.encode()], [0, 1, 2])
         answer = connection.makefile("r").read()  # until the child closes the connection
     assert answer == ""  # the child failed at once (chdir), without a status
-    for _ in range(600):  # it ended (it did not go on in the server's loop); a new spare waits
-        if len(_children(server.process.pid)) == 1 and _children(server.process.pid) != spare:
-            break
-        time.sleep(0.1)
-    assert len(_children(server.process.pid)) == 1
-    assert _children(server.process.pid) != spare
+    # it ended (it did not go on in the server's loop), and a new spare waits in its place
+    _spare(server.process.pid, not_this=spare)
     assert path.exists()  # its socket is still there (the child did not unwind the server)
     assert "a server runs" in _cli(server.env, "serve", "--status").stdout
 
@@ -329,6 +324,22 @@ def _children(pid: int) -> list[int]:
             if int(ppid) == pid and state != "Z":
                 found.append(int(entry.name))
     return found
+
+
+def _spare(server: int, not_this: int | None = None) -> int:
+    """The server's spare child, once it is the server's only child (and not ``not_this``).
+
+    A spare stays in the server's process group; a child that took a command has left it
+    (``setpgid``), and ends soon after its command's exit status.
+    """
+    for _ in range(600):
+        children = _children(server)
+        if len(children) == 1 and children[0] != not_this:
+            group = (Path("/proc") / str(children[0]) / "stat").read_text().rsplit(")", 1)[1]
+            if int(group.split()[2]) == os.getpgid(server):
+                return children[0]
+        time.sleep(0.1)
+    pytest.fail(f"server {server} has children {_children(server)}, not one new spare")
 
 
 def test_a_signal_before_the_childs_pid_is_passed_on_once_it_comes(tmp_path):
@@ -387,25 +398,19 @@ def test_the_spare_child_ends_with_its_server(tmp_path, how):
     served = Server(env, "--idle", "10")
     served.wait_for(r"ready in")
     try:
-        for _ in range(600):  # the spare is forked just after the server says it is ready
-            spares = _children(served.process.pid)
-            if spares:
-                break
-            time.sleep(0.1)
-        assert len(spares) == 1
-        assert _cli(env, "list").returncode == 0  # a command taken by the spare, a new spare
-        spare = _children(served.process.pid)
-        assert len(spare) == 1 and spare != spares
+        first = _spare(served.process.pid)  # forked just after the server says it is ready
+        assert _cli(env, "list").returncode == 0  # a command taken by the spare
+        spare = _spare(served.process.pid, not_this=first)  # and a new spare
         if how == "stop":
             assert _cli(env, "serve", "--stop").returncode == 0
         else:
             served.process.kill()
         assert served.process.wait(timeout=120) in (0, -signal.SIGKILL)
         for _ in range(600):  # the spare sees its pipe to the server close, and ends
-            if _gone(spare[0]):
+            if _gone(spare):
                 break
             time.sleep(0.1)
-        assert _gone(spare[0])
+        assert _gone(spare)
     finally:
         served.process.kill()
         served.process.wait()

@@ -217,7 +217,7 @@ class _Spare:
         self.pid = pid
 
     def wait(self, timeout: float) -> list[tuple[str, int]]:
-        """What the spares said within ``timeout`` seconds: ``(_TOOK or _STOPPED, pid)``."""
+        """What the spares said within ``timeout`` seconds: ``(_TOOK or _STOPPED, pid)`` each."""
         ready, _, _ = select.select([self.news], [], [], timeout)
         if not ready:
             return []
@@ -269,7 +269,9 @@ def _take_next(listener: socket.socket, news: int, end: int) -> int:
                 os.write(news, f"{_STOPPED} {os.getpid()}\n".encode())
                 return 0
             payload, fds = request
-            print(f"qbss-pin serve: {' '.join(payload['argv'])} (pid {os.getpid()})", flush=True)
+            line = f"qbss-pin serve: {' '.join(payload['argv'])} (pid {os.getpid()})"
+            with contextlib.suppress(OSError, ValueError):  # the server's log may be gone
+                print(line, flush=True)
             os.write(news, f"{_TOOK} {os.getpid()}\n".encode())
             os.close(news)
             os.close(end)

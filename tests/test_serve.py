@@ -255,10 +255,10 @@ def _strays(server: Server) -> list[int]:
             continue
         try:
             environ = (entry / "environ").read_bytes().split(b"\0")
-            state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
-        except (FileNotFoundError, ProcessLookupError, PermissionError, ValueError):
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
             continue
-        if mark in environ and int(ppid) != server.process.pid and state != "Z":
+        stat = _stat(int(entry.name))
+        if stat and mark in environ and stat[1] != server.process.pid and stat[0] != "Z":
             strays.append(int(entry.name))
     return strays
 
@@ -312,16 +312,22 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
     assert "a server runs" in _cli(server.env, "serve", "--status").stdout
 
 
+def _stat(pid: int) -> tuple[str, int, int] | None:
+    """``(state, parent pid, process group)`` of process ``pid``, or ``None`` once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return fields[0], int(fields[1]), int(fields[2])
+
+
 def _children(pid: int) -> list[int]:
     """Live (not zombie) child processes of ``pid``."""
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
-            try:
-                state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
-            except (FileNotFoundError, ProcessLookupError):
-                continue
-            if int(ppid) == pid and state != "Z":
+            stat = _stat(int(entry.name))
+            if stat and stat[1] == pid and stat[0] != "Z":
                 found.append(int(entry.name))
     return found
 
@@ -335,8 +341,8 @@ def _spare(server: int, not_this: int | None = None) -> int:
     for _ in range(600):
         children = _children(server)
         if len(children) == 1 and children[0] != not_this:
-            group = (Path("/proc") / str(children[0]) / "stat").read_text().rsplit(")", 1)[1]
-            if int(group.split()[2]) == os.getpgid(server):
+            stat = _stat(children[0])
+            if stat and stat[2] == os.getpgid(server):
                 return children[0]
         time.sleep(0.1)
     pytest.fail(f"server {server} has children {_children(server)}, not one new spare")
@@ -382,11 +388,8 @@ def test_a_signal_before_the_childs_pid_is_passed_on_once_it_comes(tmp_path):
 
 def _gone(pid: int) -> bool:
     """Whether process ``pid`` has ended (a zombie left for its parent counts as ended)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, ProcessLookupError):
-        return True
-    return state == "Z"
+    stat = _stat(pid)
+    return stat is None or stat[0] == "Z"
 
 
 @pytest.mark.parametrize("how", ["stop", "kill -9"])

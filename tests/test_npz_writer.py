@@ -7,6 +7,7 @@ written by :func:`numpy.savez_compressed`.
 
 from __future__ import annotations
 
+import io
 import itertools
 import zipfile
 import zlib
@@ -30,6 +31,10 @@ def _arrays() -> dict[str, np.ndarray]:
         "flags": rng.random(300) < 0.5,
         "index": np.arange(-5, 5, dtype=np.int32),
         "signal__σ": rng.normal(size=(10, 2)),  # a name that is not ASCII
+        # not C-ordered, hence written out rather than read in place
+        "fortran": np.asfortranarray(rng.normal(size=(300, 7))),
+        "strided": np.arange(3000.0)[::3],
+        "record": np.array([(1, 2.5), (3, -1.0)], dtype=[("k", "<i4"), ("v", "<f8")]),
     }
 
 
@@ -75,7 +80,7 @@ def test_the_archive_holds_what_savez_compressed_writes(tmp_path):
     # chunk, which has no earlier row to refer to
     with zipfile.ZipFile(tmp_path / "reference.npz") as reference:
         npy = reference.read("weights.npy")
-    one_stream = len(zlib.compress(npy, npz_writer.LEVEL))
+    one_stream = len(npz_writer.zlib_codec.compress(npy, npz_writer.LEVEL))
     restarts = len(npy) // npz_writer.CHUNK_BYTES
     assert _sizes(tmp_path / "r.npz")["weights.npy"] < one_stream + restarts * 1024
 
@@ -99,6 +104,30 @@ def test_one_core_and_the_zipfile_fallback_write_the_same_archive_contents(
         assert [(i.filename, i.compress_type) for i in a.infolist()] == [
             (i.filename, i.compress_type) for i in b.infolist()
         ]
+
+
+@pytest.mark.filterwarnings("ignore:Stored array in format 2.0")
+def test_a_member_holds_the_bytes_numpy_writes_for_its_array():
+    arrays = _arrays()
+    # a header too long for .npy version 1.0 (65535 bytes): numpy picks version 2.0
+    arrays["wide"] = np.zeros(2, dtype=[(f"field_{k:05d}", "<f4") for k in range(7000)])
+    for name, value in arrays.items():
+        expected = io.BytesIO()
+        np.lib.format.write_array(expected, value, allow_pickle=False)
+        member = npz_writer._member(name, value)
+        assert member.header + bytes(member.data) == expected.getvalue(), name
+        assert member.size == len(expected.getvalue())
+
+
+def test_without_zlib_ng_the_standard_zlib_writes_the_same_contents(tmp_path, monkeypatch):
+    arrays = _arrays()
+    write_npz(tmp_path / "ng.npz", arrays)
+    monkeypatch.setattr(npz_writer, "zlib_codec", zlib)
+    write_npz(tmp_path / "zlib.npz", arrays)
+    _check(tmp_path / "zlib.npz", arrays)
+    with zipfile.ZipFile(tmp_path / "ng.npz") as a, zipfile.ZipFile(tmp_path / "zlib.npz") as b:
+        for name in a.namelist():
+            assert a.read(name) == b.read(name)
 
 
 def test_chunks_deflated_apart_join_into_one_deflate_stream():

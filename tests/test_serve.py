@@ -208,6 +208,42 @@ def test_importing_the_command_line_loads_no_numerical_library():
     assert done.stdout.strip() == "[]", done.stderr
 
 
+_IMPORTS_OF_A_RUN = """
+import json, os, sys, tempfile
+from qbss_pin.cli.serve import import_package
+import_package()
+package = os.path.dirname(sys.modules["qbss_pin"].__file__)
+files = set()
+for folder, dirs, names in os.walk(package):
+    dirs[:] = [d for d in dirs if os.path.isfile(os.path.join(folder, d, "__init__.py"))]
+    parts = os.path.relpath(folder, os.path.dirname(package)).split(os.sep)
+    for name in names:
+        if name.endswith(".py") and name != "__main__.py":
+            stem = name[:-3]
+            files.add(".".join(parts if stem == "__init__" else [*parts, stem]))
+missing = sorted(files - set(sys.modules))
+before = set(sys.modules)
+from qbss_pin.cli.commands import main
+main(["run", "paper", "--controller", "full", "--set", "simulation.horizon=0.05", "--out",
+      os.path.join(tempfile.mkdtemp(), "out"), "--outputs", "results,metrics,report",
+      "--no-progress"])
+print(json.dumps({"missing": missing, "files": len(files),
+                  "imported": sorted(m for m in set(sys.modules) - before
+                                     if m.startswith("qbss_pin"))}))
+"""
+
+
+def test_the_server_imports_every_module_a_command_could_import():
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORTS_OF_A_RUN], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    found = json.loads(done.stdout.splitlines()[-1])
+    assert found["files"] > 90  # the package's modules, found from its files
+    assert found["missing"] == []
+    assert found["imported"] == []  # a served run of the study imports none of its modules
+
+
 def test_the_socket_is_private_and_a_shared_folder_is_refused(server, runtime, tmp_path):
     status = _cli(server.env, "serve", "--status")
     assert status.returncode == 0 and "a server runs" in status.stdout

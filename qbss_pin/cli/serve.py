@@ -279,6 +279,28 @@ def _take_next(listener: socket.socket, news: int, end: int) -> int:
             return _run_command(connection, payload, fds)
 
 
+def import_package() -> list[str]:
+    """Import every module of the package (but ``__main__``); their names.
+
+    A child then imports none of them when its command first needs it (a run that writes
+    its report paid 4-5 ms for ``qbss_pin.studies.report``). About 20 ms once, mostly
+    modules a command would load anyway.
+    """
+    import importlib
+    import pkgutil
+
+    import qbss_pin
+
+    names = [
+        module.name
+        for module in pkgutil.walk_packages(qbss_pin.__path__, "qbss_pin.")
+        if module.name.rpartition(".")[2] != "__main__"
+    ]
+    for name in names:
+        importlib.import_module(name)
+    return names
+
+
 def _warm_up() -> None:
     """Import and load everything a command may use, so that each child starts with it."""
     from qbss_pin.cli.commands import command_parser
@@ -290,6 +312,7 @@ def _warm_up() -> None:
     from qbss_pin.viewer.html import warm_up as warm_up_html
     from qbss_pin.viewer.html import write_html
 
+    import_package()
     command_parser()  # the commands' parser, with the modules they are registered from
     warm_up()  # every compiled kernel (compiled once if the cache is cold)
     warm_up_html()

@@ -419,3 +419,26 @@ def test_cli_prints_the_sampled_data_warning(tmp_path: Path, capsys) -> None:
     assert status == 3
     assert "qbss-pin: warning:" in err and "1000 Hz" in err and "K_I" in err
     assert "Traceback" not in err
+
+
+def _same_run(a: SimulationResult, b: SimulationResult) -> None:
+    """Bit for bit the same recorded run."""
+    for field in dataclasses.fields(SimulationResult):
+        if field.name not in ("signals", "metadata"):
+            np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name))
+    assert a.signals.keys() == b.signals.keys()
+    for name in a.signals:
+        np.testing.assert_array_equal(a.signals[name], b.signals[name])
+
+
+@pytest.mark.parametrize("scenario_name", ["paper", "ur5-panda"])
+def test_a_cell_that_was_checked_and_ran_gives_the_runs_of_a_new_one(scenario_name) -> None:
+    """What run_study relies on to build the cell once: a cell keeps nothing of its use."""
+    from qbss_pin.studies.workspace_check import check_workspace
+
+    scenario = with_horizon(load_scenario(scenario_name), 0.3)
+    used = build_cell(scenario)
+    check_workspace(scenario, used)
+    for name in ("full", "observer", "full-filtered"):  # one after the other on the one cell
+        again = run_controller(scenario, name, progress=False, check=False, cell=used)
+        _same_run(again, run_controller(scenario, name, progress=False, check=False))

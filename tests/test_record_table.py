@@ -42,7 +42,11 @@ def sample(k: int) -> dict:
         "F": values("F", 6),
         "F_I": values("F_I", 6),
         "closure_residual": base + 10.0 * list(ARRAY_FIELDS).index("closure_residual"),
-        "signals": {"u": values("xdd_o", 3) + 0.5, "weight_norm": base + 0.25},
+        "signals": {
+            "u": values("xdd_o", 3) + 0.5,
+            "weight_norm": base + 0.25,
+            "gain": np.arange(6.0).reshape(2, 3) + base,  # a signal may be a matrix
+        },
     }
 
 
@@ -77,8 +81,9 @@ def test_every_value_lands_in_its_field_and_the_table_grows():
         for name in ("xdd_o", "q", "qd", "voltages", "voltage_commands", "tau", "tau_d", "F",
                      "F_I", "closure_residual"):  # fmt: skip
             np.testing.assert_array_equal(fields[name][k], s[name], err_msg=name)
-        np.testing.assert_array_equal(signals["u"][k], s["signals"]["u"])
-    assert signals["weight_norm"].shape == (7, 1)
+        for name, value in s["signals"].items():
+            np.testing.assert_array_equal(signals[name][k], value, err_msg=name)
+    assert signals["weight_norm"].shape == (7, 1) and signals["gain"].shape == (7, 2, 3)
     for name, shape in ARRAY_FIELDS.items():
         assert fields[name].shape == (7, *shape) and fields[name].flags.c_contiguous
     # the arrays are copies: a later sample does not change them

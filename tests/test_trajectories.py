@@ -133,3 +133,17 @@ def test_trajectory_by_name():
 def test_non_finite_parameters_are_rejected(make):
     with pytest.raises(ParameterError, match="finite"):
         make()
+
+
+@pytest.mark.parametrize(
+    "trajectory",
+    [Lemniscate(), PaperPrintedPath(center=(-0.2, 1.5), amplitude=(0.4, 0.2), phase=2.5)],
+    ids=lambda tr: tr.name,
+)
+def test_write_rows_is_evaluate_at_each_time(trajectory):
+    out = np.full((len(TIMES), 3, 3), np.nan)
+    trajectory.write_rows(TIMES, out)
+    for k, rows in enumerate(sample(trajectory, TIMES)):
+        np.testing.assert_array_equal(out[:, k], rows)  # bit for bit: the same kernel
+    with pytest.raises(ParameterError, match=r"out \(n, 3, 3\)"):
+        trajectory.write_rows(TIMES, np.empty((3, 3)))

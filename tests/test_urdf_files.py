@@ -11,7 +11,7 @@ import pytest
 
 import qbss_pin
 from qbss_pin.errors import ModelError, ParameterError
-from qbss_pin.model.planar_arm import PlanarArm
+from qbss_pin.model.planar_arm import PlanarArm, _read_urdf
 from qbss_pin.model.resources import shipped_urdfs, urdf_directory, urdf_path
 from qbss_pin.model.urdf_writer import default_files, planar_arm_urdf
 
@@ -103,6 +103,21 @@ def test_generated_arm_loads(tmp_path):
     arm = PlanarArm(_write(tmp_path, "ok.urdf", _arm_text()), base_pose=(0.1, 0.2, 0.0))
     assert arm.reach == pytest.approx((0.0, 2.0))
     assert arm.chain[0] == pytest.approx((0.1, 0.2, 0.0))
+
+
+def test_a_file_read_again_gives_its_model_and_an_edited_file_its_new_one(tmp_path):
+    path = _write(tmp_path, "arm.urdf", planar_arm_urdf("arm", (1.0, 1.0, 0.5), (1.0, 1.0, 1.0)))
+    first = PlanarArm(path)
+    first.model.inertias[1].mass = 99.0  # a model is the arm's own: the next read is not hit
+    again = PlanarArm(path)
+    assert again.model.inertias[1].mass == pytest.approx(1.0)
+    # the same length of text, another mass, perhaps within the file clock's tick: read anew
+    path.write_text(planar_arm_urdf("arm", (1.0, 1.0, 0.5), (2.0, 1.0, 1.0)))
+    assert PlanarArm(path).model.inertias[1].mass == pytest.approx(2.0)
+    assert _read_urdf(path) == pin.buildModelFromUrdf(str(path))  # as Pinocchio reads it
+    path.write_text('<?xml version="1.0"?>\n<robot name="x"><link name="a">')  # broken now
+    with pytest.raises(ModelError, match=r"malformed XML"):
+        PlanarArm(path)
 
 
 def test_missing_file(tmp_path):

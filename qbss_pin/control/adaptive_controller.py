@@ -19,6 +19,7 @@ works (a test runs both).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -314,9 +315,6 @@ def lyapunov_solution(gains: ControlGains, Q: ArrayLike | float = 1.0) -> Array:
         gains: Provide ``K_p`` and ``K_v``.
         Q: Symmetric positive definite 6x6, or a scalar ``c`` for ``c I_6``.
     """
-    from scipy.linalg import solve_continuous_lyapunov
-
-    A = system_matrix(gains)
     Q_matrix = np.asarray(Q, dtype=float)
     if Q_matrix.ndim == 0:
         Q_matrix = float(Q_matrix) * np.eye(6)
@@ -324,16 +322,30 @@ def lyapunov_solution(gains: ControlGains, Q: ArrayLike | float = 1.0) -> Array:
         raise ParameterError("Q must be a symmetric 6x6 matrix or a positive scalar")
     if np.min(np.linalg.eigvalsh(Q_matrix)) <= 0:
         raise ParameterError("Q must be positive definite")
+    return _lyapunov(gains.K_p, gains.K_v, Q_matrix.tobytes()).copy()
+
+
+@functools.lru_cache(maxsize=64)  # a study builds its controllers again for every run
+def _lyapunov(K_p: float, K_v: float, Q_bytes: bytes) -> Array:
+    """:func:`lyapunov_solution` for gains ``K_p``, ``K_v`` and the 6x6 ``Q`` (its bytes)."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    A = _system_matrix(K_p, K_v)
+    Q = np.frombuffer(Q_bytes).reshape(6, 6)
     # SciPy solves A X + X A^H = Q; with A -> A^T and Q -> -Q this is (22).
-    return solve_continuous_lyapunov(A.T, -Q_matrix)
+    return solve_continuous_lyapunov(A.T, -Q)
 
 
 def system_matrix(gains: ControlGains) -> Array:
     """``A = [[0, I_3], [-K_p I_3, -K_v I_3]]`` of (13)."""
+    return _system_matrix(gains.K_p, gains.K_v)
+
+
+def _system_matrix(K_p: float, K_v: float) -> Array:
     A = np.zeros((6, 6))
     A[:3, 3:] = np.eye(3)
-    A[3:, :3] = -gains.K_p * np.eye(3)
-    A[3:, 3:] = -gains.K_v * np.eye(3)
+    A[3:, :3] = -K_p * np.eye(3)
+    A[3:, 3:] = -K_v * np.eye(3)
     return A
 
 

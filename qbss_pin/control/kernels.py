@@ -5,8 +5,9 @@ controllers (``full``/``full-filtered``: :func:`weight_state_law`; ``observer``:
 :func:`observer_law`; the task-space PID: :func:`pid_law`), each also in the loop form the
 engine runs (``*_loop_law(Y, F_I, workspace, dz) -> (u, F_Ic)``, see
 :class:`~qbss_pin.control.compiled_law.CompiledLaw`), and the shipped paths (85)
-(:func:`figure_eight_into`). A controller, trajectory or approximator written by a user never
-touches this module: the engine runs it through its own methods.
+(:func:`figure_eight_into`; along a whole time grid, :func:`figure_eight_rows`). A
+controller, trajectory or approximator written by a user never touches this module: the
+engine runs it through its own methods.
 
 Workspace layouts (one flat ``float64`` array per law, built by the ``*_workspace``
 functions below, which are the only code that knows the offsets besides the kernels):
@@ -395,3 +396,13 @@ def figure_eight_into(
     out[0, 0], out[0, 1], out[0, 2] = cx + ax * x, cy + ay * y, 0.0
     out[1, 0], out[1, 1], out[1, 2] = ax * dx, ay * dy, 0.0
     out[2, 0], out[2, 1], out[2, 2] = ax * ddx, ay * ddy, 0.0
+
+
+@njit(cache=True)
+def figure_eight_rows(
+    times: Array, phase: float, printed: bool, cx: float, cy: float, ax: float, ay: float,
+    out: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`figure_eight_into` at each of ``times`` (n,) [s], into ``out[k]`` (n, 3, 3)."""
+    for k in range(times.shape[0]):
+        figure_eight_into(times[k], phase, printed, cx, cy, ax, ay, out[k])

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from qbss_pin.control.kernels import figure_eight_into
+from qbss_pin.control.kernels import figure_eight_into, figure_eight_rows
 from qbss_pin.errors import ParameterError
 
 Array = NDArray[np.float64]
@@ -81,6 +81,19 @@ def _figure_eight(
     return out[0], out[1], out[2]
 
 
+def _figure_eight_rows(
+    times: ArrayLike, phase: float, printed: bool, center: tuple[float, float],
+    amplitude: tuple[float, float], out: Array,
+) -> None:  # fmt: skip
+    """:func:`_figure_eight` at each of ``times`` (n,) [s], into ``out`` (n, 3, 3)."""
+    grid = np.ascontiguousarray(times, dtype=float)
+    if grid.ndim != 1 or out.shape != (len(grid), 3, 3):
+        raise ParameterError(
+            f"times must be a vector (n,) and out (n, 3, 3); got {grid.shape} and {out.shape}"
+        )
+    figure_eight_rows(grid, phase, printed, center[0], center[1], amplitude[0], amplitude[1], out)
+
+
 def _write_figure_eight(
     t: float, phase: float, printed: bool, center: tuple[float, float],
     amplitude: tuple[float, float], out: Array,
@@ -128,6 +141,10 @@ class Lemniscate:
         """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
         _write_figure_eight(t, self.phase, False, self.center, self.amplitude, out)
 
+    def write_rows(self, times: ArrayLike, out: Array) -> None:
+        """:meth:`evaluate` at each of ``times`` (n,) [s], into ``out[k]`` (n, 3, 3), at once."""
+        _figure_eight_rows(times, self.phase, False, self.center, self.amplitude, out)
+
 
 @dataclass(frozen=True)
 class PaperPrintedPath:
@@ -168,6 +185,10 @@ class PaperPrintedPath:
     def write_into(self, t: float, out: Array) -> None:
         """:meth:`evaluate` at ``t`` [s] written into the rows of ``out`` (3, 3)."""
         _write_figure_eight(t, self.phase, True, self.center, self.amplitude, out)
+
+    def write_rows(self, times: ArrayLike, out: Array) -> None:
+        """:meth:`evaluate` at each of ``times`` (n,) [s], into ``out[k]`` (n, 3, 3), at once."""
+        _figure_eight_rows(times, self.phase, True, self.center, self.amplitude, out)
 
 
 @dataclass(frozen=True)

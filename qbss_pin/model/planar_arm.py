@@ -16,7 +16,9 @@ within ``(c_i - pi, c_i + pi]``, a window that lies inside the joint's limits wh
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -316,14 +318,32 @@ def _read_urdf(path: Path) -> pin.Model:
     """Pinocchio model of the URDF at ``path``; every failure becomes a :class:`ModelError`.
 
     The file is first parsed with the standard XML parser, so that a malformed document is
-    reported with its line and column rather than by Pinocchio's URDF parser.
+    reported with its line and column rather than by Pinocchio's URDF parser. A file with
+    the same path and the same bytes as one read before is not parsed again: the model is
+    a copy of the one read then.
     """
-    check_urdf_file(path)
     try:
-        return pin.buildModelFromUrdf(str(path))
-    except Exception as exc:  # Pinocchio raises several unrelated types
-        detail = " ".join(str(exc).split())
-        raise ModelError(f"cannot read URDF {path}: {detail}") from exc
+        key = (os.path.realpath(path), hashlib.blake2b(path.read_bytes()).digest())
+    except OSError:
+        key = None  # check_urdf_file names the problem
+    model = _READ_MODELS.get(key) if key is not None else None
+    if model is None:
+        check_urdf_file(path)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises several unrelated types
+            detail = " ".join(str(exc).split())
+            raise ModelError(f"cannot read URDF {path}: {detail}") from exc
+        if key is not None:
+            while len(_READ_MODELS) >= _READ_MODELS_KEPT:
+                del _READ_MODELS[next(iter(_READ_MODELS))]  # the oldest
+            _READ_MODELS[key] = model
+    return pin.Model(model)
+
+
+#: The models of the URDF files read, by real path and digest of the file's bytes.
+_READ_MODELS: dict[tuple[str, bytes], pin.Model] = {}
+_READ_MODELS_KEPT = 64
 
 
 def wrap_centre(lower: float, upper: float) -> float:

@@ -7,12 +7,14 @@ so both a source checkout and a non-editable install find them here.
 
 from __future__ import annotations
 
+import functools
 from importlib import resources
 from pathlib import Path
 
 from qbss_pin.errors import ParameterError
 
 
+@functools.cache  # the package does not move while it runs (3 ms a call after a fork)
 def urdf_directory() -> Path:
     """Return the folder holding the shipped URDF files."""
     installed = Path(str(resources.files("qbss_pin.model"))) / "urdf"

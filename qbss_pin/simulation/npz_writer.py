@@ -161,9 +161,9 @@ def _chunks(member: _Member) -> list[tuple[bytes | memoryview, bool]]:
     return [(piece, k == len(pieces) - 1) for k, piece in enumerate(pieces)]
 
 
-def _crc(member: _Member) -> int:
-    """CRC-32 of the member's bytes."""
-    return zlib_codec.crc32(member.data, zlib_codec.crc32(member.header))
+def _crc_and_choice(member: _Member) -> tuple[int, bool]:
+    """CRC-32 of the member's bytes, and whether to deflate it (:func:`compresses`)."""
+    return zlib_codec.crc32(member.data, zlib_codec.crc32(member.header)), compresses(member.data)
 
 
 def _write_plain_zip(
@@ -179,13 +179,14 @@ def _write_plain_zip(
         done.set_result(function(*args))
         return done
 
-    probes = [later(compresses, member.data) for member in members]
-    plans = []  # (member, crc future, deflated-chunk futures or None: stored)
+    probes = [later(_crc_and_choice, member) for member in members]
+    plans = []  # (member, its CRC, deflated-chunk futures or None: stored)
     for member, probe in zip(members, probes, strict=True):
+        crc, deflate = probe.result()
         deflated = None
-        if probe.result():
+        if deflate:
             deflated = [later(deflate_chunk, piece, last) for piece, last in _chunks(member)]
-        plans.append((member, later(_crc, member), deflated))
+        plans.append((member, crc, deflated))
     central = []
     with open(path, "wb") as out:
         for member, crc, deflated in plans:
@@ -195,7 +196,7 @@ def _write_plain_zip(
                 method, body = zipfile.ZIP_DEFLATED, tuple(f.result() for f in deflated)
             encoded, flags = _encoded_name(member.name)
             stored = sum(len(piece) for piece in body)
-            fields = (_VERSION, flags, method, 0, _DOS_DATE, crc.result(), stored, member.size)
+            fields = (_VERSION, flags, method, 0, _DOS_DATE, crc, stored, member.size)
             central.append((encoded, fields, out.tell()))
             out.write(_LOCAL.pack(0x04034B50, *fields, len(encoded), 0))
             out.write(encoded)

@@ -140,6 +140,7 @@ def run_controller(
     controller: Controller | None = None,
     check: bool = True,
     plant_cell: CooperativeCell | None = None,
+    cell: CooperativeCell | None = None,
 ) -> SimulationResult:
     """Simulate one controller on the scenario; a diverged run returns its partial result.
 
@@ -154,8 +155,10 @@ def run_controller(
         plant_cell: The true cell of the plant, when it differs from the scenario's cell
             (a perturbed copy, see :mod:`qbss_pin.sweeps.cell_variation`); the controller keeps
             the scenario's cell as its model.
+        cell: The scenario's cell, built already (by :func:`build_cell`); built here if
+            omitted. A cell keeps nothing of a run: the results are the same.
     """
-    cell = build_cell(scenario)
+    cell = cell if cell is not None else build_cell(scenario)
     true_cell = cell if plant_cell is None else plant_cell
     if check:
         check_workspace(scenario, true_cell)
@@ -341,7 +344,8 @@ def run_study(
             "--force to replace it"
         )
     entries = _study_controllers(controllers)
-    check_workspace(scenario, build_cell(scenario))  # before any simulation or output
+    cell = build_cell(scenario)
+    check_workspace(scenario, cell)  # before any simulation or output
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     draw = {"figures": "figures" in wanted, "html": "html" in wanted}
@@ -350,7 +354,7 @@ def run_study(
         save_to = staging if "results" in wanted else None
         drawing = draw["figures"] or draw["html"]  # a batch of tasks the saving can join
         results, metrics, unsaved = _simulate_all(
-            scenario, entries, progress, log, save_to, save_here=not drawing
+            scenario, entries, progress, log, save_to, save_here=not drawing, cell=cell
         )
         if "metrics" in wanted:
             write_text_atomic(staging / "metrics.json", json.dumps(metrics, indent=2) + "\n")
@@ -380,6 +384,7 @@ def _simulate_all(
     log: Callable[[str], None],
     save_to: Path | None,
     save_here: bool = True,
+    cell: CooperativeCell | None = None,
 ) -> tuple[dict[str, SimulationResult], dict[str, dict], list[str]]:
     """Run every controller of a study; side by side, one per core, when this process may fork.
 
@@ -396,6 +401,7 @@ def _simulate_all(
         save_to: Folder in which each run writes ``<name>/result.npz`` (``None``: not saved).
         save_here: Save the runs made in this process too; ``False`` leaves them to the
             caller (runs made side by side always save in their own process).
+        cell: The scenario's cell, built already (each run builds it if omitted).
 
     Returns:
         ``(results, metrics, unsaved)``: results and metrics by run name, in the order of
@@ -413,7 +419,7 @@ def _simulate_all(
     if workers > 1 and by_name and fork_is_safe():
         log(f"running {', '.join(names)} {what}, {workers} at a time ...")
         tasks = [
-            functools.partial(_run_entry, scenario, name, controller, progress, save_to, k)
+            functools.partial(_run_entry, scenario, name, controller, progress, save_to, k, cell)
             for k, (name, controller) in enumerate(entries)
         ]
 
@@ -427,7 +433,7 @@ def _simulate_all(
         here_to = save_to if save_here else None
         for name, controller in entries:
             log(f"running {name} {what} ...")
-            outcomes.append(_run_entry(scenario, name, controller, progress, here_to))
+            outcomes.append(_run_entry(scenario, name, controller, progress, here_to, None, cell))
             log(f"  {_summary(*outcomes[-1])}")
         unsaved = names if save_to is not None and not save_here else []
     results = {name: outcome[0] for name, outcome in zip(names, outcomes, strict=True)}
@@ -442,17 +448,19 @@ def _run_entry(
     progress: bool | None,
     save_to: Path | None,
     bar_line: int | None = None,
+    cell: CooperativeCell | None = None,
 ) -> tuple[SimulationResult, dict, float]:
     """One run of a study: ``(result, run_metrics, wall time [s])``, its result saved.
 
-    ``bar_line``: the line of its progress bar (runs side by side each have their own).
+    ``bar_line``: the line of its progress bar (runs side by side each have their own);
+    ``cell``: the scenario's cell, built already.
     """
     from qbss_pin.studies.metrics import run_metrics
 
     if bar_line is not None:
         set_bar_slot(bar_line, name)
     start = time.perf_counter()
-    result = run_controller(scenario, name, progress, controller, check=False)
+    result = run_controller(scenario, name, progress, controller, check=False, cell=cell)
     metrics = run_metrics(result)
     if save_to is not None:
         result.save(save_to / name / "result.npz")

@@ -12,11 +12,15 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
+from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import JointLimitError, UnreachablePoseError, WorkspaceError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.studies.builders import build_cell, build_trajectory
 from qbss_pin.studies.scenario import Scenario
+
+Array = NDArray[np.float64]
 
 
 class NearSingularPathWarning(UserWarning):
@@ -106,7 +110,7 @@ def check_workspace(
     )
     horizon = scenario.simulation.horizon
     times = np.arange(0.0, horizon + 0.5 * step, step)
-    poses = np.array([trajectory.evaluate(float(t))[0] for t in times]).reshape(-1, 3)
+    poses = _path_poses(trajectory, times)
     joints = np.zeros((len(times), 6))
     reached, unreachable = 0, None  # samples solved; the first unreachable one's error
     while reached < len(times) and unreachable is None:
@@ -153,6 +157,16 @@ def check_workspace(
             stacklevel=2,
         )
     return WorkspaceCheck(len(times), worst[0], worst[1], worst[2])
+
+
+def _path_poses(trajectory: Trajectory, times: Array) -> Array:
+    """The desired poses (n, 3) at ``times`` [s]: at once where the path can (``write_rows``)."""
+    write_rows = getattr(trajectory, "write_rows", None)
+    if write_rows is None:  # a user's path: its own evaluate, time by time
+        return np.array([trajectory.evaluate(float(t))[0] for t in times]).reshape(-1, 3)
+    rows = np.empty((len(times), 3, 3))
+    write_rows(times, rows)
+    return rows[:, 0].copy()
 
 
 def _first_outside_limits(cell: CooperativeCell, joints: np.ndarray) -> int | None:

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import qbss_pin as qp
 from qbss_pin.cli import resident_client
@@ -200,6 +202,29 @@ def test_the_server_key_follows_the_package_files_and_the_import_time_environmen
     assert resident_client.server_key(env) != before
 
 
+def test_the_client_loads_only_the_c_modules_behind_socket_signal_json_and_hashlib():
+    code = ("import sys; before = set(sys.modules); import qbss_pin.cli.resident_client; "
+            "print(sorted(set(sys.modules) - before))")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    loaded = set(json.loads(done.stdout.replace("'", '"')))
+    assert {"_socket", "_json", "_blake2"} <= loaded, done.stderr  # (_signal: loaded at start)
+    assert not loaded & {"socket", "selectors", "signal", "json", "hashlib", "pathlib", "enum"}
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    argv=st.lists(st.text()),
+    cwd=st.text(min_size=1),
+    env=st.dictionaries(st.text(min_size=1), st.text()),
+    umask=st.integers(0, 0o777),
+)
+def test_the_request_is_the_json_that_json_dumps_writes(argv, cwd, env, umask):
+    request = {"argv": argv, "cwd": cwd, "env": env, "umask": umask}
+    text = resident_client.request_json(argv, cwd, env, umask)
+    assert text == json.dumps(request)  # lone surrogates and control characters included
+    assert json.loads(text) == request
+
+
 def test_importing_the_command_line_loads_no_numerical_library():
     code = ("import sys, qbss_pin.cli, qbss_pin.cli.resident_client; print(sorted(m for m in "
             "sys.modules if m.split('.')[0] in {'numpy', 'scipy', 'pinocchio', 'numba', "
@@ -338,7 +363,7 @@ def test_a_request_the_child_cannot_start_ends_that_child_only(server, runtime):
     request = json.dumps({"argv": ["list"], "cwd": "/no/such/folder", "env": {}, "umask": 18})
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
-        header = resident_client.REQUEST_HEADER.pack(len(request))
+        header = resident_client.request_header(len(request))
         socket.send_fds(connection, [header + request.encode()], [0, 1, 2])
         answer = connection.makefile("r").read()  # until the child closes the connection
     assert answer == ""  # the child failed at once (chdir), without a status

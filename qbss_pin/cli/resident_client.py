@@ -15,24 +15,35 @@ environment variables read once at import (``NUMBA_*``, ``QBSS_PIN_*``, ``MPL*``
 of its socket's name; anything else (a new release, an edited module) finds no server.
 
 This module imports only the standard library, and only the small part of it a command
-needs to reach the server (no :mod:`pathlib`: paths are strings here until a caller asks for
-a :class:`~pathlib.Path`): it runs before anything else of the command.
+needs to reach the server: it runs before anything else of the command. No :mod:`pathlib`
+(paths are strings here until a caller asks for a :class:`~pathlib.Path`), and the C
+modules behind :mod:`socket`, :mod:`signal`, :mod:`json` and :mod:`hashlib` rather than
+those modules, whose Python layers (enums, selectors, the JSON decoder, OpenSSL) cost a
+command 10-15 ms and add nothing it uses; a Python without them uses the public modules.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import signal
-import socket
-import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 try:  # hashlib's BLAKE2, without the OpenSSL that importing hashlib loads (4 ms a command)
     from _blake2 import blake2b
 except ImportError:  # pragma: no cover - a Python built without its own BLAKE2
     from hashlib import blake2b
+try:  # socket.socket's own base class, with the same calls (5 ms: selectors and enums)
+    import _socket as socket
+except ImportError:  # pragma: no cover - another Python
+    import socket  # type: ignore[no-redef]
+try:  # the functions signal wraps in enums (1.5 ms)
+    import _signal as signal  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - another Python
+    import signal  # type: ignore[no-redef]
+try:  # json.dumps' own string encoder, without the json package (3 ms)
+    from _json import encode_basestring_ascii as _json_string
+except ImportError:  # pragma: no cover - another Python
+    from json import dumps as _json_string
 
 TYPE_CHECKING = False  # typing.TYPE_CHECKING, without importing typing (4 ms of each command)
 if TYPE_CHECKING:
@@ -45,8 +56,35 @@ KEY_ENV_NAMES = ("XDG_CACHE_HOME", "MATPLOTLIBRC")
 NO_SERVER_ENV = "QBSS_PIN_NO_SERVER"
 #: Signals this command passes on to the server's child that runs it.
 FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
-#: Before each request: the length of the JSON that follows (the protocol of qbss-pin serve).
-REQUEST_HEADER = struct.Struct("!Q")
+#: Bytes before each request: the length of the JSON that follows, big-endian (the protocol
+#: of qbss-pin serve, see :func:`request_header`).
+REQUEST_HEADER_SIZE = 8
+
+
+def request_header(size: int) -> bytes:
+    """The :data:`REQUEST_HEADER_SIZE` bytes that announce a request of ``size`` bytes."""
+    return size.to_bytes(REQUEST_HEADER_SIZE, "big")
+
+
+def request_json(argv: Sequence[str], cwd: str, env: dict[str, str], umask: int) -> str:
+    """The request as the JSON text ``json.dumps`` writes of it, ASCII only.
+
+    ``{"argv": argv, "cwd": cwd, "env": env, "umask": umask}``; a lone surrogate (a name
+    the file system's encoding could not decode) is escaped as ``json.dumps`` escapes it.
+    """
+    return "".join(
+        (
+            '{"argv": [',
+            ", ".join(_json_string(a) for a in argv),
+            '], "cwd": ',
+            _json_string(cwd),
+            ', "env": {',
+            ", ".join(f"{_json_string(k)}: {_json_string(v)}" for k, v in env.items()),
+            '}, "umask": ',
+            str(int(umask)),
+            "}",
+        )
+    )
 
 
 def package_root() -> str:
@@ -136,12 +174,13 @@ def forward(argv: Sequence[str]) -> int | None:
         return None  # not ours to trust: run here (the server refuses such a folder too)
     connection = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
-        connection.connect(path)
-    except OSError:  # a server that ended without removing its socket
-        connection.close()
-        return None
-    with connection:
+        try:
+            connection.connect(path)
+        except OSError:  # a server that ended without removing its socket
+            return None
         return _run_remotely(connection, list(argv), cwd)
+    finally:
+        connection.close()
 
 
 def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
@@ -168,24 +207,44 @@ def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
             signal.signal(signum, pass_on)
     umask = os.umask(0)
     os.umask(umask)
-    request = json.dumps(
-        {"argv": argv, "cwd": cwd, "env": dict(os.environ), "umask": umask}
-    ).encode()
-    try:
-        socket.send_fds(connection, [REQUEST_HEADER.pack(len(request)) + request], [0, 1, 2])
+    request = request_json(argv, cwd, dict(os.environ), umask).encode("ascii")
+    streams = b"".join(fd.to_bytes(4, sys.byteorder) for fd in (0, 1, 2))  # C ints
+    try:  # the three standard streams go along (socket.send_fds)
+        connection.sendmsg(
+            [request_header(len(request)) + request],
+            [(socket.SOL_SOCKET, socket.SCM_RIGHTS, streams)],
+        )
     except OSError:
         return _lost()
-    reader = connection.makefile("r", encoding="utf-8")
-    first = reader.readline().split()
+    lines = _lines(connection)
+    first = next(lines, "").split()
     if first[:1] != ["pid"]:
         return _lost()
     child.append(int(first[1]))
     for signum in early:
         pass_on(signum, None)
-    last = reader.readline().split()
+    last = next(lines, "").split()
     if last[:1] != ["exit"]:
         return _lost()
     return int(last[1])
+
+
+def _lines(connection: socket.socket) -> Iterator[str]:
+    """The server's lines (``pid N``, ``exit N``), as they come, until it closes."""
+    pending = b""
+    while True:
+        try:
+            data = connection.recv(4096)
+        except OSError:
+            data = b""
+        if not data:
+            if pending:
+                yield pending.decode("utf-8", "replace")
+            return
+        pending += data
+        while b"\n" in pending:
+            line, _, pending = pending.partition(b"\n")
+            yield line.decode("utf-8", "replace")
 
 
 def _lost() -> int:

@@ -42,8 +42,9 @@ from pathlib import Path
 from typing import Any
 
 from qbss_pin.cli.resident_client import (
-    REQUEST_HEADER,
+    REQUEST_HEADER_SIZE,
     private_folder_problem,
+    request_header,
     server_key,
     socket_folder,
     socket_path,
@@ -347,14 +348,14 @@ def _answers(path: Path) -> bool:
             probe.connect(str(path))
         except OSError:
             return False
-        probe.sendall(REQUEST_HEADER.pack(0))  # an empty request: the server drops it
+        probe.sendall(request_header(0))  # an empty request: the server drops it
     return True
 
 
 def _send_stop(path: Path) -> None:
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
         connection.connect(str(path))
-        connection.sendall(REQUEST_HEADER.pack(len(_STOP)) + _STOP)
+        connection.sendall(request_header(len(_STOP)) + _STOP)
     for _ in range(200):  # the server removes its socket as it stops
         if not path.exists():
             return
@@ -374,10 +375,10 @@ def _read_request(connection: socket.socket) -> tuple[dict, list[int]] | bytes |
     fds: list[int] = []
     try:
         data, fds, _flags, _addr = socket.recv_fds(connection, 1 << 16, 3)
-        if len(data) < REQUEST_HEADER.size:
+        if len(data) < REQUEST_HEADER_SIZE:
             raise ValueError("short request")
-        (size,) = REQUEST_HEADER.unpack(data[: REQUEST_HEADER.size])
-        body = data[REQUEST_HEADER.size :]
+        size = int.from_bytes(data[:REQUEST_HEADER_SIZE], "big")
+        body = data[REQUEST_HEADER_SIZE:]
         while len(body) < size:
             chunk = connection.recv(size - len(body))
             if not chunk:

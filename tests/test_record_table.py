@@ -89,6 +89,20 @@ def test_every_value_lands_in_its_field_and_the_table_grows():
     # the arrays are copies: a later sample does not change them
     append(table, sample(8))
     assert fields["t"][-1] == samples[-1]["t"]
+    np.testing.assert_array_equal(states[-1], samples[-1]["Y"][12:])
+
+
+def test_a_full_table_gives_its_states_as_they_are_and_a_later_row_leaves_them():
+    table = RecordTable(N_STATES, "test", capacity=3)  # the expected number of samples
+    samples = [sample(k) for k in range(3)]
+    for s in samples:
+        append(table, s)
+    _, states, _ = table.arrays()
+    assert states.shape == (3, N_STATES) and states.flags.c_contiguous
+    append(table, sample(3))  # one more than expected: the table grows into new memory
+    for k, s in enumerate(samples):
+        np.testing.assert_array_equal(states[k], s["Y"][12:])
+    assert len(table.arrays()[1]) == 4
 
 
 def test_values_are_copied_when_appended():

@@ -62,6 +62,7 @@ and joints, locks or frames that make no planar sub-chain a
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -274,6 +275,7 @@ class CellDescription:
 
 
 # ---------------------------------------------------------------------- shipped cells
+@functools.cache  # the package does not move while it runs
 def shipped_cells_directory() -> Path:
     """Folder of the shipped cell files."""
     return Path(__file__).resolve().parent / "cells"

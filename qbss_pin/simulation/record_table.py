@@ -5,9 +5,10 @@ row is written in place (no dictionary, no per-field array) and the columns beco
 arrays of a :class:`~qbss_pin.simulation.result.SimulationResult` once, at the end (internal).
 
 Row layout: ``t``, then the fields of :data:`~qbss_pin.simulation.result.ARRAY_FIELDS` in their
-order
-(``closure_residual`` one column), then the controller state (``n_states``). The controller's
-signals are kept by name, one array per sample, since a controller chooses their shapes.
+order (``closure_residual`` one column). The controller state (``n_states``) has a table of
+its own, whose rows are the result's ``controller_states`` as they are (no copy: 3 MB in a
+20 s paper run). The controller's signals are kept by name, one array per sample, since a
+controller chooses their shapes.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _column_slices() -> dict[str, slice]:
 
 #: Columns of each field of :data:`~qbss_pin.simulation.result.ARRAY_FIELDS` (column 0 is ``t``).
 COLUMNS = _column_slices()
-#: First column of the controller state.
+#: Columns of a row (the controller state is in a table of its own).
 STATES = COLUMNS["closure_residual"].stop
 
 _NAN3 = np.full(3, np.nan)
@@ -64,7 +65,8 @@ class RecordTable:
     def __init__(self, n_states: int, controller: str, capacity: int = 1024) -> None:
         self.n_states = n_states
         self.controller = controller
-        self._data = np.empty((max(1, capacity), STATES + n_states))
+        self._data = np.empty((max(1, capacity), STATES))
+        self._states = np.empty((max(1, capacity), n_states))
         self._rows = 0
         self._signals: dict[str, list[Array]] = {}
         self._signal_shapes: dict[str, tuple[int, ...]] = {}
@@ -131,9 +133,11 @@ class RecordTable:
         """:meth:`append` of values known to be float64 arrays of their shapes (unchecked)."""
         if self._rows == len(self._data):
             self._data = np.concatenate([self._data, np.empty_like(self._data)])
+            self._states = np.concatenate([self._states, np.empty_like(self._states)])
         x_d, xd_d, xdd_d = reference if reference else (_NAN3, _NAN3, _NAN3)
-        write_row(self._data[self._rows], t, Y, xdd_o, x_d, xd_d, xdd_d, q, qd, voltages,
-                   voltage_commands, tau, tau_d, F, F_I, closure_residual)  # fmt: skip
+        write_row(self._data[self._rows], self._states[self._rows], t, Y, xdd_o, x_d, xd_d,
+                  xdd_d, q, qd, voltages, voltage_commands, tau, tau_d, F, F_I,
+                  closure_residual)  # fmt: skip
         if self._rows:
             self._append_signals(t, signals)
         else:
@@ -178,7 +182,8 @@ class RecordTable:
         fields: dict[str, Array] = {"t": data[:, 0].copy()}
         for name, shape in ARRAY_FIELDS.items():
             fields[name] = np.ascontiguousarray(data[:, COLUMNS[name]]).reshape((n, *shape))
-        states = np.ascontiguousarray(data[:, STATES:])
+        # the rows as they are when the table is full (a later row grows it into a new one)
+        states = self._states if n == len(self._states) else self._states[:n].copy()
         signals = {name: _stacked(values) for name, values in self._signals.items()}
         return fields, states, signals
 

@@ -27,6 +27,7 @@ any simulation starts, with the file, the section and the key in the message.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -441,6 +442,7 @@ def _check_consistency(s: Scenario, where: str) -> None:
         raise ScenarioError(f"{where}: [approximator] name = {a.name!r} ({keys}): {exc}") from exc
 
 
+@functools.cache  # the package does not move while it runs
 def shipped_scenarios_directory() -> Path:
     """Folder of the shipped scenario files."""
     return Path(__file__).resolve().parent / "scenarios"

@@ -43,6 +43,7 @@ sequence.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -364,6 +365,7 @@ def _product(grid: tuple[tuple[str, tuple[Any, ...]], ...]) -> list[dict[str, An
 
 
 # ---------------------------------------------------------------------- reading
+@functools.cache  # the package does not move while it runs
 def shipped_sweeps_directory() -> Path:
     """Folder of the sweep files shipped with the package."""
     return Path(__file__).resolve().parent / "specs"

@@ -16,6 +16,7 @@ Array = NDArray[np.float64]
 @njit(cache=True)
 def write_row(
     row: Array,
+    state_row: Array,
     t: float,
     Y: Array,
     xdd_o: Array,
@@ -33,6 +34,8 @@ def write_row(
     closure_residual: float,
 ) -> None:  # pragma: no cover - compiled
     """One row of the table (the layout of the module docstring), in one call.
+
+    The controller state (``Y[12:]``) goes to ``state_row``.
 
     Numba unboxes each array argument for about 80 ns, a NumPy slice assignment takes about
     500 ns: one call writes the 16 fields for less than a third of their assignments.
@@ -57,4 +60,4 @@ def write_row(
         row[67 + k] = F_I[k]
     row[73] = closure_residual
     for k in range(Y.shape[0] - 12):
-        row[74 + k] = Y[12 + k]  # controller state
+        state_row[k] = Y[12 + k]  # controller state

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.simulation.kernels.record import unwrap_rows
 from qbss_pin.simulation.record_table import COLUMNS, STATES, RecordTable
 from qbss_pin.simulation.result import ARRAY_FIELDS
 
@@ -176,3 +177,18 @@ def test_a_signal_keeps_its_name_and_shape(signals, fragments):
     append(table, sample(2))  # the table is whole: the refused sample left nothing behind
     _, _, stored = table.arrays()
     assert stored["u"].shape == (2, 3) and stored["weight_norm"].shape == (2, 1)
+
+
+@pytest.mark.parametrize("kind", ["drift", "jumps", "multiples of pi", "nan"])
+def test_joint_angles_are_unwrapped_as_numpy_unwraps_them(kind):
+    rng = np.random.default_rng(len(kind))
+    if kind == "drift":
+        q = np.cumsum(rng.normal(0.0, 2.0, size=(500, 6)), axis=0)
+    elif kind == "jumps":
+        q = rng.uniform(-10.0, 10.0, size=(500, 6))
+    elif kind == "multiples of pi":  # differences of exactly +-pi: numpy's boundary rule
+        q = np.cumsum(rng.choice([np.pi, -np.pi, 2 * np.pi, 0.1, -3 * np.pi], (500, 6)), axis=0)
+    else:
+        q = np.cumsum(rng.normal(size=(500, 6)), axis=0)
+        q[200, 2] = np.nan
+    np.testing.assert_array_equal(unwrap_rows(q), np.unwrap(q, axis=0))  # bit for bit

@@ -528,6 +528,7 @@ def arm_condition_numbers_rows(
     """
     J = np.empty((2, 3, 3))
     origins = np.empty((3, 2))
+    u = np.empty((3, 3))
     for k in range(q.shape[0]):
         for i in range(2):
             p = table[i]
@@ -551,7 +552,7 @@ def arm_condition_numbers_rows(
                 J[i, 0, j] = -sign * (ey - origins[j, 1])
                 J[i, 1, j] = sign * (ex - origins[j, 0])
                 J[i, 2, j] = sign
-        out[k] = condition_numbers(J)
+            out[k, i] = _condition_number3(J[i], u)
 
 
 @njit(cache=True)
@@ -616,14 +617,17 @@ def _grasp_gram_inverse(rho: np.ndarray) -> np.ndarray:  # pragma: no cover - co
 
 
 @njit(cache=True)
-def _singular_values3(a: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """Singular values (3,) of the 3x3 ``a``, largest first (one-sided Jacobi, Hestenes).
+def _condition_number3(a: np.ndarray, u: np.ndarray) -> float:  # pragma: no cover - compiled
+    """2-norm condition number of the 3x3 ``a`` (inf if singular); ``u`` (3, 3): scratch.
 
-    Plane rotations orthogonalise the columns until every pair is orthogonal to working
-    precision; the singular values are then the column norms. One-sided Jacobi computes
-    them to high relative accuracy, the small one included.
+    The singular values come from one-sided Jacobi (Hestenes): plane rotations orthogonalise
+    the columns of a copy of ``a`` until every pair is orthogonal to working precision; the
+    singular values are then the column norms, to high relative accuracy (the small one
+    included).
     """
-    u = a.copy()
+    for i in range(3):
+        for j in range(3):
+            u[i, j] = a[i, j]
     for _ in range(60):
         rotated = False
         for p in range(2):
@@ -644,19 +648,21 @@ def _singular_values3(a: np.ndarray) -> np.ndarray:  # pragma: no cover - compil
                     u[i, q] = s * up + c * uq
         if not rotated:
             break
-    sv = np.empty(3)
+    largest, smallest = 0.0, np.inf
     for j in range(3):
-        sv[j] = np.sqrt(u[0, j] * u[0, j] + u[1, j] * u[1, j] + u[2, j] * u[2, j])
-    return np.sort(sv)[::-1]
+        norm = np.sqrt(u[0, j] * u[0, j] + u[1, j] * u[1, j] + u[2, j] * u[2, j])
+        largest = max(largest, norm)
+        smallest = min(smallest, norm)
+    return largest / smallest if smallest > 0.0 else np.inf
 
 
 @njit(cache=True)
 def condition_numbers(J: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """2-norm condition numbers of the planar Jacobian blocks ``J`` (2, 3, 3) (inf if singular)."""
     out = np.empty(2)
+    u = np.empty((3, 3))
     for i in range(2):
-        sv = _singular_values3(J[i])
-        out[i] = sv[0] / sv[2] if sv[2] > 0.0 else np.inf
+        out[i] = _condition_number3(J[i], u)
     return out
 
 

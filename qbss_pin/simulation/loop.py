@@ -61,6 +61,7 @@ from qbss_pin.simulation.kernels.loop import (
     loop_rate_into,
     plant_workspace,
 )
+from qbss_pin.simulation.kernels.record import unwrap_rows
 from qbss_pin.simulation.kernels.stepping import (
     state_extremes,
 )
@@ -536,7 +537,7 @@ class _Loop:
         """Assemble the recorded samples into a :class:`SimulationResult`."""
         arrays, states, signals = self.table.arrays()
         if len(self.table):
-            arrays["q"] = np.unwrap(arrays["q"], axis=0)
+            arrays["q"] = unwrap_rows(arrays["q"])  # numpy.unwrap(q, axis=0)
         return SimulationResult(
             **arrays, controller_states=states, signals=signals, metadata=metadata
         )

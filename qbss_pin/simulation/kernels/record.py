@@ -61,3 +61,31 @@ def write_row(
     row[73] = closure_residual
     for k in range(Y.shape[0] - 12):
         state_row[k] = Y[12 + k]  # controller state
+
+
+@njit(cache=True)
+def unwrap_rows(p: Array) -> Array:  # pragma: no cover - compiled
+    """``numpy.unwrap(p, axis=0)`` of angles ``p`` (n, m) [rad], bit for bit, in one pass.
+
+    NumPy's steps, column by column: the difference ``d`` of two rows, taken to
+    ``(d + pi) mod 2 pi - pi`` (``+pi`` where that gives ``-pi`` for ``d > 0``), its change
+    from ``d`` (0 where ``|d| < pi``) summed down the rows and added to ``p``; without
+    NumPy's five temporaries of ``p``'s size.
+    """
+    n, m = p.shape
+    up = p.copy()
+    period = 2.0 * np.pi
+    high = period / 2.0
+    for j in range(m):
+        correction = 0.0
+        for i in range(1, n):
+            d = p[i, j] - p[i - 1, j]
+            dmod = (d + high) % period - high  # numpy.mod: the sign of the period
+            if dmod == -high and d > 0.0:
+                dmod = high
+            change = dmod - d
+            if abs(d) < high:
+                change = 0.0
+            correction += change
+            up[i, j] = p[i, j] + correction
+    return up

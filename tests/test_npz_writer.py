@@ -140,3 +140,16 @@ def test_chunks_deflated_apart_join_into_one_deflate_stream():
     inflater = zlib.decompressobj(-zlib.MAX_WBITS)
     assert inflater.decompress(stream) == data
     assert inflater.eof and not inflater.unused_data  # the last chunk ended the stream
+
+
+def test_the_saving_warm_up_leaves_no_thread_behind(tmp_path):
+    """A process with threads may not fork its workers (forking.fork_is_safe)."""
+    import threading
+
+    before = threading.active_count()
+    npz_writer.warm_up()
+    assert threading.active_count() == before
+    arrays = _arrays()
+    write_npz(tmp_path / "r.npz", arrays)
+    _check(tmp_path / "r.npz", arrays)
+    assert threading.active_count() == before

@@ -255,6 +255,9 @@ def _take_next(listener: socket.socket, news: int, end: int) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: it ends us
     _copy_ahead()
+    from qbss_pin.simulation.npz_writer import warm_up as warm_up_saving
+
+    warm_up_saving()  # the threads' heaps that saving a result would wait for
     while True:
         ready, _, _ = select.select([listener, end], [], [])
         if end in ready:  # the server closed its end: it stops

@@ -100,8 +100,25 @@ def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> None:
     if workers == 1:
         _write_plain_zip(path, members, None)
         return
+    # threads of this save only: a process with threads may no longer fork its workers
     with ThreadPoolExecutor(workers, thread_name_prefix="npz-deflate") as pool:
         _write_plain_zip(path, members, pool)
+
+
+def warm_up() -> None:
+    """Let a thread per core deflate once, as a save would (about 1 ms of work).
+
+    The threads end with it; what stays is the memory zlib-ng's streams and their output
+    took in the threads' own heaps, which the C library keeps for the next threads: the
+    first save of a process no longer waits for the system to provide it. ``qbss-pin
+    serve``'s spare child does it while it waits (a served run's save: 22 -> 17 ms).
+    """
+    workers = usable_cores()
+    if workers > 1:
+        sample = np.arange(CHUNK_BYTES // 8, dtype=np.float64).tobytes()  # deflates to 30 %
+        pieces = [sample] * (2 * workers)
+        with ThreadPoolExecutor(workers, thread_name_prefix="npz-deflate") as pool:
+            list(pool.map(deflate_chunk, pieces, [True] * len(pieces)))
 
 
 def compresses(data: memoryview | bytes) -> bool:

@@ -43,6 +43,7 @@ from typing import Any
 
 from qbss_pin.cli.resident_client import (
     REQUEST_HEADER_SIZE,
+    package_root,
     private_folder_problem,
     request_header,
     server_key,
@@ -308,11 +309,9 @@ def import_package() -> list[str]:
     import importlib
     import pkgutil
 
-    import qbss_pin
-
     names = [
         module.name
-        for module in pkgutil.walk_packages(qbss_pin.__path__, "qbss_pin.")
+        for module in pkgutil.walk_packages([package_root()], "qbss_pin.")
         if module.name.rpartition(".")[2] != "__main__"
     ]
     for name in names:

@@ -1,7 +1,5 @@
 """``python -m qbss_pin``: the ``qbss-pin`` command."""
 
-import sys
+from qbss_pin.cli import command
 
-from qbss_pin.cli import main
-
-sys.exit(main())
+command()

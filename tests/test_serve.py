@@ -478,3 +478,11 @@ def test_the_spare_child_ends_with_its_server(tmp_path, how):
     finally:
         served.process.kill()
         served.process.wait()
+
+
+def test_a_served_command_exits_with_its_status_and_its_streams_flushed():
+    """``command`` ends a served command with os._exit: what it printed must still come out."""
+    code = ("import sys, qbss_pin.cli as cli; cli._served = lambda: (print('out'), "
+            "print('err', file=sys.stderr), 7)[2]; cli.command()")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stdout, done.stderr) == (7, "out\n", "err\n")

@@ -486,3 +486,17 @@ def test_a_served_command_exits_with_its_status_and_its_streams_flushed():
             "print('err', file=sys.stderr), 7)[2]; cli.command()")  # fmt: skip
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stdout, done.stderr) == (7, "out\n", "err\n")
+
+
+def test_a_served_child_lets_go_of_the_commands_pipes_before_it_reports_the_status(tmp_path):
+    """A caller reading the output sees its end when the command ends, not when the child's
+    exit has freed its memory: the child puts /dev/null in place of the three streams."""
+    code = ("import os, sys; from qbss_pin.cli.serve import _release_streams; "
+            "_release_streams(); open(sys.argv[1], 'w').write(repr([os.readlink("
+            "f'/proc/self/fd/{fd}') for fd in (0, 1, 2)]))")  # fmt: skip
+    out = tmp_path / "streams.txt"
+    done = subprocess.run(  # pipes, as a script that reads a command's output has
+        [sys.executable, "-c", code, str(out)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert out.read_text() == repr([os.devnull] * 3)

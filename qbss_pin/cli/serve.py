@@ -437,9 +437,24 @@ def _run_command(connection: socket.socket, payload: dict, fds: list[int]) -> in
     with contextlib.suppress(OSError, ValueError):
         sys.stdout.flush()
         sys.stderr.flush()
+    _release_streams()
     with contextlib.suppress(OSError):
         connection.sendall(f"exit {code}\n".encode())
     return 0
+
+
+def _release_streams() -> None:
+    """Let go of the command's standard streams (``/dev/null`` in their place).
+
+    A caller that reads the command's output from pipes waits until every process that
+    holds them has closed them; this process would close them only at the end of its exit,
+    after the system has freed its memory (10 ms for a copy of the server).
+    """
+    null = os.open(os.devnull, os.O_RDWR)
+    for target in (0, 1, 2):
+        with contextlib.suppress(OSError):
+            os.dup2(null, target)
+    os.close(null)
 
 
 def _status_of(argv: list[str]) -> int:

@@ -195,7 +195,9 @@ class _Spare:
     server waits, takes the next connection itself (:func:`_take_next`), tells the server
     (a line on a pipe) and runs the command; the server forks the next spare meanwhile. A
     spare ends when the server closes its end of the other pipe (a stop, or the server
-    killed: the pipe closes with it), without taking a command.
+    killed: the pipe closes with it), without taking a command. While it waits, it copies
+    the pages a command would copy first (:func:`_copy_ahead`) and lets the saving threads
+    run once (:func:`~qbss_pin.simulation.npz_writer.warm_up`).
     """
 
     def __init__(self, listener: socket.socket) -> None:

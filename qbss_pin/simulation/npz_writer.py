@@ -49,8 +49,8 @@ PROBE_BYTES = 3 * 4096
 #: enough that the back-references lost at each chunk's start cost little (0.1 % of a
 #: paper run's controller states).
 CHUNK_BYTES = 512 * 1024
-#: Deflate level: 1, the fastest; zlib-ng's level 2 saves 3 % of a paper run's file for
-#: 1.7x the time, zlib's level 1 another 0.5 % for 3x.
+#: Deflate level: 1, the fastest; zlib-ng's level 2 (or zlib's level 1) makes a paper run's
+#: file 4 % smaller for 1.7x (3x) the time.
 LEVEL = 1
 
 _LOCAL = struct.Struct("<IHHHHHIIIHH")  # local file header, before the name

@@ -142,6 +142,15 @@ def test_exit_statuses_and_messages_are_those_of_the_command(server):
     assert _cli(server.env, "run", "no-such-scenario").returncode == 2
 
 
+def test_a_request_larger_than_the_sockets_buffer_reaches_the_server(server):
+    # 1.2 MB of environment: the request takes many reads (and perhaps sends) to go across
+    big = {f"QBSS_TEST_BLOB_{k}": chr(0x41 + k) * 100_000 for k in range(12)}
+    served = _cli({**server.env, **big}, "show", "paper")
+    server.wait_for(r"qbss-pin serve: show paper \(pid")  # it was served
+    own = _cli({**server.env, **big}, "show", "paper", own=True)
+    assert (served.returncode, served.stdout) == (0, own.stdout)
+
+
 def test_a_served_command_works_in_its_own_folder_with_its_own_umask(server, tmp_path):
     done = _cli(server.env, "run", "paper", "--controller", "full", "--outputs", "metrics",
                 "--set", "simulation.horizon=0.1", "--out", "relative",

@@ -209,11 +209,11 @@ def _run_remotely(connection: socket.socket, argv: list[str], cwd: str) -> int:
     os.umask(umask)
     request = request_json(argv, cwd, dict(os.environ), umask).encode("ascii")
     streams = b"".join(fd.to_bytes(4, sys.byteorder) for fd in (0, 1, 2))  # C ints
-    try:  # the three standard streams go along (socket.send_fds)
-        connection.sendmsg(
-            [request_header(len(request)) + request],
-            [(socket.SOL_SOCKET, socket.SCM_RIGHTS, streams)],
-        )
+    message = request_header(len(request)) + request
+    try:  # the three standard streams go along (socket.send_fds), then what did not fit
+        sent = connection.sendmsg([message], [(socket.SOL_SOCKET, socket.SCM_RIGHTS, streams)])
+        if sent < len(message):  # (not an empty send: the command may have ended already)
+            connection.sendall(message[sent:])
     except OSError:
         return _lost()
     lines = _lines(connection)

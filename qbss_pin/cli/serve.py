@@ -294,7 +294,7 @@ def _copy_ahead() -> None:
     a page then costs a copy. Every Python object a command uses is written to (its
     reference count), so the spare touches each object the collector knows once (a list
     of them), which copies the pages that hold them (about 70 MB) before the command
-    starts: 3-9 ms less per command.
+    starts: about 10 ms less per command (docs/performance.md, round 10).
     """
     gc.unfreeze()
     gc.get_objects()

@@ -385,6 +385,9 @@ def test_condition_numbers_against_numpy():
         np.testing.assert_allclose(condition_numbers(J), expected, rtol=1e-8)
     singular = np.stack([np.eye(3), np.diag([1.0, 1.0, 0.0])])
     assert condition_numbers(singular).tolist() == [1.0, np.inf]
+    broken = np.stack([np.eye(3), np.eye(3)])
+    broken[0, 1, 1] = np.nan  # a Jacobian of a state gone wrong is never well conditioned
+    assert condition_numbers(broken).tolist() == [np.inf, 1.0]
 
 
 def test_closure_residual_against_pose_formula():

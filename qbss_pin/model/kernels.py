@@ -648,12 +648,20 @@ def _condition_number3(a: np.ndarray, u: np.ndarray) -> float:  # pragma: no cov
                     u[i, q] = s * up + c * uq
         if not rotated:
             break
-    largest, smallest = 0.0, np.inf
+    # largest / smallest column norm, as sorting them would give it: inf when the smallest
+    # is 0 or every norm is NaN, NaN when only some are
+    largest, smallest, numbers, nan = 0.0, np.inf, 0, False
     for j in range(3):
         norm = np.sqrt(u[0, j] * u[0, j] + u[1, j] * u[1, j] + u[2, j] * u[2, j])
+        if np.isnan(norm):
+            nan = True
+            continue
+        numbers += 1
         largest = max(largest, norm)
         smallest = min(smallest, norm)
-    return largest / smallest if smallest > 0.0 else np.inf
+    if numbers == 0 or not smallest > 0.0:
+        return np.inf
+    return np.nan if nan else largest / smallest
 
 
 @njit(cache=True)

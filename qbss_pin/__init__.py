@@ -91,6 +91,8 @@ _EXPORTS: dict[str, str] = {
     "AdaptiveTaskSpaceController": "qbss_pin.control.adaptive_controller",
     "ConstantPose": "qbss_pin.control.trajectories",
     "ControlGains": "qbss_pin.control.gains",
+    "GainConditionWarning": "qbss_pin.control.gains",
+    "internal_force_sample_bound": "qbss_pin.control.internal_force",
     "Controller": "qbss_pin.control.controller",
     "FilteredErrorController": "qbss_pin.control.filtered_controller",
     "FullStateController": "qbss_pin.control.full_state_controller",
@@ -161,6 +163,7 @@ __all__ = [
     "DivergenceLimits",
     "FilteredErrorController",
     "FullStateController",
+    "GainConditionWarning",
     "IntegrationError",
     "Lemniscate",
     "LoopClosureError",
@@ -209,6 +212,7 @@ __all__ = [
     "controller_names",
     "initial_plant_state",
     "inline_html",
+    "internal_force_sample_bound",
     "load_cell",
     "load_cell_description",
     "load_result",
@@ -262,7 +266,8 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
     from qbss_pin.control.controller import Controller
     from qbss_pin.control.filtered_controller import FilteredErrorController
     from qbss_pin.control.full_state_controller import FullStateController
-    from qbss_pin.control.gains import ControlGains
+    from qbss_pin.control.gains import ControlGains, GainConditionWarning
+    from qbss_pin.control.internal_force import internal_force_sample_bound
     from qbss_pin.control.observer_controller import ObserverController
     from qbss_pin.control.pd_controller import TaskSpacePID
     from qbss_pin.control.trajectories import (

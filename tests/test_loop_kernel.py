@@ -56,7 +56,8 @@ def setup(name, voltage_limit=None, **changes):
     if voltage_limit is not None:
         plant = CooperativePlant(cell, plant.disturbance, voltage_limit=voltage_limit)
     if name == "pid":
-        controller = TaskSpacePID(cell, Lemniscate(), k_internal=100.0, F_Id=[1, -2, 0.1, 0, 3, 0])
+        F_Id = [1, -2, 0.1, -1, 2, -1.1]  # internal: J_o^T F_Id = 0 at phi = 0
+        controller = TaskSpacePID(cell, Lemniscate(), k_internal=100.0, F_Id=F_Id)
     else:
         controller = build_controller(name, scenario, cell)
     return scenario, plant, controller
@@ -325,7 +326,8 @@ def test_an_unreachable_pose_gives_nan_and_the_failure():
 
 def test_a_non_finite_rate_is_named_by_the_general_path():
     scenario, plant, _ = setup("pid")
-    controller = TaskSpacePID(plant.cell, Lemniscate(), F_Id=[np.nan, 0, 0, 0, 0, 0])
+    controller = TaskSpacePID(plant.cell, Lemniscate())
+    controller.F_Id = np.array([np.nan, 0, 0, 0, 0, 0])  # past the constructor's check
     loop = _Loop(plant, controller, SimulationOptions())
     Y = np.concatenate([initial_plant_state(scenario, plant), np.zeros(3)])
     out = loop.rhs(0.0, Y)

@@ -415,6 +415,8 @@ def test_the_learning_rates_are_half_the_predicted_limits() -> None:
 
     scenario = load_scenario("ur5-pair")
     for controller in ("observer", "full"):
-        limit = predicted_adaptation_gain_limit(scenario, controller, high=1e7, tol=0.05)
+        limit = predicted_adaptation_gain_limit(
+            scenario, controller, high=1e7, tol=0.05, whole_run=False
+        )
         gain = 1.0 / scenario.adaptation.learning_rate.for_controller(controller)
         assert 0.4 < gain / limit < 0.6, (controller, gain, limit)

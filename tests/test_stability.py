@@ -30,7 +30,7 @@ def paper():
 
 @pytest.fixture(scope="module")
 def observer_limit(paper):
-    return predicted_adaptation_gain_limit(paper, "observer", low=1e3, high=1e5)
+    return predicted_adaptation_gain_limit(paper, "observer", low=1e3, high=1e5, whole_run=False)
 
 
 def test_paper_gain_is_frozen_time_unstable_for_the_observer(paper):
@@ -73,7 +73,9 @@ def test_predicted_adaptation_limit_agrees_with_simulation(paper, observer_limit
 
 
 def test_twin_limit_also_agrees(paper):
-    limit = predicted_adaptation_gain_limit(paper, "full-filtered", low=1e3, high=1e5, tol=0.05)
+    limit = predicted_adaptation_gain_limit(
+        paper, "full-filtered", low=1e3, high=1e5, tol=0.05, whole_run=False
+    )
     assert 5e3 < limit < 1.2e4
     assert adaptation_run_is_stable(paper, "full-filtered", 0.7 * limit, horizon=1.0)
     assert not adaptation_run_is_stable(paper, "full-filtered", 1.5 * limit, horizon=1.0)

@@ -29,6 +29,7 @@ from qbss_pin.approximation.regressor import Regressor
 from qbss_pin.control.compiled_law import CompiledLaw, reference_writer, regressor_writer
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.gains import ControlGains
+from qbss_pin.control.internal_force import internal_force_demand, internal_force_sample_bound
 from qbss_pin.control.kernels import weight_state_law, weight_state_loop_law, weight_state_workspace
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
@@ -67,9 +68,9 @@ class AdaptiveTaskSpaceController(Controller):
         [('full', 99), ('observer', 105), ('full-filtered', 99)]
         >>> all(isinstance(c, qp.AdaptiveTaskSpaceController) for c in controllers)
         True
-        >>> controllers[0].gains = qp.ControlGains(k_v=20.0)  # gains may change between runs
+        >>> controllers[0].gains = qp.ControlGains(k_v=12.0)  # gains may change between runs
         >>> controllers[0].gains.K_v  # [1/s]
-        25.0
+        17.0
     """
 
     def __init__(
@@ -99,9 +100,7 @@ class AdaptiveTaskSpaceController(Controller):
             raise ParameterError(f"adaptation_sign = {adaptation_sign!r}: use +1 or -1")
         self.adaptation_gain = gain.copy()
         self._kappa = float(kappa)
-        self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
-        if self.F_Id.shape != (6,):
-            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
+        self.F_Id = internal_force_demand(cell, trajectory, F_Id)
         self._adaptation_sign = adaptation_sign
         self.n_weights = regressor.size * 3
         self._unit_u = np.eye(3)
@@ -145,13 +144,18 @@ class AdaptiveTaskSpaceController(Controller):
         self._adaptation_sign = value
         self._refresh_law_parameters()
 
+    #: 1.0 when the task input feeds back the measured position error ``K_p e``; the observer
+    #: sets 0.0 for the printed ``K_p e_hat`` of (36) (read by the compiled observer law).
+    _measured_position_error: float = 1.0
+
     def _refresh_law_parameters(self) -> None:
-        """``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)`` of the laws."""
+        """``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p, measured_e)``."""
         g = self._gains
         self._law_parameters = np.array(
-            [g.K_v, g.K_p, self._adaptation_sign, self._kappa, g.k_internal, g.mu, g.L_v, g.L_p],
+            [g.K_v, g.K_p, self._adaptation_sign, self._kappa, g.k_internal, g.mu, g.L_v, g.L_p,
+             self._measured_position_error],
             dtype=float,
-        )
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ shared pieces
     def reference(self, t: float) -> tuple[Array, Array, Array]:
@@ -187,25 +191,26 @@ class AdaptiveTaskSpaceController(Controller):
         )
 
     def sampled_data_warnings(self, rate: float) -> list[str]:
-        """A plain warning when ``K_I`` is far too large for a zero-order hold at ``rate``."""
+        """A plain warning when ``K_I`` makes the sampled internal-force loop unstable at ``rate``.
+
+        With a zero-order hold and rigid grasps the internal force follows, per sample,
+        ``f+ = (a - (1 - a) G) f`` with ``a = exp(-R T / L)`` and ``G = K_I K_m / (r R)``
+        (the motor's electrical lag, :func:`internal_force_sample_bound`): stable if and only
+        if ``(1 - a) G < 1 + a``.
+        """
         motors = self.cell.motors
         if motors is None or self.gains.k_internal == 0:
             return []
-        m = motors[0]
-        period = 1.0 / rate
-        loop_gain = (
-            self.gains.k_internal
-            * m.joint_torque_per_ampere
-            / m.resistance
-            * -math.expm1(-m.resistance * period / m.inductance)
-        )
-        if loop_gain < 2.0:
+        a, limit = internal_force_sample_bound(motors[0], rate)
+        if self.gains.k_internal < limit:
             return []
+        loop_gain = (1.0 - a) * self.gains.k_internal * motors[0].joint_torque_per_ampere
+        loop_gain /= motors[0].resistance
         return [
             f"K_I = {self.gains.k_internal:g} is too large for sampled-data control at "
-            f"{rate:g} Hz: the internal-force loop gain per sample is about {loop_gain:.3g} "
-            f"(K_I (K_m/r)/R (1 - exp(-R T/L))), above the stability bound of about 2; lower "
-            f"K_I below {self.gains.k_internal * 2.0 / loop_gain:.3g} or raise the rate"
+            f"{rate:g} Hz: the internal force follows f+ = (a - (1 - a) G) f per sample with "
+            f"(1 - a) G = {loop_gain:.3g} >= 1 + a = {1.0 + a:.3g} (a = exp(-R T/L), "
+            f"G = K_I K_m/(r R)); lower K_I below {limit:.3g} or raise the rate"
         ]
 
 

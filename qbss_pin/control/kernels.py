@@ -14,9 +14,9 @@ functions below, which are the only code that knows the offsets besides the kern
 
 - weight-state law, ``n`` regressor terms: reference ``x_d, xd_d, xdd_d`` (9), ``Z`` (n),
   the weighting ``C`` (3x6, 18), ``Gamma^-1`` (n), the parameters
-  ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8), ``F_Id`` (6), then the outputs of the
-  last call ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6);
-- observer law: reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the parameters (8),
+  ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (:data:`N_PARAMETERS`),
+  ``F_Id`` (6), then the outputs of the last call ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6);
+- observer law: reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the parameters (9),
   ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each), ``F_Ic`` (6);
 - PID law: reference (9), ``k_p, k_d, k_i`` (3 each), ``F_Id`` (6), ``K_I`` (1).
 
@@ -34,6 +34,11 @@ from numba import njit
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+
+#: Length of the adaptive laws' parameter vector ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p,
+#: measured_e)``; ``measured_e`` is 1.0 when the observer's (36) feeds back the measured
+#: ``K_p e`` (a variant) and 0.0 for the printed ``K_p e_hat``.
+N_PARAMETERS = 9
 
 
 class LawWorkspace(NamedTuple):
@@ -67,7 +72,7 @@ def weight_state_workspace(C: Array, gain: Array, params: Array, F_Id: Array) ->
     Args:
         C: Weighting (3, 6) of the adaptation signal ``r = C [e; e_dot]``.
         gain: Adaptation gains ``Gamma^-1`` (n,).
-        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8,).
+        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (9,).
         F_Id: Desired internal force (6,) [N, N, N m].
     """
     n = len(gain)
@@ -80,7 +85,7 @@ def observer_workspace(gain: Array, params: Array, F_Id: Array) -> LawWorkspace:
 
     Args:
         gain: Adaptation gains ``Gamma^-1`` (n,).
-        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p)`` (8,).
+        params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (9,).
         F_Id: Desired internal force (6,) [N, N, N m].
     """
     n = len(gain)
@@ -178,13 +183,13 @@ def weight_state_loop_law(
     voltage map (17) reads (layout: :func:`weight_state_workspace`).
     """
     n = (Y.shape[0] - 12) // 3
-    c = 9 + n  # start of C, then gain (n), parameters (8), F_Id (6), the outputs (12)
-    o = c + 32 + n
+    c = 9 + n  # start of C, then gain (n), parameters (9), F_Id (6), the outputs (12)
+    o = c + 33 + n
     u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
     weight_state_law(
         Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
-        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 26 + n],
-        F_I, law[c + 26 + n : c + 32 + n], u, sigma_hat, F_Ic, dz,
+        law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 27 + n],
+        F_I, law[c + 27 + n : c + 33 + n], u, sigma_hat, F_Ic, dz,
     )  # fmt: skip
     return u, F_Ic
 
@@ -233,17 +238,18 @@ def observer_law(
         Z_dot: See ``Z``.
         z: ``[e_hat (3), rho (3), W_2 (n x 3, row-major)]``.
         gain: Adaptation gains ``Gamma^-1`` (n,).
-        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p)``.
+        params: ``(K_v, K_p, adaptation_sign, kappa, k_internal, mu, L_v, L_p, measured_e)``.
         F_I: Measured internal force (6,) [N, N, N m]; ``F_Id`` the desired one.
         F_Id: See ``F_I``.
-        u: Output (3,): task-space input (36).
+        u: Output (3,): task-space input (36), ``xdd_d - K_v e_hat_dot - K_p e_hat -
+            sigma_hat`` as printed (``K_p e`` when ``measured_e`` is 1).
         sigma_hat: Output (3,): ``W_hat^T Z`` with ``W_hat = Gamma^-1 Z R^T + W_2``.
         e_hat_dot: Output (3,): the velocity estimate of (37).
         F_Ic: Output (6,): ``K_I (F_Id - F_I) + F_Id`` (18).
         dz: Output (6 + 3 n,): ``[e_hat_dot, rho_dot, W_2_dot]``.
     """
     K_v, K_p, sign, kappa, k_internal = params[0], params[1], params[2], params[3], params[4]
-    mu, L_v, L_p = params[5], params[6], params[7]
+    mu, L_v, L_p, measured_e = params[5], params[6], params[7], params[8]
     n = Z.shape[0]
     e = np.empty(3)
     x_tilde = np.empty(3)
@@ -262,7 +268,8 @@ def observer_law(
             s += z[6 + 3 * i + j] * Z[i]
         # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = (Z^T Gamma^-1 Z) R + W_2^T Z
         sigma_hat[j] = sign * zgz * R[j] + s
-        u[j] = xdd_d[j] - K_v * e_hat_dot[j] - K_p * e[j] - sigma_hat[j]  # (36)
+        position = e[j] if measured_e != 0.0 else z[j]  # K_p e_hat as printed in (36)
+        u[j] = xdd_d[j] - K_v * e_hat_dot[j] - K_p * position - sigma_hat[j]  # (36)
         dz[j] = e_hat_dot[j]
         dz[3 + j] = L_p * x_tilde[j]  # (37)
     for i in range(n):  # (68) rearranged
@@ -287,13 +294,13 @@ def observer_loop_law(
     of ``law`` (layout: :func:`observer_workspace`).
     """
     n = (Y.shape[0] - 18) // 3
-    g = 9 + 2 * n  # start of the gains (n), then parameters (8), F_Id (6), the outputs (15)
-    o = g + n + 14
+    g = 9 + 2 * n  # start of the gains (n), then parameters (9), F_Id (6), the outputs (15)
+    o = g + n + 15
     u, sigma_hat, e_hat_dot = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 9]
     F_Ic = law[o + 9 : o + 15]
     observer_law(
         Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
-        law[g + n : g + n + 8], F_I, law[g + n + 8 : g + n + 14], u, sigma_hat, e_hat_dot,
+        law[g + n : g + n + 9], F_I, law[g + n + 9 : g + n + 15], u, sigma_hat, e_hat_dot,
         F_Ic, dz,
     )  # fmt: skip
     return u, F_Ic

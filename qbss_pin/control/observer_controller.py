@@ -3,9 +3,13 @@
 Observer (37): ``e_hat_dot = rho + L_v (e - e_hat)``, ``rho_dot = L_p (e - e_hat)``; the position
 error ``e = x_o - x_d`` is measured (encoders), its rate is not.
 
-Control (36): ``u = xdd_d - K_v e_hat_dot - K_p e - sigma_hat``. The paper prints ``K_v e_hat``
-where the velocity estimate is meant, and ``K_p e_hat`` where we use the measured ``e`` (DESIGN
-section 6: the two differ by < 1 % on the default cell).
+Control (36): ``u = xdd_d - K_v e_hat_dot - K_p e_hat - sigma_hat``. The paper prints ``K_v e_hat``
+where the velocity estimate is meant (``K_v`` multiplies a velocity in (42)); ``K_p e_hat`` is
+kept as printed: it is what makes the error dynamics (46) ``e_ddot = -K_v s_1 + K_v s_2 +
+W_tilde^T Z + eps`` hold, with ``s_1 = e_dot + mu e``, ``s_2 = x_tilde_dot + mu x_tilde``, and so
+what the Section 4 proof covers. ``position_error="measured"`` feeds back the measured ``K_p e``
+instead (a variant: the error dynamics gain ``-K_p x_tilde``, which the proof does not cover;
+docs/fidelity.md).
 
 Adaptation (68)-(69), velocity-free: with ``R = e + x_tilde``, ``x_tilde = e - e_hat``, the law
 ``W_hat_dot = Gamma^-1 Z (R_dot + mu R)^T - kappa Gamma^-1 W_hat`` needs ``R_dot``, i.e. the
@@ -14,10 +18,16 @@ regressor::
 
     W_2_dot = Gamma^-1 (mu Z R^T - Z_dot R^T) - kappa Gamma^-1 W_hat,
 
-which only needs ``Z_dot`` (known: the basis input is time, or the measured error with the
-observer's rate). Sign: the error dynamics give ``sigma - sigma_hat = W_tilde^T Z`` with
-``W_tilde = W - W_hat``; the derivation in docs/controllers.md gives the + sign here, and the
-tests show that the flipped sign tracks worse than no adaptation.
+which only needs ``Z_dot``. It is exact for the time input, whose ``Z_dot`` is known. With the
+phase input ``Z`` jumps at every wrap of the phase, and so ``W_hat`` jumps by
+``Gamma^-1 (Z+ - Z-) R^T`` there (``sigma_hat`` is discontinuous there for every law). With the
+error input ``Z_dot = (dZ/de) e_dot`` is formed with the observer's ``e_hat_dot``, which leaves
+a residual ``Gamma^-1 (dZ/de) x_tilde_dot R^T`` in ``W_hat_dot``: the velocity-free form is
+then an approximation of (68).
+
+Sign: the error dynamics give ``sigma - sigma_hat = W_tilde^T Z`` with ``W_tilde = W - W_hat``;
+the derivation in docs/controllers.md gives the + sign here, and the tests show that the
+flipped sign tracks worse than no adaptation.
 """
 
 from __future__ import annotations
@@ -32,6 +42,7 @@ from qbss_pin.control.kernels import (
     observer_loop_law,
     observer_workspace,
 )
+from qbss_pin.errors import ParameterError
 from qbss_pin.plant.measurements import Measurements
 from qbss_pin.utils.overrides import uses_definitions_of
 
@@ -40,6 +51,13 @@ class ObserverController(AdaptiveTaskSpaceController):
     """``observer``: (36), (37), (68)-(69), internal-force control (17)-(18).
 
     State ``z = [e_hat (3), rho (3), W_2 (3 n_terms x 3, row-major)]``.
+
+    Args:
+        *args: As :class:`~qbss_pin.control.adaptive_controller.AdaptiveTaskSpaceController`.
+        position_error: ``"estimate"`` (default): (36) as printed, ``K_p e_hat``, the law the
+            paper's proof covers; ``"measured"``: ``K_p e`` with the encoders' error, a variant
+            that the proof does not cover (see the module docstring).
+        **kwargs: As :class:`~qbss_pin.control.adaptive_controller.AdaptiveTaskSpaceController`.
 
     Examples:
         >>> import qbss_pin as qp
@@ -57,9 +75,23 @@ class ObserverController(AdaptiveTaskSpaceController):
 
     name = "observer"
 
-    def __init__(self, *args, **kwargs) -> None:
+    #: The choices of ``position_error``.
+    POSITION_ERRORS = ("estimate", "measured")
+
+    def __init__(self, *args, position_error: str = "estimate", **kwargs) -> None:
+        if position_error not in self.POSITION_ERRORS:
+            raise ParameterError(
+                f"position_error = {position_error!r}: use 'estimate' (K_p e_hat, (36) as "
+                f"printed) or 'measured' (K_p e, a variant the proof does not cover)"
+            )
+        self._measured_position_error = 1.0 if position_error == "measured" else 0.0
         super().__init__(*args, **kwargs)
         self.n_states = 6 + self.n_weights
+
+    @property
+    def position_error(self) -> str:
+        """``"estimate"`` (``K_p e_hat`` in (36), as printed) or ``"measured"`` (``K_p e``)."""
+        return "measured" if self._measured_position_error else "estimate"
 
     def initial_state(self, meas: Measurements) -> Array:
         """``e_hat(0) = e(0)`` (measured), ``rho(0) = 0``, ``W_hat(0) = 0``."""
@@ -84,7 +116,8 @@ class ObserverController(AdaptiveTaskSpaceController):
         # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = W_hat^T Z = (Z^T Gamma^-1 Z) R + W_2^T Z
         sigma_hat = self.adaptation_sign * float(gain @ (Z * Z)) * R + W2.T @ Z
         W = W2 if self.kappa == 0.0 else self.adaptation_sign * np.outer(gain * Z, R) + W2
-        u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat  # (36)
+        position = e if self._measured_position_error else e_hat
+        u = xdd_d - g.K_v * e_hat_dot - g.K_p * position - sigma_hat  # (36)
         return e, x_tilde, e_hat_dot, R, Z, Z_dot, W, sigma_hat, u
 
     def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, ...]:
@@ -182,9 +215,10 @@ class ObserverController(AdaptiveTaskSpaceController):
         gain = self.adaptation_gain
         c = s * float(np.sum(gain * Z * Z))
         I3 = np.eye(3)
-        # du/dz: u = xdd_d - K_v e_hat_dot - K_p e - sigma_hat
+        # du/dz: u = xdd_d - K_v e_hat_dot - K_p e_hat - sigma_hat (or K_p e, measured)
         du = np.zeros((3, n))
-        du[:, :3] = (g.K_v * g.L_v + c) * I3  # d/d e_hat (via e_hat_dot and W_hat)
+        K_p_hat = 0.0 if self._measured_position_error else g.K_p
+        du[:, :3] = (g.K_v * g.L_v + c - K_p_hat) * I3  # d/d e_hat (e_hat_dot, e_hat, W_hat)
         du[:, 3:6] = -g.K_v * I3  # d/d rho
         du[:, 6:] = -(Z[None, :, None] * I3[:, None, :]).reshape(3, nw)  # d sigma_hat_j / dW2_ij
         dv = self.voltage_input_map(meas) @ du

@@ -16,6 +16,7 @@ import numpy as np
 
 from qbss_pin.control.compiled_law import CompiledLaw, reference_writer
 from qbss_pin.control.controller import Array, Controller
+from qbss_pin.control.internal_force import internal_force_demand
 from qbss_pin.control.kernels import pid_law, pid_loop_law, pid_workspace
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
@@ -69,9 +70,7 @@ class TaskSpacePID(Controller):
         if not (np.isfinite(k_internal) and k_internal >= 0):
             raise ParameterError(f"k_internal = {k_internal!r}: must be finite and >= 0")
         self.k_internal = float(k_internal)
-        self.F_Id = np.zeros(6) if F_Id is None else np.asarray(F_Id, dtype=float)
-        if self.F_Id.shape != (6,):
-            raise ParameterError(f"F_Id must have 6 components, got shape {self.F_Id.shape}")
+        self.F_Id = internal_force_demand(cell, trajectory, F_Id)
         self._voltage_map = cell.task_space_voltages_from_jacobians
         self._reference_t: float | None = None
         self._reference_value: tuple[Array, Array, Array] = trajectory.evaluate(0.0)

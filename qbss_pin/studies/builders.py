@@ -270,7 +270,9 @@ def build_controller(
     gains = ControlGains(l_v=g.l_v, gamma=g.gamma, k_v=g.k_v, mu=g.mu, k_internal=g.k_internal)
     ad = scenario.adaptation
     gain = 1.0 / ad.learning_rate.for_controller(name) if ad.enabled else 0.0
-    kwargs = {"Q": ad.Q} if name == "full" else {}
+    kwargs: dict[str, object] = {"Q": ad.Q} if name == "full" else {}
+    if name == "observer":
+        kwargs["position_error"] = g.observer_position_error
     return _CLASSES[name](
         cell,
         trajectory if trajectory is not None else build_trajectory(scenario),

@@ -15,7 +15,9 @@ any simulation starts, with the file, the section and the key in the message.
   ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad], ``center`` of the path
   [m, m] (default the paper's (0, 1.65)) and ``scale`` of its amplitudes about it (default 1);
 - ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
-  ``F_Id`` (6,) [N, N, N m];
+  ``F_Id`` (6,) [N, N, N m] (projected onto the internal subspace; a component that would
+  move the object is refused), ``observer_position_error`` ("estimate": ``K_p e_hat`` in
+  (36) as printed, the default; "measured": ``K_p e``, a variant the proof does not cover);
 - ``[approximator]``: ``name`` ("qbss" | "bernstein" | "fourier" | "legendre" | "chebyshev"
   | "rbf" | "fuzzy"), ``N``, ``p``, ``alpha``, ``beta``, ``q`` (q-BSS), ``n_terms`` (the
   others), ``width`` (rbf, fuzzy; optional), the basis
@@ -127,6 +129,7 @@ class GainSettings:
     mu: float = 10.0
     k_internal: float = 100.0
     F_Id: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    observer_position_error: str = "estimate"
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,7 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "gains.mu": ("float", _POSITIVE),
     "gains.k_internal": ("float", _NONNEG),
     "gains.F_Id": ("vector:6", None),
+    "gains.observer_position_error": ("choice", ("estimate", "measured")),
     "approximator.name": ("choice", APPROXIMATOR_CHOICES),
     "approximator.n_terms": ("int", "in [1, 500]"),
     "approximator.width": ("float", _POSITIVE),

@@ -9,11 +9,14 @@ twice, once by a cheap linear prediction and once by short simulations:
    12 plant states + the controller's states) at states along the simulated path, time frozen.
    A pair in the right half-plane means the loop is locally unstable there.
 2. **Largest stable adaptation gain** ``Gamma_sigma^-1`` (:func:`predicted_adaptation_gain_limit`,
-   by bisection on the frozen-time eigenvalues at ``t = 0``, and
-   :func:`largest_stable_adaptation_gain`, by bisection on short simulated runs). With the
-   basis input ``s = t / T_f`` the regressor is the unit vector of the first basis function
-   at ``t = 0`` (``|Z|^2 = 1``, its largest value), so the start of the path is where the
-   adaptation is most aggressive and the frozen-time test most demanding.
+   by bisection on the frozen-time eigenvalues at ``t = 0`` and at the end of the horizon,
+   and :func:`largest_stable_adaptation_gain`, by bisection on short simulated runs). With the
+   basis input ``s = t / T_f`` the regressor is a unit vector of the basis at both ends of the
+   run (the first function at ``t = 0``, the last at ``t = T_f``): ``|Z|^2 = 3`` for the three
+   stacked copies, its largest value, against ``|Z|^2`` down to about 0.5 in between. So the
+   two ends are where the adaptation is most aggressive and the frozen-time test most
+   demanding. (For the time and phase inputs the three stacked copies are equal, so the
+   effective gain of each basis function is 3 times ``Gamma_sigma^-1``; docs/fidelity.md.)
 3. **Largest stable internal-force gain** ``K_I`` of the sampled-data loop at a rate
    (:func:`largest_stable_internal_gain`, by bisection on the spectral radius of the
    linearised one-sample map, :func:`~qbss_pin.simulation.sampled.sampled_loop_spectral_radius`;
@@ -285,6 +288,58 @@ def _log_bisect(is_stable: Callable[[float], bool], low: float, high: float, tol
     return float(low)
 
 
+def end_of_run_state(
+    scenario: Scenario,
+    controller_name: str,
+    reference_gain: float | None = None,
+    cell: CooperativeCell | None = None,
+) -> tuple[float, Array]:
+    """``(T, Y(T))`` at the end of the scenario's horizon, from a run at ``reference_gain``.
+
+    The loop state (12 plant states + the controller's) where the frozen-time test at the
+    end of the run linearises. With the time input the regressor returns at ``t = T_f`` to a
+    unit vector of the basis (its last function, ``|Z|^2 = 3`` for the three stacked bases,
+    as at ``t = 0``), so the end of the horizon is as demanding as the start.
+
+    Raises:
+        StabilityError: The reference run (default: the scenario's gain) diverges.
+    """
+    gain = reference_gain or scenario_adaptation_gain(scenario, controller_name)
+    horizon = scenario.simulation.horizon
+    ok, failure, result = _short_run(scenario, controller_name, horizon, gain, cell=cell)
+    if not ok:
+        raise StabilityError(
+            f"{controller_name}: the reference run at gain {gain:g} diverges at "
+            f"{failure:g} s, before the end of the horizon {horizon:g} s; pass a stable "
+            "reference_gain"
+        )
+    last = np.hstack(
+        [result.x_o[-1], result.xd_o[-1], result.currents[-1], result.controller_states[-1]]
+    )
+    return float(result.t[-1]), last
+
+
+def end_max_real_part(
+    scenario: Scenario,
+    controller_name: str,
+    adaptation_gain: float,
+    end_state: tuple[float, Array],
+    cell: CooperativeCell | None = None,
+) -> float:
+    """Max real part [1/s] of the frozen-time eigenvalues at ``end_state`` with this gain.
+
+    Args:
+        scenario: The study settings.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        adaptation_gain: ``Gamma_sigma^-1`` of the Jacobian.
+        end_state: ``(T, Y(T))`` of :func:`end_of_run_state`.
+        cell: Use this cell instead of the scenario's.
+    """
+    plant, controller, _ = closed_loop(scenario, controller_name, adaptation_gain, cell=cell)
+    t_end, Y_end = end_state
+    return float(max_real_part(_jacobian_eigenvalues(plant, controller, t_end, Y_end)))
+
+
 def predicted_adaptation_gain_limit(
     scenario: Scenario,
     controller_name: str,
@@ -293,11 +348,16 @@ def predicted_adaptation_gain_limit(
     tol: float = 0.01,
     threshold: float = GROWTH_THRESHOLD,
     cell: CooperativeCell | None = None,
+    whole_run: bool = True,
+    reference_gain: float | None = None,
 ) -> float:
-    """Adaptation gain where the frozen-time eigenvalues at ``t = 0`` leave the left half-plane.
+    """Adaptation gain where the frozen-time eigenvalues leave the left half-plane.
 
-    Bisection (log scale) on ``max Re lambda(J(0, Y0; gain)) > threshold``; cheap (one
-    Jacobian per step, no simulation).
+    Bisection (log scale) on ``max Re lambda(J(t, Y(t); gain)) > threshold`` at the two
+    times where the time input's regressor is a unit vector of the basis, and the adaptation
+    at its most aggressive: ``t = 0`` (the initial state) and, with ``whole_run``, the end of
+    the horizon ``t = T_f`` (the state of a run at ``reference_gain``,
+    :func:`end_of_run_state`; one simulation, then one Jacobian per step).
 
     Args:
         scenario: The study settings.
@@ -307,17 +367,22 @@ def predicted_adaptation_gain_limit(
         tol: Relative width of the final bracket.
         threshold: Growth rate [1/s] counted as unstable.
         cell: Use this cell instead of the scenario's.
+        whole_run: Also test the end of the horizon (``False``: ``t = 0`` only).
+        reference_gain: Gain of the run that gives the end state (default: the scenario's).
 
     Returns:
         The largest gain found stable.
     """
-    return _log_bisect(
-        lambda g: initial_max_real_part(scenario, controller_name, g, cell) <= threshold,
-        low,
-        high,
-        tol,
-        f"frozen-time prediction for {controller_name}",
-    )
+    end = end_of_run_state(scenario, controller_name, reference_gain, cell) if whole_run else None
+
+    def is_stable(g: float) -> bool:
+        if initial_max_real_part(scenario, controller_name, g, cell) > threshold:
+            return False
+        return (
+            end is None or end_max_real_part(scenario, controller_name, g, end, cell) <= threshold
+        )
+
+    return _log_bisect(is_stable, low, high, tol, f"frozen-time prediction for {controller_name}")
 
 
 def adaptation_run_is_stable(
@@ -525,16 +590,20 @@ def stability_report(
         curve = np.array([initial_max_real_part(scenario, name, g) for g in grid])
         curves[name] = (grid, curve)
         times, ev_path = frozen_time_eigenvalues(scenario, name)
+        predicted_start = predicted_adaptation_gain_limit(
+            scenario, name, low, high, whole_run=False
+        )
         predicted = predicted_adaptation_gain_limit(scenario, name, low, high)
         simulated = largest_stable_adaptation_gain(scenario, name, low, high, horizon)
         report["controllers"][name] = {
             "scenario_gain": own,
+            "predicted_gain_limit_at_t0": predicted_start,
             "dominant_eigenvalue_at_t0": table,
             "path_times_s": times.tolist(),
             "path_max_real_part_per_s": np.asarray(max_real_part(ev_path)).tolist(),
             "predicted_gain_limit": predicted,
             "simulated_gain_limit": simulated,
-            "simulated_over_predicted": simulated / predicted,
+            "simulated_over_predicted": simulated / predicted_start,
             "scenario_gain_predicted_stable": own <= predicted,
         }
     sampled = sampled_controller or controllers[0]
@@ -619,8 +688,10 @@ def print_report(report: dict[str, Any]) -> None:
             f"{path.max():+.3g} 1/s"
         )
         print(
-            f"    largest stable gain: predicted {c['predicted_gain_limit']:.4g}, simulated "
-            f"{c['simulated_gain_limit']:.4g} (ratio {c['simulated_over_predicted']:.2f})"
+            f"    largest stable gain: predicted {c['predicted_gain_limit']:.4g} over the whole "
+            f"run ({c['predicted_gain_limit_at_t0']:.4g} at t = 0); simulated "
+            f"{c['simulated_gain_limit']:.4g} in {report['short_run_horizon_s']:g} s runs "
+            f"(ratio to the t = 0 prediction {c['simulated_over_predicted']:.2f})"
         )
     s = report["sampled"]
     low = "bounded" if s["run_at_0.8x_stable"] else "DIVERGED"
@@ -636,7 +707,8 @@ def print_report(report: dict[str, Any]) -> None:
 
 __all__ = [
     "GROWTH_THRESHOLD", "StabilityError", "adaptation_run_is_stable", "closed_loop",
-    "dominant_eigenvalue", "frozen_time_eigenvalues", "initial_max_real_part",
+    "dominant_eigenvalue", "end_max_real_part", "end_of_run_state", "frozen_time_eigenvalues",
+    "initial_max_real_part",
     "largest_stable_adaptation_gain", "largest_stable_internal_gain", "max_real_part",
     "predicted_adaptation_gain_limit", "print_report", "sampled_growth_rate",
     "sampled_run_is_stable", "scenario_adaptation_gain", "stability_report",

@@ -83,6 +83,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The paper and our departures: paper.md
+  - Fidelity: fidelity.md
   - Chapters:
       - The cell model: object-space-dynamics.md
       - The q-BSS approximator: qbss.md

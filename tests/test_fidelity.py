@@ -167,3 +167,20 @@ def test_full_filtered_is_law_19_with_another_q():
     full = qp.FullStateController(cell, trajectory, regressor, gains=g, Q=Q)
     twin = qp.FilteredErrorController(cell, trajectory, regressor, gains=g)
     np.testing.assert_allclose(full.EB.T, twin._weighting, atol=1e-9)
+
+
+def test_the_fidelity_page_names_the_eight_points_of_the_review():
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "fidelity.md").read_text()
+    for heading in (
+        "## 1. (36)",
+        "## 2. The stacked regressor",
+        "## 3. The sampled-data bound",
+        "## 4. The gain conditions",
+        "## 5. Law (19) is law (68)",
+        "## 6. The sign in (66)",
+        "## 7. Where the velocity-free form",
+        "## 8. `F_Id` must be internal",
+    ):
+        assert heading in page, heading

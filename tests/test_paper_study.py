@@ -6,7 +6,7 @@ results. The other tests pin down the laws themselves (19), (68)-(69) and the an
 Jacobians, the ``paper-exact`` divergence report, the adaptation sign, and sampled data.
 
 Reference numbers on the default cell (2026-12): RMS xy error over the last 10 s 3.66 mm
-(``full-filtered``), 3.74 mm (``observer``), 23.9 mm (``full``); peak voltage after 1 s
+(``full-filtered``), 3.73 mm (``observer``), 23.9 mm (``full``); peak voltage after 1 s
 17.8-19.1 V; RMS internal-force error 0.042-0.044 N; observer velocity error RMS 0.11 m/s
 in the first second and 6.3e-4 m/s over the last 10 s (norm of the three components).
 """
@@ -442,3 +442,31 @@ def test_a_cell_that_was_checked_and_ran_gives_the_runs_of_a_new_one(scenario_na
     for name in ("full", "observer", "full-filtered"):  # one after the other on the one cell
         again = run_controller(scenario, name, progress=False, check=False, cell=used)
         _same_run(again, run_controller(scenario, name, progress=False, check=False))
+
+
+def _readme_study_table() -> dict[str, list[str]]:
+    """The README's paper-study table: controller -> its cells (strings, with units)."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in readme.splitlines():
+        match = re.match(r"\| `(full|observer|full-filtered)` \|(.*)\|\s*$", line)
+        if match and "mm" in match.group(2):
+            rows[match.group(1)] = [c.strip() for c in match.group(2).split("|")]
+    return rows
+
+
+def test_the_readme_table_is_a_fresh_paper_study() -> None:
+    """README.md's paper-study numbers, to their printed digits, are this run's metrics."""
+    rows = _readme_study_table()
+    assert sorted(rows) == sorted(CONTROLLERS), rows
+    for name in CONTROLLERS:
+        m = paper_run(name)[1]
+        cells = rows[name]
+        assert cells[0] == f"{m['rms_position_error_last_half_m'] / MM:.2f} mm", (name, cells)
+        assert cells[1] == f"{m['max_position_error_m'] / MM:.1f} mm", (name, cells)
+        assert cells[2] == f"{m['peak_voltage_after_1s_V']:.1f} V", (name, cells)
+        assert cells[3] == f"{m['rms_internal_force_error_N']:.3f} N", (name, cells)
+        if name == "observer":
+            first = m["observer_velocity_error_rms_first_s"]
+            last = m["observer_velocity_error_rms_last_half"]
+            assert cells[4] == f"{first:.3f} / {last:.1e}", (name, cells)

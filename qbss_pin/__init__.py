@@ -93,6 +93,8 @@ _EXPORTS: dict[str, str] = {
     "ControlGains": "qbss_pin.control.gains",
     "GainConditionWarning": "qbss_pin.control.gains",
     "internal_force_sample_bound": "qbss_pin.control.internal_force",
+    "DigitalInternalForceLaw": "qbss_pin.control.internal_force",
+    "build_internal_force_law": "qbss_pin.studies.builders",
     "Controller": "qbss_pin.control.controller",
     "FilteredErrorController": "qbss_pin.control.filtered_controller",
     "FullStateController": "qbss_pin.control.full_state_controller",
@@ -159,6 +161,7 @@ __all__ = [
     "CooperativeCell",
     "CooperativePlant",
     "DCMotor",
+    "DigitalInternalForceLaw",
     "DivergenceError",
     "DivergenceLimits",
     "FilteredErrorController",
@@ -204,6 +207,7 @@ __all__ = [
     "box_object_urdf",
     "build_cell",
     "build_controller",
+    "build_internal_force_law",
     "build_plant",
     "build_regressor",
     "build_trajectory",
@@ -267,7 +271,10 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
     from qbss_pin.control.filtered_controller import FilteredErrorController
     from qbss_pin.control.full_state_controller import FullStateController
     from qbss_pin.control.gains import ControlGains, GainConditionWarning
-    from qbss_pin.control.internal_force import internal_force_sample_bound
+    from qbss_pin.control.internal_force import (
+        DigitalInternalForceLaw,
+        internal_force_sample_bound,
+    )
     from qbss_pin.control.observer_controller import ObserverController
     from qbss_pin.control.pd_controller import TaskSpacePID
     from qbss_pin.control.trajectories import (
@@ -313,6 +320,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
     from qbss_pin.studies.builders import (
         build_cell,
         build_controller,
+        build_internal_force_law,
         build_plant,
         build_regressor,
         build_trajectory,

@@ -160,7 +160,7 @@ class SimulationError(QbssPinError):
         ... except qp.SimulationError as exc:  # any of its subclasses
         ...     error = exc
         >>> type(error).__name__, error.quantity, round(float(error.time), 4)  # time [s]
-        ('DivergenceError', 'object speed', 0.0037)
+        ('DivergenceError', 'object speed', 0.0035)
         >>> partial = error.result  # the run up to the failure, saveable
         >>> partial.completed, partial.failure["kind"]
         (False, 'divergence')

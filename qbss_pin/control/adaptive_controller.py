@@ -29,8 +29,17 @@ from qbss_pin.approximation.regressor import Regressor
 from qbss_pin.control.compiled_law import CompiledLaw, reference_writer, regressor_writer
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.gains import ControlGains
-from qbss_pin.control.internal_force import internal_force_demand, internal_force_sample_bound
-from qbss_pin.control.kernels import weight_state_law, weight_state_loop_law, weight_state_workspace
+from qbss_pin.control.internal_force import (
+    DigitalInternalForceLaw,
+    internal_force_demand,
+    internal_force_sample_bound,
+)
+from qbss_pin.control.kernels import (
+    force_block,
+    weight_state_law,
+    weight_state_loop_law,
+    weight_state_workspace,
+)
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
@@ -53,6 +62,9 @@ class AdaptiveTaskSpaceController(Controller):
         kappa: Sigma-modification ``kappa >= 0`` (0 as in the paper's Result 1).
         F_Id: Desired internal force (6,) [N, N, N m]; zero by default.
         adaptation_sign: +1 (the derived law) or -1 (flipped, for experiments).
+        internal_force_law: ``None`` for the paper's (18) with ``gains.k_internal``, or a
+            :class:`~qbss_pin.control.internal_force.DigitalInternalForceLaw` for sampled
+            data (its 12 integrator states follow the controller's own).
 
     Examples:
         >>> import qbss_pin as qp
@@ -83,8 +95,11 @@ class AdaptiveTaskSpaceController(Controller):
         kappa: float = 0.0,
         F_Id: ArrayLike | None = None,
         adaptation_sign: int = 1,
+        internal_force_law: DigitalInternalForceLaw | None = None,
     ) -> None:
         self.cell = cell
+        self.internal_force_law = internal_force_law
+        self._force_states = 0 if internal_force_law is None else internal_force_law.n_states
         self.trajectory = trajectory
         self.regressor = regressor
         self._gains = gains or ControlGains()
@@ -175,6 +190,30 @@ class AdaptiveTaskSpaceController(Controller):
             return self.regressor.evaluate(t, x_o - x_d, rate - rate_d)[0]
         return self.regressor.evaluate(t, self._zeros3, self._zeros3)[0]
 
+    def _digital_force(self, meas: Measurements, z: Array, F_Ic: Array, dz: Array) -> None:
+        """With a digital internal-force law: its ``F_Ic`` and integrator rates, in place."""
+        law = self.internal_force_law
+        if law is not None:
+            n = self._force_states
+            law.command(meas.F_I, self.F_Id, z[len(z) - n :], F_Ic, dz[len(dz) - n :])
+
+    def _force_law_compiles(self) -> bool:
+        """Whether the internal-force law runs in the compiled law (not with anti-windup)."""
+        law = self.internal_force_law
+        if law is None:
+            return True
+        return (
+            type(law) is DigitalInternalForceLaw
+            and law.voltage_limit is None
+            and uses_definitions_of(self, AdaptiveTaskSpaceController, ("_digital_force",))
+        )
+
+    def _hold_if_saturated(self, v: Array, dz: Array) -> None:
+        """Anti-windup of a digital internal-force law (its integrators hold at the limit)."""
+        law = self.internal_force_law
+        if law is not None:
+            law.hold_if_saturated(v, dz[len(dz) - self._force_states :])
+
     def voltages(self, meas: Measurements, u: Array) -> Array:
         """(17)-(18): ``v = J_e^T F_Ic + J_e^T pinv(J_o^T) u`` [V]."""
         F_Ic = self.gains.k_internal * (self.F_Id - meas.F_I) + self.F_Id  # (18)
@@ -199,6 +238,17 @@ class AdaptiveTaskSpaceController(Controller):
         if ``(1 - a) G < 1 + a``.
         """
         motors = self.cell.motors
+        law = self.internal_force_law
+        if motors is not None and law is not None:
+            radius = law.nominal_spectral_radius(motors[0], rate, law.delay)
+            if radius < 1.0:
+                return []
+            return [
+                f"the digital internal-force law (k_p = {law.k_p:.4g}, k_i = {law.k_i:.4g}, "
+                f"k_ii = {law.k_ii:.4g}) is unstable at {rate:g} Hz with {law.delay} samples "
+                f"of delay: its nominal one-sample map has spectral radius {radius:.4g} >= 1; "
+                f"design it for this rate (DigitalInternalForceLaw.design)"
+            ]
         if motors is None or self.gains.k_internal == 0:
             return []
         a, limit = internal_force_sample_bound(motors[0], rate)
@@ -233,7 +283,7 @@ class WeightStateController(AdaptiveTaskSpaceController):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.n_states = self.n_weights
+        self.n_states = self.n_weights + self._force_states
 
     def _law(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array, Array, Array]:
         """``(u, sigma_hat, F_Ic, W_hat_dot)`` at ``t``, one compiled call."""
@@ -245,6 +295,7 @@ class WeightStateController(AdaptiveTaskSpaceController):
             meas.x_o, meas.xd_o, x_d, xd_d, xdd_d, Z, z, self._weighting, self.adaptation_gain,
             self._law_parameters, meas.F_I, self.F_Id, u, sigma_hat, F_Ic, dz,
         )  # fmt: skip
+        self._digital_force(meas, z, F_Ic, dz)
         return u, sigma_hat, F_Ic, dz
 
     def _loop_law(self) -> CompiledLaw | None:
@@ -255,12 +306,18 @@ class WeightStateController(AdaptiveTaskSpaceController):
         :func:`~qbss_pin.control.kernels.weight_state_workspace`).
         """
         names = ("evaluate", "_law", "reference", "_regressor_values")
-        if self.regressor.basis_input == "error" or not uses_definitions_of(
-            self, WeightStateController, names
+        if (
+            self.regressor.basis_input == "error"
+            or not self._force_law_compiles()
+            or not uses_definitions_of(self, WeightStateController, names)
         ):
             return None
         ws = weight_state_workspace(
-            self._weighting, self.adaptation_gain, self._law_parameters, self.F_Id
+            self._weighting,
+            self.adaptation_gain,
+            self._law_parameters,
+            self.F_Id,
+            force_block(self.internal_force_law),
         )
         outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot  # this law does not read Z_dot
         write_reference = reference_writer(self, ws.reference)
@@ -270,8 +327,10 @@ class WeightStateController(AdaptiveTaskSpaceController):
             write_reference(t)
             write_regressor(t, Z, Z_dot)
 
+        n_weights = self.n_weights
+
         def signals(t: float, Y: Array) -> dict[str, Array]:
-            return self._signals(Y[12:], outputs[0:3], outputs[3:6])
+            return self._signals(Y[12 : 12 + n_weights], outputs[0:3], outputs[3:6])
 
         recorded = uses_definitions_of(
             self, WeightStateController, ("evaluate_recorded", "signals", "_signals")
@@ -283,7 +342,9 @@ class WeightStateController(AdaptiveTaskSpaceController):
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``W_hat_dot`` (flattened 3 n_terms x 3)."""
         u, _, F_Ic, dz = self._law(t, z, meas)
-        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        self._hold_if_saturated(v, dz)
+        return v, dz
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat`` and ``weight_norm`` at a recorded sample."""
@@ -295,16 +356,22 @@ class WeightStateController(AdaptiveTaskSpaceController):
         """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
         u, sigma_hat, F_Ic, dz = self._law(t, z, meas)
         v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
-        return v, dz, self._signals(z, u, sigma_hat)
+        self._hold_if_saturated(v, dz)
+        return v, dz, self._signals(z[: self.n_weights], u, sigma_hat)
 
     @staticmethod
     def _signals(z: Array, u: Array, sigma_hat: Array) -> dict[str, Array]:
-        """The recorded signals, given the law's ``u`` and ``sigma_hat``."""
+        """The recorded signals, given the weights ``z``, the law's ``u`` and ``sigma_hat``."""
         weight_norm = math.sqrt(float(z @ z))  # ||W_hat||_F, as np.linalg.norm computes it
         return {"u": u, "sigma_hat": sigma_hat, "weight_norm": np.array([weight_norm])}
 
     def state_jacobian(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
-        """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``."""
+        """``dv/dz`` (6 x n) and ``d(z_dot)/dz`` (n x n): the law is linear in ``W_hat``.
+
+        ``None`` with a digital internal-force law (the engine differences the controller).
+        """
+        if self.internal_force_law is not None:
+            return None
         x_d, xd_d, _ = self.reference(t)
         Z = self._regressor_values(t, meas.x_o, x_d, meas.xd_o, xd_d)
         Mv = self.voltage_input_map(meas)  # dv/du

@@ -15,9 +15,15 @@ functions below, which are the only code that knows the offsets besides the kern
 - weight-state law, ``n`` regressor terms: reference ``x_d, xd_d, xdd_d`` (9), ``Z`` (n),
   the weighting ``C`` (3x6, 18), ``Gamma^-1`` (n), the parameters
   ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (:data:`N_PARAMETERS`),
-  ``F_Id`` (6), then the outputs of the last call ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6);
+  ``F_Id`` (6), then the outputs of the last call ``u`` (3), ``sigma_hat`` (3), ``F_Ic`` (6),
+  then the internal-force block (:data:`FORCE_BLOCK`);
 - observer law: reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the parameters (9),
-  ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each), ``F_Ic`` (6);
+  ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each), ``F_Ic`` (6),
+  then the internal-force block;
+- the internal-force block, last: ``(n_force, k_p, k_i, k_ii)``: ``n_force = 0`` for the
+  paper's (18) (the law computes ``F_Ic`` with ``K_I``), 12 for the digital law of
+  :class:`~qbss_pin.control.internal_force.DigitalInternalForceLaw`, whose integrators follow
+  the controller's states in ``Y`` (:func:`digital_internal_force`);
 - PID law: reference (9), ``k_p, k_d, k_i`` (3 each), ``F_Id`` (6), ``K_I`` (1).
 
 Units: poses [m, m, rad], twists [m/s, m/s, rad/s], accelerations [m/s^2, m/s^2, rad/s^2],
@@ -39,6 +45,8 @@ Array = NDArray[np.float64]
 #: measured_e)``; ``measured_e`` is 1.0 when the observer's (36) feeds back the measured
 #: ``K_p e`` (a variant) and 0.0 for the printed ``K_p e_hat``.
 N_PARAMETERS = 9
+#: Length of the internal-force block at the end of an adaptive law's workspace.
+FORCE_BLOCK = 4
 
 
 class LawWorkspace(NamedTuple):
@@ -59,14 +67,25 @@ class LawWorkspace(NamedTuple):
     outputs: Array
 
 
-def _views(array: Array, n: int, z_dot: Array | None, n_outputs: int) -> LawWorkspace:
+def _views(
+    array: Array, n: int, z_dot: Array | None, n_outputs: int, tail: int = 0
+) -> LawWorkspace:
     Z = array[9 : 9 + n]
     Z_dot = np.empty(n) if z_dot is None else z_dot
-    outputs = array[len(array) - n_outputs :]
+    outputs = array[len(array) - tail - n_outputs : len(array) - tail]
     return LawWorkspace(array, array[0:9].reshape(3, 3), Z, Z_dot, outputs)
 
 
-def weight_state_workspace(C: Array, gain: Array, params: Array, F_Id: Array) -> LawWorkspace:
+def force_block(law: object | None) -> Array:
+    """The internal-force block ``(n_force, k_p, k_i, k_ii)`` of a law (``None``: (18))."""
+    if law is None:
+        return np.zeros(FORCE_BLOCK)
+    return np.array([law.n_states, law.k_p, law.k_i, law.k_ii], dtype=float)  # type: ignore[attr-defined]
+
+
+def weight_state_workspace(
+    C: Array, gain: Array, params: Array, F_Id: Array, force: Array | None = None
+) -> LawWorkspace:
     """The workspace of :func:`weight_state_loop_law` (``n = len(gain)`` regressor terms).
 
     Args:
@@ -74,23 +93,29 @@ def weight_state_workspace(C: Array, gain: Array, params: Array, F_Id: Array) ->
         gain: Adaptation gains ``Gamma^-1`` (n,).
         params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (9,).
         F_Id: Desired internal force (6,) [N, N, N m].
+        force: The internal-force block (:func:`force_block`; ``None``: the paper's (18)).
     """
     n = len(gain)
-    array = np.concatenate([np.zeros(9 + n), np.ravel(C), gain, params, F_Id, np.zeros(12)])
-    return _views(array, n, None, 12)
+    force = np.zeros(FORCE_BLOCK) if force is None else force
+    array = np.concatenate([np.zeros(9 + n), np.ravel(C), gain, params, F_Id, np.zeros(12), force])
+    return _views(array, n, None, 12, FORCE_BLOCK)
 
 
-def observer_workspace(gain: Array, params: Array, F_Id: Array) -> LawWorkspace:
+def observer_workspace(
+    gain: Array, params: Array, F_Id: Array, force: Array | None = None
+) -> LawWorkspace:
     """The workspace of :func:`observer_loop_law` (``n = len(gain)`` regressor terms).
 
     Args:
         gain: Adaptation gains ``Gamma^-1`` (n,).
         params: ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p, measured_e)`` (9,).
         F_Id: Desired internal force (6,) [N, N, N m].
+        force: The internal-force block (:func:`force_block`; ``None``: the paper's (18)).
     """
     n = len(gain)
-    array = np.concatenate([np.zeros(9 + 2 * n), gain, params, F_Id, np.zeros(15)])
-    return _views(array, n, array[9 + n : 9 + 2 * n], 15)
+    force = np.zeros(FORCE_BLOCK) if force is None else force
+    array = np.concatenate([np.zeros(9 + 2 * n), gain, params, F_Id, np.zeros(15), force])
+    return _views(array, n, array[9 + n : 9 + 2 * n], 15, FORCE_BLOCK)
 
 
 def pid_workspace(kp: Array, kd: Array, ki: Array, F_Id: Array, k_internal: float) -> LawWorkspace:
@@ -182,16 +207,48 @@ def weight_state_loop_law(
     Writes ``W_hat_dot`` into ``dz`` and returns the views ``(u, F_Ic)`` of ``law`` that the
     voltage map (17) reads (layout: :func:`weight_state_workspace`).
     """
-    n = (Y.shape[0] - 12) // 3
+    f = law.shape[0] - 4  # the internal-force block
+    n_force = int(law[f])
+    n = (Y.shape[0] - 12 - n_force) // 3
     c = 9 + n  # start of C, then gain (n), parameters (9), F_Id (6), the outputs (12)
     o = c + 33 + n
     u, sigma_hat, F_Ic = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 12]
+    F_Id = law[c + 27 + n : c + 33 + n]
     weight_state_law(
         Y[0:3], Y[3:6], law[0:3], law[3:6], law[6:9], law[9:c], Y[12:],
         law[c : c + 18].reshape(3, 6), law[c + 18 : c + 18 + n], law[c + 18 + n : c + 27 + n],
-        F_I, law[c + 27 + n : c + 33 + n], u, sigma_hat, F_Ic, dz,
+        F_I, F_Id, u, sigma_hat, F_Ic, dz,
     )  # fmt: skip
+    if n_force:
+        m = 12 + 3 * n
+        digital_internal_force(F_I, F_Id, Y[m:], law[f + 1 : f + 4], F_Ic, dz[3 * n :])
     return u, F_Ic
+
+
+@njit(cache=True)
+def digital_internal_force(
+    F_I: Array, F_Id: Array, x: Array, gains: Array, F_Ic: Array, dx: Array
+) -> None:  # pragma: no cover - compiled
+    """The digital internal-force law's command and integrator rates, in place.
+
+    ``e = F_Id - F_I``, ``F_Ic = F_Id + k_p e + x_1``, ``x_1_dot = k_i e + x_2``,
+    ``x_2_dot = k_ii e`` per component (the same operations, in the same order, as
+    :meth:`~qbss_pin.control.internal_force.DigitalInternalForceLaw.command`).
+
+    Args:
+        F_I: Measured internal force (6,) [N, N, N m].
+        F_Id: Desired internal force (6,) [N, N, N m].
+        x: ``[x_1 (6), x_2 (6)]``.
+        gains: ``(k_p, k_i [1/s], k_ii [1/s^2])``.
+        F_Ic: Output (6,) [N, N, N m].
+        dx: Output (12,): ``[x_1_dot, x_2_dot]``.
+    """
+    k_p, k_i, k_ii = gains[0], gains[1], gains[2]
+    for k in range(6):
+        e = F_Id[k] - F_I[k]
+        F_Ic[k] = F_Id[k] + k_p * e + x[k]
+        dx[k] = k_i * e + x[6 + k]
+        dx[6 + k] = k_ii * e
 
 
 @njit(cache=True)
@@ -293,16 +350,21 @@ def observer_loop_law(
     Writes ``[e_hat_dot, rho_dot, W_2_dot]`` into ``dz`` and returns the views ``(u, F_Ic)``
     of ``law`` (layout: :func:`observer_workspace`).
     """
-    n = (Y.shape[0] - 18) // 3
+    f = law.shape[0] - 4  # the internal-force block
+    n_force = int(law[f])
+    n = (Y.shape[0] - 18 - n_force) // 3
     g = 9 + 2 * n  # start of the gains (n), then parameters (9), F_Id (6), the outputs (15)
     o = g + n + 15
     u, sigma_hat, e_hat_dot = law[o : o + 3], law[o + 3 : o + 6], law[o + 6 : o + 9]
     F_Ic = law[o + 9 : o + 15]
+    F_Id = law[g + n + 9 : g + n + 15]
     observer_law(
         Y[0:3], law[0:3], law[6:9], law[9 : 9 + n], law[9 + n : g], Y[12:], law[g : g + n],
-        law[g + n : g + n + 9], F_I, law[g + n + 9 : g + n + 15], u, sigma_hat, e_hat_dot,
-        F_Ic, dz,
+        law[g + n : g + n + 9], F_I, F_Id, u, sigma_hat, e_hat_dot, F_Ic, dz,
     )  # fmt: skip
+    if n_force:
+        m = 18 + 3 * n
+        digital_internal_force(F_I, F_Id, Y[m:], law[f + 1 : f + 4], F_Ic, dz[6 + 3 * n :])
     return u, F_Ic
 
 

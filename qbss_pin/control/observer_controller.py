@@ -37,6 +37,7 @@ import numpy as np
 from qbss_pin.control.adaptive_controller import AdaptiveTaskSpaceController, Array
 from qbss_pin.control.compiled_law import CompiledLaw, reference_writer, regressor_writer
 from qbss_pin.control.kernels import (
+    force_block,
     frobenius_norm,
     observer_law,
     observer_loop_law,
@@ -86,7 +87,7 @@ class ObserverController(AdaptiveTaskSpaceController):
             )
         self._measured_position_error = 1.0 if position_error == "measured" else 0.0
         super().__init__(*args, **kwargs)
-        self.n_states = 6 + self.n_weights
+        self.n_states = 6 + self.n_weights + self._force_states
 
     @property
     def position_error(self) -> str:
@@ -100,7 +101,8 @@ class ObserverController(AdaptiveTaskSpaceController):
         Z, _ = self.regressor.evaluate(meas.t, e, np.zeros(3))
         R = e  # x_tilde(0) = 0
         W2 = -self.adaptation_sign * self.adaptation_gain[:, None] * np.outer(Z, R)
-        return np.concatenate([e, np.zeros(3), W2.reshape(-1)])
+        force = np.zeros(self._force_states)  # a digital internal-force law's integrators
+        return np.concatenate([e, np.zeros(3), W2.reshape(-1), force])
 
     def _terms(self, t: float, z: Array, meas: Measurements):
         x_d, _, xdd_d = self.reference(t)
@@ -112,7 +114,7 @@ class ObserverController(AdaptiveTaskSpaceController):
         R = e + x_tilde  # (69)
         Z, Z_dot = self.regressor.evaluate(t, e, e_hat_dot)
         gain = self.adaptation_gain
-        W2 = z[6:].reshape(-1, 3)
+        W2 = z[6 : 6 + self.n_weights].reshape(-1, 3)
         # W_hat = Gamma^-1 Z R^T + W_2, so sigma_hat = W_hat^T Z = (Z^T Gamma^-1 Z) R + W_2^T Z
         sigma_hat = self.adaptation_sign * float(gain @ (Z * Z)) * R + W2.T @ Z
         W = W2 if self.kappa == 0.0 else self.adaptation_sign * np.outer(gain * Z, R) + W2
@@ -135,6 +137,7 @@ class ObserverController(AdaptiveTaskSpaceController):
             meas.x_o, x_d, xdd_d, Z, Z_dot, z, self.adaptation_gain, self._law_parameters, meas.F_I,
             self.F_Id, u, sigma_hat, e_hat_dot, F_Ic, dz,
         )  # fmt: skip
+        self._digital_force(meas, z, F_Ic, dz)
         return u, sigma_hat, e_hat_dot, F_Ic, dz
 
     def _loop_law(self) -> CompiledLaw | None:
@@ -144,11 +147,18 @@ class ObserverController(AdaptiveTaskSpaceController):
         parameters as they are when the run starts (workspace:
         :func:`~qbss_pin.control.kernels.observer_workspace`).
         """
-        if self.regressor.basis_input == "error" or not uses_definitions_of(
-            self, ObserverController, ("evaluate", "_law", "reference")
+        if (
+            self.regressor.basis_input == "error"
+            or not self._force_law_compiles()
+            or not uses_definitions_of(self, ObserverController, ("evaluate", "_law", "reference"))
         ):
             return None
-        ws = observer_workspace(self.adaptation_gain, self._law_parameters, self.F_Id)
+        ws = observer_workspace(
+            self.adaptation_gain,
+            self._law_parameters,
+            self.F_Id,
+            force_block(self.internal_force_law),
+        )
         outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot
         write_reference = reference_writer(self, ws.reference)
         write_regressor = regressor_writer(self.regressor)
@@ -170,7 +180,9 @@ class ObserverController(AdaptiveTaskSpaceController):
     def evaluate(self, t: float, z: Array, meas: Measurements) -> tuple[Array, Array]:
         """Voltages (6,) [V] and ``[e_hat_dot, rho_dot, W_2_dot]``."""
         u, _, _, F_Ic, dz = self._law(t, z, meas)
-        return self._voltage_map(meas.J, meas.x_o[2], u, F_Ic), dz  # (17)
+        v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        self._hold_if_saturated(v, dz)
+        return v, dz
 
     def signals(self, t: float, z: Array, meas: Measurements) -> dict[str, Array]:
         """``u``, ``sigma_hat``, ``weight_norm`` and ``velocity_estimate`` (``e_hat_dot``)."""
@@ -182,6 +194,7 @@ class ObserverController(AdaptiveTaskSpaceController):
         """:meth:`evaluate` and :meth:`signals` from one evaluation of the law."""
         u, sigma_hat, e_hat_dot, F_Ic, dz = self._law(t, z, meas)
         v = self._voltage_map(meas.J, meas.x_o[2], u, F_Ic)  # (17)
+        self._hold_if_saturated(v, dz)
         return v, dz, self._signals(t, z, meas.x_o, u, sigma_hat, e_hat_dot)
 
     def _signals(
@@ -206,7 +219,7 @@ class ObserverController(AdaptiveTaskSpaceController):
         With the error input, ``Z_dot`` depends on the observer state and the engine falls
         back to finite differences.
         """
-        if self.regressor.basis_input == "error":
+        if self.regressor.basis_input == "error" or self.internal_force_law is not None:
             return None
         _, _, _, _, Z, Z_dot, _, _, _ = self._terms(t, z, meas)
         g = self.gains

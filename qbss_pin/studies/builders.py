@@ -19,6 +19,7 @@ from qbss_pin.control.controller import Controller
 from qbss_pin.control.filtered_controller import FilteredErrorController
 from qbss_pin.control.full_state_controller import FullStateController
 from qbss_pin.control.gains import ControlGains
+from qbss_pin.control.internal_force import DigitalInternalForceLaw
 from qbss_pin.control.observer_controller import ObserverController
 from qbss_pin.control.trajectories import ConstantPose, Trajectory, trajectory_by_name
 from qbss_pin.model.cooperative_cell import CooperativeCell
@@ -273,6 +274,9 @@ def build_controller(
     kwargs: dict[str, object] = {"Q": ad.Q} if name == "full" else {}
     if name == "observer":
         kwargs["position_error"] = g.observer_position_error
+    law = build_internal_force_law(scenario, cell)
+    if law is not None:
+        kwargs["internal_force_law"] = law
     return _CLASSES[name](
         cell,
         trajectory if trajectory is not None else build_trajectory(scenario),
@@ -283,6 +287,44 @@ def build_controller(
         F_Id=np.array(g.F_Id),
         adaptation_sign=adaptation_sign,
         **kwargs,
+    )
+
+
+def build_internal_force_law(
+    scenario: Scenario, cell: CooperativeCell
+) -> DigitalInternalForceLaw | None:
+    """The scenario's digital internal-force law, or ``None`` for the paper's (18).
+
+    With ``gains.internal_force_law = "digital"``: the given gains, or (none given) the
+    design of :meth:`DigitalInternalForceLaw.design` for the scenario's rate, its
+    ``simulation.delay_samples`` and the cell's first motor; anti-windup at
+    ``plant.voltage_limit``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> scenario = qp.load_scenario("paper-sampled-1khz")
+        >>> law = qp.build_internal_force_law(scenario, qp.build_cell(scenario))
+        >>> type(law).__name__, law.rate, law.delay  # [Hz], [samples]
+        ('DigitalInternalForceLaw', 1000.0, 1)
+    """
+    g = scenario.gains
+    if g.internal_force_law != "digital":
+        return None
+    limit = scenario.plant.voltage_limit
+    delay = int(getattr(scenario.simulation, "delay_samples", 0) or 0)
+    if g.internal_force_kp is not None:
+        law = DigitalInternalForceLaw(
+            g.internal_force_kp, g.internal_force_ki, g.internal_force_kii, limit
+        )
+        law.rate, law.delay = scenario.simulation.rate, delay
+        return law
+    if cell.motors is None:
+        raise ScenarioError(
+            "gains.internal_force_law = 'digital' designs its gains from the motors, and this "
+            "cell has none; give gains.internal_force_kp, internal_force_ki, internal_force_kii"
+        )
+    return DigitalInternalForceLaw.design(
+        cell.motors[0], scenario.simulation.rate, delay, voltage_limit=limit
     )
 
 

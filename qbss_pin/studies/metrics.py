@@ -62,6 +62,8 @@ METRIC_KEYS: tuple[str, ...] = (
     "rms_voltage_V",
     "rms_internal_force_error_N",
     "max_internal_force_error_N",
+    "rms_internal_force_error_after_1s_N",
+    "max_internal_force_error_after_1s_N",
     "observer_velocity_error_rms_first_s",
     "observer_velocity_error_rms_last_half",
     "final_weight_norm",
@@ -241,6 +243,9 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
         "rms_voltage_V": _rms(voltages[after_1s]),
         "rms_internal_force_error_N": _rms(F_I_error),
         "max_internal_force_error_N": _max_abs(F_I_error),
+        # without the first second, which holds the initial transient
+        "rms_internal_force_error_after_1s_N": _rms(F_I_error[after_1s]),
+        "max_internal_force_error_after_1s_N": _max_abs(F_I_error[after_1s]),
         "observer_velocity_error_rms_first_s": None,
         "observer_velocity_error_rms_last_half": None,
         "final_weight_norm": None,

@@ -171,6 +171,8 @@ _COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("peak voltage, t >= 1 s [V]", "peak_voltage_after_1s_V", ""),
     ("RMS voltage, t >= 1 s [V]", "rms_voltage_V", ""),
     ("RMS internal-force error [N]", "rms_internal_force_error_N", ""),
+    ("RMS internal-force error, t >= 1 s [N]", "rms_internal_force_error_after_1s_N", ""),
+    ("max internal-force error, t >= 1 s [N]", "max_internal_force_error_after_1s_N", ""),
     ("observer velocity error RMS, first s [m/s]", "observer_velocity_error_rms_first_s", ""),
     ("observer velocity error RMS, last half [m/s]", "observer_velocity_error_rms_last_half", ""),
     ("final weight norm", "final_weight_norm", ""),

@@ -17,7 +17,11 @@ any simulation starts, with the file, the section and the key in the message.
 - ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
   ``F_Id`` (6,) [N, N, N m] (projected onto the internal subspace; a component that would
   move the object is refused), ``observer_position_error`` ("estimate": ``K_p e_hat`` in
-  (36) as printed, the default; "measured": ``K_p e``, a variant the proof does not cover);
+  (36) as printed, the default; "measured": ``K_p e``, a variant the proof does not cover),
+  ``internal_force_law`` ("paper": (18) with ``k_internal``; "digital": the sampled-data law
+  of :class:`~qbss_pin.control.internal_force.DigitalInternalForceLaw`, sampled mode only)
+  with its gains ``internal_force_kp`` (dimensionless), ``internal_force_ki`` [1/s],
+  ``internal_force_kii`` [1/s^2] (all three, or none: then designed for the rate and delay);
 - ``[approximator]``: ``name`` ("qbss" | "bernstein" | "fourier" | "legendre" | "chebyshev"
   | "rbf" | "fuzzy"), ``N``, ``p``, ``alpha``, ``beta``, ``q`` (q-BSS), ``n_terms`` (the
   others), ``width`` (rbf, fuzzy; optional), the basis
@@ -130,6 +134,10 @@ class GainSettings:
     k_internal: float = 100.0
     F_Id: tuple[float, float, float, float, float, float] = (0.0,) * 6
     observer_position_error: str = "estimate"
+    internal_force_law: str = "paper"
+    internal_force_kp: float | None = None
+    internal_force_ki: float | None = None
+    internal_force_kii: float | None = None
 
 
 @dataclass(frozen=True)
@@ -269,6 +277,10 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "gains.k_internal": ("float", _NONNEG),
     "gains.F_Id": ("vector:6", None),
     "gains.observer_position_error": ("choice", ("estimate", "measured")),
+    "gains.internal_force_law": ("choice", ("paper", "digital")),
+    "gains.internal_force_kp": ("float", _NONNEG),
+    "gains.internal_force_ki": ("float", _NONNEG),
+    "gains.internal_force_kii": ("float", _NONNEG),
     "approximator.name": ("choice", APPROXIMATOR_CHOICES),
     "approximator.n_terms": ("int", "in [1, 500]"),
     "approximator.width": ("float", _POSITIVE),
@@ -421,6 +433,19 @@ def _check_consistency(s: Scenario, where: str) -> None:
         raise ScenarioError(
             f"{where}: simulation.rate = {sim.rate:g} is set but simulation.mode is "
             "'continuous'; set mode = 'sampled' or remove rate"
+        )
+    g = s.gains
+    if g.internal_force_law == "digital" and sim.mode != "sampled":
+        raise ScenarioError(
+            f"{where}: gains.internal_force_law = 'digital' is a sampled-data law; it needs "
+            "simulation.mode = 'sampled' (use 'paper', the law (18), in continuous time)"
+        )
+    given = [g.internal_force_kp, g.internal_force_ki, g.internal_force_kii]
+    if any(v is not None for v in given) and not all(v is not None for v in given):
+        raise ScenarioError(
+            f"{where}: give all three of gains.internal_force_kp, internal_force_ki and "
+            "internal_force_kii, or none of them (then they are designed for the rate and "
+            "delay on the one-sample model)"
         )
     a = s.approximator
     if a.basis_input == "time" and a.time_scale is not None and sim.horizon > a.time_scale:

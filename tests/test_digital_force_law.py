@@ -1,0 +1,134 @@
+"""The sampled-data internal-force law (docs/digital-control.md): its design on the one-sample
+model, its compiled form, and what it does to the internal force at a robot's rate."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import qbss_pin as qp
+from qbss_pin.control.internal_force import one_sample_internal_force_matrix
+from qbss_pin.errors import ParameterError
+from qbss_pin.simulation.options import CompiledLawWarning
+
+
+def _iterate_channel(a, k_p, k_i, k_ii, T, delay, f0, steps):
+    """The one-sample model written as its difference equations, independently of the matrix."""
+    f, x1, x2 = f0, 0.0, 0.0
+    in_flight = [0.0] * delay  # commands computed, not yet applied (oldest first)
+    out = [f]
+    for _ in range(steps):
+        e = -f
+        c = k_p * e + x1
+        if delay:
+            applied = in_flight.pop(0)
+            in_flight.append(c)
+        else:
+            applied = c
+        f = a * f + (1.0 - a) * applied
+        x1, x2 = x1 + T * (k_i * e + x2), x2 + T * k_ii * e
+        out.append(f)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_one_sample_matrix_is_the_difference_equations(delay):
+    a, T = 0.7, 1e-3
+    k_p, k_i, k_ii = 0.4, 60.0, 5000.0
+    M = one_sample_internal_force_matrix(a, k_p, k_i, k_ii, T, delay)
+    x = np.zeros(3 + delay)
+    x[0] = 1.0
+    history = [1.0]
+    for _ in range(40):
+        x = M @ x
+        history.append(x[0])
+    np.testing.assert_allclose(history, _iterate_channel(a, k_p, k_i, k_ii, T, delay, 1.0, 40))
+
+
+@pytest.mark.parametrize(("rate", "delay"), [(1000.0, 0), (1000.0, 1), (500.0, 1)])
+def test_design_places_the_nominal_poles(rate, delay):
+    motor = qp.DCMotor()
+    law = qp.DigitalInternalForceLaw.design(motor, rate, delay)
+    a, b, T = law.channel(motor, rate)
+    assert a == pytest.approx(math.exp(-motor.resistance / (rate * motor.inductance)))
+    M = one_sample_internal_force_matrix(a, b * law.k_p, b * law.k_i, b * law.k_ii, T, delay)
+    p = (2.0 + a) / 4.0  # with one sample of delay the trace fixes the equal poles here
+    np.testing.assert_allclose(np.poly(M), np.poly(np.full(3 + delay, p)), atol=1e-12)
+    assert law.nominal_spectral_radius(motor, rate, delay) == pytest.approx(p, rel=2e-2)
+    assert (law.rate, law.delay) == (rate, delay)
+
+
+def test_design_with_two_samples_of_delay_is_stable_and_bad_inputs_are_refused():
+    motor = qp.DCMotor()
+    law = qp.DigitalInternalForceLaw.design(motor, 1000.0, 2)
+    assert law.nominal_spectral_radius(motor, 1000.0, 2) < 0.9
+    with pytest.raises(ParameterError, match="delay"):
+        qp.DigitalInternalForceLaw.design(motor, 1000.0, -1)
+    with pytest.raises(ParameterError, match="pole"):
+        qp.DigitalInternalForceLaw.design(motor, 1000.0, 0, pole=1.5)
+    with pytest.raises(ParameterError, match="k_i"):
+        qp.DigitalInternalForceLaw(0.1, -1.0, 0.0)
+
+
+def test_command_and_anti_windup():
+    law = qp.DigitalInternalForceLaw(0.5, 10.0, 100.0, voltage_limit=24.0)
+    F_I, F_Id = np.arange(6.0), np.zeros(6)
+    x = np.concatenate([np.full(6, 0.25), np.full(6, -1.0)])
+    F_Ic, dx = np.empty(6), np.empty(12)
+    law.command(F_I, F_Id, x, F_Ic, dx)
+    np.testing.assert_allclose(F_Ic, -0.5 * F_I + 0.25)
+    np.testing.assert_allclose(dx[:6], -10.0 * F_I - 1.0)
+    np.testing.assert_allclose(dx[6:], -100.0 * F_I)
+    law.hold_if_saturated(np.array([0, 0, 23.9, 0, 0, 0.0]), dx)
+    assert np.any(dx != 0)
+    law.hold_if_saturated(np.array([0, 0, -24.0, 0, 0, 0.0]), dx)
+    np.testing.assert_array_equal(dx, 0.0)
+
+
+def test_scenario_keys_are_checked():
+    paper = qp.load_scenario("paper")
+    with pytest.raises(qp.ScenarioError, match="needs simulation.mode = 'sampled'"):
+        qp.with_values(paper, {"gains.internal_force_law": "digital"})
+    sampled = qp.load_scenario("paper-sampled-1khz")
+    with pytest.raises(qp.ScenarioError, match="all three"):
+        qp.with_values(sampled, {"gains.internal_force_kp": 0.1})
+
+
+def _digital(horizon: float) -> qp.Scenario:
+    return qp.with_values(
+        qp.load_scenario("paper-sampled-1khz"),
+        {"gains.internal_force_law": "digital", "simulation.horizon": horizon},
+    )
+
+
+@pytest.mark.parametrize("name", ["full", "observer", "full-filtered"])
+def test_compiled_digital_law_equals_the_general_path_bitwise(name):
+    scenario = _digital(0.3)
+    cell = qp.build_cell(scenario)
+    fast = qp.build_controller(name, scenario, cell)
+    slow = qp.build_controller(name, scenario, cell)
+    assert fast._loop_law() is not None
+    slow._loop_law = lambda: None  # the general path, through evaluate()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CompiledLawWarning)
+        a = qp.simulate_scenario(scenario, fast)
+        b = qp.simulate_scenario(scenario, slow)
+    np.testing.assert_array_equal(a.F_I, b.F_I)
+    np.testing.assert_array_equal(a.controller_states, b.controller_states)
+    np.testing.assert_array_equal(a.voltages, b.voltages)
+
+
+def test_digital_law_holds_the_object_where_18_cannot():
+    """At 1 kHz the paper's (18) is stable only for K_I < 0.373, with newtons of error."""
+    digital = qp.simulate_scenario(_digital(3.0), "full-filtered")
+    paper = qp.simulate_scenario(
+        qp.with_values(_digital(3.0), {"gains.internal_force_law": "paper"}), "full-filtered"
+    )
+    d, p = qp.run_metrics(digital), qp.run_metrics(paper)
+    assert digital.completed and paper.completed
+    assert d["rms_internal_force_error_after_1s_N"] < 0.05, d
+    assert p["rms_internal_force_error_after_1s_N"] > 2.0, p
+    assert d["rms_position_error_last_half_m"] < 1.25 * p["rms_position_error_last_half_m"]

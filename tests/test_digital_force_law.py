@@ -90,7 +90,7 @@ def test_command_and_anti_windup():
 
 def test_scenario_keys_are_checked():
     paper = qp.load_scenario("paper")
-    with pytest.raises(qp.ScenarioError, match="needs simulation.mode = 'sampled'"):
+    with pytest.raises(qp.ScenarioError, match=r"needs simulation\.mode = 'sampled'"):
         qp.with_values(paper, {"gains.internal_force_law": "digital"})
     sampled = qp.load_scenario("paper-sampled-1khz")
     with pytest.raises(qp.ScenarioError, match="all three"):

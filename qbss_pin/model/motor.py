@@ -8,6 +8,12 @@ Model (DESIGN section 2), with the gear ``q = r theta_m``::
 Seen from the joint, the motor therefore delivers the torque ``(K_m / r) I`` and adds the
 reflected rotor inertia ``J_m / r^2`` and damping ``B_m / r^2``; the back-EMF is
 ``(K_b / r) q_dot``.
+
+A motor may have a current limit ``I_max`` (its drive's): the drive then applies the
+voltage within ``[K_e qd - R I_max, K_e qd + R I_max]`` (:meth:`DCMotor.drive_voltage`), the
+band whose steady-state current is within ``+-I_max``, so that
+``dI/dt <= (R / L) (I_max - I)`` and the current never passes the limit (see
+``docs/simulation.md``, "A realistic digital loop").
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ class DCMotor:
         rotor_inertia: ``J_m`` [kg m^2], >= 0.
         rotor_damping: Viscous friction ``B_m`` [N m s/rad] at the rotor, >= 0.
         gear_ratio: ``r`` in ``q = r theta_m`` (dimensionless), > 0; 0.01 is a 100:1 reduction.
+        current_limit: Largest armature current ``I_max`` [A] the drive lets through, > 0, or
+            ``None`` (the default) for none (:meth:`drive_voltage`).
 
     Examples:
         >>> import qbss_pin as qp
@@ -47,12 +55,15 @@ class DCMotor:
     rotor_inertia: float = 2e-4
     rotor_damping: float = 1e-3
     gear_ratio: float = 0.01
+    current_limit: float | None = None
 
     def __post_init__(self) -> None:
         """Validate every field: finite, positive (inertia and damping may be zero)."""
         may_be_zero = {"rotor_inertia", "rotor_damping"}
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "current_limit" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(
                     f"DCMotor.{f.name} = {value!r} has the wrong type: expected a number"
@@ -83,6 +94,32 @@ class DCMotor:
     def joint_back_emf_constant(self) -> float:
         """Back-EMF per joint rate, ``K_b / r`` [V s/rad]."""
         return self.back_emf_constant / self.gear_ratio
+
+    def drive_voltage(self, voltage: float, joint_rate: float) -> float:
+        """The voltage [V] the drive applies for the commanded ``voltage`` [V].
+
+        Without a current limit, ``voltage``. With one, ``voltage`` clipped to
+        ``[K_e qd - R I_max, K_e qd + R I_max]`` (``K_e = K_b / r``): the voltages whose
+        steady-state current at this joint rate is within ``+-I_max``. Then
+        ``L dI/dt = v - R I - K_e qd <= R (I_max - I)``, so a current at or below the limit
+        stays there (it approaches ``I_max`` with the armature time constant ``L / R``), and
+        symmetrically for ``-I_max``. A supply limit applies after this (the plant's).
+
+        Args:
+            voltage: Commanded voltage [V].
+            joint_rate: Joint rate ``qd`` [rad/s].
+
+        Examples:
+            >>> import qbss_pin as qp
+            >>> motor = qp.DCMotor(current_limit=2.0)  # [A]; R = 1.6 ohm
+            >>> motor.drive_voltage(10.0, 0.0), motor.drive_voltage(-1.0, 0.0)  # [V]
+            (3.2, -1.0)
+        """
+        if self.current_limit is None:
+            return voltage
+        emf = self.joint_back_emf_constant * joint_rate
+        band = self.resistance * self.current_limit
+        return min(max(voltage, emf - band), emf + band)
 
     def current_rate(self, current: float, voltage: float, joint_rate: float) -> float:
         """Armature current rate ``dI/dt = (v - R I - (K_b / r) qd) / L`` [A/s].

@@ -10,7 +10,9 @@ closes to rounding at every evaluation. Equations (DESIGN section 2):
     motors:  L dI/dt = v - R I - K_e qd,                             K_e = K_b / r
 
 with ``Mbar`` and ``B`` including the rotors' reflected inertia and damping. The inputs are the
-six voltages ``v`` [V] (optionally saturated) and the disturbance ``tau_d(t)``. A controller
+six voltages ``v`` [V] (optionally saturated; with motor current limits, applied by
+current-limiting drives, :meth:`CooperativePlant.drive_voltages`) and the disturbance
+``tau_d(t)``. A controller
 sees :class:`Measurements`: what encoders, wrist force sensors and (for full-state control) a
 velocity sensor give, optionally with noise.
 """
@@ -151,6 +153,17 @@ class CooperativePlant:
         self._motor_table = np.array(
             [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
         )
+        limits = [m.current_limit for m in motors]
+        #: The drives' current limits (6,) [A] (``inf`` for a motor without), or ``None``
+        #: when no motor has one.
+        self.current_limits: Array | None = (
+            None
+            if all(limit is None for limit in limits)
+            else np.array([np.inf if limit is None else float(limit) for limit in limits])
+        )
+        self._current_band = (
+            None if self.current_limits is None else self.resistance * self.current_limits
+        )
         # hot-path handles (mechanics, state_derivative)
         self._ik_table = cell._ik_table
         self._chain_terms = cell._chain_terms
@@ -162,9 +175,23 @@ class CooperativePlant:
         self._scratch_sampled = _mechanics_buffers()
         self._scratch = _mechanics_buffers()
         self._noise_table: Array | None = None
+        self._force_bias = self.sensor_noise.force_bias_vector  # [N, N, N m]
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
 
     n_states = N_STATES
+
+    def holding_voltages(self, y: Array) -> Array:
+        """Voltages (6,) [V] that keep the currents of state ``y`` constant: ``R I + K_e qd``.
+
+        With them ``dI/dt = 0`` at ``y``; at rest (:meth:`initial_state`) they are ``R I``,
+        the voltages of the holding currents. Within the voltage limit. The sampled-data loop
+        applies them until the first delayed voltages arrive (``delay_samples``).
+
+        Raises:
+            UnreachablePoseError: The object pose of ``y`` is out of an arm's reach.
+        """
+        qd = self.mechanics(0.0, y).qd
+        return np.array(self.saturate(self.resistance * y[CURRENT] + self.back_emf * qd))
 
     # ------------------------------------------------------------------ initial state
     def holding_currents(self, x_o: ArrayLike) -> Array:
@@ -271,6 +298,8 @@ class CooperativePlant:
             self.cell.ik(y[POSE])  # raises UnreachablePoseError naming the arm and the shortfall
         velocity = scratch.velocity
         M, h, bias1, bias2 = self.cell._chain_terms(q, y, velocity)
+        if self._current_band is not None:  # the drives limit the currents
+            v = self.drive_voltages(v, velocity.qd)
         out = np.empty(N_STATES)
         plant_state_rate_block(
             velocity.block, M, h, bias1, bias2, y, v, self.disturbance_at(t), self._constants,
@@ -305,13 +334,35 @@ class CooperativePlant:
             return v
         return np.clip(v, -self.voltage_limit, self.voltage_limit)
 
+    def drive_voltages(self, v: Array, qd: Array) -> Array:
+        """The voltages (6,) [V] the drives apply for the voltages ``v`` (within the limit).
+
+        Without current limits, ``v`` itself. With them (:attr:`current_limits`), each
+        motor's voltage clipped to ``[K_e qd - R I_max, K_e qd + R I_max]`` (see
+        :meth:`~qbss_pin.model.motor.DCMotor.drive_voltage`), then to the voltage limit: the
+        current cannot pass ``+-I_max`` while the supply can give that band.
+
+        Args:
+            v: Voltages within the voltage limit (6,) [V].
+            qd: Joint rates (6,) [rad/s].
+        """
+        band = self._current_band
+        if band is None:
+            return v
+        emf = self.back_emf * qd
+        return self.saturate(np.minimum(np.maximum(v, emf - band), emf + band))
+
     def current_derivative(self, y: Array, qd: Array, v: Array) -> Array:
         """``dI/dt = (v - R I - K_e qd) / L`` (6,) [A/s] for applied voltages ``v`` [V]."""
         return (v - self.resistance * y[CURRENT] - self.back_emf * qd) / self.inductance
 
     def derivatives(self, t: float, y: Array, v: Array) -> tuple[Array, MechanicalState]:
-        """State derivative ``dy/dt`` (12,) for applied (already saturated) voltages ``v``."""
+        """State derivative ``dy/dt`` (12,) for voltages ``v`` within the voltage limit [V].
+
+        With current limits the drives apply :meth:`drive_voltages` of ``v``.
+        """
         mech = self.mechanics(t, y)
+        v = self.drive_voltages(v, mech.qd)
         current_rate = (
             v - self.resistance * y[CURRENT] - self.back_emf * mech.qd
         ) / self.inductance
@@ -327,14 +378,20 @@ class CooperativePlant:
         noise = self.sensor_noise
         if not noise.enabled:
             return Measurements(t, y[POSE], y[TWIST], mech.q, mech.qd, F_I, y[CURRENT], mech.J)
-        n = self._noise_sample(t)
-        q = mech.q + n[:6]
-        if noise.joint_angle_std > 0:
-            x_o = self.cell.object_pose(q)
+        q, xd_o, F_I_read = mech.q, y[TWIST], F_I
+        if noise.random:
+            n = self._noise_sample(t)
+            q, xd_o, F_I_read = q + n[:6], xd_o + n[6:9], F_I + n[9:15]
+        if noise.encoder_counts_per_rev > 0:  # the nearest count of each encoder
+            q = noise.quantise(q)
+        if noise.biased:
+            F_I_read = F_I_read + self._force_bias
+        if noise.joint_angle_std > 0 or noise.encoder_counts_per_rev > 0:
+            x_o = self.cell.object_pose(q)  # the forward kinematics of the encoder readings
             J = self.cell.planar_jacobians(q)
         else:
             x_o, J = y[POSE], mech.J
-        return Measurements(t, x_o, y[TWIST] + n[6:9], q, mech.qd, F_I + n[9:15], y[CURRENT], J)
+        return Measurements(t, x_o, xd_o, q, mech.qd, F_I_read, y[CURRENT], J)
 
     def _noise_sample(self, t: float) -> Array:
         """The noise vector (15,) held on the sample interval containing ``t``."""
@@ -369,6 +426,7 @@ class CooperativePlant:
             :meth:`CooperativeCell.mechanical_energy`, is checked by the tests.
         """
         dy, mech = self.derivatives(t, y, v)
+        v = self.drive_voltages(v, mech.qd)  # what the drives apply
         current = y[CURRENT]
         return {
             "electrical_in": float(v @ current),

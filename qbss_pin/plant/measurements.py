@@ -18,16 +18,23 @@ from qbss_pin.errors import ParameterError
 Array = NDArray[np.float64]
 
 
-Array = NDArray[np.float64]
-
-
 @dataclass(frozen=True)
 class SensorNoise:
-    """Zero-mean Gaussian sensor noise, piecewise constant at ``rate`` (reproducible).
+    """Sensor imperfections: Gaussian noise at ``rate``, a force bias, encoder quantisation.
 
     The noise sample ``k`` applies on ``[k / rate, (k + 1) / rate)`` and is drawn from a
     generator seeded with ``seed``, so a run is repeatable and the ODE right-hand side stays a
     deterministic function of time.
+
+    The wrist force/torque reading is ``F_I + n_F + force_bias``: the true internal force,
+    the noise (``force_std``) and a constant bias, both in the components of ``F_I``
+    (arm 1 ``f_x, f_y, m_z``, then arm 2). The encoders read
+    ``round((q + n_q) / delta) delta`` with ``delta = 2 pi / encoder_counts_per_rev``: the
+    noisy joint angle (``joint_angle_std``) rounded to the nearest count of an encoder that
+    counts ``encoder_counts_per_rev`` per **joint** revolution (a motor-side encoder of ``c``
+    counts behind a gear ``q = r theta_m`` gives ``c / r`` counts per joint revolution). The
+    measured object pose and the Jacobians are then the forward kinematics of the quantised
+    angles, as with encoder noise.
 
     Attributes:
         joint_angle_std: Encoder noise [rad] (the measured object pose is the forward
@@ -36,6 +43,10 @@ class SensorNoise:
         force_std: Wrist force/torque sensor noise [N, N m].
         rate: Rate at which a new noise sample is drawn [Hz].
         seed: Seed of the noise generator.
+        force_bias: Constant bias of the wrist force/torque readings (6,) [N, N, N m] (arm 1,
+            then arm 2), or one number for all six components; zero for none.
+        encoder_counts_per_rev: Encoder counts per joint revolution (an integer); 0 for
+            exact encoders.
 
     Examples:
         >>> import qbss_pin as qp
@@ -58,20 +69,68 @@ class SensorNoise:
     force_std: float = 0.0
     rate: float = 1000.0
     seed: int = 0
+    force_bias: float | tuple[float, ...] = 0.0
+    encoder_counts_per_rev: int = 0
 
     def __post_init__(self) -> None:
-        """Validate the standard deviations and the rate."""
+        """Validate the standard deviations, the rate, the bias and the encoder counts."""
         for name in ("joint_angle_std", "twist_std", "force_std"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ParameterError(f"SensorNoise.{name} = {value!r}: must be finite and >= 0")
         if not (isinstance(self.rate, (int, float)) and math.isfinite(self.rate) and self.rate > 0):
             raise ParameterError(f"SensorNoise.rate = {self.rate!r} [Hz]: must be finite and > 0")
+        bias = self.force_bias
+        numbers = list(bias) if isinstance(bias, (tuple, list, np.ndarray)) else [bias]
+        if (
+            len(numbers) not in (1, 6)
+            or any(isinstance(b, bool) or not isinstance(b, (int, float, np.floating))
+                   for b in numbers)
+            or not all(math.isfinite(b) for b in numbers)
+        ):  # fmt: skip
+            raise ParameterError(
+                f"SensorNoise.force_bias = {bias!r} [N, N, N m]: must be one finite number or "
+                "six (arm 1 f_x, f_y, m_z, then arm 2)"
+            )
+        if len(numbers) == 6:  # frozen: normalise a list or an array to a tuple of floats
+            object.__setattr__(self, "force_bias", tuple(float(b) for b in numbers))
+        counts = self.encoder_counts_per_rev
+        if isinstance(counts, bool) or not isinstance(counts, (int, np.integer)) or counts < 0:
+            raise ParameterError(
+                f"SensorNoise.encoder_counts_per_rev = {counts!r}: must be an integer >= 0 "
+                "(counts per joint revolution; 0 for exact encoders)"
+            )
+
+    @property
+    def random(self) -> bool:
+        """Whether random noise (a nonzero standard deviation) is applied."""
+        return self.joint_angle_std > 0 or self.twist_std > 0 or self.force_std > 0
 
     @property
     def enabled(self) -> bool:
-        """Whether any noise is applied."""
-        return self.joint_angle_std > 0 or self.twist_std > 0 or self.force_std > 0
+        """Whether the measurements differ from the true state (noise, bias or quantisation)."""
+        return self.random or self.biased or self.encoder_counts_per_rev > 0
+
+    @property
+    def biased(self) -> bool:
+        """Whether the force readings carry a nonzero bias."""
+        return bool(np.any(self.force_bias_vector != 0.0))
+
+    @property
+    def force_bias_vector(self) -> Array:
+        """The bias (6,) [N, N, N m] added to the internal-force reading ``F_I``."""
+        return np.broadcast_to(np.asarray(self.force_bias, dtype=float), (6,)).copy()
+
+    @property
+    def encoder_resolution(self) -> float:
+        """One encoder count [rad] (``2 pi / encoder_counts_per_rev``); 0 for exact encoders."""
+        counts = self.encoder_counts_per_rev
+        return 2.0 * math.pi / counts if counts > 0 else 0.0
+
+    def quantise(self, q: Array) -> Array:
+        """Joint angles ``q`` [rad] rounded to the nearest encoder count (unchanged if exact)."""
+        delta = self.encoder_resolution
+        return q if delta == 0.0 else np.round(q / delta) * delta
 
 
 class Measurements(NamedTuple):

@@ -136,14 +136,20 @@ class _Loop:
     def _compiled_law(plant: CooperativePlant, controller: Controller) -> CompiledLaw | None:
         """The controller's :class:`CompiledLaw` when it equals the general path here, else None.
 
-        It does when the sensors are ideal (the measurements are the true state), the plant is
-        a :class:`CooperativePlant` whose mechanics, measurements, limit and disturbance are
-        its own (no subclass overrides them) and the law kernel is one of :data:`RATES`; the
-        controller checks its own side.
+        It does when the sensors are ideal (the measurements are the true state: no noise,
+        bias or quantisation), the motors have no current limits (the drives' voltages then
+        depend on the state, :meth:`CooperativePlant.drive_voltages`, which the law kernels do
+        not model), the plant is a :class:`CooperativePlant` whose mechanics, measurements,
+        limit and disturbance are its own (no subclass overrides them) and the law kernel is
+        one of :data:`RATES`; the controller checks its own side.
         """
         names = ("_mechanics", "_measure", "_loop_readings", "_chain_inputs", "saturate",
-                 "disturbance_at")  # fmt: skip
-        if plant.sensor_noise.enabled or not uses_definitions_of(plant, CooperativePlant, names):
+                 "disturbance_at", "drive_voltages")  # fmt: skip
+        if (
+            plant.sensor_noise.enabled
+            or getattr(plant, "current_limits", None) is not None
+            or not uses_definitions_of(plant, CooperativePlant, names)
+        ):
             return None
         get_law = getattr(controller, "_loop_law", None)
         law = get_law() if get_law is not None else None
@@ -282,6 +288,7 @@ class _Loop:
             self.last_failure = (t, exc)
             return np.full(self.n, np.nan)
         out = np.empty(self.n)
+        v = self.plant.drive_voltages(v, mech.qd)  # v itself without current limits
         if (
             type(v) is np.ndarray
             and type(dz) is np.ndarray
@@ -342,6 +349,9 @@ class _Loop:
         v0_cmd, dz0 = self.controller.evaluate(t, z, meas)
         limit = self.plant.voltage_limit
         active = np.ones(6) if limit is None else (np.abs(v0_cmd) < limit).astype(float)
+        if self.plant.current_limits is not None:  # a drive at its current limit ignores v
+            v0 = self.plant.saturate(v0_cmd)
+            active = active * (self.plant.drive_voltages(v0, mech.qd) == v0)
         gain = active / self.plant.inductance  # d(dI/dt)/dv
         self._current_columns(t, Y, meas, v0_cmd, dz0, gain, dxdd_dI, dFI_dI, J)
         if nz:
@@ -400,18 +410,23 @@ class _Loop:
                 J[N_STATES:, k] = (dzk - dz0) / h
 
     # ------------------------------------------------------------------ recording
-    def record(self, t: float, Y: Array) -> None:
+    def record(self, t: float, Y: Array, held: Array | None = None) -> None:
         """Evaluate and store every recorded quantity at (t, Y); check the bounds.
 
         Through the compiled law when this run has one whose signals it can record
         (:attr:`CompiledLaw.signals`): the same numbers as the controller's and the plant's
         methods give, bit for bit (``tests/test_loop_kernel.py``), for less of the time.
+
+        ``held``, when given, are the voltages (6,) [V] the motors get at this sample instead
+        of the ones computed from it (a sampled loop with a computation delay): they are
+        recorded as the applied ``voltages``; ``voltage_commands`` stays the controller's
+        output at this sample.
         """
         self.check_state(t, Y)
-        if not (self._record_signals is not None and self._compiled_record(t, Y)):
-            self._evaluated_record(t, Y)
+        if not (self._record_signals is not None and self._compiled_record(t, Y, held)):
+            self._evaluated_record(t, Y, held)
 
-    def _evaluated_record(self, t: float, Y: Array) -> None:
+    def _evaluated_record(self, t: float, Y: Array, held: Array | None = None) -> None:
         """:meth:`record` through the plant's and the controller's methods."""
         y, z = Y[:N_STATES], Y[N_STATES:]
         buffers = self._record_buffers
@@ -419,7 +434,8 @@ class _Loop:
             mech = self.plant._mechanics(t, y, buffers)
             meas = self.plant._measure(t, y, mech, buffers.F_I)
             v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
-            v = self.plant.saturate(v_cmd)
+            v = self.plant.saturate(v_cmd) if held is None else held
+            v = self.plant.drive_voltages(v, mech.qd)  # what the motors get
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _recording_failure(t, exc) from exc
         self._check_condition(t, condition_numbers(mech.J))
@@ -430,7 +446,7 @@ class _Loop:
                           v_cmd, mech.tau, mech.tau_d, mech.F, buffers.F_I, closure,
                           signals)  # fmt: skip
 
-    def _compiled_record(self, t: float, Y: Array) -> bool:
+    def _compiled_record(self, t: float, Y: Array, held: Array | None = None) -> bool:
         """:meth:`record` through the compiled law; False (nothing stored) if it cannot.
 
         It cannot when the law was dropped at its first-call check or when the rate is not
@@ -451,8 +467,8 @@ class _Loop:
         xdd, applied, commands, tau, tau_d, F, F_I = self._recorded_outputs
         reference = self._law_reference or self.controller.reference(t)
         self.table._append(t, Y, xdd, reference, scratch.q, scratch.velocity.qd,
-                           applied, commands, tau, tau_d, F, F_I, closure,
-                           self._record_signals(t, Y))  # fmt: skip
+                           applied if held is None else held, commands, tau, tau_d, F, F_I,
+                           closure, self._record_signals(t, Y))  # fmt: skip
         if self._share_samples:
             self._recorded_sample = (t, Y, out, applied.copy())
         return True

@@ -86,6 +86,11 @@ class SimulationOptions:
         t_final: Horizon [s], > 0.
         mode: ``"continuous"`` or ``"sampled"``.
         rate: Controller rate [Hz] (sampled mode only, required there).
+        delay_samples: Computation delay in controller periods (an integer >= 0, sampled mode
+            only): the voltages computed from the samples at step ``k`` are applied from
+            step ``k + delay_samples`` on; until the first of them arrives the plant gets the
+            voltages that hold its initial currents (``R I_0 + K_e qd_0``, within the
+            voltage limit). 0 (the default) applies each sample's voltages at once.
         method: Solver for continuous mode: ``BDF`` (default; SciPy's BDF with compiled
             step arithmetic, :mod:`qbss_pin.simulation.bdf`), ``scipy-BDF`` (SciPy's own),
             ``Radau``, ``LSODA``, or the explicit ``RK45``/``DOP853`` for non-stiff loops.
@@ -125,6 +130,7 @@ class SimulationOptions:
     t_final: float = 20.0
     mode: str = "continuous"
     rate: float | None = None
+    delay_samples: int = 0
     method: str = "BDF"
     rtol: float = 1e-6
     atol: float = 1e-8
@@ -163,6 +169,18 @@ class SimulationOptions:
                     "rate in Hz (e.g. rate=1000)"
                 )
             positive("rate")
+        delay = self.delay_samples
+        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+            raise ParameterError(
+                f"SimulationOptions.delay_samples = {delay!r}: must be an integer >= 0 "
+                "(controller periods of computation delay)"
+            )
+        if delay and self.mode != "sampled":
+            raise ParameterError(
+                f"SimulationOptions.delay_samples = {delay}: a computation delay of whole "
+                "controller periods needs mode='sampled' (continuous mode has no sampling "
+                "period); set delay_samples=0 or mode='sampled'"
+            )
         if self.method not in _METHODS:
             raise ParameterError(
                 f"SimulationOptions.method = {self.method!r}: valid methods are "

@@ -6,11 +6,19 @@ eigenvalues of a few hundred 1/s, well inside RK4's stability region). Before th
 one-sample map of the whole loop is linearised at the initial state; a spectral radius above
 1 means the gains are unstable at this rate, and the run says so up front
 (:func:`sampled_data_warnings`).
+
+With a computation delay of ``d = delay_samples`` periods the voltages computed from the
+samples at step ``k`` reach the motors at step ``k + d``: a first-in first-out queue of ``d``
+held voltage vectors, filled at the start with the voltages that hold the initial currents
+(:meth:`~qbss_pin.plant.cooperative_plant.CooperativePlant.holding_voltages`). Those ``6 d``
+held voltages are states of the sampled loop, and the one-sample map
+(:func:`one_sample_jacobian`) includes them.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +27,7 @@ from qbss_pin.control.controller import Controller
 from qbss_pin.errors import (
     LoopClosureError,
     NonFiniteStateError,
+    ParameterError,
     SingularConfigurationError,
     SingularityError,
     UnreachablePoseError,
@@ -73,13 +82,33 @@ def _rk4_plant(
 
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
+    return _sample_step(loop, t, Y, period, substeps)[0]
+
+
+def _sample_step(
+    loop: _Loop, t: float, Y: Array, period: float, substeps: int, held: Array | None = None
+) -> tuple[Array, Array]:
+    """One controller period: ``(Y_next, v)``, ``v`` the voltages computed at this sample.
+
+    ``v`` (6,) [V] is the controller's output within the voltage limit. The plant is driven
+    over the period by ``held`` (the voltages computed ``delay_samples`` periods ago) when
+    given, else by ``v`` (no delay).
+    """
     y, z = Y[:N_STATES], Y[N_STATES:]
     compiled = loop.compiled_sample(t, Y)
     if compiled is not None:  # the controller's law in one compiled call (bitwise the same)
         k1, v, dz = compiled
-        y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps, k1)
+        if held is not None:  # dI/dt under the held voltages, as the general path gives it
+            k1 = k1.copy()
+            # the compiled call left the joint rates at (t, y) in the plant's scratch
+            loop_rate_into(y, k1[3:6], loop._scratch.velocity.qd, held, _NO_STATES,
+                           loop._motor_table, k1)  # fmt: skip
+            v_plant = held
+        else:
+            v_plant = v
+        y_next = _rk4_plant(loop.plant, t, y, v_plant, period / substeps, substeps, k1)
         loop.n_rhs += 4 * substeps - 1
-        return euler_state(y_next, z, period, dz)
+        return euler_state(y_next, z, period, dz), v
     mech, _, _, v, dz = loop.evaluate(t, y, z, scratch=True)
     v = np.asarray(v, dtype=float)
     dz = np.asarray(dz, dtype=float)
@@ -91,17 +120,19 @@ def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -
             else ("controller state derivative")
         )
         raise NonFiniteStateError(f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity)
+    v_plant = v if held is None else held
     # the first RK4 stage is dy/dt at (t, y), whose mechanics the measurements came from:
     # the same kernels on the same inputs as state_derivative, so bitwise the same k1
     k1 = None
     if regular and v.shape == (6,):
         k1 = np.empty(N_STATES)
-        loop_rate_into(y, mech.xdd_o, mech.qd, v, _NO_STATES, loop._motor_table, k1)
-    y_next = _rk4_plant(loop.plant, t, y, v, period / substeps, substeps, k1)
+        drive = loop.plant.drive_voltages(v_plant, mech.qd)  # the current limits
+        loop_rate_into(y, mech.xdd_o, mech.qd, drive, _NO_STATES, loop._motor_table, k1)
+    y_next = _rk4_plant(loop.plant, t, y, v_plant, period / substeps, substeps, k1)
     loop.n_rhs += 4 * substeps - (k1 is not None)
     if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
-        return np.concatenate([y_next, z + period * dz])
-    return euler_state(y_next, z, period, dz)
+        return np.concatenate([y_next, z + period * dz]), v
+    return euler_state(y_next, z, period, dz), v
 
 
 def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress) -> None:
@@ -110,17 +141,26 @@ def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _
     substeps = max(1, math.ceil(period / options.substep - 1e-9))
     n_samples = math.floor(options.t_final * options.rate + 1e-9)
     every = max(1, round(options.rate / options.output_rate))
+    delay = options.delay_samples
+    # the voltages on their way to the motors: v_(k-d), ..., v_(k-1) (oldest first)
+    queue = deque([loop.plant.holding_voltages(Y0[:N_STATES])] * delay) if delay else None
     Y = Y0
     for k in range(n_samples + 1):
         t = k * period
+        held = queue[0] if queue else None
         if k % every == 0 or k == n_samples:
-            loop.record(t, Y)
+            loop.record(t, Y, held)
         else:
             loop.check_state(t, Y)
         if k == n_samples:
             break
         try:
-            Y = _sample_map(loop, t, Y, period, substeps)
+            if queue is None:
+                Y = _sample_map(loop, t, Y, period, substeps)
+            else:
+                Y, v = _sample_step(loop, t, Y, period, substeps, held)
+                queue.popleft()
+                queue.append(np.array(v, dtype=float))  # a copy: v may be a reused buffer
         except UnreachablePoseError as exc:
             raise LoopClosureError(
                 f"loop closure lost between t = {t:.6g} s and {t + period:.6g} s: {exc}",
@@ -136,6 +176,90 @@ def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _
         progress.update(t + period)
 
 
+def one_sample_jacobian(
+    plant: CooperativePlant,
+    controller: Controller,
+    Y0: Array,
+    rate: float,
+    delay_samples: int = 0,
+    substep: float = 2.5e-4,
+    t: float = 0.0,
+    held: Array | None = None,
+) -> Array:
+    """Jacobian ``Phi`` of the sampled-data loop's one-sample map at ``Y0`` (and the queue).
+
+    The map takes the loop state ``X_k = [Y_k, u_1, ..., u_d]`` to ``X_(k+1)``: ``Y`` the
+    plant and controller states (``12 + n_z``), ``u_1 ... u_d`` (6 each, [V]) the voltages
+    computed ``d, ..., 1`` periods ago and not yet applied (``d = delay_samples``). Over one
+    period the motors get ``u_1`` (``v_k``, the voltages computed from ``Y_k``, when ``d =
+    0``) by zero-order hold, the plant moves by RK4, the controller's states by forward
+    Euler, and the queue shifts: ``u_j <- u_(j+1)``, ``u_d <- v_k``. ``Phi`` is its forward
+    finite-difference Jacobian, ``(12 + n_z + 6 d)`` square; an eigenvalue outside the unit
+    circle is a mode that grows from sample to sample (frozen-time test at this state).
+
+    Args:
+        plant: The plant.
+        controller: The controller.
+        Y0: Loop state (plant state, then the controller's) at which to linearise.
+        rate: Controller rate [Hz], > 0.
+        delay_samples: Computation delay ``d`` [controller periods], an integer >= 0.
+        substep: Largest RK4 plant step within a period [s].
+        t: Time of the sample [s].
+        held: The queued voltages ``(d, 6)`` [V] (oldest first) at the linearisation point;
+            ``None``: every one equal to ``v_k`` at ``Y0`` (the queue of a loop that holds
+            its voltages), so the delay-free and the delayed maps share their operating point.
+
+    Returns:
+        ``Phi`` (n, n), ``n = 12 + n_z + 6 d``; ``Phi[:m, :m]`` (``m = 12 + n_z``) is the map
+        of the loop states, the last ``6 d`` rows and columns the queue.
+
+    Raises:
+        ParameterError: ``rate`` or ``delay_samples`` out of range, ``held`` of the wrong
+            shape.
+    """
+    options = SimulationOptions(mode="sampled", rate=rate, substep=substep,
+                                delay_samples=delay_samples)  # fmt: skip
+    loop = _Loop(plant, controller, options)
+    period = 1.0 / rate
+    substeps = max(1, math.ceil(period / substep - 1e-9))
+    Y0 = np.asarray(Y0, dtype=float)
+    m, d = len(Y0), delay_samples
+    if d == 0:
+        base = _sample_map(loop, t, Y0, period, substeps)
+        Phi = np.empty((m, m))
+        for k in range(m):
+            h = 1e-7 * max(abs(Y0[k]), 1e-2)
+            Yk = Y0.copy()
+            Yk[k] += h
+            Phi[:, k] = (_sample_map(loop, t, Yk, period, substeps) - base) / h
+        return Phi
+    if held is None:
+        _, v0 = _sample_step(loop, t, Y0, period, substeps)
+        queue = np.tile(np.asarray(v0, dtype=float), (d, 1))
+    else:
+        queue = np.array(held, dtype=float)
+        if queue.shape != (d, 6):
+            raise ParameterError(
+                f"held has shape {queue.shape}: expected ({d}, 6), the {d} queued voltage "
+                "vectors [V], oldest first"
+            )
+
+    def step(X: Array) -> Array:
+        Y_next, v = _sample_step(loop, t, X[:m], period, substeps, X[m : m + 6])
+        return np.concatenate([Y_next, X[m + 6 :], np.asarray(v, dtype=float)])
+
+    X0 = np.concatenate([Y0, queue.ravel()])
+    n = len(X0)
+    base = step(X0)
+    Phi = np.empty((n, n))
+    for k in range(n):
+        h = 1e-7 * max(abs(X0[k]), 1e-2)
+        Xk = X0.copy()
+        Xk[k] += h
+        Phi[:, k] = (step(Xk) - base) / h
+    return Phi
+
+
 def sampled_loop_spectral_radius(
     plant: CooperativePlant,
     controller: Controller,
@@ -143,24 +267,16 @@ def sampled_loop_spectral_radius(
     rate: float,
     substep: float = 2.5e-4,
     t: float = 0.0,
+    delay_samples: int = 0,
 ) -> float:
     """Spectral radius of the linearised one-sample map of the sampled-data loop at ``Y0``.
 
     Finite differences over every state of plant + controller of one controller period
-    (zero-order-hold voltages, RK4 plant, forward-Euler controller). Above 1 the loop is
-    unstable at ``rate`` [Hz] (frozen-time test at this state).
+    (zero-order-hold voltages, RK4 plant, forward-Euler controller) and, with a delay of
+    ``delay_samples`` periods, over the queued voltages too (:func:`one_sample_jacobian`).
+    Above 1 the loop is unstable at ``rate`` [Hz] (frozen-time test at this state).
     """
-    loop = _Loop(plant, controller, SimulationOptions(mode="sampled", rate=rate, substep=substep))
-    period = 1.0 / rate
-    substeps = max(1, math.ceil(period / substep - 1e-9))
-    base = _sample_map(loop, t, Y0, period, substeps)
-    n = len(Y0)
-    Phi = np.empty((n, n))
-    for k in range(n):
-        h = 1e-7 * max(abs(Y0[k]), 1e-2)
-        Yk = Y0.copy()
-        Yk[k] += h
-        Phi[:, k] = (_sample_map(loop, t, Yk, period, substeps) - base) / h
+    Phi = one_sample_jacobian(plant, controller, Y0, rate, delay_samples, substep, t)
     return float(np.max(np.abs(np.linalg.eigvals(Phi))))
 
 
@@ -170,11 +286,14 @@ def sampled_data_warnings(
     """Plain-language warnings when the sampled-data loop is predicted unstable."""
     assert options.rate is not None
     messages = list(controller.sampled_data_warnings(options.rate))
-    radius = sampled_loop_spectral_radius(plant, controller, Y0, options.rate, options.substep)
+    delay = options.delay_samples
+    radius = sampled_loop_spectral_radius(plant, controller, Y0, options.rate, options.substep,
+                                          delay_samples=delay)  # fmt: skip
     growth = math.log(radius) * options.rate  # [1/s]
     if growth > UNSTABLE_GROWTH_RATE:
+        where = f"{options.rate:g} Hz" + (f" with {delay} sample(s) of delay" if delay else "")
         messages.append(
-            f"the sampled-data loop at {options.rate:g} Hz is unstable with these gains: its "
+            f"the sampled-data loop at {where} is unstable with these gains: its "
             f"one-sample map linearised at the initial state has spectral radius {radius:.4g} "
             f"> 1, i.e. errors grow by a factor e every {1e3 / growth:.3g} ms (the internal-"
             f"force gain K_I or the adaptation gain is too large for this rate; lower them or "

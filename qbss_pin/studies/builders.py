@@ -171,9 +171,12 @@ def build_trajectory(scenario: Scenario) -> Trajectory:
 def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
     """The electrically driven plant: disturbance (84) scaled, voltage limit, sensor noise.
 
+    The motors' current limits (``[motors] current_limit`` [A] of the cell file) come with
+    the cell's motors.
+
     Args:
         scenario: Gives ``plant.disturbance_scale`` (times (84)), ``plant.voltage_limit`` [V]
-            and ``plant.noise``.
+            and ``plant.noise`` (noise, force bias, encoder counts).
         cell: The cell the six motors drive (the plant's true cell).
 
     Examples:
@@ -190,7 +193,15 @@ def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
         cell,
         disturbance=PaperDisturbance(scenario.plant.disturbance_scale),
         voltage_limit=scenario.plant.voltage_limit,
-        sensor_noise=SensorNoise(n.joint_angle_std, n.twist_std, n.force_std, n.rate, n.seed),
+        sensor_noise=SensorNoise(
+            n.joint_angle_std,
+            n.twist_std,
+            n.force_std,
+            n.rate,
+            n.seed,
+            force_bias=n.force_bias,
+            encoder_counts_per_rev=n.encoder_counts_per_rev,
+        ),
     )
 
 
@@ -288,7 +299,8 @@ def simulation_options(scenario: Scenario, progress: bool | None = None) -> Simu
     """The engine options of the scenario.
 
     Args:
-        scenario: Gives ``[simulation]``: horizon [s], mode, rate [Hz], solver settings.
+        scenario: Gives ``[simulation]``: horizon [s], mode, rate [Hz], ``delay_samples``,
+            solver settings.
         progress: Progress bar on stderr (``None``: on a terminal, for runs over 2 s).
 
     Examples:
@@ -302,6 +314,7 @@ def simulation_options(scenario: Scenario, progress: bool | None = None) -> Simu
         t_final=s.horizon,
         mode=s.mode,
         rate=s.rate,
+        delay_samples=s.delay_samples,
         method=s.method,
         rtol=s.rtol,
         atol=s.atol,

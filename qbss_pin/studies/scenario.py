@@ -8,9 +8,11 @@ any simulation starts, with the file, the section and the key in the message.
   omitted, or a cell file path relative to the scenario file; see
   :mod:`qbss_pin.model.cell_description`);
 - ``[simulation]``: ``horizon`` T_f [s], ``mode`` ("continuous" | "sampled"), ``rate`` [Hz]
-  (sampled mode), solver tolerances, recording rate, RK4 ``substep`` [s];
+  (sampled mode), ``delay_samples`` (computation delay in controller periods, sampled mode),
+  solver tolerances, recording rate, RK4 ``substep`` [s];
 - ``[plant]``: ``disturbance_scale`` (multiplies (84)), ``voltage_limit`` [V] (omit for none);
-  ``[plant.noise]``: sensor noise (standard deviations, rate, seed);
+  ``[plant.noise]``: sensor noise (standard deviations, rate, seed), ``force_bias`` [N, N m]
+  (one number or six), ``encoder_counts_per_rev`` (0 = exact encoders);
 - ``[trajectory]``: ``name`` ("lemniscate" | "paper-printed" | "constant"),
   ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad], ``center`` of the path
   [m, m] (default the paper's (0, 1.65)) and ``scale`` of its amplitudes about it (default 1);
@@ -68,6 +70,7 @@ class SimulationSettings:
     horizon: float = 20.0
     mode: str = "continuous"
     rate: float | None = None
+    delay_samples: int = 0
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = 0.01
@@ -85,6 +88,8 @@ class NoiseSettings:
     force_std: float = 0.0
     rate: float = 1000.0
     seed: int = 0
+    force_bias: float | tuple[float, float, float, float, float, float] = 0.0
+    encoder_counts_per_rev: int = 0
 
 
 @dataclass(frozen=True)
@@ -185,11 +190,13 @@ class Scenario:
         name: Scenario name (results and reports carry it).
         description: One line for ``qbss-pin list``.
         cell: A shipped cell name (``default``, ...) or the absolute path of a cell file.
-        simulation: ``[simulation]``: ``horizon`` [s], ``mode``, ``rate`` [Hz], ``rtol``,
-            ``atol``, ``max_step`` [s], ``output_rate`` [Hz], ``substep`` [s], ``method``.
+        simulation: ``[simulation]``: ``horizon`` [s], ``mode``, ``rate`` [Hz],
+            ``delay_samples`` (controller periods), ``rtol``, ``atol``, ``max_step`` [s],
+            ``output_rate`` [Hz], ``substep`` [s], ``method``.
         plant: ``[plant]``: ``disturbance_scale`` (times (84)), ``voltage_limit`` [V] or
             ``None``, ``noise`` (``joint_angle_std`` [rad], ``twist_std`` [m/s, rad/s],
-            ``force_std`` [N, N m], ``rate`` [Hz], ``seed``).
+            ``force_std`` [N, N m], ``rate`` [Hz], ``seed``, ``force_bias`` [N, N, N m],
+            ``encoder_counts_per_rev``).
         trajectory: ``[trajectory]``: ``name``, ``initial_offset`` [m, m, rad], ``center``
             [m, m], ``scale`` (dimensionless).
         gains: ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` [1/s], ``k_internal``
@@ -242,6 +249,7 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "simulation.horizon": ("float", _POSITIVE),
     "simulation.mode": ("choice", ("continuous", "sampled")),
     "simulation.rate": ("float", "in [1e-3, 1e6]"),
+    "simulation.delay_samples": ("int", "in [0, 10000]"),
     "simulation.rtol": ("float", _POSITIVE),
     "simulation.atol": ("float", _POSITIVE),
     "simulation.max_step": ("float", _POSITIVE),
@@ -255,6 +263,8 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "plant.noise.force_std": ("float", _NONNEG),
     "plant.noise.rate": ("float", _POSITIVE),
     "plant.noise.seed": ("int", _NONNEG),
+    "plant.noise.force_bias": ("float|vector:6", None),
+    "plant.noise.encoder_counts_per_rev": ("int", "in [0, 1e9]"),
     "trajectory.name": ("choice", ("lemniscate", "paper-printed", "constant")),
     "trajectory.initial_offset": ("vector:3", None),
     "trajectory.center": ("vector:2", None),
@@ -315,6 +325,8 @@ def _check_value(where: str, key: str, value: Any) -> Any:
         if not isinstance(value, bool):
             raise bad(f"{where}: {key} = {value!r} must be true or false")
         return value
+    if kind == "float|vector:6":  # one number for all six components, or six
+        kind = "vector:6" if isinstance(value, (list, tuple)) else "float"
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise bad(f"{where}: {key} = {value!r} must be an integer")
@@ -412,6 +424,12 @@ def _check_consistency(s: Scenario, where: str) -> None:
         raise ScenarioError(
             f"{where}: simulation.mode = 'sampled' needs simulation.rate, the controller rate "
             "in Hz (e.g. rate = 1000.0)"
+        )
+    if sim.mode == "continuous" and sim.delay_samples:
+        raise ScenarioError(
+            f"{where}: simulation.delay_samples = {sim.delay_samples} is set but "
+            "simulation.mode is 'continuous'; a computation delay of whole controller periods "
+            "needs mode = 'sampled' (and a rate), or set delay_samples = 0"
         )
     if sim.mode == "continuous" and sim.rate is not None:
         raise ScenarioError(

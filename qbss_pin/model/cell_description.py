@@ -46,6 +46,7 @@ Every key::
 
     [motors]                         # optional: DCMotor fields, applied to all six motors
     gear_ratio = 0.01                # (omit the section for the default motors)
+    current_limit = 10.0             # optional: I_max [A] of the current-limiting drives
 
     gravity = 9.81                   # optional, top level: along world -y [m/s^2]
 

@@ -236,4 +236,5 @@ torque_constant = 0.13          # K_m [N m/A]
 rotor_inertia = 1e-4            # J_m [kg m^2]
 rotor_damping = 5e-4            # B_m [N m s/rad]
 gear_ratio = 0.01               # r: a 100:1 reduction
+# current_limit = 10.0          # I_max [A] of the drives (optional: none if omitted)
 """

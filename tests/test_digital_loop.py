@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from qbss_pin.plant.cooperative_plant import CURRENT, CooperativePlant
 from qbss_pin.plant.measurements import SensorNoise
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.loop import _Loop
-from qbss_pin.simulation.options import SampledDataWarning, SimulationOptions
+from qbss_pin.simulation.options import SampledDataWarning, SensorNoiseWarning, SimulationOptions
 from qbss_pin.simulation.sampled import one_sample_jacobian, sampled_loop_spectral_radius
 from qbss_pin.studies.builders import (
     build_cell,
@@ -347,3 +348,25 @@ def test_the_new_keys_default_to_todays_loop():
     assert meas.q is mech.q and meas.F_I is not mech.F  # the exact readings, unchanged
     options = dataclasses.replace(simulation_options(s), t_final=0.01)
     assert _Loop(plant, build_controller("full", s, plant.cell), options)._law is not None
+
+
+def test_a_bias_in_continuous_time_is_smooth_and_warns_of_no_noise():
+    scenario, _, _ = paper_plant()
+    biased = paper_plant(force_bias=0.2)[2]
+    controller = build_controller("observer", scenario, biased.cell)
+    y0 = initial_plant_state(scenario, biased)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SensorNoiseWarning)
+        run = simulate(biased, controller, y0, SimulationOptions(t_final=0.02))
+    assert run.completed and run.metadata["warnings"] == []
+
+
+def test_the_queue_of_the_one_sample_map_has_the_delay_s_shape():
+    scenario, _, plant = paper_plant()
+    y0 = initial_plant_state(scenario, plant)
+    controller = OpenLoop(plant.holding_voltages(y0))
+    with pytest.raises(ParameterError, match=r"expected \(2, 6\)"):
+        one_sample_jacobian(plant, controller, y0, RATE, delay_samples=2, held=np.zeros((1, 6)))
+    held = np.tile(plant.holding_voltages(y0), (2, 1))
+    Phi = one_sample_jacobian(plant, controller, y0, RATE, delay_samples=2, held=held)
+    assert Phi.shape == (24, 24)

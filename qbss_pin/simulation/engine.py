@@ -126,7 +126,7 @@ def simulate(
         for message in sampled_data_warnings(plant, controller, Y0, options):
             meta["warnings"].append(message)
             warnings.warn(message, SampledDataWarning, stacklevel=2)
-    elif plant.sensor_noise.enabled:
+    elif plant.sensor_noise.random:  # (a bias is smooth; quantisation: docs/simulation.md)
         message = continuous_noise_warning(plant.sensor_noise.rate, options.t_final)
         meta["warnings"].append(message)
         warnings.warn(message, SensorNoiseWarning, stacklevel=2)

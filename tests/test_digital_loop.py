@@ -294,6 +294,9 @@ def test_a_drive_clips_its_voltage_to_the_band_of_the_current_limit():
     assert motor.blocked_rotor_current(v, t) == pytest.approx(2.0 * -math.expm1(-1.6 * t / 4.8e-3))
 
 
+# three drives start at their limit: a torque source without back-EMF damping, whose frozen
+# one-sample map has a slow growing mode (e-fold 33 ms) the pre-run check reports
+@pytest.mark.filterwarnings("ignore::qbss_pin.simulation.options.SampledDataWarning")
 @pytest.mark.parametrize("mode", ["sampled", "continuous"])
 def test_the_currents_never_pass_the_motor_current_limit(tmp_path, mode):
     limit = 2.0  # [A]; the holding currents are up to 1.42 A, the first transient needs more

@@ -78,10 +78,18 @@ def test_command_and_anti_windup():
     F_I, F_Id = np.arange(6.0), np.zeros(6)
     x = np.concatenate([np.full(6, 0.25), np.full(6, -1.0)])
     F_Ic, dx = np.empty(6), np.empty(12)
-    law.command(F_I, F_Id, x, F_Ic, dx)
-    np.testing.assert_allclose(F_Ic, -0.5 * F_I + 0.25)
-    np.testing.assert_allclose(dx[:6], -10.0 * F_I - 1.0)
-    np.testing.assert_allclose(dx[6:], -100.0 * F_I)
+    cell = qp.CooperativeCell.default()
+    phi = 0.3
+    law.command(F_I, F_Id, x, F_Ic, dx, phi, cell.grasp_offsets)
+    e = cell.internal_force_projector([0.0, 1.6, phi]) @ (F_Id - F_I)  # the internal part
+    np.testing.assert_allclose(F_Ic, 0.5 * e + 0.25, atol=1e-12)
+    np.testing.assert_allclose(dx[:6], 10.0 * e - 1.0, atol=1e-12)
+    np.testing.assert_allclose(dx[6:], 100.0 * e, atol=1e-12)
+    # an external measured component (noise, bias) does not reach the integrators
+    J_o = cell.grasp_matrix([0.0, 1.6, phi])
+    push = J_o @ np.linalg.solve(J_o.T @ J_o, [1.0, -2.0, 0.5])  # pinv(J_o^T) w: external
+    law.command(F_I + push, F_Id, x, F_Ic, dx, phi, cell.grasp_offsets)
+    np.testing.assert_allclose(dx[6:], 100.0 * e, atol=1e-12)
     law.hold_if_saturated(np.array([0, 0, 23.9, 0, 0, 0.0]), dx)
     assert np.any(dx != 0)
     law.hold_if_saturated(np.array([0, 0, -24.0, 0, 0, 0.0]), dx)

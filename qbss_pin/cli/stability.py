@@ -14,9 +14,15 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     from qbss_pin.studies.stability import print_report, stability_report
 
     scenario = load_scenario(args.scenario, args.set)
+    if args.rate is None:
+        args.rate = scenario.simulation.rate or 1000.0
+    if args.delay is not None and args.delay < 0:
+        from qbss_pin.errors import ParameterError
+
+        raise ParameterError(f"--delay {args.delay}: must be an integer >= 0 (samples)")
     controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
     out = Path(args.out) if args.out else Path("out") / scenario.name / "stability"
-    report = stability_report(scenario, out, controllers, rate=args.rate)
+    report = stability_report(scenario, out, controllers, rate=args.rate, delay=args.delay)
     print_report(report)
     return 0
 
@@ -45,7 +51,15 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
         "--controller", default="all", choices=[*CONTROLLERS, "all"], help="which controller(s)"
     )
     p.add_argument("--out", help="output folder (default: out/<scenario name>/stability)")
-    p.add_argument("--rate", type=float, default=1000.0, help="sampled-data controller rate [Hz]")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="sampled-data controller rate [Hz] (default: the scenario's, else 1000)",
+    )
+    p.add_argument("--delay", type=int, default=None,
+                   help="computation delay of the sampled-data analysis [samples] "
+                        "(default: the scenario's simulation.delay_samples)")  # fmt: skip
     p.add_argument(
         "--set",
         action="append",

@@ -100,6 +100,7 @@ class AdaptiveTaskSpaceController(Controller):
         self.cell = cell
         self.internal_force_law = internal_force_law
         self._force_states = 0 if internal_force_law is None else internal_force_law.n_states
+        self._grasp_offsets = np.ascontiguousarray(np.ravel(cell.grasp_offsets), dtype=float)
         self.trajectory = trajectory
         self.regressor = regressor
         self._gains = gains or ControlGains()
@@ -195,7 +196,10 @@ class AdaptiveTaskSpaceController(Controller):
         law = self.internal_force_law
         if law is not None:
             n = self._force_states
-            law.command(meas.F_I, self.F_Id, z[len(z) - n :], F_Ic, dz[len(dz) - n :])
+            law.command(
+                meas.F_I, self.F_Id, z[len(z) - n :], F_Ic, dz[len(dz) - n :],
+                meas.x_o[2], self._grasp_offsets,
+            )  # fmt: skip
 
     def _force_law_compiles(self) -> bool:
         """Whether the internal-force law runs in the compiled law (not with anti-windup)."""
@@ -317,7 +321,7 @@ class WeightStateController(AdaptiveTaskSpaceController):
             self.adaptation_gain,
             self._law_parameters,
             self.F_Id,
-            force_block(self.internal_force_law),
+            force_block(self.internal_force_law, self._grasp_offsets),
         )
         outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot  # this law does not read Z_dot
         write_reference = reference_writer(self, ws.reference)

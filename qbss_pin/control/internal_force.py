@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qbss_pin.control.kernels import digital_internal_force
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
@@ -85,6 +86,8 @@ def internal_force_sample_bound(motor: object, rate: float) -> tuple[float, floa
     return a, (1.0 + a) / ((1.0 - a) * b)
 
 
+_DEFAULT_OFFSETS = np.array([-0.25, 0.0, 0.25, 0.0])
+
 #: Values of ``gains.internal_force_law``: the paper's proportional law (18), or the
 #: sampled-data law of :class:`DigitalInternalForceLaw`.
 INTERNAL_FORCE_LAWS = ("paper", "digital")
@@ -147,7 +150,10 @@ class DigitalInternalForceLaw:
     from (18): (18) is proportional, ``F_Ic = K_I (F_Id - F_I) + F_Id``; sampled, its loop
     gain must stay below ``(1 + a) / (1 - a)`` and leaves tens of newtons of error at 1 kHz.
     The double integrator rejects the slowly varying internal force that the motion and the
-    disturbance induce (the error falls like the square of its frequency). Anti-windup:
+    disturbance induce (the error falls like the square of its frequency). The error is
+    projected onto the internal subspace first, ``e = P (F_Id - F_I)``: the external
+    components of a measured internal force are sensor noise and bias, which the integrators
+    would otherwise accumulate into a push on the object. Anti-windup:
     while a commanded voltage is at the limit, the integrators hold (conditional
     integration).
 
@@ -269,12 +275,33 @@ class DigitalInternalForceLaw:
         """``[x_1 (6), x_2 (6)] = 0``: the run starts at the holding currents, ``F_I = 0``."""
         return np.zeros(self.n_states)
 
-    def command(self, F_I: Array, F_Id: Array, x: Array, F_Ic: Array, dx: Array) -> None:
-        """``F_Ic`` (6,) [N, N, N m] and the integrators' rate ``dx`` (12,), in place."""
-        e = F_Id - F_I
-        F_Ic[:] = F_Id + self.k_p * e + x[:6]
-        dx[:6] = self.k_i * e + x[6:]
-        dx[6:] = self.k_ii * e
+    def command(
+        self,
+        F_I: Array,
+        F_Id: Array,
+        x: Array,
+        F_Ic: Array,
+        dx: Array,
+        phi: float = 0.0,
+        grasp_offsets: Array | None = None,
+    ) -> None:
+        """``F_Ic`` (6,) [N, N, N m] and the integrators' rate ``dx`` (12,), in place.
+
+        Args:
+            F_I: Measured internal force (6,) [N, N, N m].
+            F_Id: Desired internal force (6,) [N, N, N m] (internal).
+            x: The integrators ``[x_1 (6), x_2 (6)]``.
+            F_Ic: Output: the internal-force command of (17) [N, N, N m].
+            dx: Output: ``[x_1_dot, x_2_dot]``.
+            phi: Measured object orientation [rad].
+            grasp_offsets: Grasp points ``r_1, r_2`` (2, 2) in the object frame [m]; the
+                error is projected onto the internal subspace at ``phi``
+                (:func:`~qbss_pin.control.kernels.digital_internal_force`). Default: the
+                default cell's ``(-0.25, 0)``, ``(0.25, 0)``.
+        """
+        offsets = _DEFAULT_OFFSETS if grasp_offsets is None else np.ravel(grasp_offsets)
+        gains = np.array([self.k_p, self.k_i, self.k_ii])
+        digital_internal_force(F_I, F_Id, x, gains, float(phi), offsets, F_Ic, dx)
 
     def hold_if_saturated(self, v: Array, dx: Array) -> None:
         """Anti-windup: zero ``dx`` while a commanded voltage ``v`` [V] is at the limit."""

@@ -20,7 +20,8 @@ functions below, which are the only code that knows the offsets besides the kern
 - observer law: reference (9), ``Z`` (n), ``Z_dot`` (n), ``Gamma^-1`` (n), the parameters (9),
   ``F_Id`` (6), then the outputs ``u``, ``sigma_hat``, ``e_hat_dot`` (3 each), ``F_Ic`` (6),
   then the internal-force block;
-- the internal-force block, last: ``(n_force, k_p, k_i, k_ii)``: ``n_force = 0`` for the
+- the internal-force block, last: ``(n_force, k_p, k_i, k_ii, r_1 (2), r_2 (2))`` (the grasp
+  offsets in the object frame [m], for the internal-force projector): ``n_force = 0`` for the
   paper's (18) (the law computes ``F_Ic`` with ``K_I``), 12 for the digital law of
   :class:`~qbss_pin.control.internal_force.DigitalInternalForceLaw`, whose integrators follow
   the controller's states in ``Y`` (:func:`digital_internal_force`);
@@ -46,7 +47,7 @@ Array = NDArray[np.float64]
 #: ``K_p e`` (a variant) and 0.0 for the printed ``K_p e_hat``.
 N_PARAMETERS = 9
 #: Length of the internal-force block at the end of an adaptive law's workspace.
-FORCE_BLOCK = 4
+FORCE_BLOCK = 8
 
 
 class LawWorkspace(NamedTuple):
@@ -76,11 +77,13 @@ def _views(
     return LawWorkspace(array, array[0:9].reshape(3, 3), Z, Z_dot, outputs)
 
 
-def force_block(law: object | None) -> Array:
-    """The internal-force block ``(n_force, k_p, k_i, k_ii)`` of a law (``None``: (18))."""
-    if law is None:
-        return np.zeros(FORCE_BLOCK)
-    return np.array([law.n_states, law.k_p, law.k_i, law.k_ii], dtype=float)  # type: ignore[attr-defined]
+def force_block(law: object | None, grasp_offsets: Array) -> Array:
+    """The internal-force block of a law (``None``: (18)) and the grasp offsets (2, 2) [m]."""
+    block = np.zeros(FORCE_BLOCK)
+    block[4:] = np.ravel(grasp_offsets)
+    if law is not None:
+        block[:4] = law.n_states, law.k_p, law.k_i, law.k_ii  # type: ignore[attr-defined]
+    return block
 
 
 def weight_state_workspace(
@@ -207,7 +210,7 @@ def weight_state_loop_law(
     Writes ``W_hat_dot`` into ``dz`` and returns the views ``(u, F_Ic)`` of ``law`` that the
     voltage map (17) reads (layout: :func:`weight_state_workspace`).
     """
-    f = law.shape[0] - 4  # the internal-force block
+    f = law.shape[0] - 8  # the internal-force block
     n_force = int(law[f])
     n = (Y.shape[0] - 12 - n_force) // 3
     c = 9 + n  # start of C, then gain (n), parameters (9), F_Id (6), the outputs (12)
@@ -221,31 +224,75 @@ def weight_state_loop_law(
     )  # fmt: skip
     if n_force:
         m = 12 + 3 * n
-        digital_internal_force(F_I, F_Id, Y[m:], law[f + 1 : f + 4], F_Ic, dz[3 * n :])
+        digital_internal_force(
+            F_I, F_Id, Y[m:], law[f + 1 : f + 4], Y[2], law[f + 4 : f + 8], F_Ic, dz[3 * n :]
+        )
     return u, F_Ic
 
 
 @njit(cache=True)
+def internal_force_projector_into(
+    phi: float, offsets: Array, P: Array
+) -> None:  # pragma: no cover - compiled
+    """``P = I_6 - J_o (J_o^T J_o)^-1 J_o^T`` at orientation ``phi`` [rad], into ``P`` (6, 6).
+
+    ``offsets`` (4,): the grasp points ``r_1, r_2`` in the object frame [m];
+    ``rho_i = R(phi) r_i`` and ``J_oi = [[1, 0, -rho_iy], [0, 1, rho_ix], [0, 0, 1]]``.
+    """
+    c, s = math.cos(phi), math.sin(phi)
+    J = np.zeros((6, 3))
+    for i in range(2):
+        rx, ry = offsets[2 * i], offsets[2 * i + 1]
+        J[3 * i, 0] = 1.0
+        J[3 * i + 1, 1] = 1.0
+        J[3 * i + 2, 2] = 1.0
+        J[3 * i, 2] = -(s * rx + c * ry)
+        J[3 * i + 1, 2] = c * rx - s * ry
+    A = J.T @ J
+    X = np.linalg.solve(A, J.T)  # (3, 6)
+    H = J @ X
+    for a in range(6):
+        for b in range(6):
+            P[a, b] = (1.0 if a == b else 0.0) - H[a, b]
+
+
+@njit(cache=True)
 def digital_internal_force(
-    F_I: Array, F_Id: Array, x: Array, gains: Array, F_Ic: Array, dx: Array
+    F_I: Array,
+    F_Id: Array,
+    x: Array,
+    gains: Array,
+    phi: float,
+    offsets: Array,
+    F_Ic: Array,
+    dx: Array,
 ) -> None:  # pragma: no cover - compiled
     """The digital internal-force law's command and integrator rates, in place.
 
-    ``e = F_Id - F_I``, ``F_Ic = F_Id + k_p e + x_1``, ``x_1_dot = k_i e + x_2``,
-    ``x_2_dot = k_ii e`` per component (the same operations, in the same order, as
-    :meth:`~qbss_pin.control.internal_force.DigitalInternalForceLaw.command`).
+    ``e = P (F_Id - F_I)`` (the internal part: the measured force's external components are
+    sensor noise and bias, which no internal force can cancel, and which integrators would
+    accumulate into a push on the object), then per component ``F_Ic = F_Id + k_p e + x_1``,
+    ``x_1_dot = k_i e + x_2``, ``x_2_dot = k_ii e``. Both the general path
+    (:meth:`~qbss_pin.control.internal_force.DigitalInternalForceLaw.command`) and the
+    compiled laws call this kernel.
 
     Args:
         F_I: Measured internal force (6,) [N, N, N m].
         F_Id: Desired internal force (6,) [N, N, N m].
         x: ``[x_1 (6), x_2 (6)]``.
         gains: ``(k_p, k_i [1/s], k_ii [1/s^2])``.
+        phi: Measured object orientation [rad] (for the projector ``P``).
+        offsets: Grasp points ``r_1, r_2`` (4,) in the object frame [m].
         F_Ic: Output (6,) [N, N, N m].
         dx: Output (12,): ``[x_1_dot, x_2_dot]``.
     """
     k_p, k_i, k_ii = gains[0], gains[1], gains[2]
+    P = np.empty((6, 6))
+    internal_force_projector_into(phi, offsets, P)
     for k in range(6):
-        e = F_Id[k] - F_I[k]
+        e = 0.0
+        for j in range(6):
+            e += P[k, j] * (F_Id[j] - F_I[j])
         F_Ic[k] = F_Id[k] + k_p * e + x[k]
         dx[k] = k_i * e + x[6 + k]
         dx[6 + k] = k_ii * e
@@ -350,7 +397,7 @@ def observer_loop_law(
     Writes ``[e_hat_dot, rho_dot, W_2_dot]`` into ``dz`` and returns the views ``(u, F_Ic)``
     of ``law`` (layout: :func:`observer_workspace`).
     """
-    f = law.shape[0] - 4  # the internal-force block
+    f = law.shape[0] - 8  # the internal-force block
     n_force = int(law[f])
     n = (Y.shape[0] - 18 - n_force) // 3
     g = 9 + 2 * n  # start of the gains (n), then parameters (9), F_Id (6), the outputs (15)
@@ -364,7 +411,9 @@ def observer_loop_law(
     )  # fmt: skip
     if n_force:
         m = 18 + 3 * n
-        digital_internal_force(F_I, F_Id, Y[m:], law[f + 1 : f + 4], F_Ic, dz[6 + 3 * n :])
+        digital_internal_force(
+            F_I, F_Id, Y[m:], law[f + 1 : f + 4], Y[2], law[f + 4 : f + 8], F_Ic, dz[6 + 3 * n :]
+        )
     return u, F_Ic
 
 

@@ -157,7 +157,7 @@ class ObserverController(AdaptiveTaskSpaceController):
             self.adaptation_gain,
             self._law_parameters,
             self.F_Id,
-            force_block(self.internal_force_law),
+            force_block(self.internal_force_law, self._grasp_offsets),
         )
         outputs, Z, Z_dot = ws.outputs, ws.Z, ws.Z_dot
         write_reference = reference_writer(self, ws.reference)

@@ -56,9 +56,11 @@ from qbss_pin.simulation.progress import _Progress
 
 Array = NDArray[np.float64]
 #: Growth rate [1/s] of the linearised one-sample map above which the sampled-data loop is
-#: reported unstable (an e-fold in 0.1 s). Slower frozen-time growth (neutral adaptive
-#: weights, slow modes of the nonlinear loop) is not a sampling problem and is not reported.
-UNSTABLE_GROWTH_RATE = 10.0
+#: reported unstable (an e-fold in 1 s, a factor e^20 over the 20 s study). The neutral
+#: adaptive weights give growth rates of about 1e-2 1/s in the finite-difference map and are
+#: not reported; the observer's adaptive loop with one sample of delay at a gain just too
+#: large grows at 3-6 1/s and is.
+UNSTABLE_GROWTH_RATE = 1.0
 
 
 def _rk4_plant(

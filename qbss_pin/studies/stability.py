@@ -56,11 +56,12 @@ from qbss_pin.simulation.sampled import UNSTABLE_GROWTH_RATE, sampled_loop_spect
 from qbss_pin.studies.builders import (
     build_cell,
     build_controller,
+    build_internal_force_law,
     build_plant,
     initial_plant_state,
     simulation_options,
 )
-from qbss_pin.studies.scenario import CONTROLLERS, Scenario
+from qbss_pin.studies.scenario import CONTROLLERS, Scenario, with_values
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]
@@ -448,16 +449,74 @@ def largest_stable_adaptation_gain(
 
 
 # ---------------------------------------------------------------------- sampled data
+def _sampled_scenario(
+    scenario: Scenario,
+    rate: float | None = None,
+    delay: int | None = None,
+    force_gain_scale: float | None = None,
+) -> Scenario:
+    """``scenario`` sampled at ``rate`` [Hz] with ``delay`` samples; digital gains scaled.
+
+    ``force_gain_scale`` multiplies the digital internal-force law's gains (those of the file,
+    or the design for this rate and delay) and writes them into the scenario.
+    """
+    sim = scenario.simulation
+    rate = sim.rate if rate is None else float(rate)
+    if rate is None:
+        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
+    delay = sim.delay_samples if delay is None else int(delay)
+    values: dict[str, Any] = {
+        "simulation.mode": "sampled",
+        "simulation.rate": rate,
+        "simulation.delay_samples": delay,
+    }
+    out = with_values(scenario, values)
+    if force_gain_scale is not None:
+        if out.gains.internal_force_law != "digital":
+            raise StabilityError(
+                "force_gain_scale needs gains.internal_force_law = 'digital' in the scenario"
+            )
+        law = build_internal_force_law(out, build_cell(out))
+        assert law is not None
+        c = float(force_gain_scale)
+        out = with_values(
+            out,
+            {
+                "gains.internal_force_kp": c * law.k_p,
+                "gains.internal_force_ki": c * law.k_i,
+                "gains.internal_force_kii": c * law.k_ii,
+            },
+        )
+    return out
+
+
 def sampled_growth_rate(
     scenario: Scenario,
     controller_name: str,
     rate: float,
-    k_internal: float,
+    k_internal: float | None = None,
     substep: float = 2.5e-4,
+    delay: int | None = None,
+    adaptation_gain: float | None = None,
+    force_gain_scale: float | None = None,
 ) -> float:
-    """Growth rate ``rate * ln(rho)`` [1/s] of the linearised one-sample map at the start."""
-    plant, controller, Y0 = closed_loop(scenario, controller_name, k_internal=k_internal)
-    radius = sampled_loop_spectral_radius(plant, controller, Y0, rate, substep)
+    """Growth rate ``rate * ln(rho)`` [1/s] of the linearised one-sample map at the start.
+
+    Args:
+        scenario: The study settings (continuous or sampled).
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        rate: Controller rate [Hz].
+        k_internal: ``K_I`` of the paper's law (18) (default: the scenario's).
+        substep: RK4 plant step in the one-sample map [s].
+        delay: Samples of computation delay (default: the scenario's ``delay_samples``).
+        adaptation_gain: ``Gamma_sigma^-1`` (default: the scenario's).
+        force_gain_scale: Scale of the digital internal-force law's gains (default 1).
+    """
+    if delay is not None or force_gain_scale is not None or scenario.simulation.rate:
+        scenario = _sampled_scenario(scenario, rate, delay, force_gain_scale)
+    plant, controller, Y0 = closed_loop(scenario, controller_name, adaptation_gain, k_internal)
+    d = scenario.simulation.delay_samples
+    radius = sampled_loop_spectral_radius(plant, controller, Y0, rate, substep, delay_samples=d)
     return float(rate * math.log(radius))
 
 
@@ -469,34 +528,173 @@ def largest_stable_internal_gain(
     high: float = 1e3,
     tol: float = 0.02,
     substep: float = 2.5e-4,
+    delay: int | None = None,
 ) -> float:
-    """Largest ``K_I`` for which the sampled-data loop at ``rate`` is predicted stable.
+    """Largest ``K_I`` of the paper's (18) for which the sampled-data loop is predicted stable.
 
     Bisection (log scale) on the spectral radius ``rho`` of the linearised one-sample map
-    (zero-order hold, RK4 plant, Euler controller) at the initial state: unstable when
-    ``rate * ln(rho)`` exceeds :data:`~qbss_pin.simulation.sampled.UNSTABLE_GROWTH_RATE` (the
-    threshold of the simulator's pre-run warning). Confirm with :func:`sampled_run_is_stable`.
+    (zero-order hold, RK4 plant, Euler controller, ``delay`` samples of computation delay)
+    at the initial state: unstable when ``rate * ln(rho)`` exceeds
+    :data:`~qbss_pin.simulation.sampled.UNSTABLE_GROWTH_RATE` (the threshold of the
+    simulator's pre-run warning). Confirm with :func:`sampled_run_is_stable`.
 
     Args:
-        scenario: The study settings (adaptation gain as in the scenario).
+        scenario: The study settings (adaptation gain as in the scenario; a digital law is
+            replaced by (18) here).
         controller_name: ``full``, ``observer`` or ``full-filtered``.
         rate: Controller rate [Hz].
         low: Lower end of the ``K_I`` bracket (must be stable).
         high: Upper end; returned when it is still stable.
         tol: Relative width of the final bracket.
         substep: RK4 plant step in the one-sample map [s].
+        delay: Samples of computation delay (default: the scenario's).
 
     Returns:
         The largest ``K_I`` found stable.
     """
+    paper_law = with_values(scenario, {"gains.internal_force_law": "paper"})
     return _log_bisect(
         lambda k: (
-            sampled_growth_rate(scenario, controller_name, rate, k, substep) <= UNSTABLE_GROWTH_RATE
+            sampled_growth_rate(paper_law, controller_name, rate, k, substep, delay)
+            <= UNSTABLE_GROWTH_RATE
         ),
         low,
         high,
         tol,
         f"sampled-data K_I limit for {controller_name} at {rate:g} Hz",
+    )
+
+
+def largest_stable_force_gain_scale(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float | None = None,
+    delay: int | None = None,
+    low: float = 0.05,
+    high: float = 20.0,
+    tol: float = 0.02,
+    substep: float = 2.5e-4,
+) -> float:
+    """Largest factor on the digital internal-force law's gains that keeps the loop stable.
+
+    The gains are the scenario's (or the one-sample design for ``rate`` and ``delay``), all
+    three multiplied by the factor; bisection (log scale) on the spectral radius of the
+    linearised one-sample map of the whole loop, as :func:`largest_stable_internal_gain`.
+    A factor of 1 is the design; the margin to the limit is its gain margin.
+
+    Args:
+        scenario: The study settings, with ``gains.internal_force_law = "digital"``.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        rate: Controller rate [Hz] (default: the scenario's).
+        delay: Samples of computation delay (default: the scenario's).
+        low: Lower end of the bracket (must be stable).
+        high: Upper end; returned when it is still stable.
+        tol: Relative width of the final bracket.
+        substep: RK4 plant step in the one-sample map [s].
+
+    Returns:
+        The largest stable factor found.
+    """
+    rate = float(rate if rate is not None else scenario.simulation.rate or 0.0)
+    if not rate > 0:
+        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
+    return _log_bisect(
+        lambda c: (
+            sampled_growth_rate(
+                scenario,
+                controller_name,
+                rate,
+                substep=substep,
+                delay=delay,
+                force_gain_scale=c,
+            )
+            <= UNSTABLE_GROWTH_RATE
+        ),
+        low,
+        high,
+        tol,
+        f"digital internal-force gain limit for {controller_name} at {rate:g} Hz",
+    )
+
+
+def lowest_stable_rate(
+    scenario: Scenario,
+    controller_name: str,
+    delay: int | None = None,
+    low: float = 50.0,
+    high: float = 1e4,
+    tol: float = 0.02,
+    substep: float = 2.5e-4,
+) -> float:
+    """Lowest controller rate [Hz] at which the scenario's gains are predicted stable.
+
+    The gains are kept as they are at the scenario's own rate (a digital law's designed gains
+    are fixed there, not redesigned per rate); bisection (log scale) on the spectral radius of
+    the linearised one-sample map. Raises when even ``high`` is unstable.
+
+    Args:
+        scenario: The study settings (sampled, with its rate).
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        delay: Samples of computation delay (default: the scenario's).
+        low: Lower end of the rate bracket [Hz]; returned when it is still stable.
+        high: Upper end [Hz] (must be stable).
+        tol: Relative width of the final bracket.
+        substep: RK4 plant step in the one-sample map [s].
+    """
+    fixed = scenario
+    if scenario.gains.internal_force_law == "digital":
+        fixed = _sampled_scenario(scenario, delay=delay, force_gain_scale=1.0)
+
+    def unstable(inverse_rate: float) -> bool:
+        rate = 1.0 / inverse_rate
+        growth = sampled_growth_rate(fixed, controller_name, rate, substep=substep, delay=delay)
+        return growth > UNSTABLE_GROWTH_RATE
+
+    # the longest stable period by bisection on 1 / rate
+    return 1.0 / _log_bisect(
+        lambda period: not unstable(period),
+        1.0 / high,
+        1.0 / low,
+        tol,
+        f"lowest stable rate for {controller_name}",
+    )
+
+
+def largest_stable_sampled_adaptation_gain(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float | None = None,
+    delay: int | None = None,
+    low: float = 1e2,
+    high: float = 1e7,
+    tol: float = 0.02,
+    substep: float = 2.5e-4,
+) -> float:
+    """Largest adaptation gain ``Gamma_sigma^-1`` whose sampled-data loop is predicted stable.
+
+    Bisection (log scale) on the spectral radius of the linearised one-sample map at the
+    initial state, at ``rate`` [Hz] and ``delay`` samples (defaults: the scenario's). A
+    computation delay lowers the limit of the filtered laws well below the continuous one.
+    """
+    rate = float(rate if rate is not None else scenario.simulation.rate or 0.0)
+    if not rate > 0:
+        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
+    return _log_bisect(
+        lambda g: (
+            sampled_growth_rate(
+                scenario,
+                controller_name,
+                rate,
+                substep=substep,
+                delay=delay,
+                adaptation_gain=g,
+            )
+            <= UNSTABLE_GROWTH_RATE
+        ),
+        low,
+        high,
+        tol,
+        f"sampled adaptation-gain limit for {controller_name} at {rate:g} Hz",
     )
 
 
@@ -517,6 +715,45 @@ def sampled_run_is_stable(
     return ok and float(np.max(np.abs(result.currents))) <= current_bound
 
 
+def force_gain_run_is_stable(
+    scenario: Scenario,
+    controller_name: str,
+    force_gain_scale: float,
+    rate: float | None = None,
+    delay: int | None = None,
+    horizon: float = 0.3,
+    current_bound: float = CURRENT_BOUND,
+) -> bool:
+    """A short sampled run with the digital law's gains times ``force_gain_scale`` stays bounded.
+
+    Bounded as :func:`sampled_run_is_stable`: completes over ``horizon`` [s] without a
+    :class:`~qbss_pin.errors.SimulationError`, peak current below ``current_bound`` [A].
+    """
+    sampled = _sampled_scenario(scenario, rate, delay, force_gain_scale)
+    ok, _, result = _short_run(sampled, controller_name, horizon)
+    return ok and float(np.max(np.abs(result.currents))) <= current_bound
+
+
+def simulated_force_gain_scale_limit(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float | None = None,
+    delay: int | None = None,
+    low: float = 0.5,
+    high: float = 20.0,
+    tol: float = 0.05,
+    horizon: float = 0.3,
+) -> float:
+    """:func:`largest_stable_force_gain_scale` found by bisection on short runs instead."""
+    return _log_bisect(
+        lambda c: force_gain_run_is_stable(scenario, controller_name, c, rate, delay, horizon),
+        low,
+        high,
+        tol,
+        f"simulated digital internal-force gain limit for {controller_name}",
+    )
+
+
 # ---------------------------------------------------------------------- report
 def _gain_grid(low: float, high: float, n: int = 41) -> Array:
     return np.geomspace(low, high, n)
@@ -532,6 +769,7 @@ def stability_report(
     high: float = 1e6,
     horizon: float = 1.0,
     sampled_controller: str | None = None,
+    delay: int | None = None,
 ) -> dict[str, Any]:
     """All stability numbers of a scenario; writes ``stability.json`` and ``stability.png``.
 
@@ -546,12 +784,18 @@ def stability_report(
         high: Upper end of the adaptation-gain brackets.
         horizon: Length of the short runs [s].
         sampled_controller: Controller of the sampled-data analysis (default: the first).
+        delay: Samples of computation delay of the sampled-data analysis (default: the
+            scenario's ``simulation.delay_samples``).
 
     Returns:
         A JSON-serialisable dict: per controller the scenario gain, the dominant frozen-time
         eigenvalue at ``t = 0`` for each of ``gains``, the max real part along the first
         second at the scenario gain, the predicted and simulated gain limits; and the
-        sampled-data ``K_I`` limit at ``rate`` with its two confirming runs.
+        sampled-data ``K_I`` limit of (18) at ``rate`` and ``delay`` with its two confirming
+        runs; and the digital internal-force law (the scenario's, or designed for ``rate`` and
+        ``delay``): its gains, the loop's growth rate, its largest stable gain factor
+        (predicted and by short runs), the lowest stable rate of its gains, and the largest
+        stable adaptation gain of the sampled loop.
 
     Examples:
         >>> import tempfile
@@ -607,19 +851,81 @@ def stability_report(
             "scenario_gain_predicted_stable": own <= predicted,
         }
     sampled = sampled_controller or controllers[0]
-    k_pred = largest_stable_internal_gain(scenario, sampled, rate)
+    d = scenario.simulation.delay_samples if delay is None else int(delay)
+    paper_law = with_values(
+        _sampled_scenario(scenario, rate, d), {"gains.internal_force_law": "paper"}
+    )
+    k_pred = largest_stable_internal_gain(paper_law, sampled, rate, delay=d)
     report["sampled"] = {
         "controller": sampled,
         "rate_hz": rate,
+        "delay_samples": d,
         "scenario_k_internal": scenario.gains.k_internal,
         "predicted_k_internal_limit": k_pred,
-        "run_at_0.8x_stable": sampled_run_is_stable(scenario, sampled, rate, 0.8 * k_pred),
-        "run_at_1.25x_stable": sampled_run_is_stable(scenario, sampled, rate, 1.25 * k_pred),
+        "run_at_0.8x_stable": sampled_run_is_stable(paper_law, sampled, rate, 0.8 * k_pred),
+        "run_at_1.25x_stable": sampled_run_is_stable(paper_law, sampled, rate, 1.25 * k_pred),
+        "digital": digital_law_report(scenario, sampled, rate, d),
     }
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "stability.json", json.dumps(report, indent=2) + "\n")
     report["figure"] = str(_plot(out / "stability.png", spectra, curves, report))
     return report
+
+
+def digital_law_report(
+    scenario: Scenario, controller_name: str, rate: float, delay: int
+) -> dict[str, Any]:
+    """The digital internal-force law at ``rate`` [Hz] and ``delay``: gains and stability.
+
+    The scenario's digital law when it has one at this rate and delay, else the one-sample
+    design for them (:meth:`~qbss_pin.control.internal_force.DigitalInternalForceLaw.design`).
+    """
+    own = (
+        scenario.gains.internal_force_law == "digital"
+        and scenario.simulation.rate == rate
+        and scenario.simulation.delay_samples == delay
+    )
+    digital = scenario if own else _digital_design_scenario(scenario, rate, delay)
+    cell = build_cell(digital)
+    law = build_internal_force_law(digital, cell)
+    assert law is not None and cell.motors is not None
+    growth = sampled_growth_rate(digital, controller_name, rate, delay=delay)
+    scale = largest_stable_force_gain_scale(digital, controller_name, rate, delay)
+    return {
+        "gains": {"k_p": law.k_p, "k_i_per_s": law.k_i, "k_ii_per_s2": law.k_ii},
+        "designed_here": not own or scenario.gains.internal_force_kp is None,
+        "nominal_spectral_radius": law.nominal_spectral_radius(cell.motors[0], rate, delay),
+        "loop_growth_rate_per_s": growth,
+        "stable": growth <= UNSTABLE_GROWTH_RATE,
+        "predicted_gain_scale_limit": scale,
+        "simulated_gain_scale_limit": simulated_force_gain_scale_limit(
+            digital, controller_name, rate, delay
+        ),
+        "lowest_stable_rate_hz": lowest_stable_rate(digital, controller_name, delay),
+        "sampled_adaptation_gain_limit": largest_stable_sampled_adaptation_gain(
+            digital, controller_name, rate, delay
+        ),
+    }
+
+
+def _digital_design_scenario(scenario: Scenario, rate: float, delay: int) -> Scenario:
+    """``scenario`` with the digital law designed for ``rate`` and ``delay`` (no own gains)."""
+    values: dict[str, Any] = {
+        "simulation.mode": "sampled",
+        "simulation.rate": float(rate),
+        "simulation.delay_samples": int(delay),
+        "gains.internal_force_law": "digital",
+    }
+    base = replace(
+        scenario,
+        gains=replace(
+            scenario.gains,
+            internal_force_kp=None,
+            internal_force_ki=None,
+            internal_force_kii=None,
+        ),
+    )
+    return with_values(base, values)
 
 
 def _plot(
@@ -696,20 +1002,53 @@ def print_report(report: dict[str, Any]) -> None:
     s = report["sampled"]
     low = "bounded" if s["run_at_0.8x_stable"] else "DIVERGED"
     high = "bounded" if s["run_at_1.25x_stable"] else "diverged"
+    delay = s.get("delay_samples", 0)
     print(
-        f"  sampled data, {s['controller']} at {s['rate_hz']:g} Hz: largest stable K_I "
-        f"predicted {s['predicted_k_internal_limit']:.4g} (scenario "
-        f"{s['scenario_k_internal']:g}); run at 0.8x {low}, at 1.25x {high}"
+        f"  sampled data, {s['controller']} at {s['rate_hz']:g} Hz, {delay} sample(s) of "
+        f"delay: largest stable K_I of (18) predicted {s['predicted_k_internal_limit']:.4g} "
+        f"(scenario {s['scenario_k_internal']:g}); run at 0.8x {low}, at 1.25x {high}"
     )
+    dig = s.get("digital")
+    if dig:
+        g = dig["gains"]
+        verdict = "stable" if dig["stable"] else "UNSTABLE"
+        print(
+            f"    digital internal-force law (k_p {g['k_p']:.4g}, k_i {g['k_i_per_s']:.4g} 1/s, "
+            f"k_ii {g['k_ii_per_s2']:.4g} 1/s^2{', designed here' if dig['designed_here'] else ''}"
+            f"): {verdict} (growth {dig['loop_growth_rate_per_s']:+.3g} 1/s, nominal radius "
+            f"{dig['nominal_spectral_radius']:.3f}); largest stable gain factor predicted "
+            f"{dig['predicted_gain_scale_limit']:.3g}, by short runs "
+            f"{dig['simulated_gain_scale_limit']:.3g}; these gains are stable down to "
+            f"{dig['lowest_stable_rate_hz']:.4g} Hz; largest stable adaptation gain of the "
+            f"sampled loop {dig['sampled_adaptation_gain_limit']:.4g}"
+        )
     if "figure" in report:
         print(f"wrote {report['figure']}")
 
 
 __all__ = [
-    "GROWTH_THRESHOLD", "StabilityError", "adaptation_run_is_stable", "closed_loop",
-    "dominant_eigenvalue", "end_max_real_part", "end_of_run_state", "frozen_time_eigenvalues",
+    "GROWTH_THRESHOLD",
+    "StabilityError",
+    "adaptation_run_is_stable",
+    "closed_loop",
+    "digital_law_report",
+    "dominant_eigenvalue",
+    "end_max_real_part",
+    "end_of_run_state",
+    "force_gain_run_is_stable",
+    "frozen_time_eigenvalues",
     "initial_max_real_part",
-    "largest_stable_adaptation_gain", "largest_stable_internal_gain", "max_real_part",
-    "predicted_adaptation_gain_limit", "print_report", "sampled_growth_rate",
-    "sampled_run_is_stable", "scenario_adaptation_gain", "stability_report",
+    "largest_stable_adaptation_gain",
+    "largest_stable_force_gain_scale",
+    "largest_stable_internal_gain",
+    "largest_stable_sampled_adaptation_gain",
+    "lowest_stable_rate",
+    "max_real_part",
+    "predicted_adaptation_gain_limit",
+    "print_report",
+    "sampled_growth_rate",
+    "sampled_run_is_stable",
+    "scenario_adaptation_gain",
+    "simulated_force_gain_scale_limit",
+    "stability_report",
 ]  # fmt: skip

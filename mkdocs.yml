@@ -32,6 +32,16 @@ extra:
     - assets/javascripts/iframe-worker-shim.js
   generator: false
 
+# Equations: LaTeX in the chapters ($...$, $$...$$), left as text by pymdownx.arithmatex
+# (generic mode) and typeset in the browser by KaTeX, vendored under docs/assets/katex (no CDN;
+# see VENDORED.txt there), so the pages typeset from disk with the network off.
+extra_css:
+  - assets/katex/katex.min.css
+  - assets/stylesheets/math.css
+extra_javascript:
+  - assets/katex/katex.min.js
+  - assets/javascripts/katex-init.js
+
 plugins:
   - search
   - offline                 # search and navigation from file://
@@ -68,6 +78,8 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.details
+  - pymdownx.arithmatex:
+      generic: true
   - pymdownx.highlight:
       anchor_linenums: true
   - pymdownx.inlinehilite

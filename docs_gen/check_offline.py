@@ -80,6 +80,11 @@ JS_KNOWN = [
         lambda pages: True,
     ),
     (r"//github\.com/isaacs/node-glob/issues/", "message text in lunr/wordcut.js", lambda p: False),
+    (
+        r"^http://www\.w3\.org/(?:1998/Math/MathML|2000/svg|1999/xlink)$",
+        "XML namespace names (KaTeX's MathML and SVG output): identifiers, never fetched",
+        lambda p: False,
+    ),
     (r"//bit\.ly/2s3ChXG", "message text in the search worker (console.warn)", lambda p: False),
 ]
 

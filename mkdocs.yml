@@ -27,7 +27,24 @@ theme:
     - search.highlight
 
 extra:
-  api: {package: qbss_pin, src: ., examples: examples}   # read by docs_gen/hooks.py
+  api:                      # read by docs_gen/hooks.py
+    package: qbss_pin
+    src: .
+    examples: examples
+    # The API reference by layer (qbss_pin/<key>/ or qbss_pin/<key>.py), in this order; a
+    # public name is placed by the module that defines it.
+    layers:
+      - model: The cell model
+      - approximation: Approximation
+      - control: Control
+      - plant: The plant
+      - simulation: Simulation
+      - studies: Studies
+      - sweeps: Sweeps
+      - viewer: The viewer
+      - errors: Errors
+    layer_of:               # names defined outside the layers' folders
+      __version__: errors   # qbss_pin/_version.py: the foundation layer, as errors.py is
   polyfills:                # vendored (npm iframe-worker, MIT): no CDN script
     - assets/javascripts/iframe-worker-shim.js
   generator: false

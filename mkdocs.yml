@@ -111,6 +111,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - A tour of the package: tour.md
   - The paper and our departures: paper.md
   - Chapters:
       - The cell model: object-space-dynamics.md

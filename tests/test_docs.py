@@ -183,7 +183,7 @@ def test_the_controllers_page_typesets_every_law(site: Path, tmp_path: Path):
     assert 'class="arithmatex"' in source
     assert _math(source).displays == []  # the built HTML holds LaTeX; the browser typesets it
     math = _math(_rendered(site / "controllers.html", tmp_path))
-    assert math.errors == 0 and math.untypeset == 0, (math.errors, math.untypeset)
+    _check_chapter(math, "controllers")  # parsed, all typeset, no LaTeX left in the prose
     assert math.inline > 30
     for law in LAWS:  # each law is a displayed formula carrying its number as a typeset tag
         shown = [d for d in math.displays if d.rstrip().endswith(law)]
@@ -193,16 +193,17 @@ def test_the_controllers_page_typesets_every_law(site: Path, tmp_path: Path):
     assert "K" in law_11 and "σ" in law_11  # K_v, K_p and sigma-hat, as Unicode glyphs
 
 
-@pytest.mark.parametrize(
-    "chapter", ["object-space-dynamics", "qbss", "controllers", "stability", "simulation"]
-)
-def test_the_chapters_typeset_their_equations(site: Path, tmp_path: Path, chapter: str):
-    math = _math(_rendered(site / f"{chapter}.html", tmp_path))
+def _check_chapter(math: _DisplayMath, chapter: str) -> None:
     assert math.errors == 0, f"{chapter}: {math.errors} formula(s) KaTeX could not parse"
     assert math.untypeset == 0
     left = re.findall(r".{0,40}(?:\$\$|\\[A-Za-z]+|\$[^$\s][^$]*\$).{0,40}", math.prose)
     assert not left, f"{chapter}: LaTeX source shown as text: {left}"
     assert math.displays and math.inline >= 5, (len(math.displays), math.inline)
+
+
+@pytest.mark.parametrize("chapter", ["object-space-dynamics", "qbss", "stability", "simulation"])
+def test_the_chapters_typeset_their_equations(site: Path, tmp_path: Path, chapter: str):
+    _check_chapter(_math(_rendered(site / f"{chapter}.html", tmp_path)), chapter)
 
 
 def test_the_controllers_page_screenshot_shows_typeset_math(site: Path, tmp_path: Path):

@@ -27,10 +27,37 @@ theme:
     - search.highlight
 
 extra:
-  api: {package: qbss_pin, src: ., examples: examples}   # read by docs_gen/hooks.py
+  api:                      # read by docs_gen/hooks.py
+    package: qbss_pin
+    src: .
+    examples: examples
+    # The API reference by layer (qbss_pin/<key>/ or qbss_pin/<key>.py), in this order; a
+    # public name is placed by the module that defines it.
+    layers:
+      - model: The cell model
+      - approximation: Approximation
+      - control: Control
+      - plant: The plant
+      - simulation: Simulation
+      - studies: Studies
+      - sweeps: Sweeps
+      - viewer: The viewer
+      - errors: Errors
+    layer_of:               # names defined outside the layers' folders
+      __version__: errors   # qbss_pin/_version.py: the foundation layer, as errors.py is
   polyfills:                # vendored (npm iframe-worker, MIT): no CDN script
     - assets/javascripts/iframe-worker-shim.js
   generator: false
+
+# Equations: LaTeX in the chapters ($...$, $$...$$), left as text by pymdownx.arithmatex
+# (generic mode) and typeset in the browser by KaTeX, vendored under docs/assets/katex (no CDN;
+# see VENDORED.txt there), so the pages typeset from disk with the network off.
+extra_css:
+  - assets/katex/katex.min.css
+  - assets/stylesheets/math.css
+extra_javascript:
+  - assets/katex/katex.min.js
+  - assets/javascripts/katex-init.js
 
 plugins:
   - search
@@ -68,6 +95,8 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.details
+  - pymdownx.arithmatex:
+      generic: true
   - pymdownx.highlight:
       anchor_linenums: true
   - pymdownx.inlinehilite
@@ -82,6 +111,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - A tour of the package: tour.md
   - The paper and our departures: paper.md
   - Fidelity: fidelity.md
   - Chapters:

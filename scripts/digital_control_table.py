@@ -55,8 +55,9 @@ def _n(value: float | None, fmt: str) -> str:
 def acceptance_table() -> list[str]:
     """Rows of the acceptance table (markdown)."""
     lines = [
-        "| scenario | controller | RMS F_I error after 1 s | max after 1 s | with 0.5 N noise: RMS | "
-        "RMS xy error, last half | continuous, same gains | ratio | peak voltage after 1 s |",
+        "| scenario | controller | RMS F_I error after 1 s | max after 1 s "
+        "| with 0.5 N noise: RMS | RMS xy error, last half | continuous, same gains | ratio "
+        "| peak voltage after 1 s |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name in SCENARIOS:
@@ -107,7 +108,8 @@ def frontier(out: Path) -> list[str]:
                 }
                 paper = qp.with_values(
                     base,
-                    {**common, "gains.internal_force_law": "paper", "gains.k_internal": 0.8 * bound},
+                    {**common, "gains.internal_force_law": "paper",
+                     "gains.k_internal": 0.8 * bound},  # fmt: skip
                 )
                 digital = qp.with_values(base, common)
                 mp, md = metrics(paper, "full-filtered"), metrics(digital, "full-filtered")

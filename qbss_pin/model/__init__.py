@@ -10,6 +10,12 @@ internal forces, object-space and forward dynamics (:mod:`~qbss_pin.model.cooper
 the second formulation used to test it (:mod:`~qbss_pin.model.full_model`), the cell files and
 the shipped URDF and cell files.
 Compiled kernels and the velocity-block layout: :mod:`~qbss_pin.model.kernels`.
+Spatial cells (SE(3), issue 27; docs/spatial-cells-design.md): one serial arm of six or more
+revolute joints (:mod:`~qbss_pin.model.spatial_arm`) and its numerical IK
+(:mod:`~qbss_pin.model.spatial_ik`), the object with its full inertia
+(:mod:`~qbss_pin.model.spatial_object`), the grasp matrix and internal wrenches
+(:mod:`~qbss_pin.model.grasp`), the cell with its object-space and forward dynamics
+(:mod:`~qbss_pin.model.spatial_cell`).
 
 May import: foundation, approximation.
 """

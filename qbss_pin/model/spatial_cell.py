@@ -1,0 +1,551 @@
+"""The spatial cooperative cell: two serial arms (6+ joints) rigidly holding one object in SE(3).
+
+Conventions (DESIGN section 12; docs/spatial-cells-design.md derives every line). World z up,
+gravity ``(0, 0, -g)``. Object pose ``(p, R)`` (``pin.SE3``); object twist ``V = [v; w]`` (6,)
+[m/s, rad/s], the velocity of the object origin (its centre of mass) and the angular velocity,
+both in world axes (``LOCAL_WORLD_ALIGNED``); ``Vdot`` its time derivative (classical
+acceleration). ``q = [q_1; q_2]`` (n_1 + n_2,), arm-major. ``F = [F_1; F_2]`` (12,) the
+wrenches ``(f, m)`` [N, N m] the end effectors apply ON the object at the grasp points, world
+axes. With ``task_axes`` of size ``k < 6`` (the planar cell in a vertical plane: ``(0, 2, 4)``)
+every twist, wrench and matrix is restricted to those axes.
+
+Arms: ``Mbar qdd + (C + B) qd + G + tau_d = tau - J_e^T F`` with ``Mbar = M + J_r`` (motors'
+reflected inertia), ``B`` the reflected damping, ``J_e = blkdiag(J_1, J_2)`` (2k x n) the
+end-effector Jacobians. Object: ``M_o Vdot + C_o V + G_o = J_o^T F``
+(:mod:`~qbss_pin.model.spatial_object`). Rigid grasps: ``J_e qd = J_o V``
+(:mod:`~qbss_pin.model.grasp`).
+
+Reduced (object-space) model, defined for any joint count (the arms' dynamically consistent
+reduction, not a square Jacobian inverse). With ``Lambda_e = (J_e Mbar^-1 J_e^T)^-1`` (the arms'
+operational-space inertia at the grasp points, block diagonal) and the dynamically consistent
+inverse ``Jbar_e = Mbar^-1 J_e^T Lambda_e`` (n x 2k), eliminating ``qdd`` and ``F``::
+
+    M_c Vdot + C_c V + h_N + G_c = J_o^T Jbar_e^T (tau - tau_d)
+    M_c = M_o + J_o^T Lambda_e J_o
+    C_c = C_o + J_o^T Lambda_e (J_e Mbar^-1 (C + B) Jbar_e J_o - Jdot_e Jbar_e J_o + Jdot_o)
+    G_c = G_o + J_o^T Jbar_e^T G
+    h_N = J_o^T Lambda_e (J_e Mbar^-1 (C + B) - Jdot_e) qd_N,   qd_N = qd - Jbar_e J_o V
+    F   = Lambda_e (J_e Mbar^-1 (tau - tau_d - (C + B) qd - G) + Jdot_e qd - Jdot_o V - J_o Vdot)
+
+``qd_N`` is the arms' self-motion (zero for 6-joint arms in a closed chain, where
+``Jbar_e = J_e^-1`` and ``M_c = M_o + A^T Mbar A``, ``A = J_e^-1 J_o``: the planar cell's
+formulas). With ``B = 0`` and 6-joint arms, ``Mdot_c - 2 C_c`` is skew-symmetric. A torque
+``tau = J_e^T F_cmd`` gives the object the wrench ``J_o^T F_cmd`` exactly (``Jbar_e^T J_e^T =
+I``), which is what the voltage map (17) relies on; torques in ``(I - Jbar_e J_e)^T`` (a
+redundant arm's posture task) give none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.errors import ModelError, ParameterError, SingularConfigurationError
+from qbss_pin.model.grasp import (
+    ALL_AXES,
+    grasp_jacobian,
+    grasp_jacobian_dot,
+    grasp_matrix_pinv,
+    internal_wrench_projector,
+)
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.model.robot_loading import frame_id
+from qbss_pin.model.spatial_arm import SpatialArm, se3_placement
+from qbss_pin.model.spatial_ik import arm_ik
+from qbss_pin.model.spatial_object import SpatialObject
+
+Array = NDArray[np.float64]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Arm Jacobians whose condition number exceeds this are singular for the reduction.
+_SINGULAR_CONDITION = 1e10
+
+
+class SpatialObjectSpaceDynamics(NamedTuple):
+    """``M_c Vdot + C_c V + h_N + G_c = J_o^T Jbar_e^T (tau - tau_d)`` (k = number of task axes).
+
+    Attributes:
+        M_c: Object-space inertia (k x k) [kg, kg m, kg m^2].
+        C_c: Coriolis, centrifugal and (with motors) damping matrix (k x k); ``C_c V`` is a
+            wrench [N, N m].
+        G_c: Gravity wrench (k,) [N, N m].
+        h_N: Wrench of the arms' self-motion velocity (k,) [N, N m] (zero for 6-joint arms).
+    """
+
+    M_c: Array
+    C_c: Array
+    G_c: Array
+    h_N: Array
+
+
+class SpatialChainDynamics(NamedTuple):
+    """Result of :meth:`SpatialCell.forward_dynamics`.
+
+    Attributes:
+        twist_dot: Object acceleration ``Vdot`` (k,) [m/s^2, rad/s^2], world axes.
+        F: Grasp wrenches the end effectors apply on the object (2k,) [N, N m].
+        qdd: Joint accelerations (n,) [rad/s^2].
+    """
+
+    twist_dot: Array
+    F: Array
+    qdd: Array
+
+
+class _Terms(NamedTuple):
+    """Arm-side quantities at one state (internal)."""
+
+    J_e: Array  # (2k, n) restricted end-effector Jacobians, block diagonal
+    Jdot_e: Array  # (2k, n) their time variation
+    M_inv: Array  # (n, n) inverse of Mbar
+    C_B: Array  # (n, n) Coriolis matrix plus reflected damping
+    G: Array  # (n,) generalized gravity
+    Lambda_e: Array  # (2k, 2k) operational-space inertia at the grasp points
+    J_bar: Array  # (n, 2k) dynamically consistent inverse of J_e
+
+
+class SpatialCell:
+    """Two serial arms rigidly grasping one rigid object, in SE(3).
+
+    Args:
+        arms: Arm 1 and arm 2 (:class:`~qbss_pin.model.spatial_arm.SpatialArm`), each with at
+            least ``len(task_axes)`` joints.
+        rigid_object: The carried object (:class:`~qbss_pin.model.spatial_object.SpatialObject`).
+        grasps: ``object_M_grasp_i`` of each arm: the end-effector frame's placement in the
+            object frame (``pin.SE3``, 4x4 matrix or position [m]).
+        motors: One :class:`DCMotor` per joint (n, arm-major), one for all, or ``None`` (ideal
+            torque sources).
+        gravity: Magnitude of gravity along world ``-z`` [m/s^2].
+        task_axes: The world-aligned twist axes the cell moves in (indices of
+            ``(v_x, v_y, v_z, w_x, w_y, w_z)``); all six by default. Fewer axes describe arms
+            whose motion stays in a subspace (the planar arms in a vertical plane: ``(0, 2, 4)``).
+
+    Raises:
+        ParameterError: Not two arms, a grasp or motor argument of the wrong kind, bad axes.
+        ModelError: An arm has fewer joints than task axes, or (with ``k < 6``) moves out of
+            the task axes.
+
+    Examples:
+        >>> import numpy as np, pinocchio as pin
+        >>> from qbss_pin.model.spatial_arm import SpatialArm
+        >>> from qbss_pin.model.spatial_cell import SpatialCell
+        >>> from qbss_pin.model.spatial_object import SpatialObject
+        >>> Rz = pin.utils.rotate("z", np.pi)
+        >>> arms = (SpatialArm("ur5", np.array([0.0, -0.45, 0.0])),
+        ...         SpatialArm("ur5", pin.SE3(Rz, np.array([0.0, 0.45, 0.0]))))
+        >>> down = pin.utils.rotate("x", np.pi / 2)  # tool z toward the box, along -y / +y
+        >>> grasps = (pin.SE3(down, np.array([0.0, -0.1, 0.0])),
+        ...           pin.SE3(down.T, np.array([0.0, 0.1, 0.0])))
+        >>> cell = SpatialCell(arms, SpatialObject.box(1.0, (0.1, 0.2, 0.1)), grasps)
+        >>> cell.nq, cell.n_task, cell.grasp_matrix(pin.SE3.Identity()).shape
+        (12, 6, (6, 12))
+    """
+
+    def __init__(
+        self,
+        arms: Sequence[SpatialArm],
+        rigid_object: SpatialObject,
+        grasps: Sequence[pin.SE3 | ArrayLike],
+        motors: DCMotor | Sequence[DCMotor] | None = None,
+        gravity: float = 9.81,
+        task_axes: Sequence[int] = ALL_AXES,
+    ) -> None:
+        arms = tuple(arms)
+        if len(arms) != 2 or not all(isinstance(a, SpatialArm) for a in arms):
+            raise ParameterError("a spatial cell needs exactly two SpatialArm")
+        if not isinstance(rigid_object, SpatialObject):
+            raise ParameterError(
+                f"rigid_object must be a SpatialObject, got {type(rigid_object).__name__}"
+            )
+        grasps = tuple(grasps)
+        if len(grasps) != 2:
+            raise ParameterError(
+                f"grasps must be two placements in the object frame, got {len(grasps)}"
+            )
+        axes = tuple(int(a) for a in task_axes)
+        if len(axes) == 0 or len(set(axes)) != len(axes) or not all(0 <= a < 6 for a in axes):
+            raise ParameterError(
+                f"task_axes = {tuple(task_axes)!r}: expected distinct indices in 0..5 "
+                "(v_x, v_y, v_z, w_x, w_y, w_z)"
+            )
+        self.task_axes = tuple(sorted(axes))
+        self.n_task = len(self.task_axes)
+        for i, arm in enumerate(arms, start=1):
+            if arm.nq < self.n_task:
+                raise ModelError(
+                    f"arm {i} ({arm.robot_name}) has {arm.nq} joints; a cell on {self.n_task} "
+                    f"task axes needs at least {self.n_task}"
+                )
+        self.arms: tuple[SpatialArm, SpatialArm] = (arms[0], arms[1])
+        self.rigid_object = rigid_object
+        self.grasps: tuple[pin.SE3, pin.SE3] = (se3_placement(grasps[0]), se3_placement(grasps[1]))
+        self.gravity = float(gravity)
+        self.arm_sizes = (arms[0].nq, arms[1].nq)
+        self.nq = arms[0].nq + arms[1].nq
+        self.arm_slices = (slice(0, arms[0].nq), slice(arms[0].nq, self.nq))
+        self.motors = _expand_motors(motors, self.nq)
+        if self.motors is None:
+            self.reflected_inertia: Array = np.zeros(self.nq)
+            self.reflected_damping: Array = np.zeros(self.nq)
+        else:
+            self.reflected_inertia = np.array([m.reflected_inertia for m in self.motors])
+            self.reflected_damping = np.array([m.reflected_damping for m in self.motors])
+        self.model, self.ee_frame_ids = _append_arms(self.arms, self.gravity)
+        self.data = self.model.createData()
+        self.lower: Array = np.concatenate([a.lower for a in arms])
+        self.upper: Array = np.concatenate([a.upper for a in arms])
+        self._S = np.eye(6)[list(self.task_axes)]  # (k, 6) selection of the task axes
+        if self.n_task < 6:
+            self._check_subspace()
+
+    # ------------------------------------------------------------------ poses
+    def grasp_points(self, pose: pin.SE3 | ArrayLike) -> Array:
+        """``rho_i = R r_i`` (2, 3) [m]: grasp points relative to the object origin, world axes."""
+        oMo = se3_placement(pose)
+        return np.array([oMo.rotation @ g.translation for g in self.grasps])
+
+    def grasp_placements(self, pose: pin.SE3 | ArrayLike) -> tuple[pin.SE3, pin.SE3]:
+        """``world_M_grasp_i = world_M_object object_M_grasp_i``: the end effectors' targets."""
+        oMo = se3_placement(pose)
+        return (oMo * self.grasps[0], oMo * self.grasps[1])
+
+    def end_effector_placements(self, q: ArrayLike) -> tuple[pin.SE3, pin.SE3]:
+        """Forward kinematics: ``world_M_ee_i`` of both arms at ``q`` (n,) [rad]."""
+        pin.framesForwardKinematics(self.model, self.data, self._q(q))
+        f1, f2 = self.ee_frame_ids
+        return (pin.SE3(self.data.oMf[f1]), pin.SE3(self.data.oMf[f2]))
+
+    def object_pose(self, q: ArrayLike) -> pin.SE3:
+        """Object pose through arm 1's encoders: ``world_M_ee_1 object_M_grasp_1^-1``."""
+        return self.end_effector_placements(q)[0] * self.grasps[0].inverse()
+
+    def closure_residual(self, q: ArrayLike, pose: pin.SE3 | ArrayLike) -> float:
+        """Largest grasp error: ``max_i max(|dp_i| [m], |log3(dR_i)| [rad])``."""
+        worst = 0.0
+        for ee, grasp in zip(
+            self.end_effector_placements(q), self.grasp_placements(pose), strict=True
+        ):
+            error = ee.actInv(grasp)
+            worst = max(worst, float(np.linalg.norm(error.translation)),
+                        float(np.linalg.norm(pin.log3(error.rotation))))  # fmt: skip
+        return worst
+
+    def ik(self, pose: pin.SE3 | ArrayLike, seed: ArrayLike | None = None) -> Array:
+        """Closed-chain inverse kinematics: ``q`` (n,) [rad] that holds the object at ``pose``.
+
+        Each arm is solved by damped least squares on its SE(3) frame error within its joint
+        limits (:func:`~qbss_pin.model.spatial_ik.arm_ik`), from ``seed`` (n,) or the arms'
+        :attr:`~qbss_pin.model.spatial_arm.SpatialArm.home` configurations: the branch is
+        the one this iteration reaches from the seed (deterministic).
+
+        Raises:
+            UnreachablePoseError: An arm cannot reach its grasp (the error names the arm).
+        """
+        seeds = (self.arms[0].home, self.arms[1].home) if seed is None else self._split(seed)
+        out = np.empty(self.nq)
+        for i, (arm, target) in enumerate(zip(self.arms, self.grasp_placements(pose), strict=True)):
+            out[self.arm_slices[i]] = arm_ik(
+                arm.model, arm.data, arm.ee_frame_id, arm.base_placement.actInv(target),
+                seeds[i], arm.lower, arm.upper, arm_label=i + 1,
+            )  # fmt: skip
+        return out
+
+    # ------------------------------------------------------------------ kinematics
+    def arm_jacobians(self, q: ArrayLike) -> tuple[Array, Array]:
+        """End-effector Jacobians ``J_i`` (6 x n_i), ``LOCAL_WORLD_ALIGNED``, world axes."""
+        pin.computeJointJacobians(self.model, self.data, self._q(q))
+        return self._arm_jacobians()
+
+    def jacobian_ee_in_world(self, q: ArrayLike) -> Array:
+        """``J_e = blkdiag(J_1, J_2)`` on the task axes (2k x n)."""
+        pin.computeJointJacobians(self.model, self.data, self._q(q))
+        return self._block(self._arm_jacobians())
+
+    def grasp_jacobian(self, pose: pin.SE3 | ArrayLike) -> Array:
+        """``J_o`` (2k x k): object twist to the two end-effector twists (the planar ``J_o``)."""
+        return grasp_jacobian(self.grasp_points(pose), self.task_axes)
+
+    def grasp_matrix(self, pose: pin.SE3 | ArrayLike) -> Array:
+        """``G = J_o^T`` (k x 2k): the grasp wrenches to the object wrench at its origin."""
+        return self.grasp_jacobian(pose).T
+
+    def grasp_matrix_pinv(self, pose: pin.SE3 | ArrayLike) -> Array:
+        """``G^+ = G^T (G G^T)^-1`` (2k x k): the load-sharing map of (17)."""
+        return grasp_matrix_pinv(self.grasp_matrix(pose))
+
+    def internal_wrench_projector(self, pose: pin.SE3 | ArrayLike) -> Array:
+        """``I_2k - G^+ G`` (2k x 2k), rank k: a grasp wrench's internal part."""
+        return internal_wrench_projector(self.grasp_matrix(pose))
+
+    def internal_wrench(self, pose: pin.SE3 | ArrayLike, F: ArrayLike) -> Array:
+        """``F_I = (I - G^+ G) F`` (2k,) [N, N m]."""
+        return self.internal_wrench_projector(pose) @ np.asarray(F, dtype=float)
+
+    def joint_velocities(self, q: ArrayLike, pose: pin.SE3 | ArrayLike, twist: ArrayLike) -> Array:
+        """``qd = Jbar_e J_o V`` (n,) [rad/s]: the joint rates of the twist with no self-motion.
+
+        For 6-joint arms the only joint rates that keep the grasps closed (``J_e^-1 J_o V``);
+        for redundant arms the ones of least kinetic energy.
+        """
+        q = self._q(q)
+        terms = self._terms(q, np.zeros(self.nq))
+        return terms.J_bar @ self.grasp_jacobian(pose) @ self._twist(twist)
+
+    def self_motion_basis(self, q: ArrayLike) -> Array:
+        """An orthonormal basis (n x (n - 2k)) of ``null(J_e)``: the arms' self-motions."""
+        J_e = self.jacobian_ee_in_world(q)
+        _, s, Vt = np.linalg.svd(J_e)
+        return Vt[int(np.sum(s > 1e-12 * s[0])) :].T
+
+    # ------------------------------------------------------------------ dynamics
+    def object_space_dynamics(
+        self,
+        pose: pin.SE3 | ArrayLike,
+        twist: ArrayLike,
+        q: ArrayLike,
+        qd: ArrayLike | None = None,
+    ) -> SpatialObjectSpaceDynamics:
+        """The object-space model ``(M_c, C_c, G_c, h_N)`` at the state.
+
+        Args:
+            pose: Object pose (``pin.SE3`` or 4x4).
+            twist: Object twist ``V`` (k,) [m/s, rad/s], world axes.
+            q: Joint angles (n,) [rad] holding the object at ``pose``.
+            qd: Joint rates (n,) [rad/s] with ``J_e qd = J_o V``; default ``Jbar_e J_o V``
+                (no self-motion; the only choice for 6-joint arms).
+        """
+        oMo = se3_placement(pose)
+        V = self._twist(twist)
+        q = self._q(q)
+        J_o = self.grasp_jacobian(oMo)
+        if qd is None:
+            qd = self._terms(q, np.zeros(self.nq)).J_bar @ J_o @ V
+        qd = self._q(qd, "qd")
+        t = self._terms(q, qd)
+        return self._reduce(oMo, V, qd, t, J_o)
+
+    def forward_dynamics(
+        self,
+        pose: pin.SE3 | ArrayLike,
+        twist: ArrayLike,
+        tau: ArrayLike,
+        q: ArrayLike,
+        qd: ArrayLike | None = None,
+        tau_d: ArrayLike | None = None,
+    ) -> SpatialChainDynamics:
+        """Closed-chain forward dynamics under joint torques, through the object-space model.
+
+        Args:
+            pose: Object pose.
+            twist: Object twist ``V`` (k,) [m/s, rad/s].
+            tau: Actuator torques (n,) [N m] (with motors: ``K_m I / r``; the reflected rotor
+                inertia and damping are included).
+            q: Joint angles (n,) [rad] holding the object at ``pose``.
+            qd: Joint rates (n,) [rad/s] consistent with ``V``; default ``Jbar_e J_o V``.
+            tau_d: Joint disturbance torques (n,) [N m], entering as ``tau - tau_d``.
+
+        Returns:
+            Object acceleration (k,), grasp wrenches on the object (2k,), joint accelerations (n,).
+
+        Raises:
+            SingularConfigurationError: An arm's Jacobian is singular on the task axes.
+        """
+        oMo = se3_placement(pose)
+        V = self._twist(twist)
+        q = self._q(q)
+        J_o = self.grasp_jacobian(oMo)
+        if qd is None:
+            qd = self._terms(q, np.zeros(self.nq)).J_bar @ J_o @ V
+        qd = self._q(qd, "qd")
+        tau_net = self._q(tau, "tau")
+        if tau_d is not None:
+            tau_net = tau_net - self._q(tau_d, "tau_d")
+        t = self._terms(q, qd)
+        M_c, C_c, G_c, h_N = self._reduce(oMo, V, qd, t, J_o)
+        rhs = J_o.T @ (t.J_bar.T @ tau_net) - C_c @ V - h_N - G_c
+        Vdot = np.linalg.solve(M_c, rhs)
+        free = t.M_inv @ (tau_net - t.C_B @ qd - t.G)  # qdd without the grasp wrenches
+        rhos = self.grasp_points(oMo)
+        w = (self._S.T @ V)[3:]
+        bias_o = grasp_jacobian_dot(rhos, w, self.task_axes) @ V
+        F = t.Lambda_e @ (t.J_e @ free + t.Jdot_e @ qd - bias_o - J_o @ Vdot)
+        qdd = free - t.M_inv @ (t.J_e.T @ F)
+        return SpatialChainDynamics(Vdot, F, qdd)
+
+    def object_wrench_of_torques(
+        self, q: ArrayLike, tau: ArrayLike, pose: pin.SE3 | ArrayLike
+    ) -> Array:
+        """``J_o^T Jbar_e^T tau`` (k,) [N, N m]: the object-space wrench of joint torques."""
+        q = self._q(q)
+        t = self._terms(q, np.zeros(self.nq))
+        return self.grasp_jacobian(pose).T @ (t.J_bar.T @ self._q(tau, "tau"))
+
+    def holding_torques(self, pose: pin.SE3 | ArrayLike, q: ArrayLike) -> Array:
+        """``tau = G + J_e^T G^+ G_o`` (n,) [N m]: hold the object at rest, no internal wrench."""
+        q = self._q(q)
+        G = pin.computeGeneralizedGravity(self.model, self.data, q)
+        G_o = self._S @ self.rigid_object.gravity_wrench(self.gravity)
+        return G + self.jacobian_ee_in_world(q).T @ (self.grasp_matrix_pinv(pose) @ G_o)
+
+    def mechanical_energy(
+        self, q: ArrayLike, qd: ArrayLike, pose: pin.SE3 | ArrayLike, twist: ArrayLike
+    ) -> float:
+        """Kinetic plus gravitational energy of arms, rotors and object [J]."""
+        q, qd = self._q(q), self._q(qd, "qd")
+        oMo = se3_placement(pose)
+        V = self._S.T @ self._twist(twist)
+        M = pin.crba(self.model, self.data, q) + np.diag(self.reflected_inertia)
+        arms = 0.5 * qd @ M @ qd + pin.computePotentialEnergy(self.model, self.data, q)
+        M_o = self.rigid_object.mass_matrix(oMo.rotation)
+        lift = self.rigid_object.mass * self.gravity * float(oMo.translation[2])
+        return float(arms + 0.5 * V @ M_o @ V + lift)
+
+    # ------------------------------------------------------------------ internals
+    def _reduce(
+        self, oMo: pin.SE3, V: Array, qd: Array, t: _Terms, J_o: Array
+    ) -> SpatialObjectSpaceDynamics:
+        """``(M_c, C_c, G_c, h_N)`` from the arm terms (the module's equations)."""
+        S = self._S
+        R = oMo.rotation
+        w = (S.T @ V)[3:]
+        obj = self.rigid_object
+        M_o = S @ obj.mass_matrix(R) @ S.T
+        C_o = S @ obj.coriolis_matrix(R, w) @ S.T
+        G_o = S @ obj.gravity_wrench(self.gravity)
+        Jdot_o = grasp_jacobian_dot(self.grasp_points(oMo), w, self.task_axes)
+        JoT_L = J_o.T @ t.Lambda_e
+        D = t.J_e @ t.M_inv @ t.C_B - t.Jdot_e  # (2k, n)
+        M_c = M_o + JoT_L @ J_o
+        C_c = C_o + JoT_L @ (D @ (t.J_bar @ J_o) + Jdot_o)
+        G_c = G_o + J_o.T @ (t.J_bar.T @ t.G)
+        qd_N = qd - t.J_bar @ (J_o @ V)
+        h_N = JoT_L @ (D @ qd_N)
+        return SpatialObjectSpaceDynamics(0.5 * (M_c + M_c.T), C_c, G_c, h_N)
+
+    def _terms(self, q: Array, qd: Array) -> _Terms:
+        """Jacobians and their rates, ``Mbar^-1``, ``C + B``, ``G``, ``Lambda_e``, ``Jbar_e``."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        J_arms = self._arm_jacobians()
+        for i, J in enumerate(J_arms, start=1):
+            Jr = self._S @ J
+            cond = float(np.linalg.cond(Jr))
+            if not np.isfinite(cond) or cond > _SINGULAR_CONDITION:
+                raise SingularConfigurationError(
+                    f"arm {i}: the end-effector Jacobian on the task axes is singular at "
+                    f"q = {np.round(q, 6)} (condition number {cond:.3g})",
+                    arm=i,
+                    condition_number=cond,
+                )
+        J_e = self._block(J_arms)
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)
+        Jdot_e = self._block(
+            tuple(
+                pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:, self.arm_slices[i]]
+                for i, fid in enumerate(self.ee_frame_ids)
+            )
+        )
+        M = pin.crba(model, data, q) + np.diag(self.reflected_inertia)
+        M_inv = np.linalg.inv(0.5 * (M + M.T))
+        C_B = pin.computeCoriolisMatrix(model, data, q, qd) + np.diag(self.reflected_damping)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        Lambda_e = np.linalg.inv(J_e @ M_inv @ J_e.T)
+        Lambda_e = 0.5 * (Lambda_e + Lambda_e.T)
+        J_bar = M_inv @ J_e.T @ Lambda_e
+        return _Terms(J_e, Jdot_e, M_inv, C_B, G, Lambda_e, J_bar)
+
+    def _arm_jacobians(self) -> tuple[Array, Array]:
+        """The two (6 x n_i) Jacobians from joint Jacobians already computed in data."""
+        return tuple(
+            pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:, self.arm_slices[i]]
+            for i, fid in enumerate(self.ee_frame_ids)
+        )  # type: ignore[return-value]
+
+    def _block(self, arm_blocks: Sequence[Array]) -> Array:
+        """``blkdiag(S X_1, S X_2)`` (2k x n) of two (6 x n_i) arm blocks."""
+        k = self.n_task
+        out = np.zeros((2 * k, self.nq))
+        for i, X in enumerate(arm_blocks):
+            out[i * k : (i + 1) * k, self.arm_slices[i]] = self._S @ X
+        return out
+
+    def _q(self, values: ArrayLike, name: str = "q") -> Array:
+        array = np.asarray(values, dtype=float)
+        if array.shape != (self.nq,):
+            raise ParameterError(
+                f"{name} must have shape ({self.nq},) (arm-major), got {array.shape}"
+            )
+        return array
+
+    def _twist(self, twist: ArrayLike) -> Array:
+        V = np.asarray(twist, dtype=float)
+        if V.shape != (self.n_task,):
+            raise ParameterError(
+                f"an object twist must have shape ({self.n_task},) on the axes {self.task_axes}, "
+                f"got {V.shape}"
+            )
+        return V
+
+    def _split(self, q: ArrayLike) -> tuple[Array, Array]:
+        q = self._q(q, "seed")
+        return (q[self.arm_slices[0]], q[self.arm_slices[1]])
+
+    def _check_subspace(self) -> None:
+        """Raise ModelError if an arm's motion at its home configuration leaves the task axes."""
+        others = [a for a in range(6) if a not in self.task_axes]
+        for i, (J, home) in enumerate(
+            zip(self.arm_jacobians(np.concatenate([a.home for a in self.arms])),
+                (a.home for a in self.arms), strict=True),
+            start=1,
+        ):  # fmt: skip
+            leak = float(np.abs(J[others]).max()) if others else 0.0
+            if leak > 1e-9:
+                raise ModelError(
+                    f"arm {i}: at q = {np.round(home, 4).tolist()} its end effector moves along "
+                    "the "
+                    f"axes {others} outside task_axes {self.task_axes} (|J| up to {leak:.3g}); "
+                    "mount it so its motion stays in the task axes or use all six"
+                )
+
+
+def _expand_motors(
+    motors: DCMotor | Sequence[DCMotor] | None, n: int
+) -> tuple[DCMotor, ...] | None:
+    if motors is None:
+        return None
+    if isinstance(motors, DCMotor):
+        return (motors,) * n
+    motors = tuple(motors)
+    if len(motors) != n or not all(isinstance(m, DCMotor) for m in motors):
+        raise ParameterError(
+            f"motors must be one DCMotor, {n} DCMotor (arm-major) or None; got {len(motors)} items"
+        )
+    return motors
+
+
+def _prefixed(model: pin.Model, prefix: str) -> pin.Model:
+    """Copy of ``model`` with joint and frame names prefixed (appendModel needs unique names)."""
+    model = model.copy()
+    for k in range(1, model.njoints):
+        model.names[k] = prefix + model.names[k]
+    for k in range(1, len(model.frames)):
+        frame = model.frames[k]
+        frame.name = prefix + frame.name
+        model.frames[k] = frame
+    return model
+
+
+def _append_arms(arms: Sequence[SpatialArm], gravity: float) -> tuple[pin.Model, tuple[int, int]]:
+    """One model with both arms at their base placements, gravity ``(0, 0, -g)``; EE frame ids."""
+    combined = pin.Model()
+    ids = []
+    for i, arm in enumerate(arms, start=1):
+        combined = pin.appendModel(
+            combined, _prefixed(arm.model, f"arm{i}_"), 0, arm.base_placement
+        )
+        ids.append(frame_id(combined, f"arm{i}_{arm.ee_frame}"))
+    combined.gravity.linear = np.array([0.0, 0.0, -gravity])
+    return combined, (ids[0], ids[1])

@@ -1,0 +1,96 @@
+"""Numerical inverse kinematics of one spatial arm: damped least squares on the SE(3) frame error.
+
+The error of the end-effector frame ``f`` against the target ``d`` is the local twist
+``e = log6(oMf^-1 oMd)`` (6,) [m, rad]. Each iteration takes the damped least-squares step
+
+    J_e = Jlog6(oMd^-1 oMf) J_local,   dq = J_e^T (J_e J_e^T + lambda I)^-1 e
+             + k_N (I - pinv(J_e) J_e) (q_home - q)
+
+(the second term pulls the self-motion of a redundant arm toward the seed, in the exact null
+space of ``J_e``, so it does not disturb the frame error), limits the step to ``max_step``
+[rad] in norm and clips ``q`` to the joint limits.
+
+Branch choice (documented, deterministic): the iteration starts at the seed (the arm's
+:attr:`~qbss_pin.model.spatial_arm.SpatialArm.home` unless given) and the result is the
+solution this iteration reaches from it; for a redundant arm, the null-space term makes it the
+solution near the seed's posture. Along a path, seed each pose with the previous solution.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.errors import ParameterError, UnreachablePoseError
+
+Array = NDArray[np.float64]
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+def arm_ik(
+    model: pin.Model,
+    data: pin.Data,
+    frame_id: int,
+    target: pin.SE3,
+    seed: ArrayLike,
+    lower: ArrayLike,
+    upper: ArrayLike,
+    arm_label: int = 1,
+    tolerance: float = 1e-12,
+    max_iter: int = 500,
+    damping: float = 1e-10,
+    null_gain: float = 0.5,
+    max_step: float = 0.5,
+) -> Array:
+    """Joint angles (n,) [rad] that put frame ``frame_id`` at ``target`` (in the model's frame).
+
+    Args:
+        model: The arm's Pinocchio model (in its root frame).
+        data: A data of ``model``.
+        frame_id: The end-effector frame.
+        target: Desired placement of the frame in the model's root frame.
+        seed: Starting joint angles (n,) [rad]; also the posture of the null-space term.
+        lower: Lower joint limits (n,) [rad]; every iterate is clipped to them.
+        upper: Upper joint limits (n,) [rad].
+        arm_label: Arm number (1 or 2) for the error message.
+        tolerance: Convergence threshold on ``|log6|`` [m, rad mixed].
+        max_iter: Iteration limit.
+        damping: ``lambda`` of the damped least squares [1].
+        null_gain: ``k_N`` of the posture term [1].
+        max_step: Largest joint step per iteration (2-norm) [rad].
+
+    Raises:
+        UnreachablePoseError: The error does not fall below ``tolerance`` (out of reach, or
+            only reachable outside the joint limits); ``shortfall`` is the remaining error.
+    """
+    q = np.clip(np.asarray(seed, dtype=float).copy(), lower, upper)
+    home = q.copy()
+    if q.shape != (model.nq,):
+        raise ParameterError(f"the IK seed must have shape ({model.nq},), got {q.shape}")
+    n = model.nq
+    error_norm = np.inf
+    for _ in range(max_iter):
+        pin.framesForwardKinematics(model, data, q)
+        iMd = data.oMf[frame_id].actInv(target)
+        err = pin.log6(iMd).vector
+        error_norm = float(np.linalg.norm(err))
+        J = pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(model, data, q, frame_id, _LOCAL)
+        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+        if n > 6:  # self-motion toward the seed's posture, in the exact null space of J
+            step += null_gain * (np.eye(n) - np.linalg.pinv(J) @ J) @ (home - q)
+        if error_norm < tolerance and np.linalg.norm(step) < tolerance:
+            return q
+        norm = float(np.linalg.norm(step))
+        if norm > max_step:
+            step *= max_step / norm
+        q = np.clip(q + step, lower, upper)
+    if error_norm < tolerance:
+        return q
+    raise UnreachablePoseError(
+        f"arm {arm_label}: inverse kinematics did not reach the grasp pose within the joint "
+        f"limits from the seed {np.round(home, 4).tolist()} (remaining |log6| {error_norm:.3g}; "
+        "out of reach, or give another seed)",
+        arm=arm_label,
+        shortfall=error_norm,
+    )

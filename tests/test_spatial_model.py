@@ -1,0 +1,421 @@
+"""The spatial cell's model layer against independent references (issue 27, item 6).
+
+- FK, frame Jacobians and mass matrices against the unmodified Pinocchio model of each robot;
+- Jacobians against finite differences of the forward kinematics;
+- the grasp matrix against Pinocchio's own force transport, and the projector's properties;
+- closed-chain forward dynamics against ``pinocchio.constraintDynamics`` on a second model
+  (both arms plus the object on a free-flyer joint, two CONTACT_6D welds), UR5 and Panda pairs;
+- energy conservation of the unactuated, undamped chain; skew symmetry of ``Mdot_c - 2 C_c``;
+- the planar cell as the special case: the shipped planar arms in a vertical plane.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qbss_pin.errors import ModelError, ParameterError, UnreachablePoseError
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.model.resources import urdf_path
+from qbss_pin.model.robot_loading import frame_id
+from qbss_pin.model.robot_registry import robot_files
+from qbss_pin.model.spatial_arm import SpatialArm
+from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.model.spatial_object import SpatialObject
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_RZ_PI = pin.utils.rotate("z", math.pi)
+
+
+def _ur5_pair(motors: bool = True) -> tuple[SpatialCell, pin.SE3]:
+    home = [0.0, -1.2, 1.5, -1.9, -1.57, 0.0]
+    arms = (
+        SpatialArm("ur5", np.array([0.0, -0.45, 0.0]), home=home),
+        SpatialArm("ur5", pin.SE3(_RZ_PI, np.array([0.0, 0.45, 0.0])), home=home),
+    )
+    turn = pin.utils.rotate("x", math.pi / 2)
+    grasps = (
+        pin.SE3(turn, np.array([0.0, -0.1, 0.0])),
+        pin.SE3(turn.T, np.array([0.0, 0.1, 0.0])),
+    )
+    box = SpatialObject(
+        mass=1.2,
+        inertia=((0.006, 0.0004, -0.0002), (0.0004, 0.004, 0.0003), (-0.0002, 0.0003, 0.005)),
+        size=(0.1, 0.2, 0.1),
+    )  # a full inertia tensor, not principal axes
+    cell = SpatialCell(arms, box, grasps, motors=DCMotor() if motors else None)
+    return cell, pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.4]))
+
+
+def _panda_pair(motors: bool = True) -> tuple[SpatialCell, pin.SE3]:
+    """Two Pandas facing each other across y; the grasps are where their home poses put the tcp."""
+    arms = (
+        SpatialArm(
+            "panda", pin.SE3(pin.utils.rotate("z", math.pi / 2), np.array([0.0, -0.73, 0.0]))
+        ),
+        SpatialArm(
+            "panda", pin.SE3(pin.utils.rotate("z", -math.pi / 2), np.array([0.0, 0.73, 0.0]))
+        ),
+    )
+    tcp = [arm.end_effector_placement(arm.home) for arm in arms]
+    nominal = pin.SE3(np.eye(3), 0.5 * (tcp[0].translation + tcp[1].translation))
+    grasps = (nominal.actInv(tcp[0]), nominal.actInv(tcp[1]))
+    cell = SpatialCell(arms, SpatialObject.box(1.5, (0.15, 0.24, 0.15)), grasps,
+                       motors=DCMotor() if motors else None)  # fmt: skip
+    return cell, nominal
+
+
+@pytest.fixture(scope="module")
+def ur5_pair() -> tuple[SpatialCell, pin.SE3]:
+    return _ur5_pair()
+
+
+@pytest.fixture(scope="module")
+def panda_pair() -> tuple[SpatialCell, pin.SE3]:
+    return _panda_pair()
+
+
+def _perturbed(pose: pin.SE3, rng: np.random.Generator, scale: float = 1.0) -> pin.SE3:
+    delta = np.concatenate([rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.2, 0.2, 3)]) * scale
+    return pin.SE3(pin.exp3(delta[3:]) @ pose.rotation, pose.translation + delta[:3])
+
+
+def _random_state(cell: SpatialCell, nominal: pin.SE3, q_nominal: np.ndarray, rng):
+    """A consistent random state: pose, q (IK), twist, qd (with self-motion if redundant)."""
+    pose = _perturbed(nominal, rng)
+    q = cell.ik(pose, seed=q_nominal)
+    V = rng.normal(0.0, 0.3, 6)
+    qd = cell.joint_velocities(q, pose, V)
+    N = cell.self_motion_basis(q)
+    if N.shape[1]:
+        qd = qd + N @ rng.normal(0.0, 0.5, N.shape[1])
+    return pose, q, V, qd
+
+
+# ---------------------------------------------------------------------- second formulation
+class _WeldedModel:
+    """Both arms and the object on a free-flyer, two CONTACT_6D welds (constraintDynamics)."""
+
+    def __init__(self, cell: SpatialCell) -> None:
+        model = cell.model.copy()
+        n = cell.nq
+        obj = cell.rigid_object
+        self.joint = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
+        model.appendBodyToJoint(
+            self.joint, pin.Inertia(obj.mass, np.zeros(3), obj.inertia_matrix()), pin.SE3.Identity()
+        )
+        model.armature = np.concatenate([cell.reflected_inertia, np.zeros(6)])
+        model.gravity.linear = np.array([0.0, 0.0, -cell.gravity])
+        self.model, self.data, self.n, self.cell = model, model.createData(), n, cell
+        self.cmodels = pin.StdVec_RigidConstraintModel()
+        for fid, grasp in zip(cell.ee_frame_ids, cell.grasps, strict=True):
+            frame = model.frames[fid]
+            weld = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
+                                            frame.placement, self.joint, grasp,
+                                            pin.ReferenceFrame.LOCAL)  # fmt: skip
+            weld.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(0.0, 0.0))
+            self.cmodels.append(weld)
+        self.cdatas = pin.StdVec_RigidConstraintData()
+        for weld in self.cmodels:
+            self.cdatas.append(weld.createData())
+        pin.initConstraintDynamics(model, self.data, self.cmodels, self.cdatas)
+        self.settings = pin.ProximalSettings(1e-13, 1e-9, 50)
+
+    def forward(self, pose, V, q, qd, tau):
+        R = pose.rotation
+        quat = pin.Quaternion(R).coeffs()
+        q_full = np.concatenate([q, pose.translation, quat])
+        v_full = np.concatenate([qd, R.T @ V[:3], R.T @ V[3:]])
+        tau_full = np.concatenate([tau - self.cell.reflected_damping * qd, np.zeros(6)])
+        ddq = pin.constraintDynamics(self.model, self.data, q_full, v_full, tau_full,
+                                     self.cmodels, self.cdatas, self.settings)  # fmt: skip
+        a_local, wd_local = ddq[self.n : self.n + 3], ddq[self.n + 3 :]
+        Vdot = np.concatenate([R @ a_local + np.cross(V[3:], V[:3]), R @ wd_local])
+        lam = np.asarray(self.data.lambda_c).reshape(2, 6)
+        F = np.concatenate(
+            [np.concatenate([-c.oMc1.rotation @ l[:3], -c.oMc1.rotation @ l[3:]])
+             for c, l in zip(self.cdatas, lam, strict=True)]
+        )  # fmt: skip
+        return Vdot, F, ddq[: self.n]
+
+
+@pytest.mark.parametrize("pair", ["ur5_pair", "panda_pair"])
+def test_forward_dynamics_matches_constraint_dynamics(pair, request):
+    cell, nominal = request.getfixturevalue(pair)
+    welded = _WeldedModel(cell)
+    rng = np.random.default_rng(27)
+    q0 = cell.ik(nominal)
+    worst = 0.0
+    for _ in range(30):
+        pose, q, V, qd = _random_state(cell, nominal, q0, rng)
+        assert cell.closure_residual(q, pose) < 1e-10
+        tau = cell.holding_torques(pose, q) + rng.normal(0.0, 3.0, cell.nq)
+        tau_d = rng.normal(0.0, 0.5, cell.nq)
+        ours = cell.forward_dynamics(pose, V, tau, q, qd=qd, tau_d=tau_d)
+        Vdot, F, qdd = welded.forward(pose, V, q, qd, tau - tau_d)
+        for a, b in ((ours.twist_dot, Vdot), (ours.F, F), (ours.qdd, qdd)):
+            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
+    assert worst < 1e-8, worst
+
+
+# ---------------------------------------------------------------------- arm models
+@pytest.mark.parametrize("pair", ["ur5_pair", "panda_pair"])
+def test_kinematics_and_mass_matrix_match_unmodified_model(pair, request):
+    cell, _ = request.getfixturevalue(pair)
+    rng = np.random.default_rng(1)
+    for i, arm in enumerate(cell.arms):
+        raw = pin.buildModelFromUrdf(str(robot_files(arm.robot_name).urdf))
+        raw_data = raw.createData()
+        fid = frame_id(raw, arm.ee_frame)
+        idx = [raw.joints[raw.getJointId(name)].idx_q for name in arm.joint_names]
+        B = arm.base_placement
+        for _ in range(10):
+            q = np.concatenate([rng.uniform(a.lower, a.upper) for a in cell.arms])
+            q_raw = arm.locked_configuration.copy()
+            q_raw[idx] = q[cell.arm_slices[i]]
+            pin.framesForwardKinematics(raw, raw_data, q_raw)
+            expected = B * raw_data.oMf[fid]
+            got = cell.end_effector_placements(q)[i]
+            assert np.allclose(got.homogeneous, expected.homogeneous, atol=1e-12)
+            J_raw = pin.computeFrameJacobian(raw, raw_data, q_raw, fid, _LWA)[:, idx]
+            J_raw = np.vstack([B.rotation @ J_raw[:3], B.rotation @ J_raw[3:]])
+            assert np.allclose(cell.arm_jacobians(q)[i], J_raw, atol=1e-12)
+            M_raw = pin.crba(raw, raw_data, q_raw)[np.ix_(idx, idx)]
+            M = pin.crba(cell.model, cell.data, q)
+            s = cell.arm_slices[i]
+            assert np.allclose(M[s, s], M_raw, atol=1e-12)
+            assert np.abs(M[s, cell.arm_slices[1 - i]]).max() == 0.0  # the arms do not couple
+            # gravity: the raw model upright (root z up) equals ours when the base is upright
+            assert np.allclose(arm.end_effector_placement(q[s]).homogeneous,
+                               expected.homogeneous, atol=1e-12)  # fmt: skip
+
+
+def test_jacobians_match_finite_differences(panda_pair):
+    cell, _ = panda_pair
+    rng = np.random.default_rng(2)
+    h = 1e-6
+    for _ in range(5):
+        q = np.concatenate([rng.uniform(a.lower + 0.1, a.upper - 0.1) for a in cell.arms])
+        qd = rng.normal(size=cell.nq)
+        plus, minus = (
+            cell.end_effector_placements(q + h * qd),
+            cell.end_effector_placements(q - h * qd),
+        )
+        J = cell.jacobian_ee_in_world(q)
+        for i in range(2):
+            v = (plus[i].translation - minus[i].translation) / (2 * h)
+            w = pin.log3(plus[i].rotation @ minus[i].rotation.T) / (2 * h)
+            assert np.allclose(J[6 * i : 6 * i + 6] @ qd, np.concatenate([v, w]), atol=1e-7)
+
+
+# ---------------------------------------------------------------------- grasp matrix
+def test_grasp_matrix_transports_wrenches_and_projector_properties(ur5_pair):
+    cell, nominal = ur5_pair
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        pose = _perturbed(nominal, rng, scale=5.0)
+        G = cell.grasp_matrix(pose)
+        assert G.shape == (6, 12)
+        F = rng.normal(size=12)
+        # Pinocchio's force transport: wrench at the grasp point, world axes -> object origin
+        expected = np.zeros(6)
+        for i, (rho, grasp) in enumerate(zip(cell.grasp_points(pose), cell.grasp_placements(pose),
+                                             strict=True)):  # fmt: skip
+            at_point = pin.Force(F[6 * i : 6 * i + 3], F[6 * i + 3 : 6 * i + 6])
+            shift = pin.SE3(np.eye(3), grasp.translation - pose.translation)
+            assert np.allclose(shift.translation, rho)
+            expected += shift.act(at_point).vector
+        assert np.allclose(G @ F, expected, atol=1e-12)
+        G_pinv = cell.grasp_matrix_pinv(pose)
+        assert np.allclose(G @ G_pinv, np.eye(6), atol=1e-12)
+        P = cell.internal_wrench_projector(pose)
+        assert np.allclose(P @ P, P, atol=1e-12) and np.allclose(P, P.T, atol=1e-12)
+        assert np.linalg.matrix_rank(P, tol=1e-9) == 6
+        assert np.allclose(G @ P, 0.0, atol=1e-12)
+        # a squeeze (equal and opposite forces along the line of the grasps) is all internal
+        rhos = cell.grasp_points(pose)
+        axis = (rhos[1] - rhos[0]) / np.linalg.norm(rhos[1] - rhos[0])
+        squeeze = np.concatenate([axis, np.zeros(3), -axis, np.zeros(3)])
+        assert np.allclose(cell.internal_wrench(pose, squeeze), squeeze, atol=1e-12)
+
+
+def test_holding_torques_hold_the_object_without_internal_wrench(panda_pair):
+    cell, nominal = panda_pair
+    q = cell.ik(nominal)
+    result = cell.forward_dynamics(nominal, np.zeros(6), cell.holding_torques(nominal, q), q)
+    assert np.abs(result.twist_dot).max() < 1e-9 and np.abs(result.qdd).max() < 1e-8
+    assert np.abs(cell.internal_wrench(nominal, result.F)).max() < 1e-8
+    assert np.allclose(cell.grasp_matrix(nominal) @ result.F,
+                       cell.rigid_object.gravity_wrench(cell.gravity), atol=1e-9)  # fmt: skip
+
+
+# ---------------------------------------------------------------------- energy, skew symmetry
+def _object_state(cell: SpatialCell, q, qd):
+    pose = cell.object_pose(q)
+    J1 = cell.arm_jacobians(q)[0]
+    V_e1 = J1 @ qd[cell.arm_slices[0]]
+    J_o1 = cell.grasp_jacobian(pose)[:6]
+    return pose, np.linalg.solve(J_o1, V_e1)
+
+
+@pytest.mark.parametrize("builder", [_ur5_pair, _panda_pair])
+def test_unactuated_undamped_chain_conserves_energy(builder):
+    cell, nominal = builder(motors=False)
+    rng = np.random.default_rng(4)
+    q = cell.ik(nominal)
+    V0 = rng.normal(0.0, 0.3, 6)
+    qd = cell.joint_velocities(q, nominal, V0)
+    N = cell.self_motion_basis(q)
+    if N.shape[1]:
+        qd = qd + N @ rng.normal(0.0, 0.3, N.shape[1])
+    tau = np.zeros(cell.nq)
+
+    def rate(state):
+        q, qd = state[: cell.nq], state[cell.nq :]
+        pose, V = _object_state(cell, q, qd)
+        return np.concatenate([qd, cell.forward_dynamics(pose, V, tau, q, qd=qd).qdd])
+
+    state = np.concatenate([q, qd])
+    pose, V = _object_state(cell, q, qd)
+    E0 = cell.mechanical_energy(q, qd, pose, V)
+    kinetic0 = E0 - cell.mechanical_energy(q, np.zeros(cell.nq), pose, np.zeros(6))
+    dt = 2e-3
+    for _ in range(50):  # 0.1 s, RK4
+        k1 = rate(state)
+        k2 = rate(state + 0.5 * dt * k1)
+        k3 = rate(state + 0.5 * dt * k2)
+        k4 = rate(state + dt * k3)
+        state = state + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q, qd = state[: cell.nq], state[cell.nq :]
+    pose, V = _object_state(cell, q, qd)
+    assert cell.closure_residual(q, pose) < 1e-7
+    drift = abs(cell.mechanical_energy(q, qd, pose, V) - E0) / kinetic0
+    assert drift < 1e-6, drift
+    # with gravity switched on the energy moved between kinetic and potential: the test
+    # would fail if the object's weight or the arms' were missing from either side
+    assert abs(cell.mechanical_energy(q, np.zeros(cell.nq), pose, np.zeros(6))
+               - (E0 - kinetic0)) > 1e-4  # fmt: skip
+
+
+@pytest.mark.parametrize("builder", [_ur5_pair, _panda_pair])
+def test_mdot_minus_two_c_is_skew_symmetric(builder):
+    """``Mdot_c`` by central differences along the motion (with the Panda's self-motion)."""
+    cell, nominal = builder(motors=False)
+    rng = np.random.default_rng(5)
+    q0 = cell.ik(nominal)
+    h = 1e-5
+    for _ in range(5):
+        pose, q, V, qd = _random_state(cell, nominal, q0, rng)
+        dyn = cell.object_space_dynamics(pose, V, q, qd)
+        M_plus = cell.object_space_dynamics(cell.object_pose(q + h * qd), V, q + h * qd, qd).M_c
+        M_minus = cell.object_space_dynamics(cell.object_pose(q - h * qd), V, q - h * qd, qd).M_c
+        Mdot = (M_plus - M_minus) / (2 * h)
+        N = Mdot - 2 * dyn.C_c
+        assert np.abs(N + N.T).max() < 1e-6 * np.abs(Mdot).max()
+        assert np.abs(N).max() > 1e-3 * np.abs(Mdot).max()  # not trivially zero
+        if cell.nq == 12:  # 6-joint arms have no self-motion
+            assert np.allclose(dyn.h_N, 0.0, atol=1e-10)
+        else:
+            assert np.abs(dyn.h_N).max() > 1e-3
+
+
+# ---------------------------------------------------------------------- the planar case
+#: The planar cell's plane (x right, y up, z out) in the spatial world (z up): x -> x,
+#: y -> z, z -> -y. The planar twist (xdot, ydot, omega) is (v_x, v_z, -w_y) here.
+_PLANE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+_D = np.diag([1.0, 1.0, -1.0])
+
+
+def _planar_and_spatial():
+    planar = CooperativeCell.default(motors=True)
+    x0 = np.array([0.0, 1.65, 0.0])
+    q0 = planar.ik(x0)
+    in_plane = pin.SE3(_PLANE, np.zeros(3))
+    arms = tuple(
+        SpatialArm(urdf_path(name), in_plane * arm.root_placement, ee_frame="end_effector",
+                   home=q0[3 * i : 3 * i + 3])
+        for i, (name, arm) in enumerate(zip(("arm_left", "arm_right"), planar.arms, strict=True))
+    )  # fmt: skip
+    obj = planar.rigid_object
+    a, b, c = obj.size
+    box = SpatialObject(
+        mass=obj.mass,
+        inertia=((obj.mass * (b * b + c * c) / 12.0, 0.0, 0.0),
+                 (0.0, obj.mass * (a * a + c * c) / 12.0, 0.0), (0.0, 0.0, obj.inertia)),
+        size=obj.size,
+    )  # fmt: skip
+    grasps = tuple(
+        pin.SE3(pin.utils.rotate("z", psi), np.array([r[0], r[1], 0.0]))
+        for r, psi in zip(planar.grasp_offsets, planar.grasp_angles, strict=True)
+    )
+    spatial = SpatialCell(arms, box, grasps, motors=DCMotor(), gravity=planar.gravity,
+                          task_axes=(0, 2, 4))  # fmt: skip
+    return planar, spatial, in_plane
+
+
+def _spatial_pose(in_plane: pin.SE3, x: np.ndarray) -> pin.SE3:
+    return in_plane * pin.SE3(pin.utils.rotate("z", x[2]), np.array([x[0], x[1], 0.0]))
+
+
+def test_planar_cell_is_the_special_case():
+    planar, spatial, in_plane = _planar_and_spatial()
+    D2 = np.kron(np.eye(2), _D)
+    rng = np.random.default_rng(6)
+    for _ in range(10):
+        x = np.array([0.0, 1.65, 0.0]) + rng.uniform([-0.3, -0.15, -0.3], [0.3, 0.15, 0.3])
+        xd = rng.normal(0.0, 0.5, 3)
+        q = planar.ik(x)
+        pose = _spatial_pose(in_plane, x)
+        assert spatial.closure_residual(q, pose) < 1e-12
+        assert np.allclose(spatial.ik(pose, seed=q), q, atol=1e-9)
+        V = _D @ xd
+        ours = spatial.object_space_dynamics(pose, V, q)
+        M_c, C_c, G_c = planar.object_space_dynamics(x, xd, q)
+        assert np.allclose(_D @ ours.M_c @ _D, M_c, rtol=1e-10, atol=1e-10)
+        assert np.allclose(_D @ ours.C_c @ _D, C_c, rtol=1e-10, atol=1e-10)
+        assert np.allclose(_D @ ours.G_c, G_c, rtol=1e-10, atol=1e-10)
+        assert np.allclose(D2 @ spatial.grasp_jacobian(pose) @ _D, planar.grasp_matrix(x))
+        P = spatial.internal_wrench_projector(pose)
+        assert np.allclose(D2 @ P @ D2, planar.internal_force_projector(x), atol=1e-12)
+        assert np.allclose(D2 @ spatial.jacobian_ee_in_world(q), planar.jacobian_ee_in_world(q),
+                           atol=1e-12)  # fmt: skip
+        tau = planar.holding_torques(x, q) + rng.normal(0.0, 5.0, 6)
+        xdd, F = planar.forward_dynamics(x, xd, tau, q=q)
+        result = spatial.forward_dynamics(pose, V, tau, q)
+        assert np.allclose(_D @ result.twist_dot, xdd, rtol=1e-9, atol=1e-9)
+        assert np.allclose(D2 @ result.F, F, rtol=1e-9, atol=1e-9)
+
+
+# ---------------------------------------------------------------------- IK and bad input
+def test_ik_is_deterministic_within_limits_and_reports_the_arm(panda_pair):
+    cell, nominal = panda_pair
+    q = cell.ik(nominal)
+    assert np.array_equal(q, cell.ik(nominal))
+    assert np.all(q >= cell.lower) and np.all(q <= cell.upper)
+    assert cell.closure_residual(q, nominal) < 1e-12
+    far = pin.SE3(np.eye(3), np.array([0.0, 0.0, 3.0]))
+    with pytest.raises(UnreachablePoseError) as info:
+        cell.ik(far)
+    assert info.value.arm == 1 and info.value.shortfall > 0.5
+
+
+def test_bad_input_is_refused_with_a_clear_error():
+    with pytest.raises(ParameterError, match="symmetric"):
+        SpatialObject(1.0, ((0.01, 0.001, 0.0), (0.0, 0.01, 0.0), (0.0, 0.0, 0.01)))
+    with pytest.raises(ParameterError, match="triangle"):
+        SpatialObject(1.0, ((0.01, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.0, 0.05)))
+    planar_arm = SpatialArm(urdf_path("arm_left"), ee_frame="end_effector")
+    with pytest.raises(ModelError, match="at least 6"):
+        SpatialCell((planar_arm, planar_arm), SpatialObject(), (np.zeros(3), np.zeros(3)))
+    with pytest.raises(ModelError, match="outside task_axes"):
+        SpatialCell((planar_arm, planar_arm), SpatialObject(), (np.zeros(3), np.zeros(3)),
+                    task_axes=(0, 1, 3))  # fmt: skip
+    with pytest.raises(ParameterError, match="task_axes"):
+        SpatialCell((planar_arm, planar_arm), SpatialObject(), (np.zeros(3), np.zeros(3)),
+                    task_axes=(0, 0, 7))  # fmt: skip
+    with pytest.raises(ModelError, match="not found"):
+        SpatialArm("ur5", ee_frame="no_such_frame")

@@ -98,5 +98,6 @@ nav:
   - The library:
       - Layout: architecture.md
       - Extending it: extending.md
+      - Spatial cells (design): spatial-cells-design.md
   - Gallery: gallery/
   - API reference: reference/

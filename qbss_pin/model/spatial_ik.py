@@ -40,7 +40,7 @@ def arm_ik(
     tolerance: float = 1e-12,
     max_iter: int = 500,
     damping: float = 1e-10,
-    null_gain: float = 0.5,
+    null_gain: float = 1.0,
     max_step: float = 0.5,
 ) -> Array:
     """Joint angles (n,) [rad] that put frame ``frame_id`` at ``target`` (in the model's frame).

@@ -4,7 +4,8 @@
 - Jacobians against finite differences of the forward kinematics;
 - the grasp matrix against Pinocchio's own force transport, and the projector's properties;
 - closed-chain forward dynamics against ``pinocchio.constraintDynamics`` on a second model
-  (both arms plus the object on a free-flyer joint, two CONTACT_6D welds), UR5 and Panda pairs;
+  (:mod:`~qbss_pin.model.spatial_full_model`: both arms plus the object on a free-flyer joint,
+  two CONTACT_6D welds, nothing eliminated by hand), UR5 and Panda pairs;
 - energy conservation of the unactuated, undamped chain; skew symmetry of ``Mdot_c - 2 C_c``;
 - the planar cell as the special case: the shipped planar arms in a vertical plane.
 """
@@ -25,6 +26,7 @@ from qbss_pin.model.robot_loading import frame_id
 from qbss_pin.model.robot_registry import robot_files
 from qbss_pin.model.spatial_arm import SpatialArm
 from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.model.spatial_full_model import WeldedSpatialModel
 from qbss_pin.model.spatial_object import SpatialObject
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -96,57 +98,10 @@ def _random_state(cell: SpatialCell, nominal: pin.SE3, q_nominal: np.ndarray, rn
     return pose, q, V, qd
 
 
-# ---------------------------------------------------------------------- second formulation
-class _WeldedModel:
-    """Both arms and the object on a free-flyer, two CONTACT_6D welds (constraintDynamics)."""
-
-    def __init__(self, cell: SpatialCell) -> None:
-        model = cell.model.copy()
-        n = cell.nq
-        obj = cell.rigid_object
-        self.joint = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
-        model.appendBodyToJoint(
-            self.joint, pin.Inertia(obj.mass, np.zeros(3), obj.inertia_matrix()), pin.SE3.Identity()
-        )
-        model.armature = np.concatenate([cell.reflected_inertia, np.zeros(6)])
-        model.gravity.linear = np.array([0.0, 0.0, -cell.gravity])
-        self.model, self.data, self.n, self.cell = model, model.createData(), n, cell
-        self.cmodels = pin.StdVec_RigidConstraintModel()
-        for fid, grasp in zip(cell.ee_frame_ids, cell.grasps, strict=True):
-            frame = model.frames[fid]
-            weld = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint,
-                                            frame.placement, self.joint, grasp,
-                                            pin.ReferenceFrame.LOCAL)  # fmt: skip
-            weld.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(0.0, 0.0))
-            self.cmodels.append(weld)
-        self.cdatas = pin.StdVec_RigidConstraintData()
-        for weld in self.cmodels:
-            self.cdatas.append(weld.createData())
-        pin.initConstraintDynamics(model, self.data, self.cmodels, self.cdatas)
-        self.settings = pin.ProximalSettings(1e-13, 1e-9, 50)
-
-    def forward(self, pose, V, q, qd, tau):
-        R = pose.rotation
-        quat = pin.Quaternion(R).coeffs()
-        q_full = np.concatenate([q, pose.translation, quat])
-        v_full = np.concatenate([qd, R.T @ V[:3], R.T @ V[3:]])
-        tau_full = np.concatenate([tau - self.cell.reflected_damping * qd, np.zeros(6)])
-        ddq = pin.constraintDynamics(self.model, self.data, q_full, v_full, tau_full,
-                                     self.cmodels, self.cdatas, self.settings)  # fmt: skip
-        a_local, wd_local = ddq[self.n : self.n + 3], ddq[self.n + 3 :]
-        Vdot = np.concatenate([R @ a_local + np.cross(V[3:], V[:3]), R @ wd_local])
-        lam = np.asarray(self.data.lambda_c).reshape(2, 6)
-        F = np.concatenate(
-            [np.concatenate([-c.oMc1.rotation @ l[:3], -c.oMc1.rotation @ l[3:]])
-             for c, l in zip(self.cdatas, lam, strict=True)]
-        )  # fmt: skip
-        return Vdot, F, ddq[: self.n]
-
-
 @pytest.mark.parametrize("pair", ["ur5_pair", "panda_pair"])
 def test_forward_dynamics_matches_constraint_dynamics(pair, request):
     cell, nominal = request.getfixturevalue(pair)
-    welded = _WeldedModel(cell)
+    welded = WeldedSpatialModel(cell)
     rng = np.random.default_rng(27)
     q0 = cell.ik(nominal)
     worst = 0.0
@@ -156,7 +111,8 @@ def test_forward_dynamics_matches_constraint_dynamics(pair, request):
         tau = cell.holding_torques(pose, q) + rng.normal(0.0, 3.0, cell.nq)
         tau_d = rng.normal(0.0, 0.5, cell.nq)
         ours = cell.forward_dynamics(pose, V, tau, q, qd=qd, tau_d=tau_d)
-        Vdot, F, qdd = welded.forward(pose, V, q, qd, tau - tau_d)
+        Vdot, F, qdd = welded.forward_dynamics(pose, V, tau - tau_d, q, qd)
+        assert welded.constraint_residuals(pose, q).max() < 1e-10
         for a, b in ((ours.twist_dot, Vdot), (ours.F, F), (ours.qdd, qdd)):
             worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
     assert worst < 1e-8, worst
@@ -189,9 +145,44 @@ def test_kinematics_and_mass_matrix_match_unmodified_model(pair, request):
             s = cell.arm_slices[i]
             assert np.allclose(M[s, s], M_raw, atol=1e-12)
             assert np.abs(M[s, cell.arm_slices[1 - i]]).max() == 0.0  # the arms do not couple
-            # gravity: the raw model upright (root z up) equals ours when the base is upright
+            # the arm's own reference kinematics (its root frame, base applied) agree too
             assert np.allclose(arm.end_effector_placement(q[s]).homogeneous,
                                expected.homogeneous, atol=1e-12)  # fmt: skip
+            assert np.allclose(arm.jacobian_in_world(q[s]), J_raw, atol=1e-12)
+            # gravity: these bases turn about z only, so world -z is the raw model's -z
+            G_raw = pin.computeGeneralizedGravity(raw, raw_data, q_raw)[idx]
+            G = pin.computeGeneralizedGravity(cell.model, cell.data, q)[s]
+            assert np.allclose(G, G_raw, atol=1e-10)
+
+
+def test_a_tilted_base_turns_gravity_into_the_arm_frame():
+    """A UR5 mounted on a wall (base turned about x): its own model's gravity is R^T (0, 0, -g)."""
+    tilt = pin.SE3(
+        pin.utils.rotate("x", 1.1) @ pin.utils.rotate("z", 0.4), np.array([0.1, 0.2, 0.3])
+    )
+    arm = SpatialArm("ur5", tilt.homogeneous)
+    other = SpatialArm("ur5", np.array([1.0, 0.0, 0.0]))
+    cell = SpatialCell((arm, other), SpatialObject(), (np.zeros(3), np.zeros(3)))
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(cell.lower, cell.upper)
+        G_own = pin.computeGeneralizedGravity(arm.model, arm.data, q[:6])
+        G_cell = pin.computeGeneralizedGravity(cell.model, cell.data, q)[:6]
+        assert np.allclose(G_own, G_cell, atol=1e-10)
+        # and by hand: minus the Jacobian transposes of each link's weight at its centre of mass
+        data = cell.model.createData()
+        pin.centerOfMass(cell.model, data, q)
+        pin.computeJointJacobians(cell.model, data, q)
+        expected = np.zeros(cell.nq)
+        for j in range(1, cell.model.njoints):
+            inertia = cell.model.inertias[j]
+            J_com = pin.getJointJacobian(
+                cell.model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            )
+            c_world = data.oMi[j].rotation @ inertia.lever
+            J_lin = J_com[:3] - pin.skew(c_world) @ J_com[3:]
+            expected -= J_lin.T @ (inertia.mass * np.array([0.0, 0.0, -9.81]))
+        assert np.allclose(G_cell, expected[:6], atol=1e-9)
 
 
 def test_jacobians_match_finite_differences(panda_pair):

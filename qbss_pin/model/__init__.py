@@ -15,7 +15,8 @@ revolute joints (:mod:`~qbss_pin.model.spatial_arm`) and its numerical IK
 (:mod:`~qbss_pin.model.spatial_ik`), the object with its full inertia
 (:mod:`~qbss_pin.model.spatial_object`), the grasp matrix and internal wrenches
 (:mod:`~qbss_pin.model.grasp`), the cell with its object-space and forward dynamics
-(:mod:`~qbss_pin.model.spatial_cell`).
+(:mod:`~qbss_pin.model.spatial_cell`) and its second formulation
+(:mod:`~qbss_pin.model.spatial_full_model`).
 
 May import: foundation, approximation.
 """

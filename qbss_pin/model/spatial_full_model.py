@@ -1,8 +1,9 @@
 """The spatial cell as one Pinocchio model with two weld constraints (the second formulation).
 
 The sibling of :mod:`~qbss_pin.model.full_model` for
-:class:`~qbss_pin.model.spatial_cell.SpatialCell`: nothing is eliminated by hand. The model holds both arms (copied from ``cell.model``, the
-motors' reflected inertia in ``model.armature``, their damping applied as the torque ``-B qd``)
+:class:`~qbss_pin.model.spatial_cell.SpatialCell`: nothing is eliminated by hand. The model
+holds both arms (copied from ``cell.model``, the motors' reflected inertia in
+``model.armature``, their damping applied as the torque ``-B qd``)
 and the object on a ``JointModelFreeFlyer`` with its mass and full inertia at the joint origin;
 two ``CONTACT_6D`` welds (``LOCAL``) join the parent joint of each end-effector frame, at that
 frame, to the object joint at the grasp offset. ``pinocchio.constraintDynamics`` then solves

@@ -410,3 +410,39 @@ def test_bad_input_is_refused_with_a_clear_error():
                     task_axes=(0, 0, 7))  # fmt: skip
     with pytest.raises(ModelError, match="not found"):
         SpatialArm("ur5", ee_frame="no_such_frame")
+
+
+# ---------------------------------------------------------------------- the shared protocol
+def test_both_cells_satisfy_the_cell_protocol(ur5_pair):
+    from qbss_pin.model.cell_protocol import CellModel
+
+    planar, spatial_planar, in_plane = _planar_and_spatial()
+    cell, _ = ur5_pair
+    for c, k, n in ((planar, 3, 6), (spatial_planar, 3, 6), (cell, 6, 12)):
+        assert isinstance(c, CellModel)
+        assert (c.n_task, c.nq, sum(c.arm_sizes)) == (k, n, n)
+    # planar aliases: the same numbers under the shared names
+    x = np.array([0.1, 1.6, 0.2])
+    assert np.array_equal(planar.grasp_jacobian(x), planar.grasp_matrix(x))
+    assert np.array_equal(planar.internal_wrench_projector(x), planar.internal_force_projector(x))
+    # the error maps agree in the plane: planar e = D e_spatial on (v_x, v_z, w_y)
+    x_d = np.array([-0.05, 1.7, -0.4])
+    e_planar = planar.pose_error(x, x_d)
+    e_spatial = spatial_planar.pose_error(_spatial_pose(in_plane, x), _spatial_pose(in_plane, x_d))
+    assert np.allclose(_D @ e_spatial, e_planar, atol=1e-12)
+
+
+def test_the_rotation_error_is_the_log_map_and_its_rate_the_angular_velocity_difference(ur5_pair):
+    cell, nominal = ur5_pair
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        axis_angle = rng.normal(0.0, 0.5, 3)
+        pose_d = _perturbed(nominal, rng, scale=3.0)
+        pose = pin.SE3(pin.exp3(axis_angle) @ pose_d.rotation, pose_d.translation + 0.1)
+        e = cell.pose_error(pose, pose_d)
+        assert np.allclose(e[:3], 0.1) and np.allclose(e[3:], axis_angle, atol=1e-12)
+        assert np.allclose(cell.pose_error(pose_d, pose_d), 0.0, atol=1e-15)
+        # at zero error, d e / dt = (v - v_d, w - w_d) for twists applied in world axes
+        w, h = rng.normal(size=3), 1e-6
+        moved = pin.SE3(pin.exp3(h * w) @ pose_d.rotation, pose_d.translation)
+        assert np.allclose(cell.pose_error(moved, pose_d)[3:] / h, w, atol=1e-6)

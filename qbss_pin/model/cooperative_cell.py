@@ -126,6 +126,9 @@ class _Kinematics(NamedTuple):
 class CooperativeCell:
     """Two planar 3R arms holding one rigid object with rigid grasps.
 
+    It satisfies :class:`~qbss_pin.model.cell_protocol.CellModel` (``n_task = 3``), the
+    interface it shares with the spatial cell.
+
     The constructor reads two planar URDFs; :meth:`from_arms` takes arms already built,
     such as the planar sub-chains of spatial robots
     (:class:`~qbss_pin.model.subchain_arm.SubchainArm`; a cell file with ``mount`` keys).
@@ -159,6 +162,12 @@ class CooperativeCell:
         >>> bool(np.allclose(xdd_o, 0.0)), bool(np.allclose(cell.internal_force(x_o, F), 0.0))
         (True, True)
     """
+
+    #: Task axes of the cell (x, y, phi) (:class:`~qbss_pin.model.cell_protocol.CellModel`).
+    n_task = 3
+    #: Joints of both arms, and of each arm.
+    nq = 6
+    arm_sizes = (3, 3)
 
     def __init__(
         self,
@@ -409,6 +418,14 @@ class CooperativeCell:
         """``J_o(x_o)`` (6x3): maps the object twist to the two end-effector twists."""
         return self._grasp_blocks(_pose(x_o)[2]).reshape(6, 3)
 
+    def grasp_jacobian(self, x_o: ArrayLike) -> Array:
+        """``J_o(x_o)`` (6x3), as :meth:`grasp_matrix` (the name shared with the spatial cell)."""
+        return self.grasp_matrix(x_o)
+
+    def pose_error(self, x_o: ArrayLike, x_d: ArrayLike) -> Array:
+        """The laws' tracking error ``e = x_o - x_d`` (3,) [m, m, rad] (unwrapped, as (11))."""
+        return _pose(x_o) - _pose(x_d)
+
     def grasp_matrix_dot_times_xd(self, x_o: ArrayLike, xd_o: ArrayLike) -> Array:
         """``Jdot_o xd_o`` (6,): centripetal accelerations of the grasp points [m/s^2, rad/s^2]."""
         phi = _pose(x_o)[2]
@@ -427,6 +444,10 @@ class CooperativeCell:
         """``I_6 - pinv(J_o^T) J_o^T`` (6x6): projects a grasp wrench onto its internal part."""
         J_o = self.grasp_matrix(x_o)
         return np.eye(6) - J_o @ np.linalg.solve(J_o.T @ J_o, J_o.T)
+
+    def internal_wrench_projector(self, x_o: ArrayLike) -> Array:
+        """:meth:`internal_force_projector` under the name the spatial cell shares (6x6)."""
+        return self.internal_force_projector(x_o)
 
     def internal_force(self, x_o: ArrayLike, F: ArrayLike) -> Array:
         """Internal force ``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` (6,) [N, N, N m]."""

@@ -110,6 +110,9 @@ class _Terms(NamedTuple):
 class SpatialCell:
     """Two serial arms rigidly grasping one rigid object, in SE(3).
 
+    It satisfies :class:`~qbss_pin.model.cell_protocol.CellModel`, the interface it shares
+    with the planar :class:`~qbss_pin.model.cooperative_cell.CooperativeCell`.
+
     Args:
         arms: Arm 1 and arm 2 (:class:`~qbss_pin.model.spatial_arm.SpatialArm`), each with at
             least ``len(task_axes)`` joints.
@@ -232,6 +235,17 @@ class SpatialCell:
             worst = max(worst, float(np.linalg.norm(error.translation)),
                         float(np.linalg.norm(pin.log3(error.rotation))))  # fmt: skip
         return worst
+
+    def pose_error(self, pose: pin.SE3 | ArrayLike, pose_d: pin.SE3 | ArrayLike) -> Array:
+        """Tracking error ``e = [p - p_d; log3(R R_d^T)]`` on the task axes (k,) [m, rad].
+
+        The rotation error is the rotation vector that carries ``R_d`` onto ``R``, in world
+        axes (``R_d log3(R_d^T R)``, DESIGN section 12); its rate is ``w - w_d`` at zero error.
+        """
+        oMo, oMd = se3_placement(pose), se3_placement(pose_d)
+        e = np.concatenate([oMo.translation - oMd.translation,
+                            pin.log3(oMo.rotation @ oMd.rotation.T)])  # fmt: skip
+        return e[list(self.task_axes)]
 
     def ik(self, pose: pin.SE3 | ArrayLike, seed: ArrayLike | None = None) -> Array:
         """Closed-chain inverse kinematics: ``q`` (n,) [rad] that holds the object at ``pose``.

@@ -446,3 +446,26 @@ def test_the_rotation_error_is_the_log_map_and_its_rate_the_angular_velocity_dif
         w, h = rng.normal(size=3), 1e-6
         moved = pin.SE3(pin.exp3(h * w) @ pose_d.rotation, pose_d.translation)
         assert np.allclose(cell.pose_error(moved, pose_d)[3:] / h, w, atol=1e-6)
+
+
+def test_dynamically_consistent_null_space_torques_move_neither_object_nor_grasp_wrenches(
+    panda_pair,
+):
+    """Torques ``(I - Jbar_e J_e)^T tau_0`` only move the Panda pair's self-motion (section 3)."""
+    cell, nominal = panda_pair
+    welded = WeldedSpatialModel(cell)
+    rng = np.random.default_rng(9)
+    pose, q, V, qd = _random_state(cell, nominal, cell.ik(nominal), rng)
+    M = pin.crba(cell.model, cell.data, q) + np.diag(cell.reflected_inertia)
+    J_e = cell.jacobian_ee_in_world(q)
+    M_inv = np.linalg.inv(M)
+    J_bar = M_inv @ J_e.T @ np.linalg.inv(J_e @ M_inv @ J_e.T)
+    tau = cell.holding_torques(pose, q)
+    tau_N = (np.eye(cell.nq) - J_bar @ J_e).T @ rng.normal(0.0, 5.0, cell.nq)
+    base = welded.forward_dynamics(pose, V, tau, q, qd)
+    pushed = welded.forward_dynamics(pose, V, tau + tau_N, q, qd)
+    assert np.allclose(pushed.twist_dot, base.twist_dot, atol=1e-9)
+    assert np.allclose(pushed.F, base.F, atol=1e-8)
+    assert np.abs(pushed.qdd - base.qdd).max() > 1e-2  # the self-motion did respond
+    ours = cell.forward_dynamics(pose, V, tau + tau_N, q, qd=qd)
+    assert np.allclose(ours.qdd, pushed.qdd, atol=1e-8)

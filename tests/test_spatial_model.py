@@ -425,6 +425,7 @@ def test_both_cells_satisfy_the_cell_protocol(ur5_pair):
     x = np.array([0.1, 1.6, 0.2])
     assert np.array_equal(planar.grasp_jacobian(x), planar.grasp_matrix(x))
     assert np.array_equal(planar.internal_wrench_projector(x), planar.internal_force_projector(x))
+    assert np.array_equal(planar.grasp_matrix_pinv(x), planar.grasp_matrix_transpose_pinv(x))
     # the error maps agree in the plane: planar e = D e_spatial on (v_x, v_z, w_y)
     x_d = np.array([-0.05, 1.7, -0.4])
     e_planar = planar.pose_error(x, x_d)
@@ -469,3 +470,21 @@ def test_dynamically_consistent_null_space_torques_move_neither_object_nor_grasp
     assert np.abs(pushed.qdd - base.qdd).max() > 1e-2  # the self-motion did respond
     ours = cell.forward_dynamics(pose, V, tau + tau_N, q, qd=qd)
     assert np.allclose(ours.qdd, pushed.qdd, atol=1e-8)
+
+
+def test_the_voltage_map_puts_u_on_the_object_and_the_posture_projector_spares_it(panda_pair):
+    """(17) through the closed chain: the object-space wrench of ``J_e^T (F_Ic + G^+ u)`` is u."""
+    cell, nominal = panda_pair
+    rng = np.random.default_rng(10)
+    pose, q, _, _ = _random_state(cell, nominal, cell.ik(nominal), rng)
+    u = rng.normal(size=6)
+    F_Ic = cell.internal_wrench(pose, rng.normal(size=12))  # an internal command
+    v = cell.task_space_voltages(q, pose, u, F_Ic)
+    assert np.allclose(cell.object_wrench_of_torques(q, v, pose), u, atol=1e-10)
+    N = cell.null_space_projector(q)
+    assert np.allclose(N @ N, N, atol=1e-12) and np.linalg.matrix_rank(N, tol=1e-9) == 2
+    assert np.allclose(cell.jacobian_ee_in_world(q) @ N, 0.0, atol=1e-12)
+    ur5, ur5_nominal = _ur5_pair(motors=False)
+    assert np.allclose(ur5.null_space_projector(ur5.ik(ur5_nominal)), 0.0, atol=1e-10)
+    with pytest.raises(ParameterError, match="u must have shape"):
+        cell.task_space_voltages(q, pose, np.zeros(3), F_Ic)

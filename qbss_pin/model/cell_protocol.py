@@ -57,5 +57,8 @@ class CellModel(Protocol):
     def grasp_jacobian(self, pose: Any) -> Array:
         """``J_o`` (2k x k): object twist to the end-effector twists."""
 
+    def grasp_matrix_pinv(self, pose: Any) -> Array:
+        """``G^+ = pinv(J_o^T)`` (2k x k), the load sharing of (17)."""
+
     def internal_wrench_projector(self, pose: Any) -> Array:
         """``I - G^+ G`` (2k x 2k) with ``G = J_o^T``."""

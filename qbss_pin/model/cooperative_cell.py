@@ -440,6 +440,10 @@ class CooperativeCell:
         J_o = self.grasp_matrix(x_o)
         return J_o @ np.linalg.inv(J_o.T @ J_o)
 
+    def grasp_matrix_pinv(self, x_o: ArrayLike) -> Array:
+        """:meth:`grasp_matrix_transpose_pinv` under the name the spatial cell shares (6x3)."""
+        return self.grasp_matrix_transpose_pinv(x_o)
+
     def internal_force_projector(self, x_o: ArrayLike) -> Array:
         """``I_6 - pinv(J_o^T) J_o^T`` (6x6): projects a grasp wrench onto its internal part."""
         J_o = self.grasp_matrix(x_o)

@@ -308,6 +308,40 @@ class SpatialCell:
         terms = self._terms(q, np.zeros(self.nq))
         return terms.J_bar @ self.grasp_jacobian(pose) @ self._twist(twist)
 
+    def null_space_projector(self, q: ArrayLike) -> Array:
+        """``blkdiag(I - pinv(J_1) J_1, I - pinv(J_2) J_2)`` (n x n) on the task axes.
+
+        The kinematic projector of a posture task for redundant arms (docs/spatial-cells-design.md,
+        section 5): computable from the encoders alone; zero for 6-joint arms on six axes.
+        """
+        J_e = self.jacobian_ee_in_world(q)
+        out = np.zeros((self.nq, self.nq))
+        k = self.n_task
+        for i, s in enumerate(self.arm_slices):
+            J = J_e[i * k : (i + 1) * k, s]
+            out[s, s] = np.eye(J.shape[1]) - np.linalg.pinv(J) @ J
+        return out
+
+    def task_space_voltages(
+        self, q: ArrayLike, pose: pin.SE3 | ArrayLike, u: ArrayLike, F_Ic: ArrayLike
+    ) -> Array:
+        """The voltage map (17): ``v = J_e^T F_Ic + J_e^T G^+ u`` (n,) [V].
+
+        Kinematics only (what a controller computes from its encoders). ``u`` (k,) is the
+        task-space input of (11) or (36), ``F_Ic`` (2k,) the internal-wrench command of (18).
+        A redundant arm's posture term is added by the controller with
+        :meth:`null_space_projector`.
+        """
+        J_e = self.jacobian_ee_in_world(q)
+        u = np.asarray(u, dtype=float)
+        F_Ic = np.asarray(F_Ic, dtype=float)
+        if u.shape != (self.n_task,) or F_Ic.shape != (2 * self.n_task,):
+            raise ParameterError(
+                f"u must have shape ({self.n_task},) and F_Ic ({2 * self.n_task},), "
+                f"got {u.shape} and {F_Ic.shape}"
+            )
+        return J_e.T @ (F_Ic + self.grasp_matrix_pinv(pose) @ u)
+
     def self_motion_basis(self, q: ArrayLike) -> Array:
         """An orthonormal basis (n x (n - 2k)) of ``null(J_e)``: the arms' self-motions."""
         J_e = self.jacobian_ee_in_world(q)

@@ -106,11 +106,9 @@ def frontier(out: Path) -> list[str]:
                     "plant.noise.force_std": noise,
                     "plant.noise.rate": rate,
                 }
-                paper = qp.with_values(
-                    base,
-                    {**common, "gains.internal_force_law": "paper",
-                     "gains.k_internal": 0.8 * bound},  # fmt: skip
-                )
+                k_internal = 0.8 * bound
+                proportional = {"gains.internal_force_law": "paper", "gains.k_internal": k_internal}
+                paper = qp.with_values(base, {**common, **proportional})
                 digital = qp.with_values(base, common)
                 mp, md = metrics(paper, "full-filtered"), metrics(digital, "full-filtered")
                 fp = mp["rms_internal_force_error_after_1s_N"]

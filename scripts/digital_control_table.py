@@ -65,8 +65,10 @@ def acceptance_table() -> list[str]:
         noisy = qp.with_values(scenario, {"plant.noise.force_std": 0.5})
         twin = continuous_twin(scenario)
         for controller in CONTROLLERS:
-            m, mn, mc = metrics(scenario, controller), metrics(noisy, controller), metrics(
-                twin, controller
+            m, mn, mc = (
+                metrics(scenario, controller),
+                metrics(noisy, controller),
+                metrics(twin, controller),
             )
             sampled_xy = m["rms_position_error_last_half_m"]
             continuous_xy = mc["rms_position_error_last_half_m"]

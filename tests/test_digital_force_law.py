@@ -140,3 +140,46 @@ def test_digital_law_holds_the_object_where_18_cannot():
     assert d["rms_internal_force_error_after_1s_N"] < 0.05, d
     assert p["rms_internal_force_error_after_1s_N"] > 2.0, p
     assert d["rms_position_error_last_half_m"] < 1.25 * p["rms_position_error_last_half_m"]
+
+
+@pytest.mark.parametrize("rate", [1000.0, 500.0])
+def test_predicted_gain_limit_agrees_with_short_runs(rate):
+    """Acceptance (issue 26): the one-sample map's largest stable factor on the digital law's
+    gains agrees within 20 % with bisection on short sampled runs, with one sample of delay."""
+    from qbss_pin.studies.stability import (
+        largest_stable_force_gain_scale,
+        simulated_force_gain_scale_limit,
+    )
+
+    scenario = qp.load_scenario("paper-sampled-1khz")  # designed for each rate and the delay
+    predicted = largest_stable_force_gain_scale(scenario, "full-filtered", rate, tol=0.02)
+    simulated = simulated_force_gain_scale_limit(scenario, "full-filtered", rate, tol=0.05)
+    assert 1.5 < predicted < 10.0  # the design has a gain margin
+    assert abs(simulated / predicted - 1.0) <= 0.2, (predicted, simulated)
+
+
+def test_stability_report_analyses_the_digital_law(tmp_path):
+    from qbss_pin.studies.stability import digital_law_report, lowest_stable_rate
+
+    scenario = qp.load_scenario("paper-sampled-1khz")
+    report = digital_law_report(scenario, "full-filtered", 1000.0, 1)
+    assert report["stable"] and report["designed_here"]
+    assert report["nominal_spectral_radius"] == pytest.approx(0.68, abs=0.01)
+    assert report["predicted_gain_scale_limit"] > 1.5
+    low = report["lowest_stable_rate_hz"]
+    assert 200.0 < low < 1000.0  # the 1 kHz design keeps working down to about half its rate
+    # the 1 kHz gains, fixed, run at other rates: bounded above the predicted lowest rate,
+    # divergent below it
+    from qbss_pin.studies.stability import _sampled_scenario, _short_run
+
+    fixed = _sampled_scenario(scenario, force_gain_scale=1.0)
+    assert lowest_stable_rate(fixed, "full-filtered", tol=0.02) == pytest.approx(low, rel=0.03)
+    for factor, decays in ((1.1, True), (0.9, False)):
+        at = qp.with_values(fixed, {"simulation.rate": factor * low, "simulation.horizon": 0.5})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ok, _, result = _short_run(at, "full-filtered", 0.5)
+        F = np.max(np.abs(result.F_I), axis=1)
+        early = float(np.max(F[(result.t >= 0.1) & (result.t < 0.2)]))
+        late = float(np.max(F[result.t >= result.t[-1] - 0.1]))
+        assert (ok and late < 0.5 * early) == decays, (factor, ok, early, late)

@@ -58,6 +58,16 @@ class OpenLoop(Controller):
         return self.v0 + 0.5 * np.sin(2.0 * math.pi * 7.0 * t + np.arange(6)), np.zeros(0)
 
 
+#: ``paper-sampled-1khz`` as it was before the digital internal-force law: the paper's (18) with
+#: K_I = 0.3, no delay, the observer's adaptation gain 3000.
+PROPORTIONAL = {
+    "gains.internal_force_law": "paper",
+    "gains.k_internal": 0.3,
+    "simulation.delay_samples": 0,
+    "adaptation.learning_rate.observer": 1.0 / 3000.0,
+}
+
+
 def paper_plant(**noise):
     scenario = load_scenario("paper")
     cell = build_cell(scenario)
@@ -139,7 +149,9 @@ def test_one_sample_of_delay_destabilises_a_gain_the_undelayed_loop_holds():
     per period ``g = K_I (K_m / r) / R (1 - exp(-R T / L)) = 1.4``: without delay the loop is
     stable for ``g < 2``, with one sample for ``g < 1``. The prediction is checked on runs.
     """
-    scenario = with_values(load_scenario("paper-sampled-1khz"), {"simulation.horizon": 0.3})
+    scenario = with_values(
+        load_scenario("paper-sampled-1khz"), {**PROPORTIONAL, "simulation.horizon": 0.3}
+    )
     cell = build_cell(scenario)
     plant = build_plant(scenario, cell)
     controller = build_controller("observer", scenario, cell)
@@ -337,8 +349,9 @@ def test_the_supply_limit_applies_after_the_current_limit(tmp_path):
 
 # ---------------------------------------------------------------------- defaults
 def test_the_new_keys_default_to_todays_loop():
-    s = load_scenario("paper-sampled-1khz")
+    s = load_scenario("paper")
     assert s.simulation.delay_samples == 0
+    s = load_scenario("paper-sampled-1khz")  # one sample of delay, the other keys default
     assert s.plant.noise.force_bias == 0.0 and s.plant.noise.encoder_counts_per_rev == 0
     plant = build_plant(s, build_cell(s))
     assert not plant.sensor_noise.enabled and plant.current_limits is None

@@ -94,7 +94,11 @@ def test_exact_sampled_bound_of_law_18():
 def _sampled(k_internal: float) -> qp.Scenario:
     return qp.with_values(
         qp.load_scenario("paper-sampled-1khz"),
-        {"gains.k_internal": k_internal},
+        {
+            "gains.k_internal": k_internal,
+            "gains.internal_force_law": "paper",
+            "simulation.delay_samples": 0,
+        },
     )
 
 

@@ -368,20 +368,24 @@ def sampled_run(name: str) -> dict:
 def test_sampled_scenario_is_stable_at_1_khz() -> None:
     scenario = load_scenario("paper-sampled-1khz")
     assert scenario.simulation.mode == "sampled" and scenario.simulation.rate == 1000.0
-    assert scenario.gains.k_internal == 0.3
+    assert scenario.gains.internal_force_law == "digital"
     import warnings
 
     with warnings.catch_warnings():
-        warnings.simplefilter("error", SampledDataWarning)  # K_I = 0.3 must not warn
+        warnings.simplefilter("error", SampledDataWarning)  # the scenario's gains must not warn
         metrics = {n: sampled_run(n) for n in ("observer", "full-filtered")}
     for name, m in metrics.items():
         assert m["status"] == "completed", (name, m["failure_message"])
-        assert m["rms_position_error_last_half_m"] <= 6 * MM, (name, m)
+        assert m["rms_position_error_last_half_m"] <= 8 * MM, (name, m)
+        # the digital internal-force law at 1 kHz with one sample of delay (issue 26)
+        assert m["rms_internal_force_error_after_1s_N"] <= 0.5, (name, m)
+        assert m["max_internal_force_error_after_1s_N"] <= 5.0, (name, m)
 
 
 def test_sampled_with_k_i_100_warns_before_the_run_and_diverges() -> None:
     scenario = load_scenario(
-        "paper-sampled-1khz", ["gains.k_internal=100.0", "simulation.horizon=0.2"]
+        "paper-sampled-1khz",
+        ["gains.internal_force_law=paper", "gains.k_internal=100.0", "simulation.horizon=0.2"],
     )
     cell = build_cell(scenario)
     ctrl = build_controller("observer", scenario, cell)
@@ -412,6 +416,7 @@ def test_cli_prints_the_sampled_data_warning(tmp_path: Path, capsys) -> None:
         [
             "run", "paper-sampled-1khz", "--controller", "observer", "--out",
             str(tmp_path / "s"), "--set", "gains.k_internal=100.0",
+            "--set", "gains.internal_force_law=paper",
             "--set", "simulation.horizon=0.05", "--no-progress",
         ]
     )  # fmt: skip

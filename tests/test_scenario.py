@@ -116,7 +116,15 @@ def test_paper_sampled_runs_at_1_khz() -> None:
     s = load_scenario("paper-sampled-1khz")
     assert s.simulation.mode == "sampled"
     assert s.simulation.rate == 1000.0
-    assert s.gains.k_internal == 0.3
+    assert s.simulation.delay_samples == 1
+    assert s.gains.internal_force_law == "digital"
+    # the proportional fallback is inside (18)'s one-sample bound with one sample of delay
+    assert s.gains.k_internal < 0.217
+    for name in ("ur5-pair-500hz", "panda-pair-1khz"):
+        robot = load_scenario(name)
+        assert robot.simulation.mode == "sampled" and robot.simulation.delay_samples == 1
+        assert robot.gains.internal_force_law == "digital"
+    assert load_scenario("ur5-pair-500hz").simulation.rate == 500.0
 
 
 # ---------------------------------------------------------------------- round trip

@@ -120,6 +120,7 @@ nav:
       - Seven approximators: approximators.md
       - Controllers: controllers.md
       - Simulation: simulation.md
+      - On a real controller: digital-control.md
       - Meshcat: viewer.md
       - URDF swapping: urdf-swapping.md
       - Real robots: real-robots.md

@@ -24,21 +24,13 @@ import warnings
 from pathlib import Path
 
 import qbss_pin as qp
+from qbss_pin.studies.stability import continuous_twin
 
 SCENARIOS = ("paper-sampled-1khz", "ur5-pair-500hz", "panda-pair-1khz")
 CONTROLLERS = ("full", "observer", "full-filtered")
 RATES = (250.0, 500.0, 1000.0, 2000.0)
 DELAYS = (0, 1)
 NOISE = (0.0, 0.5)
-
-
-def continuous_twin(scenario: qp.Scenario) -> qp.Scenario:
-    """The same cell and gains in continuous time, with the paper's (18) at ``K_I = 100``."""
-    from dataclasses import replace
-
-    simulation = replace(scenario.simulation, mode="continuous", rate=None, delay_samples=0)
-    gains = replace(scenario.gains, internal_force_law="paper", k_internal=100.0)
-    return qp.with_values(replace(scenario, simulation=simulation, gains=gains), {})
 
 
 def metrics(scenario: qp.Scenario, controller: str) -> dict:
@@ -134,6 +126,7 @@ def frontier(out: Path) -> list[str]:
                     label=f"{law}, delay {delay}, noise {noise:g} N")  # fmt: skip
     ax.set_xscale("log")
     ax.set_xticks(RATES, [f"{r:g}" for r in RATES])
+    ax.minorticks_off()
     ax.set_xlabel("controller rate [Hz]")
     ax.set_ylabel("RMS internal-force error after 1 s [N]")
     ax.set_title("full-filtered on the default cell, 5 s")

@@ -54,11 +54,11 @@ class ObserverController(AdaptiveTaskSpaceController):
     State ``z = [e_hat (3), rho (3), W_2 (3 n_terms x 3, row-major)]``.
 
     Args:
-        *args: As :class:`~qbss_pin.control.adaptive_controller.AdaptiveTaskSpaceController`.
+        *args (Any): As :class:`AdaptiveTaskSpaceController`.
         position_error: ``"estimate"`` (default): (36) as printed, ``K_p e_hat``, the law the
             paper's proof covers; ``"measured"``: ``K_p e`` with the encoders' error, a variant
             that the proof does not cover (see the module docstring).
-        **kwargs: As :class:`~qbss_pin.control.adaptive_controller.AdaptiveTaskSpaceController`.
+        **kwargs (Any): As :class:`AdaptiveTaskSpaceController`.
 
     Examples:
         >>> import qbss_pin as qp

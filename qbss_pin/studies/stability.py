@@ -449,6 +449,33 @@ def largest_stable_adaptation_gain(
 
 
 # ---------------------------------------------------------------------- sampled data
+def continuous_twin(scenario: Scenario) -> Scenario:
+    """The scenario in continuous time: no rate, no delay, the paper's (18).
+
+    A sampled scenario's continuous-time questions (frozen-time eigenvalues, the adaptation
+    gain limits of the continuous loop) are asked of this twin. With the digital
+    internal-force law, whose gains are designed for a rate, the twin takes (18) at the
+    continuous study's ``K_I = 100``; with the paper's law it keeps the scenario's ``K_I``.
+    A continuous scenario is returned as it is.
+    """
+    sim, g = scenario.simulation, scenario.gains
+    if sim.mode == "continuous":
+        return scenario
+    k_internal = 100.0 if g.internal_force_law == "digital" else g.k_internal
+    return replace(
+        scenario,
+        simulation=replace(sim, mode="continuous", rate=None, delay_samples=0),
+        gains=replace(
+            g,
+            internal_force_law="paper",
+            k_internal=k_internal,
+            internal_force_kp=None,
+            internal_force_ki=None,
+            internal_force_kii=None,
+        ),
+    )
+
+
 def _sampled_scenario(
     scenario: Scenario,
     rate: float | None = None,
@@ -810,8 +837,11 @@ def stability_report(
         0.37
     """
     out = Path(out_dir)
+    sampled_scenario = scenario
+    scenario = continuous_twin(scenario)  # the continuous-time questions
     report: dict[str, Any] = {
         "scenario": scenario.name,
+        "continuous_twin": scenario is not sampled_scenario,
         "growth_threshold_per_s": GROWTH_THRESHOLD,
         "short_run_horizon_s": horizon,
         "current_bound_A": CURRENT_BOUND,
@@ -851,6 +881,7 @@ def stability_report(
             "scenario_gain_predicted_stable": own <= predicted,
         }
     sampled = sampled_controller or controllers[0]
+    scenario = sampled_scenario
     d = scenario.simulation.delay_samples if delay is None else int(delay)
     paper_law = with_values(
         _sampled_scenario(scenario, rate, d), {"gains.internal_force_law": "paper"}
@@ -976,6 +1007,11 @@ def _plot(
 
 def print_report(report: dict[str, Any]) -> None:
     """Print :func:`stability_report`'s numbers."""
+    if report.get("continuous_twin"):
+        print(
+            "  (the continuous-time numbers are of the scenario's continuous twin: no rate, no "
+            "delay, the paper's (18))"
+        )
     print(
         f"Stability of scenario {report['scenario']!r} (frozen-time threshold "
         f"{report['growth_threshold_per_s']:g} 1/s, short runs "
@@ -1031,6 +1067,7 @@ __all__ = [
     "StabilityError",
     "adaptation_run_is_stable",
     "closed_loop",
+    "continuous_twin",
     "digital_law_report",
     "dominant_eigenvalue",
     "end_max_real_part",

@@ -140,3 +140,39 @@ def test_a_sweep_refuses_a_factory_that_cannot_reach_its_workers(tmp_path):
 def test_an_unregistered_name_in_a_sweep_file_is_refused_with_the_valid_ones():
     with pytest.raises(qp.SweepError, match=r"unknown controller 'my-pd'.*register_controller"):
         qp.sweep_from_text(SWEEP)
+
+
+class SampledPD(TaskSpacePD):
+    """docs/extending.md: the PD with the digital internal-force law (12 states)."""
+
+    name = "my-sampled-pd"
+    n_states = 12
+
+    def __init__(self, cell, trajectory, rate, delay=1):
+        super().__init__(cell, trajectory)
+        self.force_law = qp.DigitalInternalForceLaw.design(cell.motors[0], rate, delay)
+
+    def evaluate(self, t, z, meas):
+        x_d, xd_d, xdd_d = self.trajectory.evaluate(t)
+        u = xdd_d - self.kd * (meas.xd_o - xd_d) - self.kp * (meas.x_o - x_d)
+        F_Ic, dz = np.empty(6), np.empty(12)
+        self.force_law.command(
+            meas.F_I, np.zeros(6), z, F_Ic, dz, meas.x_o[2], self.cell.grasp_offsets
+        )
+        v = self.cell.task_space_voltages_from_jacobians(meas.J, meas.x_o[2], u, F_Ic)
+        self.force_law.hold_if_saturated(v, dz)
+        return v, dz
+
+
+def test_a_user_controller_takes_the_digital_internal_force_law():
+    scenario = qp.load_scenario("paper-sampled-1khz", ["simulation.horizon=2"])
+    cell, trajectory = qp.build_cell(scenario), qp.build_trajectory(scenario)
+    digital = qp.run_metrics(
+        qp.simulate_scenario(scenario, SampledPD(cell, trajectory, rate=1000.0))
+    )
+    # the same PD with (18) at its largest stable K_I with one sample of delay, 0.217
+    proportional = TaskSpacePD(cell, trajectory, k_internal=0.2)
+    paper = qp.run_metrics(qp.simulate_scenario(scenario, proportional))
+    assert digital["status"] == paper["status"] == "completed"
+    assert digital["rms_internal_force_error_after_1s_N"] < 0.05
+    assert paper["rms_internal_force_error_after_1s_N"] > 1.0

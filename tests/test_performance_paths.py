@@ -245,7 +245,8 @@ def numpy_law(ctrl, t, z, meas):
         W2 = z[6:].reshape(-1, 3)
         sigma_hat = s * float(gain @ (Z * Z)) * R + W2.T @ Z
         W = W2 if ctrl.kappa == 0.0 else s * np.outer(gain * Z, R) + W2
-        u = xdd_d - g.K_v * e_hat_dot - g.K_p * e - sigma_hat
+        position = e if ctrl.position_error == "measured" else z[:3]  # (36): K_p e_hat
+        u = xdd_d - g.K_v * e_hat_dot - g.K_p * position - sigma_hat
         W2_dot = s * np.outer(gain * (g.mu * Z - Z_dot), R)
         if ctrl.kappa:
             W2_dot -= ctrl.kappa * gain[:, None] * W

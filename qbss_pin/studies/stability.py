@@ -592,6 +592,32 @@ def largest_stable_internal_gain(
     )
 
 
+def _largest_stable_sampled(
+    scenario: Scenario,
+    controller_name: str,
+    rate: float | None,
+    delay: int | None,
+    substep: float,
+    parameter: str,
+    low: float,
+    high: float,
+    tol: float,
+    what: str,
+) -> float:
+    """Largest ``parameter`` (a keyword of :func:`sampled_growth_rate`) of a stable sampled loop."""
+    rate = float(rate if rate is not None else scenario.simulation.rate or 0.0)
+    if not rate > 0:
+        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
+
+    def stable(value: float) -> bool:
+        growth = sampled_growth_rate(
+            scenario, controller_name, rate, substep=substep, delay=delay, **{parameter: value}
+        )
+        return growth <= UNSTABLE_GROWTH_RATE
+
+    return _log_bisect(stable, low, high, tol, f"{what} for {controller_name} at {rate:g} Hz")
+
+
 def largest_stable_force_gain_scale(
     scenario: Scenario,
     controller_name: str,
@@ -622,26 +648,10 @@ def largest_stable_force_gain_scale(
     Returns:
         The largest stable factor found.
     """
-    rate = float(rate if rate is not None else scenario.simulation.rate or 0.0)
-    if not rate > 0:
-        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
-    return _log_bisect(
-        lambda c: (
-            sampled_growth_rate(
-                scenario,
-                controller_name,
-                rate,
-                substep=substep,
-                delay=delay,
-                force_gain_scale=c,
-            )
-            <= UNSTABLE_GROWTH_RATE
-        ),
-        low,
-        high,
-        tol,
-        f"digital internal-force gain limit for {controller_name} at {rate:g} Hz",
-    )
+    return _largest_stable_sampled(
+        scenario, controller_name, rate, delay, substep, "force_gain_scale", low, high, tol,
+        "digital internal-force gain limit",
+    )  # fmt: skip
 
 
 def lowest_stable_rate(
@@ -703,26 +713,10 @@ def largest_stable_sampled_adaptation_gain(
     initial state, at ``rate`` [Hz] and ``delay`` samples (defaults: the scenario's). A
     computation delay lowers the limit of the filtered laws well below the continuous one.
     """
-    rate = float(rate if rate is not None else scenario.simulation.rate or 0.0)
-    if not rate > 0:
-        raise StabilityError("a sampled-data question needs a rate; pass rate (Hz)")
-    return _log_bisect(
-        lambda g: (
-            sampled_growth_rate(
-                scenario,
-                controller_name,
-                rate,
-                substep=substep,
-                delay=delay,
-                adaptation_gain=g,
-            )
-            <= UNSTABLE_GROWTH_RATE
-        ),
-        low,
-        high,
-        tol,
-        f"sampled adaptation-gain limit for {controller_name} at {rate:g} Hz",
-    )
+    return _largest_stable_sampled(
+        scenario, controller_name, rate, delay, substep, "adaptation_gain", low, high, tol,
+        "sampled adaptation-gain limit",
+    )  # fmt: skip
 
 
 def sampled_run_is_stable(

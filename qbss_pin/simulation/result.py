@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import platform
 import zipfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qbss_pin.errors import QbssPinError
+from qbss_pin.errors import ParameterError, QbssPinError
 from qbss_pin.simulation.npz_writer import write_npz
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
@@ -48,6 +49,10 @@ ARRAY_FIELDS: dict[str, tuple[int, ...]] = {
 
 class ResultFileError(QbssPinError):
     """A result file is missing, incomplete or not a qbss_pin result."""
+
+
+class ResultTypeError(ParameterError, TypeError):
+    """An argument that should hold results holds something else (the message says what)."""
 
 
 def package_versions() -> dict[str, str]:
@@ -223,3 +228,126 @@ def load_result(path: str | Path) -> SimulationResult:
         (True, 'full')
     """
     return SimulationResult.load(path)
+
+
+#: The forms a function that takes several results accepts (quoted in error messages).
+RESULT_FORMS = (
+    "one SimulationResult, a mapping {name: SimulationResult} or a sequence of SimulationResults"
+)
+
+
+def _describe(value: Any) -> str:
+    """``type 'repr'`` of a value, the repr cut to 60 characters."""
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+def _hint(value: Any) -> str:
+    if isinstance(value, (str, Path)):
+        return " (a path or a name: read a saved run with qp.load_result(path) first)"
+    return ""
+
+
+def as_result(result: Any, parameter: str = "result") -> SimulationResult:
+    """``result`` itself if it is a :class:`SimulationResult`, else a clear error.
+
+    Args:
+        result: What the caller passed.
+        parameter: The caller's parameter name, quoted in the error.
+
+    Raises:
+        ResultTypeError: ``result`` is not a :class:`SimulationResult` (a ``TypeError``).
+    """
+    if isinstance(result, SimulationResult):
+        return result
+    raise ResultTypeError(
+        f"{parameter} must be a SimulationResult, got {_describe(result)}{_hint(result)}"
+    )
+
+
+def named_results(results: Any, parameter: str = "results") -> Mapping[str, SimulationResult]:
+    """Results in any accepted form as one mapping ``{name: SimulationResult}``, in order.
+
+    Accepted forms:
+
+    - one :class:`SimulationResult`: named by its controller (``metadata["controller"]``,
+      ``"run"`` without one);
+    - a mapping ``{name: SimulationResult}`` (e.g. :attr:`StudyOutcome.results`): kept as
+      it is; a value is checked when it is read, so a study folder's lazily read runs stay
+      unread until used;
+    - a sequence (list, tuple) of results: each named by its controller, made unique when
+      repeated (``"observer"``, ``"observer-2"``, ...).
+
+    Args:
+        results: What the caller passed.
+        parameter: The caller's parameter name, quoted in the error.
+
+    Returns:
+        The runs by name (possibly empty).
+
+    Raises:
+        ResultTypeError: ``results`` is none of these forms, a key is not a string, or an
+            element is not a :class:`SimulationResult` (a ``TypeError``); the message names
+            ``parameter`` and says what it got.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.simulation.result import named_results
+        >>> run = qp.simulate_scenario("paper", "observer", horizon=0.02)
+        >>> list(named_results([run, run]))
+        ['observer', 'observer-2']
+        >>> list(named_results(run)), list(named_results({"mine": run}))
+        (['observer'], ['mine'])
+    """
+    if isinstance(results, SimulationResult):
+        return {_controller_name(results): results}
+    if isinstance(results, Mapping):
+        for key in results:
+            if not isinstance(key, str):
+                raise ResultTypeError(
+                    f"{parameter}: a mapping's keys must be run names (str), got {_describe(key)}"
+                )
+        return _CheckedResults(results, parameter)
+    if isinstance(results, (list, tuple)):
+        out: dict[str, SimulationResult] = {}
+        for i, item in enumerate(results):
+            as_result(item, f"{parameter}[{i}]")
+            base = _controller_name(item)
+            name, k = base, 2
+            while name in out:
+                name, k = f"{base}-{k}", k + 1
+            out[name] = item
+        return out
+    raise ResultTypeError(
+        f"{parameter} must be {RESULT_FORMS}; got {_describe(results)}{_hint(results)}"
+    )
+
+
+def _controller_name(result: SimulationResult) -> str:
+    name = result.metadata.get("controller") if isinstance(result.metadata, dict) else None
+    return name if isinstance(name, str) and name else "run"
+
+
+class _CheckedResults(Mapping[str, SimulationResult]):
+    """A mapping of runs whose values are checked as they are read."""
+
+    def __init__(self, results: Mapping[str, Any], parameter: str) -> None:
+        self._results = results
+        self._parameter = parameter
+
+    def __getitem__(self, name: str) -> SimulationResult:
+        return as_result(self._results[name], f"{self._parameter}[{name!r}]")
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._results
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._results)
+
+    def __len__(self) -> int:
+        return len(self._results)
+
+    def __repr__(self) -> str:
+        return repr(self._results)

@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
-from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.simulation.result import SimulationResult, named_results
 from qbss_pin.studies.metrics import (
     desired_internal_force,
     signal_array,
@@ -107,7 +107,7 @@ def controller_style(name: str, names: Sequence[str] = ()) -> dict[str, str]:
 
 
 def plot_study(
-    results: Mapping[str, SimulationResult],
+    results: Mapping[str, SimulationResult] | Sequence[SimulationResult] | SimulationResult,
     folder: str | Path,
     formats: Sequence[str] = ("png",),
     only: Sequence[str] | None = None,
@@ -119,7 +119,9 @@ def plot_study(
     with ``weight_norm``; runs without samples are left out of every figure.
 
     Args:
-        results: Study ``{controller_name: SimulationResult}`` (completed or failed runs).
+        results: The runs (completed or failed): one result, ``{name: SimulationResult}``
+            (a study's) or a sequence of results (named by their controllers, made unique
+            when repeated: ``observer``, ``observer-2``).
         folder: Output folder (created if missing).
         formats: Image formats, from :data:`FORMATS`.
         only: Figure stems to draw (keys of :data:`FIGURE_CAPTIONS`); all by default.
@@ -130,6 +132,7 @@ def plot_study(
 
     Raises:
         ParameterError: An unknown format or figure name.
+        ResultTypeError: ``results`` is not in one of these forms (a ``TypeError``).
 
     Examples:
         >>> import tempfile
@@ -150,6 +153,7 @@ def plot_study(
     unknown = [stem for stem in wanted if stem not in FIGURE_CAPTIONS]
     if unknown:
         raise ParameterError(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURE_CAPTIONS)}")
+    results = named_results(results)
     folder = Path(folder)
     runs = {name: r for name, r in results.items() if len(r.t) > 0}
     names = list(results)

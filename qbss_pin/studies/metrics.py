@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.simulation.result import SimulationResult, as_result, named_results
 
 Array = NDArray[np.float64]
 
@@ -183,11 +183,16 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
     [m/s, m/s, rad/s mixed, as in the paper's Fig. 6].
 
     Args:
-        result: A completed or partial (failed) run.
+        result: A completed or partial (failed) run (one
+            :class:`~qbss_pin.simulation.result.SimulationResult`; for several, see
+            :func:`study_metrics`).
 
     Returns:
         Dictionary with the keys of :data:`METRIC_KEYS`: floats [SI], ``None`` where not
         applicable, booleans, strings; JSON-serialisable.
+
+    Raises:
+        ResultTypeError: ``result`` is not a ``SimulationResult`` (a ``TypeError``).
 
     Examples:
         >>> import qbss_pin as qp
@@ -199,6 +204,7 @@ def run_metrics(result: SimulationResult) -> dict[str, Any]:
         >>> metrics["peak_voltage_after_1s_V"] is None  # [V]; no sample after 1 s in this run
         True
     """
+    result = as_result(result)
     meta = result.metadata
     t = np.asarray(result.t, dtype=float)
     n = int(t.size)
@@ -373,16 +379,17 @@ def _min_of(values: list[float | None]) -> float | None:
     return min(known) if known else None
 
 
-def study_metrics(results: Mapping[str, SimulationResult]) -> dict[str, dict[str, Any]]:
+def study_metrics(results: Any) -> dict[str, dict[str, Any]]:
     """Metrics of every run of a study, keyed by controller name (the study's keys, in order).
 
     Args:
-        results: Study ``{controller_name: SimulationResult}``.
+        results: The runs: one result, ``{name: SimulationResult}`` (a study's) or a
+            sequence of results (named by their controllers, made unique when repeated).
 
     Returns:
         ``{controller_name: run_metrics(result)}``.
     """
-    return {name: run_metrics(result) for name, result in results.items()}
+    return {name: run_metrics(result) for name, result in named_results(results).items()}
 
 
 def ratio(numerator: float | None, denominator: float | None) -> float | None:

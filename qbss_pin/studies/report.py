@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.simulation.result import SimulationResult, named_results
 from qbss_pin.studies.figures import FIGURE_CAPTIONS
 from qbss_pin.studies.metrics import ratio, study_metrics
 from qbss_pin.utils.atomic_io import write_text_atomic
@@ -46,7 +46,7 @@ COMPARISONS: tuple[tuple[str, str, str, str], ...] = (
 
 
 def write_report(
-    results: Mapping[str, SimulationResult],
+    results: Mapping[str, SimulationResult] | Sequence[SimulationResult] | SimulationResult,
     metrics: Mapping[str, Mapping[str, Any]] | None,
     folder: str | Path,
     scenario_text: str | None,
@@ -56,7 +56,8 @@ def write_report(
     """Write ``folder/report.md`` and return its path.
 
     Args:
-        results: Study ``{controller_name: SimulationResult}``.
+        results: The runs: one result, ``{name: SimulationResult}`` (a study's) or a
+            sequence of results (named by their controllers, made unique when repeated).
         metrics: ``{controller_name: run_metrics(...)}`` as from
             :func:`~qbss_pin.studies.metrics.study_metrics`; computed from ``results`` if ``None``.
         folder: Folder of the report (created if missing); figure links are relative to it.
@@ -76,6 +77,7 @@ def write_report(
         >>> path.name, path.read_text().splitlines()[0]
         ('report.md', '# qbss_pin study report')
     """
+    results = named_results(results)
     folder = Path(folder)
     if metrics is None:
         metrics = study_metrics(results)

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ViewerError
+from qbss_pin.simulation.result import named_results
 from qbss_pin.viewer.scene import (
     BACKGROUND,
     DESIRED_COLOUR,
@@ -34,7 +35,6 @@ from qbss_pin.viewer.scene import (
     RUN_COLOURS,
     RUN_Z_STEP,
     _arm_models,
-    _as_mapping,
     _decimate,
     _node_name,
     _object_models,
@@ -309,13 +309,16 @@ class CellViewer:
         """Play runs in real time (``speed`` times faster) in the live viewer.
 
         Args:
-            results: ``{name: SimulationResult}`` or one result (added as runs if not yet in
-                the scene); default: the runs already added.
+            results: One result, ``{name: SimulationResult}`` or a sequence of results
+                (named by their controllers, made unique when repeated), added as runs if
+                not yet in the scene; default: the runs already added.
             speed: Playback speed (1 = real time).
             fps: Update rate of the scene [Hz].
         """
+        if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not speed > 0:
+            raise ViewerError(f"speed must be a positive number, got {speed!r}")
         if results is not None:
-            for name, result in _as_mapping(results).items():
+            for name, result in named_results(results).items():
                 if name not in self.runs:
                     self.add_run(name, result)
                 else:
@@ -323,8 +326,6 @@ class CellViewer:
         shown = [n for n, r in self.runs.items() if r.result is not None]
         if not shown:
             raise ViewerError("nothing to play: add a run with a result first")
-        if speed <= 0:
-            raise ViewerError(f"speed must be positive, got {speed}")
         horizon = max(float(self.runs[n].result.t[-1]) for n in shown)
         start = time.perf_counter()
         while True:
@@ -376,6 +377,7 @@ def open_viewer(
     forces: str | None = None,
     cell: Any | None = None,
     host: str | None = None,
+    results: Any | None = None,
 ) -> CellViewer:
     """Open a live viewer and print its URL.
 
@@ -391,6 +393,9 @@ def open_viewer(
             stays on loopback. The printed URL (and :attr:`CellViewer.url`, the notebook
             iframe's) is the one a browser on this machine opens: ``127.0.0.1`` for
             ``0.0.0.0``, ``[::1]`` for ``::``, else the given address.
+        results: Runs to add to the scene at once, each shown at its first sample (one
+            result, ``{name: SimulationResult}`` or a sequence of results named by their
+            controllers, made unique when repeated); :meth:`CellViewer.play` plays them.
 
     Returns:
         The viewer (use it as a context manager, or call :meth:`CellViewer.close`).
@@ -398,6 +403,8 @@ def open_viewer(
     Raises:
         ViewerError: ``host`` with ``zmq_url`` (the server is not started here), ``host``
             not an IP address or not one of this machine, or the server did not start.
+        ResultTypeError: ``results`` is not in one of these forms (a ``TypeError``),
+            raised before any server starts.
 
     Examples:
         >>> import qbss_pin as qp
@@ -410,6 +417,7 @@ def open_viewer(
         http://127.0.0.1:.../static/
         True
     """
+    runs = named_results(results) if results is not None else {}
     proc = None
     if zmq_url is None:
         proc, zmq_url = start_server(DEFAULT_HOST if host is None else host)[:2]
@@ -421,7 +429,14 @@ def open_viewer(
         if proc is not None:
             stop_server(proc)
         raise
-    return CellViewer(vis, cell=cell, forces=forces, server=proc)
+    viewer = CellViewer(vis, cell=cell, forces=forces, server=proc)
+    try:
+        for name, result in runs.items():
+            viewer.add_run(name, result)
+    except BaseException:
+        viewer.close()
+        raise
+    return viewer
 
 
 # --------------------------------------------------------------------------------------

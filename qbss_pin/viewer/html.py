@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ViewerError
+from qbss_pin.simulation.result import named_results
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.viewer.cell_viewer import CellViewer
 from qbss_pin.viewer.scene import (
@@ -28,7 +29,6 @@ from qbss_pin.viewer.scene import (
     LINE_Z,
     RUN_COLOURS,
     TRAIL_PIECE_S,
-    _as_mapping,
     _decimate,
     _frame_times,
     _rgb_int,
@@ -209,11 +209,14 @@ def build_animation_html(
     """The self-contained HTML page of :func:`write_html`, as a string.
 
     Args:
-        results: ``{name: SimulationResult}`` (e.g. one per controller) or one result.
+        results: The runs: one result, ``{name: SimulationResult}`` or a sequence of
+            results (named by their controllers, made unique when repeated: ``observer``,
+            ``observer-2``).
         fps: Animation frame rate [Hz]; the runs are sampled at ``k / fps`` (linear
             interpolation), ``k = 0 .. floor(horizon * fps)``.
         forces: Force arrows: ``None``, ``"grasp"`` or ``"internal"``.
-        cell: The cell (default: :meth:`CooperativeCell.default`).
+        cell: The cell to draw (default: the cell of the first run's scenario, the
+            default cell for a run without one).
         trail: Reveal the travelled path progressively (pieces of
             :data:`TRAIL_PIECE_S` shown as the object reaches them); if false, the whole
             path is drawn from the start.
@@ -224,7 +227,7 @@ def build_animation_html(
     import meshcat
     import meshcat.animation as ma
 
-    runs = _as_mapping(results)
+    runs = named_results(results)
     if not runs:
         raise ViewerError("no results to animate")
     if fps <= 0:
@@ -495,15 +498,23 @@ def write_html(
     append ``#t=5`` to its URL to open it paused at 5 s.
 
     Args:
-        results: ``{name: SimulationResult}`` or one result.
+        results: The runs: one result, ``{name: SimulationResult}`` or a sequence of
+            results (named by their controllers, made unique when repeated: ``observer``,
+            ``observer-2``).
         path: Output file (``.html``).
         fps: Animation frame rate [Hz].
         forces: Force arrows: ``None``, ``"grasp"`` or ``"internal"``.
-        cell: The cell (default: :meth:`CooperativeCell.default`).
+        cell: The cell to draw (default: the cell of the first run's scenario, from its
+            ``metadata["scenario"]``, so a Panda result draws Pandas; the default cell
+            for a run without a scenario).
         trail: Reveal the travelled path progressively (else drawn whole).
 
     Returns:
         The path written.
+
+    Raises:
+        ViewerError: No runs, or ``fps`` not positive.
+        ResultTypeError: ``results`` is not in one of these forms (a ``TypeError``).
 
     Examples:
         >>> import pathlib, tempfile
@@ -523,7 +534,9 @@ def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float 
     """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks.
 
     Args:
-        results: ``{name: SimulationResult}`` or one result.
+        results: The runs: one result, ``{name: SimulationResult}`` or a sequence of
+            results (named by their controllers, made unique when repeated: ``observer``,
+            ``observer-2``).
         height: Height of the frame [px].
         fps: Animation frame rate [Hz].
 

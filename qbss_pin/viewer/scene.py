@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import re
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -181,9 +181,3 @@ def _decimate(xy: Array, n_max: int) -> Array:
         return xy
     idx = np.unique(np.linspace(0, len(xy) - 1, n_max).round().astype(int))
     return xy[idx]
-
-
-def _as_mapping(results: Mapping[str, Any] | Any) -> dict[str, Any]:
-    if isinstance(results, Mapping):
-        return dict(results)
-    return {str(results.metadata.get("controller", "run")): results}

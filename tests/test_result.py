@@ -175,6 +175,46 @@ def test_load_of_a_foreign_npz_names_it(tmp_path: Path):
         SimulationResult.load(tmp_path / "alone.npz")
 
 
+def test_load_of_an_existing_file_that_is_not_a_result_says_so(tmp_path: Path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a result")
+    with pytest.raises(ResultFileError, match=r"notes\.txt is not a qbss_pin result") as info:
+        qbss_pin.load_result(notes)
+    assert "not found" not in str(info.value) and "notes.npz" not in str(info.value)
+    assert not isinstance(info.value, FileNotFoundError)
+    (tmp_path / "notes.npz").write_bytes(b"plain text, not a zip")  # an npz that is not one
+    (tmp_path / "notes.json").write_text("{}")
+    with pytest.raises(ResultFileError, match=r"notes\.txt is not a qbss_pin result"):
+        qbss_pin.load_result(notes)  # the existing path is read, no .npz put in its place
+    with pytest.raises(ResultFileError, match=r"notes\.npz is not a qbss_pin result: not an npz"):
+        qbss_pin.load_result(tmp_path / "notes.npz")
+
+
+def test_load_of_a_missing_file_is_a_file_not_found_error(tmp_path: Path):
+    from qbss_pin.simulation.result import ResultNotFoundError
+
+    with pytest.raises(ResultNotFoundError, match=r"not found: .*gone\.npz$") as info:
+        qbss_pin.load_result(tmp_path / "gone.npz")
+    assert isinstance(info.value, FileNotFoundError)
+    with pytest.raises(FileNotFoundError, match=r"not found: .*gone \(nor .*gone\.npz\)"):
+        qbss_pin.load_result(tmp_path / "gone")
+
+
+def test_load_of_a_folder_or_the_json_half(tmp_path: Path):
+    run = synthetic(4, seed=11)
+    run.save(tmp_path / "observer" / "result.npz")
+    with pytest.raises(ResultFileError, match=r"is a folder.*observer/result\.npz"):
+        qbss_pin.load_result(tmp_path)
+    again = qbss_pin.load_result(tmp_path / "observer" / "result.json")
+    assert np.array_equal(again.x_o, run.x_o)
+    assert np.array_equal(qbss_pin.load_result(tmp_path / "observer" / "result").x_o, run.x_o)
+
+
+def test_load_of_a_wrong_type_names_the_parameter():
+    with pytest.raises(TypeError, match=r"path must be a str or pathlib\.Path.*got int 3"):
+        qbss_pin.load_result(3)
+
+
 @pytest.mark.parametrize(
     "damage",
     ["garbage", "truncated_npz", "bad_json"],

@@ -51,6 +51,10 @@ class ResultFileError(QbssPinError):
     """A result file is missing, incomplete or not a qbss_pin result."""
 
 
+class ResultNotFoundError(ResultFileError, FileNotFoundError):
+    """There is no result file at the path given (nor at the path with ``.npz``)."""
+
+
 class ResultTypeError(ParameterError, TypeError):
     """An argument that should hold results holds something else (the message says what)."""
 
@@ -169,19 +173,36 @@ class SimulationResult:
     def load(cls, path: str | Path) -> SimulationResult:
         """Read a result written by :meth:`save`.
 
+        Args:
+            path: The ``.npz`` file, its ``.json`` sibling, or the path without a suffix
+                (``.npz`` is added only to a path that does not exist).
+
         Raises:
-            ResultFileError: A file is missing or does not hold a qbss_pin result.
+            ResultNotFoundError: Nothing at ``path`` (nor at ``path`` with ``.npz``); also a
+                ``FileNotFoundError``.
+            ResultFileError: ``path`` exists but is not a qbss_pin result (another kind of
+                file, a folder, a damaged archive), or its ``.json`` metadata is missing.
         """
-        npz = Path(path)
-        if npz.suffix != ".npz":
-            npz = npz.with_suffix(".npz")
+        npz = _result_npz(path)
         meta_path = npz.with_suffix(".json")
-        for p in (npz, meta_path):
-            if not p.is_file():
-                raise ResultFileError(f"result file not found: {p}")
+        if not meta_path.is_file():
+            raise ResultFileError(
+                f"{npz} has no metadata beside it: {meta_path} is missing "
+                "(a result is the pair NAME.npz + NAME.json written by SimulationResult.save)"
+            )
         try:
             metadata = json.loads(meta_path.read_text())
-            with np.load(npz) as data:
+        except (OSError, ValueError) as exc:
+            raise ResultFileError(f"cannot read result {npz}: {meta_path}: {exc}") from exc
+        if not isinstance(metadata, dict):
+            raise ResultFileError(
+                f"{npz} is not a qbss_pin result: {meta_path} holds a JSON "
+                f"{type(metadata).__name__}, not an object"
+            )
+        if not zipfile.is_zipfile(npz):  # np.load would try other formats (even a pickle)
+            raise ResultFileError(f"{npz} is not a qbss_pin result: not an npz archive")
+        try:
+            with np.load(npz, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
             raise ResultFileError(f"cannot read result {npz}: {exc}") from exc
@@ -193,6 +214,42 @@ class SimulationResult:
             raise ResultFileError(f"{npz} is not a qbss_pin result: missing {', '.join(missing)}")
         signals = {k[len("signal__") :]: v for k, v in arrays.items() if k.startswith("signal__")}
         return cls(**{n: arrays[n] for n in names}, signals=signals, metadata=metadata)
+
+
+def _result_npz(path: str | Path) -> Path:
+    """The ``.npz`` file of a result at ``path`` (see :meth:`SimulationResult.load`).
+
+    Raises:
+        ResultTypeError: ``path`` is not a path.
+        ResultNotFoundError: Nothing there.
+        ResultFileError: Something there that is not a result's npz file.
+    """
+    if not isinstance(path, (str, Path)) or isinstance(path, bool):
+        raise ResultTypeError(
+            f"path must be a str or pathlib.Path of a result's .npz file, got {_describe(path)}"
+        )
+    given = Path(path)
+    if given.is_dir():
+        found = sorted(str(p.relative_to(given)) for p in given.glob("*/result.npz"))
+        inside = f"; it holds {', '.join(found)}" if found else ""
+        raise ResultFileError(
+            f"{given} is a folder, not a result file (a study folder holds "
+            f"<controller>/result.npz{inside})"
+        )
+    if given.exists():
+        if given.suffix == ".npz":
+            return given
+        if given.suffix == ".json" and given.with_suffix(".npz").is_file():
+            return given.with_suffix(".npz")  # the metadata half of a pair
+        raise ResultFileError(
+            f"{given} is not a qbss_pin result: a result is a .npz file "
+            "(with its .json metadata beside it) written by SimulationResult.save"
+        )
+    npz = given if given.suffix == ".npz" else given.with_suffix(".npz")
+    if npz != given and npz.is_file():
+        return npz
+    tried = f" (nor {npz})" if npz != given else ""
+    raise ResultNotFoundError(f"result file not found: {given}{tried}")
 
 
 def _json_default(value: Any) -> Any:
@@ -210,13 +267,17 @@ def load_result(path: str | Path) -> SimulationResult:
 
     Args:
         path: The ``.npz`` file (its ``.json`` sibling holds the metadata), e.g.
-            ``out/paper/observer/result.npz`` of a study.
+            ``out/paper/observer/result.npz`` of a study; or that ``.json``, or the path
+            without its suffix (``.npz`` is added only to a path that does not exist).
 
     Returns:
         The run, with every recorded signal and its metadata.
 
     Raises:
-        ResultFileError: The file is missing, unreadable or not a qbss_pin result.
+        ResultNotFoundError: No file at ``path`` (nor at ``path`` with ``.npz``); also a
+            ``FileNotFoundError``.
+        ResultFileError: ``path`` exists but is not a qbss_pin result (another kind of file, a
+            folder, a damaged archive, no ``.json`` beside it); the message says which.
 
     Examples:
         >>> import tempfile, pathlib

@@ -509,3 +509,55 @@ def test_a_served_child_lets_go_of_the_commands_pipes_before_it_reports_the_stat
     )
     assert done.returncode == 0, done.stderr
     assert out.read_text() == repr([os.devnull] * 3)
+
+
+#: How long a served command may take to end once its client is gone: the issue asks for
+#: a second; 10 s leaves room for a loaded machine (the command stops as Ctrl-C stops it,
+#: at the next Python bytecode, and its grace alarm ends it after CLIENT_GONE_GRACE_S).
+_CLIENT_GONE_BOUND_S = 10.0
+
+
+@pytest.mark.parametrize(
+    ("how", "logged"),
+    [("kill -9", r"the client of {command} \(pid {pid}\) went away"),
+     ("closed terminal", r"the command of pid {pid} ended by SIGHUP")],
+)  # fmt: skip
+def test_a_served_command_ends_when_its_client_goes_away(server, tmp_path, how, logged):
+    out = tmp_path / "all"
+    command = ["run", "paper", "--controller", "all", "--no-progress",
+               "--set", "simulation.horizon=200", "--set", "approximator.time_scale=200",
+               "--out", str(out)]  # fmt: skip
+    hog = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])  # a busy core
+    client = subprocess.Popen([QBSS_PIN, *command], env=server.env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert client.stdout.readline().startswith("running ")
+        line = server.wait_for(r"qbss-pin serve: run paper --controller all .*\(pid \d+\)$")
+        child = int(re.search(r"\(pid (\d+)\)$", line).group(1))
+        workers: list[int] = []
+        for _ in range(100):  # the runs go side by side in the child's children
+            workers = _children(child)
+            if workers:
+                break
+            time.sleep(0.1)
+        assert workers and client.poll() is None and not out.exists()  # under way
+        if how == "kill -9":
+            client.kill()
+        else:  # what a closed terminal sends the processes it ran
+            client.send_signal(signal.SIGHUP)
+        client.wait(timeout=60)
+        deadline = time.monotonic() + _CLIENT_GONE_BOUND_S
+        while not _gone(child) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _gone(child), f"the served command outlived its client ({how})"
+        server.wait_for(logged.format(command=re.escape(" ".join(command)), pid=child), 60)
+        for pid in workers:  # its runs' children end with it
+            while not _gone(pid) and time.monotonic() < deadline + 30:
+                time.sleep(0.05)
+            assert _gone(pid)
+        assert not out.exists()  # it did not go on to write the whole output folder
+    finally:
+        hog.kill()
+        client.kill()
+        hog.wait()
+        client.wait()

@@ -424,6 +424,7 @@ def _run_command(connection: socket.socket, payload: dict, fds: list[int]) -> in
     os.setpgid(0, 0)  # out of the server's process group: its Ctrl-C is not ours
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    log = os.dup(1)  # the server's log (non-inheritable), before the command's streams
     for target, fd in enumerate(fds):
         os.dup2(fd, target)
         os.close(fd)
@@ -435,7 +436,9 @@ def _run_command(connection: socket.socket, payload: dict, fds: list[int]) -> in
     sys.argv = ["qbss-pin", *payload["argv"]]
     with contextlib.suppress(OSError):
         connection.sendall(f"pid {os.getpid()}\n".encode())
+    _end_with_client(connection, log, " ".join(payload["argv"]))
     code = _status_of(payload["argv"])
+    _stop_watching(connection)  # the client closes the connection once it has the status
     with contextlib.suppress(OSError, ValueError):
         sys.stdout.flush()
         sys.stderr.flush()
@@ -443,6 +446,67 @@ def _run_command(connection: socket.socket, payload: dict, fds: list[int]) -> in
     with contextlib.suppress(OSError):
         connection.sendall(f"exit {code}\n".encode())
     return 0
+
+
+#: Seconds a command whose client went away has to stop on its Ctrl-C before the kernel
+#: ends it (SIGALRM's default action): a safety net for a command that does not stop.
+CLIENT_GONE_GRACE_S = 3
+
+
+def _end_with_client(connection: socket.socket, log: int, command: str) -> None:
+    """Stop this command as a Ctrl-C would as soon as its client goes away.
+
+    The client (:mod:`~qbss_pin.cli.resident_client`) waits on ``connection`` for the exit
+    status and sends nothing more after its request, so the connection becomes readable only
+    when the client's end closes: the client ended (``kill -9``, its terminal closed, an
+    error). The kernel tells this process at once (``O_ASYNC``: a SIGIO, no thread, so that
+    the command may still fork its runs' children); the handler writes a line to the
+    server's log (``log``) and gives the command a SIGINT, which stops it, its children and
+    its staging folder as Ctrl-C does (:func:`~qbss_pin.utils.forking.held_signals` keeps
+    it out of a fork). If the command has not ended :data:`CLIENT_GONE_GRACE_S` seconds
+    later, SIGALRM ends it. A command on its own dies with its terminal or ``kill -9``; a
+    served one now ends as soon.
+    """
+    import fcntl
+
+    fd = connection.fileno()
+
+    def client_gone() -> bool:
+        try:
+            return connection.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except BlockingIOError:
+            return False
+        except OSError:  # reset by the peer: gone too
+            return True
+
+    def on_io(_signum: int, _frame: object) -> None:
+        if not client_gone():
+            return
+        signal.signal(signal.SIGIO, signal.SIG_IGN)  # once
+        line = (
+            f"qbss-pin serve: the client of {command} (pid {os.getpid()}) went away; stopping it\n"
+        )
+        with contextlib.suppress(OSError):
+            os.write(log, line.encode(errors="replace"))
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.alarm(CLIENT_GONE_GRACE_S)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    signal.signal(signal.SIGIO, on_io)
+    fcntl.fcntl(fd, fcntl.F_SETOWN, os.getpid())
+    fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_ASYNC)
+    on_io(signal.SIGIO, None)  # a client gone before O_ASYNC was set sends no signal
+
+
+def _stop_watching(connection: socket.socket) -> None:
+    """Undo :func:`_end_with_client` once the command has ended (its grace alarm too)."""
+    import fcntl
+
+    signal.signal(signal.SIGIO, signal.SIG_IGN)
+    signal.alarm(0)
+    with contextlib.suppress(OSError):
+        fd = connection.fileno()
+        fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~os.O_ASYNC)
 
 
 def _release_streams() -> None:
@@ -479,11 +543,16 @@ def _status_of(argv: list[str]) -> int:
 
 
 def _reap(children: set[int]) -> None:
+    """Wait for the commands that ended; log those a signal ended (``kill``, a lost client)."""
     for pid in list(children):
         with contextlib.suppress(ChildProcessError):
-            done, _status = os.waitpid(pid, os.WNOHANG)
+            done, status = os.waitpid(pid, os.WNOHANG)
             if not done:
                 continue
+            if os.WIFSIGNALED(status):
+                name = signal.Signals(os.WTERMSIG(status)).name
+                with contextlib.suppress(OSError, ValueError):
+                    print(f"qbss-pin serve: the command of pid {pid} ended by {name}", flush=True)
         children.discard(pid)
 
 

@@ -110,3 +110,51 @@ def test_register_cli_parses():
         ["a.b=1"],
     )
     assert callable(args.func)
+
+
+def test_a_reference_gain_gives_the_path_when_the_scenarios_own_gain_diverges():
+    exact = load_scenario("paper-exact")  # Gamma^-1 = 1e5 everywhere: the observer diverges
+    times = [0.0, 0.05]
+    with pytest.raises(StabilityError, match="pass a stable reference_gain"):
+        frozen_time_eigenvalues(exact, "observer", times=times)
+    t, ev = frozen_time_eigenvalues(exact, "observer", times=times, reference_gain=3e3)
+    assert t.tolist() == times
+    assert max_real_part(ev)[0] > 50.0  # the scenario's own gain, on the reference's path
+
+
+def _stability_args(*extra: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    register_cli(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["stability", "paper-exact", *extra])
+
+
+def test_the_reference_gain_option_reaches_the_report(monkeypatch, tmp_path):
+    import qbss_pin.studies.stability as stability
+
+    seen = {}
+
+    def fake_report(scenario, out, controllers, rate, reference_gains):
+        seen.update(controllers=controllers, reference_gains=reference_gains)
+        return {}
+
+    monkeypatch.setattr(stability, "stability_report", fake_report)
+    monkeypatch.setattr(stability, "print_report", lambda report: None)
+    args = _stability_args("--reference-gain", "200", "--reference-gain", "full=3e5",
+                           "--out", str(tmp_path))  # fmt: skip
+    assert args.func(args) == 0
+    assert seen["reference_gains"] == {"full": 3e5, "observer": 200.0, "full-filtered": 200.0}
+    args = _stability_args("--controller", "observer", "--out", str(tmp_path))
+    assert args.func(args) == 0 and seen["reference_gains"] is None  # the scenario's own
+
+
+@pytest.mark.parametrize(
+    ("entry", "said"),
+    [("abc", "positive adaptation gain"), ("-5", "positive adaptation gain"),
+     ("observer=inf", "positive adaptation gain"), ("pidx=3", "'pidx' is not analysed")],
+)  # fmt: skip
+def test_a_bad_reference_gain_is_refused_with_what_is_valid(entry, said):
+    from qbss_pin.cli.stability import reference_gains
+    from qbss_pin.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=said):
+        reference_gains([entry], ["full", "observer"])

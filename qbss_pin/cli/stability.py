@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +17,62 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
     out = Path(args.out) if args.out else Path("out") / scenario.name / "stability"
-    report = stability_report(scenario, out, controllers, rate=args.rate)
+    references = reference_gains(args.reference_gain, controllers)
+    report = stability_report(
+        scenario, out, controllers, rate=args.rate, reference_gains=references
+    )
     print_report(report)
     return 0
 
 
+def reference_gains(entries: list[str], controllers: list[str]) -> dict[str, float] | float | None:
+    """The ``--reference-gain`` values: one gain for all, or ``{controller: gain}``.
+
+    Args:
+        entries: Each ``GAIN`` (every controller) or ``CONTROLLER=GAIN``; a later entry
+            wins.
+        controllers: The controllers analysed (a named one must be among them).
+
+    Returns:
+        ``None`` without entries, else what
+        :func:`~qbss_pin.studies.stability.stability_report` takes as ``reference_gains``.
+
+    Raises:
+        ParameterError: A gain that is not a positive number, or an unknown controller.
+    """
+    from qbss_pin.errors import ParameterError
+
+    if not entries:
+        return None
+    common: float | None = None
+    named: dict[str, float] = {}
+    for entry in entries:
+        name, _, text = entry.rpartition("=")
+        try:
+            gain = float(text)
+        except ValueError:
+            gain = math.nan
+        if not (math.isfinite(gain) and gain > 0):
+            raise ParameterError(
+                f"--reference-gain {entry!r}: give a positive adaptation gain 1/Gamma_sigma, "
+                "as GAIN or CONTROLLER=GAIN (e.g. 200 or observer=200)"
+            )
+        if not name:
+            common, named = gain, {}
+        elif name not in controllers:
+            raise ParameterError(
+                f"--reference-gain {entry!r}: {name!r} is not analysed here; "
+                f"valid: {', '.join(controllers)}"
+            )
+        else:
+            named[name] = gain
+    if common is None:
+        return named
+    return {name: named.get(name, common) for name in controllers}
+
+
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``stability [SCENARIO] [--controller ...] [--out DIR] [--rate HZ] [--set K=V]``.
+    """Add ``stability [SCENARIO] [--controller ...] [--rate HZ] [--reference-gain G] ...``.
 
     Args:
         subparsers: The object returned by ``ArgumentParser.add_subparsers``.
@@ -46,6 +96,15 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="output folder (default: out/<scenario name>/stability)")
     p.add_argument("--rate", type=float, default=1000.0, help="sampled-data controller rate [Hz]")
+    p.add_argument(
+        "--reference-gain",
+        action="append",
+        default=[],
+        metavar="[CONTROLLER=]GAIN",
+        help="adaptation gain 1/Gamma_sigma of the stable run the frozen-time eigenvalues "
+        "follow when the scenario's own gain diverges, for every controller or one "
+        "(repeatable), e.g. --reference-gain 200 or --reference-gain observer=200",
+    )
     p.add_argument(
         "--set",
         action="append",

@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -467,6 +467,7 @@ def stability_report(
     high: float = 1e6,
     horizon: float = 1.0,
     sampled_controller: str | None = None,
+    reference_gains: Mapping[str, float] | float | None = None,
 ) -> dict[str, Any]:
     """All stability numbers of a scenario; writes ``stability.json`` and ``stability.png``.
 
@@ -481,6 +482,11 @@ def stability_report(
         high: Upper end of the adaptation-gain brackets.
         horizon: Length of the short runs [s].
         sampled_controller: Controller of the sampled-data analysis (default: the first).
+        reference_gains: Adaptation gain of the run whose path the frozen-time eigenvalues
+            follow when the run at the scenario's own gain diverges (see
+            :func:`frozen_time_eigenvalues`): one gain for every controller, or
+            ``{controller: gain}``; default (and for a controller not named): the
+            scenario's own gain, which must then be stable.
 
     Returns:
         A JSON-serialisable dict: per controller the scenario gain, the dominant frozen-time
@@ -524,11 +530,15 @@ def stability_report(
         grid = _gain_grid(low, high)
         curve = np.array([initial_max_real_part(scenario, name, g) for g in grid])
         curves[name] = (grid, curve)
-        times, ev_path = frozen_time_eigenvalues(scenario, name)
+        reference = (
+            reference_gains.get(name) if isinstance(reference_gains, Mapping) else reference_gains
+        )
+        times, ev_path = frozen_time_eigenvalues(scenario, name, reference_gain=reference)
         predicted = predicted_adaptation_gain_limit(scenario, name, low, high)
         simulated = largest_stable_adaptation_gain(scenario, name, low, high, horizon)
         report["controllers"][name] = {
             "scenario_gain": own,
+            "reference_gain": own if reference is None else float(reference),
             "dominant_eigenvalue_at_t0": table,
             "path_times_s": times.tolist(),
             "path_max_real_part_per_s": np.asarray(max_real_part(ev_path)).tolist(),

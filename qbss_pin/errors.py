@@ -141,7 +141,8 @@ class SimulationError(QbssPinError):
     The message says what went wrong and when.
 
     Attributes:
-        time: Simulated time at which the failure was detected [s].
+        time: Simulated time at which the failure was detected [s] (a plain ``float``, never
+            later than where the solver stopped).
         quantity: The quantity that failed (e.g. ``"currents"``, ``"object twist"``).
         result: The partial :class:`~qbss_pin.simulation.result.SimulationResult` up to the failure
             (saveable), or ``None`` if nothing was recorded.
@@ -170,7 +171,7 @@ class SimulationError(QbssPinError):
 
     def __init__(self, message: str, time: float, quantity: str, result: object = None) -> None:
         super().__init__(message)
-        self.time = time
+        self.time = float(time)  # a plain float, whatever the solver's scalar type
         self.quantity = quantity
         self.result = result
 

@@ -200,8 +200,19 @@ def _raise_solver_failure(loop: _Loop, t: float, message: str | None) -> None:
         )
     if nonfinite is not None:
         t_nan, quantity = nonfinite
+        if t_nan <= t:
+            raise NonFiniteStateError(
+                f"the {quantity} became non-finite at t = {t_nan:.6g} s ({stopped})",
+                t_nan,
+                quantity,
+            )
+        # met at a trial state of a step the solver did not accept: the run ends where the
+        # solver stopped, which is what the message and the error's time give
         raise NonFiniteStateError(
-            f"the {quantity} became non-finite at t = {t_nan:.6g} s ({stopped})", t_nan, quantity
+            f"the {quantity} became non-finite after t = {t:.6g} s, in a trial step to "
+            f"t = {t_nan:.6g} s that the solver did not accept ({stopped})",
+            t,
+            quantity,
         )
     raise IntegrationError(
         f"the {loop.options.method} solver failed at t = {t:.6g} s: {message}", t, "solver"

@@ -143,7 +143,7 @@ def simulate(
         meta["failure"] = {
             "kind": exc.kind,
             "message": str(exc),
-            "time_s": exc.time,
+            "time_s": float(exc.time),
             "quantity": exc.quantity,
         }
         exc.result = _with_limit_check(loop.result(meta))

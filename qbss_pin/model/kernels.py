@@ -69,40 +69,6 @@ def _grasp_points(phi: float, grasp_offsets: np.ndarray) -> np.ndarray:  # pragm
 
 
 @njit(cache=True)
-def closed_chain_velocity(
-    J1_full: np.ndarray,
-    J2_full: np.ndarray,
-    phi: float,
-    grasp_offsets: np.ndarray,
-    xd: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:  # pragma: no cover
-    """Planar Jacobians, their inverses, ``A = J_e^-1 J_o`` and ``qd = A xd_o``.
-
-    Args:
-        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
-        J2_full: Same for end effector 2.
-        phi: Object orientation [rad].
-        grasp_offsets: (2, 2) grasp points ``r_i`` in the object frame [m].
-        xd: Object twist (3,) [m/s, m/s, rad/s].
-
-    Returns:
-        ``(J, J_inv, A, qd, rho, singular)``: (2, 3, 3) planar blocks, inverses, ``A``
-        blocks, joint rates (6,) [rad/s], ``rho_i = R(phi) r_i`` (2, 2) [m], and 0 or the
-        arm (1 or 2) whose Jacobian is singular (then ``J_inv``, ``A`` and ``qd`` are not
-        valid).
-    """
-    J = np.empty((2, 3, 3))
-    J_inv = np.zeros((2, 3, 3))
-    A = np.zeros((2, 3, 3))
-    qd = np.zeros(6)
-    rho = np.empty((2, 2))
-    singular = closed_chain_velocity_into(
-        J1_full, J2_full, phi, grasp_offsets, xd, J, J_inv, A, qd, rho
-    )
-    return J, J_inv, A, qd, rho, singular
-
-
-@njit(cache=True)
 def closed_chain_velocity_into(
     J1_full: np.ndarray,
     J2_full: np.ndarray,
@@ -115,7 +81,7 @@ def closed_chain_velocity_into(
     qd: np.ndarray,
     rho: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """:func:`closed_chain_velocity` writing into caller-owned arrays (the hot path).
+    """Planar Jacobians, their inverses, ``A = J_e^-1 J_o`` and ``qd = A xd_o``, in place.
 
     Returning arrays from a compiled function costs about 0.4 us each (boxing them into
     NumPy arrays); passing preallocated outputs costs about 0.05 us each.

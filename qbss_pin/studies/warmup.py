@@ -48,9 +48,7 @@ Array = NDArray[np.float64]
 
 #: Kernels that no run of the package calls from Python or from another kernel; a kernel
 #: missing from the warm-up and not listed here is a warm-up to extend.
-NOT_WARMED: frozenset[str] = frozenset(
-    {"closed_chain_velocity"}  # a returning form of closed_chain_velocity_into, for callers
-)  # that want fresh arrays; the package's hot paths write into their own
+NOT_WARMED: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)

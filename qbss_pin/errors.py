@@ -37,6 +37,14 @@ class ParameterError(QbssPinError, ValueError):
     """
 
 
+class ArgumentTypeError(ParameterError, TypeError):
+    """An argument of a public call is of a type its parameter does not take.
+
+    The message names the call, the parameter, what it takes and what it got (see
+    :func:`~qbss_pin.utils.arguments.checked_arguments`). Also a ``TypeError``.
+    """
+
+
 class ModelError(QbssPinError):
     """A robot description (URDF) cannot be used as a planar 3-DOF arm.
 

@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.approximation.qbss import QBSSBasis
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 __all__ = [
     "APPROXIMATORS",
@@ -419,6 +420,7 @@ _PARAMS: dict[str, tuple[str, ...]] = {
 }
 
 
+@checked_arguments
 def make_approximator(name: str, n_terms: int | None = None, **params: Any) -> Any:
     """Build an approximator by registry name.
 

@@ -45,12 +45,14 @@ from qbss_pin.approximation.qcalculus import (
     q_integer,
 )
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 __all__ = ["QBSSBasis", "QBSSParameters"]
 
 FloatArray = NDArray[np.float64]
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class QBSSParameters:
     """Parameters of the q-BSS operator (1), (5)-(7), validated on construction.
@@ -119,6 +121,7 @@ class QBSSParameters:
         return self.m + 1
 
 
+@checked_arguments
 class QBSSBasis:
     """The q-BSS basis ``xi_0, ..., xi_m`` of (7) and the operator ``S`` of (1), (5), (6).
 

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from qbss_pin.approximation.kernels import stack_three
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -74,6 +75,7 @@ class TimeScaleWarning(UserWarning):
     """
 
 
+@checked_arguments
 class Regressor:
     """Builds ``Z_sigma`` (and its time derivative) from a basis and a basis-input rule.
 

@@ -34,11 +34,13 @@ from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.measurements import Measurements
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
 
 
+@checked_arguments
 class AdaptiveTaskSpaceController(Controller):
     """Base of the three q-BSS adaptive controllers (``full``, ``observer``, ``full-filtered``).
 

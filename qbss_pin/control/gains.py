@@ -11,8 +11,10 @@ import math
 from dataclasses import dataclass, fields
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class ControlGains:
     """Scalar gains of (38)-(41) and (18), all > 0 (``k_internal`` >= 0).

@@ -21,9 +21,11 @@ from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.plant.measurements import Measurements
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.overrides import uses_definitions_of
 
 
+@checked_arguments
 class TaskSpacePID(Controller):
     """Task-space PID on voltages with the internal-force loop (17), (18).
 

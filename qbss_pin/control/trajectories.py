@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.control.kernels import figure_eight_into, figure_eight_rows
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -104,6 +105,7 @@ def _write_figure_eight(
     )
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class Lemniscate:
     """Figure-eight lemniscate: (85) with the y denominator read as ``1 + sin(t)^2`` (default).
@@ -146,6 +148,7 @@ class Lemniscate:
         _figure_eight_rows(times, self.phase, False, self.center, self.amplitude, out)
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class PaperPrintedPath:
     """The desired path (85) exactly as printed in the paper.
@@ -191,6 +194,7 @@ class PaperPrintedPath:
         _figure_eight_rows(times, self.phase, True, self.center, self.amplitude, out)
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class ConstantPose:
     """Hold one object pose (regulation): zero desired velocity and acceleration.

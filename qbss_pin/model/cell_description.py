@@ -79,6 +79,7 @@ from qbss_pin.model.rigid_object import RigidObject
 from qbss_pin.model.robot_loading import load_robot, robot_source_files
 from qbss_pin.model.robot_registry import robot_files
 from qbss_pin.model.subchain_arm import SubchainArm
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.text_file import read_text_file
 
 if sys.version_info >= (3, 11):
@@ -321,6 +322,7 @@ def cell_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path
     )
 
 
+@checked_arguments
 def load_cell_description(name_or_path: str | Path) -> CellDescription:
     """Read and validate a shipped cell or a cell file (URDF files are not parsed yet).
 
@@ -338,6 +340,7 @@ def load_cell_description(name_or_path: str | Path) -> CellDescription:
     return cell_description_from_text(text, str(path), base_dir=path.parent)
 
 
+@checked_arguments
 def load_cell(name_or_path: str | Path, motors: bool = True) -> Any:
     """The :class:`~qbss_pin.model.cooperative_cell.CooperativeCell` of a shipped cell or cell file.
 

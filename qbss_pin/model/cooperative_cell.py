@@ -58,6 +58,7 @@ from qbss_pin.model.motor import DCMotor
 from qbss_pin.model.planar_arm import PlanarArm, Pose2
 from qbss_pin.model.resources import urdf_path
 from qbss_pin.model.rigid_object import RigidObject
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -123,6 +124,7 @@ class _Kinematics(NamedTuple):
     rho: Array  # (2, 2) grasp points relative to the object origin, world-aligned [m]
 
 
+@checked_arguments
 class CooperativeCell:
     """Two planar 3R arms holding one rigid object with rigid grasps.
 

@@ -16,8 +16,10 @@ import math
 from dataclasses import dataclass, fields
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class DCMotor:
     """Parameters of one geared DC motor (defaults: DESIGN section 3).

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from qbss_pin.errors import JointLimitError, ModelError, UnreachablePoseError
 from qbss_pin.model import planar
 from qbss_pin.model.robot_loading import check_urdf_file
+from qbss_pin.utils.arguments import checked_arguments
 
 Pose2 = tuple[float, float, float]
 
@@ -37,6 +38,7 @@ _PLANAR_TOL = 1e-9
 _LIMIT_TOL = 1e-9
 
 
+@checked_arguments
 class PlanarArm:
     """A planar serial arm with three revolute z-axis joints, read from a URDF file.
 

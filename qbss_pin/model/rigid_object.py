@@ -9,8 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class RigidObject:
     """A planar rigid body with its centre of mass at the object frame origin.

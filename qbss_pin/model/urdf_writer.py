@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 #: Radius used for the visual cylinders and the (irrelevant) out-of-plane inertia [m].
 ROD_RADIUS = 0.03
@@ -31,6 +32,7 @@ def _check_positive(name: str, values: Sequence[float]) -> None:
             )
 
 
+@checked_arguments
 def planar_arm_urdf(
     name: str,
     lengths: Sequence[float],
@@ -131,6 +133,7 @@ def planar_arm_urdf(
     return "\n".join(out)
 
 
+@checked_arguments
 def box_object_urdf(
     name: str,
     size: Sequence[float],

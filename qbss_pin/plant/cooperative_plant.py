@@ -40,6 +40,7 @@ from qbss_pin.plant.kernels import (
     plant_state_rate_block,
 )
 from qbss_pin.plant.measurements import Measurements, SensorNoise
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -96,6 +97,7 @@ def _mechanics_buffers() -> _MechanicsBuffers:
     )  # fmt: skip
 
 
+@checked_arguments
 class CooperativePlant:
     """Cooperative cell driven by six DC motors through their voltages.
 

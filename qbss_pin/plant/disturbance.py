@@ -22,8 +22,10 @@ from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
 from qbss_pin.plant.kernels import paper_disturbance_into
+from qbss_pin.utils.arguments import checked_arguments
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class PaperDisturbance:
     """The paper's disturbance (84), the same on every arm, optionally scaled.

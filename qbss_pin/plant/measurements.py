@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -21,6 +22,7 @@ Array = NDArray[np.float64]
 Array = NDArray[np.float64]
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class SensorNoise:
     """Zero-mean Gaussian sensor noise, piecewise constant at ``rate`` (reproducible).

@@ -53,11 +53,13 @@ from qbss_pin.simulation.sampled import (
     sampled_data_warnings,
 )
 from qbss_pin.utils import kernel_cache
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.interrupts import interrupts_restored
 
 Array = NDArray[np.float64]
 
 
+@checked_arguments
 @interrupts_restored()  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
 def simulate(
     plant: CooperativePlant,

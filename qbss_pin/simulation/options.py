@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from qbss_pin.errors import (
     ParameterError,
 )
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 #: Continuous-mode solvers: ``BDF`` is qbss_pin's compiled port of SciPy's BDF, the others
@@ -39,6 +40,7 @@ class CompiledLawWarning(UserWarning):
     """A controller's compiled right-hand side disagreed with its ``evaluate``; not used."""
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class DivergenceLimits:
     """Bounds beyond which a run is declared diverged.
@@ -78,6 +80,7 @@ class DivergenceLimits:
     max_controller_state: float = 1e9
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class SimulationOptions:
     """How to run a simulation.

@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qbss_pin.errors import ParameterError, QbssPinError
+from qbss_pin.errors import ArgumentTypeError, QbssPinError
 from qbss_pin.simulation.npz_writer import write_npz
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]
@@ -55,7 +56,7 @@ class ResultNotFoundError(ResultFileError, FileNotFoundError):
     """There is no result file at the path given (nor at the path with ``.npz``)."""
 
 
-class ResultTypeError(ParameterError, TypeError):
+class ResultTypeError(ArgumentTypeError):
     """An argument that should hold results holds something else (the message says what)."""
 
 
@@ -262,6 +263,7 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+@checked_arguments
 def load_result(path: str | Path) -> SimulationResult:
     """Load a run saved by :meth:`SimulationResult.save` (``result.npz`` + ``result.json``).
 

@@ -42,6 +42,7 @@ from qbss_pin.approximation.approximators import (
 )
 from qbss_pin.errors import ParameterError, QbssPinError
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 __all__ = [
@@ -164,6 +165,7 @@ def _check_out(out: Path, stems: Sequence[str], force: bool) -> None:
         )
 
 
+@checked_arguments
 def compare_approximators(
     scenario: Scenario,
     sizes: Sequence[int] = DEFAULT_SIZES,

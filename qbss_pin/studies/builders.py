@@ -27,6 +27,7 @@ from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.measurements import SensorNoise
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario, ScenarioError
+from qbss_pin.utils.arguments import checked_arguments
 
 #: Controller choices of ``qbss-pin run --controller``.
 CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
@@ -51,6 +52,7 @@ ControllerFactory = Callable[[Scenario, CooperativeCell], Controller]
 _FACTORIES: dict[str, ControllerFactory] = {}
 
 
+@checked_arguments
 def register_controller(name: str, factory: ControllerFactory, replace: bool = False) -> None:
     """Make a controller of your own known by ``name`` to studies, sweeps and the builders.
 
@@ -117,6 +119,7 @@ def registered_factories(names: Sequence[str]) -> tuple[tuple[str, ControllerFac
     return tuple((n, _FACTORIES[n]) for n in names if n in _FACTORIES)
 
 
+@checked_arguments
 def build_cell(scenario: Scenario) -> CooperativeCell:
     """The cooperative cell of the scenario (``scenario.cell``: a shipped name or a file).
 
@@ -142,6 +145,7 @@ def build_cell(scenario: Scenario) -> CooperativeCell:
     return load_cell(scenario.cell)
 
 
+@checked_arguments
 def build_trajectory(scenario: Scenario) -> Trajectory:
     """The desired trajectory of the scenario, moved to ``center`` and scaled by ``scale``.
 
@@ -168,6 +172,7 @@ def build_trajectory(scenario: Scenario) -> Trajectory:
     return replace(shipped, center=tuple(settings.center), amplitude=amplitude)
 
 
+@checked_arguments
 def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
     """The electrically driven plant: disturbance (84) scaled, voltage limit, sensor noise.
 
@@ -194,6 +199,7 @@ def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
     )
 
 
+@checked_arguments
 def build_regressor(scenario: Scenario) -> Regressor:
     """The regressor ``Z_sigma`` (three stacked bases) of the scenario's approximator.
 
@@ -218,6 +224,7 @@ def build_regressor(scenario: Scenario) -> Regressor:
     )
 
 
+@checked_arguments
 def build_controller(
     name: str,
     scenario: Scenario,
@@ -284,6 +291,7 @@ def build_controller(
     )
 
 
+@checked_arguments
 def simulation_options(scenario: Scenario, progress: bool | None = None) -> SimulationOptions:
     """The engine options of the scenario.
 
@@ -312,6 +320,7 @@ def simulation_options(scenario: Scenario, progress: bool | None = None) -> Simu
     )
 
 
+@checked_arguments
 def initial_plant_state(
     scenario: Scenario, plant: CooperativePlant, trajectory: Trajectory | None = None
 ) -> np.ndarray:

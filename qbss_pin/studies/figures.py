@@ -45,6 +45,7 @@ from qbss_pin.studies.metrics import (
     true_uncertainty,
     velocity_estimation_error,
 )
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path
 
 Array = NDArray[np.float64]
@@ -106,6 +107,7 @@ def controller_style(name: str, names: Sequence[str] = ()) -> dict[str, str]:
     return dict(_EXTRA_STYLES[index % len(_EXTRA_STYLES)])
 
 
+@checked_arguments
 def plot_study(
     results: Mapping[str, SimulationResult] | Sequence[SimulationResult] | SimulationResult,
     folder: str | Path,

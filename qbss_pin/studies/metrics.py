@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.simulation.result import SimulationResult, as_result, named_results
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -173,6 +174,7 @@ def desired_internal_force(result: SimulationResult) -> Array:
     return np.broadcast_to(F_Id, (6,)).astype(float) if F_Id.size in (1, 6) else np.zeros(6)
 
 
+@checked_arguments
 def run_metrics(result: SimulationResult) -> dict[str, Any]:
     """Scalar metrics of one run (see the module docstring for windows and conventions).
 

@@ -18,6 +18,7 @@ from typing import Any
 from qbss_pin.simulation.result import SimulationResult, named_results
 from qbss_pin.studies.figures import FIGURE_CAPTIONS
 from qbss_pin.studies.metrics import ratio, study_metrics
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
 
 #: Image suffixes a Markdown viewer shows inline; other formats are linked.
@@ -45,6 +46,7 @@ COMPARISONS: tuple[tuple[str, str, str, str], ...] = (
 )
 
 
+@checked_arguments
 def write_report(
     results: Mapping[str, SimulationResult] | Sequence[SimulationResult] | SimulationResult,
     metrics: Mapping[str, Mapping[str, Any]] | None,

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from qbss_pin.errors import ParameterError, QbssPinError
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.text_file import read_text_file
 
 if sys.version_info >= (3, 11):
@@ -497,6 +498,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+@checked_arguments
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
     """Read a shipped scenario or a scenario file, apply ``--set`` overrides, validate.
 
@@ -576,6 +578,7 @@ def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
         raise ScenarioError(f"{where}: cell = {value!r}: {exc}") from exc
 
 
+@checked_arguments
 def scenario_to_toml(s: Scenario) -> str:
     """The scenario as TOML text (complete: every field, the effective values).
 
@@ -634,6 +637,7 @@ def scenario_to_toml(s: Scenario) -> str:
     return "\n".join(lines)
 
 
+@checked_arguments
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
     """A copy of ``s`` that runs for ``horizon`` [s] with the same controller.
 
@@ -676,6 +680,7 @@ def scenario_key_kind(key: str) -> str:
     return _RULES[key][0]
 
 
+@checked_arguments
 def with_values(s: Scenario, values: dict[str, Any], where: str = "<values>") -> Scenario:
     """A copy of ``s`` with dotted keys set (``{"gains.k_v": 20.0}``), validated as a whole.
 

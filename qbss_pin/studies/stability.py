@@ -58,6 +58,7 @@ from qbss_pin.studies.builders import (
     simulation_options,
 )
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]
@@ -457,6 +458,7 @@ def _gain_grid(low: float, high: float, n: int = 41) -> Array:
     return np.geomspace(low, high, n)
 
 
+@checked_arguments
 def stability_report(
     scenario: Scenario,
     out_dir: str | Path,

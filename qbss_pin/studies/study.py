@@ -46,6 +46,7 @@ from qbss_pin.studies.builders import (
 from qbss_pin.studies.outputs import STUDY_OUTPUTS
 from qbss_pin.studies.scenario import Scenario, ScenarioError, scenario_to_toml
 from qbss_pin.studies.workspace_check import check_workspace
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.utils.forking import fork_is_safe, run_forked, usable_cores
 from qbss_pin.utils.interrupts import interrupts_restored
@@ -187,6 +188,7 @@ def run_controller(
         return exc.result
 
 
+@checked_arguments
 def simulate_scenario(
     scenario: Scenario | str,
     controller: str | Controller = "observer",
@@ -269,6 +271,7 @@ def _study_controllers(
     return entries
 
 
+@checked_arguments
 @interrupts_restored()
 def run_study(
     scenario: Scenario | str,

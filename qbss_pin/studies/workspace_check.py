@@ -19,6 +19,7 @@ from qbss_pin.errors import JointLimitError, UnreachablePoseError, WorkspaceErro
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.studies.builders import build_cell, build_trajectory
 from qbss_pin.studies.scenario import Scenario
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -52,6 +53,7 @@ class WorkspaceCheck:
     worst_arm: int
 
 
+@checked_arguments
 def check_workspace(
     scenario: Scenario,
     cell: CooperativeCell | None = None,

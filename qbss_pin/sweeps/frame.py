@@ -15,6 +15,7 @@ from typing import Any
 
 from qbss_pin.sweeps.runner import ID_COLUMNS
 from qbss_pin.sweeps.summary import load_table
+from qbss_pin.utils.arguments import checked_arguments
 
 #: Columns read as booleans.
 _BOOLEAN = ("stable", "success")
@@ -37,6 +38,7 @@ def _cell(text: str) -> Any:
         return text
 
 
+@checked_arguments
 def read_sweep_table(out: str | Path) -> Any:
     """The table of a sweep folder as a :class:`pandas.DataFrame`, one row per run.
 

@@ -59,6 +59,7 @@ from typing import Any
 from qbss_pin.sweeps.cell_variation import CellVariation
 from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.utils.forking import end_workers, fork_is_safe, held_signals, release_signals
 from qbss_pin.utils.interrupts import reraise_interrupt
@@ -487,6 +488,7 @@ def default_output(spec: SweepSpec) -> Path:
     return Path("out") / "sweeps" / spec.name
 
 
+@checked_arguments
 def run_sweep(
     spec: SweepSpec,
     out: str | Path | None = None,

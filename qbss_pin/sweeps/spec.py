@@ -69,6 +69,7 @@ from qbss_pin.studies.scenario import (
     with_values,
 )
 from qbss_pin.sweeps.cell_variation import CELL_PARAMETERS, check_cell_value
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.text_file import read_text_file
 
 if sys.version_info >= (3, 11):
@@ -391,6 +392,7 @@ def sweep_path(name_or_path: str | Path) -> Path:
     return path
 
 
+@checked_arguments
 def load_sweep(name_or_path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (shipped name or path).
 
@@ -417,6 +419,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     return sweep_from_text(text, str(path), base_dir=path.parent)
 
 
+@checked_arguments
 def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = ".") -> SweepSpec:
     """Validated :class:`SweepSpec` from TOML text (see :func:`load_sweep`).
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from qbss_pin.sweeps.spec import SweepError
 from qbss_pin.sweeps.table import csv_line, format_value, parse_float, read_rows
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 #: Quantile bins of a random numeric parameter in the success table.
@@ -237,6 +238,7 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
     return written
 
 
+@checked_arguments
 def write_summary(out: str | Path) -> list[Path]:
     """Write ``OUT/summary/`` (see the module docstring); return the files written.
 

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ViewerError
 from qbss_pin.simulation.result import named_results
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.viewer.scene import (
     BACKGROUND,
     DESIRED_COLOUR,
@@ -372,6 +373,7 @@ class CellViewer:
 # --------------------------------------------------------------------------------------
 
 
+@checked_arguments
 def open_viewer(
     zmq_url: str | None = None,
     forces: str | None = None,

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from qbss_pin.errors import ViewerError
 from qbss_pin.simulation.result import named_results
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
 from qbss_pin.viewer.cell_viewer import CellViewer
 from qbss_pin.viewer.scene import (
@@ -484,6 +485,7 @@ def is_warm() -> bool:
     return _warm
 
 
+@checked_arguments
 def write_html(
     results: Mapping[str, Any] | Any,
     path: str | Path,
@@ -530,6 +532,7 @@ def write_html(
     return write_text_atomic(Path(path), text)
 
 
+@checked_arguments
 def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float = 30.0) -> Any:
     """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks.
 

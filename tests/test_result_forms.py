@@ -91,15 +91,21 @@ def test_a_wrong_element_names_its_index(runs) -> None:
     ids=["write_html", "inline_html", "plot_study", "write_report", "open_viewer"],
 )
 def test_every_function_taking_runs_refuses_a_wrong_form(call, tmp_path: Path) -> None:
-    with pytest.raises(TypeError, match=r"results must be one SimulationResult.*got str"):
+    # named_results' message, or the argument check's (plot_study, write_report), which
+    # reads the same three forms from the annotation
+    with pytest.raises(
+        TypeError, match=r"results must be .*SimulationResult.*; got str 'observer'"
+    ):
         call("observer", tmp_path)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_run_metrics_takes_one_result(runs) -> None:
-    with pytest.raises(TypeError, match=r"result must be a SimulationResult, got str 'observer'"):
+    with pytest.raises(
+        TypeError, match=r"result must be a SimulationResult[;,] got str 'observer'"
+    ):
         qp.run_metrics("observer")
-    with pytest.raises(TypeError, match=r"result must be a SimulationResult, got list"):
+    with pytest.raises(TypeError, match=r"result must be a SimulationResult[;,] got list"):
         qp.run_metrics(list(runs))
 
 

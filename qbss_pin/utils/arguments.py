@@ -10,10 +10,12 @@ callable, a class of the package) and the elements of ``Sequence[X]``, ``tuple[X
 ``ArrayLike``, a protocol, a name it cannot resolve) is left to the function, whose own
 checks say what is wrong with the value.
 
-The annotations are read once, at the first call (the package postpones annotations, so
-they are strings until then). A number is any real number but a ``bool`` (``np.float64``
-and ``np.int64`` included); an ``int`` parameter takes integers only; a ``float`` one also
-takes integers.
+An instance of a class of the package is checked with ``isinstance``, except that a proxy
+(an object whose class defines ``__getattr__``, such as a wrapper that forwards to a cell) is
+taken at its word. The annotations are read once, at the first call (the package postpones
+annotations, so they are strings until then). A number is any real number but a ``bool``
+(``np.float64`` and ``np.int64`` included); an ``int`` parameter takes integers only; a
+``float`` one also takes integers.
 """
 
 from __future__ import annotations
@@ -172,7 +174,16 @@ def _alternative(text: str, namespace: dict) -> tuple[Callable[[Any], str | None
         return None
     if getattr(resolved, "_is_protocol", False):
         return _protocol(resolved)
-    return (lambda v: None if isinstance(v, resolved) else _describe(v)), f"a {base}"
+    return (lambda v: None if _is_instance(v, resolved) else _describe(v)), f"a {base}"
+
+
+def _is_instance(value: Any, cls: type) -> bool:
+    """``isinstance``, or a proxy taken at its word.
+
+    A proxy is an object whose class defines ``__getattr__`` (it delegates): a wrapper that
+    forwards to a cell is used as one.
+    """
+    return isinstance(value, cls) or hasattr(type(value), "__getattr__")
 
 
 def _real_array(value: Any) -> str | None:
@@ -215,7 +226,7 @@ def _package_class(name: str) -> tuple[Callable[[Any], str | None], str] | None:
             return _describe(value)
         if getattr(cls, "_is_protocol", False):
             return _protocol(cls)[0](value)
-        return None if isinstance(value, cls) else _describe(value)
+        return None if _is_instance(value, cls) else _describe(value)
 
     return check, f"a {name}"
 

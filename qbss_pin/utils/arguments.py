@@ -29,7 +29,7 @@ import types
 from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
-from qbss_pin.errors import ArgumentTypeError
+from qbss_pin.errors import ArgumentTypeError, QbssPinError
 
 F = TypeVar("F")
 
@@ -61,11 +61,17 @@ def checked_arguments(target: F) -> F:
 
 
 def _wrap(function: Callable, label: str, skip_first: bool = False) -> Callable:
+    """``function`` with its arguments checked.
+
+    A function is checked before it runs (it may start a long computation). A constructor
+    (``skip_first``: its ``self``) runs first, so that a class that validates its own fields
+    keeps its messages; the checks then say what its own validation let through or what
+    broke it from inside (an ``AttributeError`` on a wrong type, say).
+    """
     checks: list[tuple[str, Callable[[Any], str | None], str]] | None = None
     signature = inspect.signature(function)
 
-    @functools.wraps(function)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def check_all(args: tuple, kwargs: dict) -> None:
         nonlocal checks
         if checks is None:
             checks = _checks(function, signature, skip_first)
@@ -78,9 +84,31 @@ def _wrap(function: Callable, label: str, skip_first: bool = False) -> Callable:
                 problem = check(bound.arguments[name])
                 if problem is not None:
                     raise ArgumentTypeError(f"{label}: {name} must be {expected}; got {problem}")
-        return function(*args, **kwargs)
 
-    return wrapper
+    if not skip_first:
+
+        @functools.wraps(function)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            check_all(args, kwargs)
+            return function(*args, **kwargs)
+
+        return wrapper
+
+    @functools.wraps(function)
+    def constructor(*args: Any, **kwargs: Any) -> None:
+        try:
+            function(*args, **kwargs)
+        except QbssPinError:
+            raise
+        except Exception as exc:
+            try:
+                check_all(args, kwargs)
+            except ArgumentTypeError as wrong:
+                raise wrong from exc
+            raise
+        check_all(args, kwargs)
+
+    return constructor
 
 
 def _checks(

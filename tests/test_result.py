@@ -211,7 +211,7 @@ def test_load_of_a_folder_or_the_json_half(tmp_path: Path):
 
 
 def test_load_of_a_wrong_type_names_the_parameter():
-    with pytest.raises(TypeError, match=r"path must be a str or pathlib\.Path.*got int 3"):
+    with pytest.raises(TypeError, match=r"path must be a str or (pathlib\.Path|a path).*got int 3"):
         qbss_pin.load_result(3)
 
 

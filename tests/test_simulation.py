@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 import sys
 import warnings
@@ -329,11 +330,16 @@ def check_failure(err: SimulationError, tmp_path, *, last_sample_strictly_before
 
 
 def test_nan_voltages_continuous(cell, plant, y0, tmp_path):
-    err = run_to_failure(plant, NaNAfter(cell, Lemniscate()), y0, SimulationOptions(t_final=0.5))
+    options = SimulationOptions(t_final=0.5)
+    err = run_to_failure(plant, NaNAfter(cell, Lemniscate()), y0, options)
     assert isinstance(err, NonFiniteStateError), repr(err)
     assert err.quantity in NAN_QUANTITIES
     assert err.quantity in str(err)
-    assert NaNAfter.t_nan < err.time < NaNAfter.t_nan + 0.01
+    # the time is where the solver stopped: at most one step before the NaN (met in a trial
+    # step that the solver did not accept), never later than the stop time in the message
+    assert NaNAfter.t_nan - options.max_step < err.time < NaNAfter.t_nan + 0.01
+    stopped = float(re.search(r"solver stopped at t = ([0-9.e+-]+) s", str(err)).group(1))
+    assert f"{err.time:.6g}" == f"{stopped:.6g}"  # the message gives 6 digits
     check_failure(err, tmp_path)
 
 

@@ -339,6 +339,43 @@ def test_a_wrong_argument_is_a_clear_error(context, name: str, parameter: str) -
     check()
 
 
+def _malformed_values(annotation: str) -> list[tuple[str, Any]]:
+    """Values of the right type but impossible: NaN and -inf for a number, one item too
+    many for a fixed-length tuple of numbers."""
+    a = annotation.replace(" ", "")
+    values: list[tuple[str, Any]] = []
+    if a == "float" or a.startswith("float|"):
+        values += [("NaN", math.nan), ("-inf", -math.inf)]
+    if re.fullmatch(r"tuple\[(float|int)(,(float|int))+\]", a):
+        values.append(("one item too many", (0.0,) * (a.count(",") + 2)))
+    return values
+
+
+MALFORMED = [
+    pytest.param(name, p.name, id=f"{name}-{p.name}")
+    for name in WALKED
+    for p in _parameters(name)
+    if _malformed_values(str(p.annotation))
+]
+
+
+@pytest.mark.parametrize(("name", "parameter"), MALFORMED)
+def test_a_malformed_argument_is_a_clear_error(context, name: str, parameter: str) -> None:
+    annotation = str(_signature(name).parameters[parameter].annotation)
+    for label, value in _malformed_values(annotation):
+        function, args, kwargs = _call_with(context, name, parameter, value)
+        try:
+            function(*args, **kwargs)
+        except ACCEPTED as exc:
+            assert isinstance(exc, qp.QbssPinError) or _names_the_parameter(str(exc), parameter), (
+                f"{name}({parameter}={label}) raised {type(exc).__name__}: {exc}"
+            )
+        except Exception as exc:
+            pytest.fail(f"{name}({parameter}={label}) raised {type(exc).__name__}: {exc}")
+        else:
+            pytest.fail(f"{name}({parameter}={label}) accepted it")
+
+
 def test_a_nan_number_is_refused_where_a_physical_number_belongs(context) -> None:
     for name in ("DCMotor", "RigidObject", "ControlGains", "SimulationOptions"):
         for p in _parameters(name):

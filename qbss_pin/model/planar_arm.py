@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from qbss_pin.errors import JointLimitError, ModelError, UnreachablePoseError
+from qbss_pin.errors import JointLimitError, ModelError, ParameterError, UnreachablePoseError
 from qbss_pin.model import planar
 from qbss_pin.model.robot_loading import check_urdf_file
 from qbss_pin.utils.arguments import checked_arguments
@@ -92,6 +92,10 @@ class PlanarArm:
         path = Path(urdf_path)
         if elbow not in (1, -1):
             raise ModelError(f"elbow = {elbow!r} is invalid: use +1 or -1")
+        if not (math.isfinite(gravity) and gravity >= 0):
+            raise ParameterError(
+                f"gravity = {gravity!r} is invalid: a finite magnitude >= 0 [m/s^2]"
+            )
         model = _read_urdf(path)
         _check_serial_planar_3r(model, path)
         _check_link_inertias(model, path)

@@ -68,6 +68,10 @@ def planar_arm_urdf(
         )
     _check_positive("lengths", lengths)
     _check_positive("masses", masses)
+    if not (math.isfinite(pedestal_height) and pedestal_height >= 0):
+        raise ParameterError(
+            f"pedestal_height = {pedestal_height!r} is invalid: a finite height >= 0 [m]"
+        )
     r = ROD_RADIUS
     rgba = " ".join(f"{c:g}" for c in colour)
     out = [

@@ -9,7 +9,7 @@ solvers and ``RK45``/``DOP853`` its explicit ones, for non-stiff loops.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,6 +78,16 @@ class DivergenceLimits:
     max_condition_number: float = 1e4
     max_closure_residual: float = 1e-9
     max_controller_state: float = 1e9
+
+    def __post_init__(self) -> None:
+        """Every bound is a number > 0 (``math.inf``: no bound); NaN is refused."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ParameterError(
+                    f"DivergenceLimits.{f.name} = {value!r}: must be a number > 0 "
+                    "(math.inf for no limit)"
+                )
 
 
 @checked_arguments
@@ -159,6 +169,8 @@ class SimulationOptions:
             raise ParameterError(
                 f"SimulationOptions.mode = {self.mode!r}: valid modes are 'continuous', 'sampled'"
             )
+        if self.rate is not None:  # (ignored in continuous mode, but never a bad number)
+            positive("rate")
         if self.mode == "sampled":
             if self.rate is None:
                 raise ParameterError(

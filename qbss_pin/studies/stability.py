@@ -508,6 +508,9 @@ def stability_report(
         >>> round(report["sampled"]["predicted_k_internal_limit"], 2)  # doctest: +SKIP
         0.37
     """
+    for label, value in (("rate", rate), ("low", low), ("high", high), ("horizon", horizon)):
+        if not (math.isfinite(value) and value > 0):  # before any run starts
+            raise StabilityError(f"{label} = {value!r}: give a finite number > 0")
     out = Path(out_dir)
     report: dict[str, Any] = {
         "scenario": scenario.name,

@@ -8,6 +8,7 @@ limits, and a path that comes close to a singular configuration is warned about.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -15,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.control.trajectories import Trajectory
-from qbss_pin.errors import JointLimitError, UnreachablePoseError, WorkspaceError
+from qbss_pin.errors import JointLimitError, ParameterError, UnreachablePoseError, WorkspaceError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.studies.builders import build_cell, build_trajectory
 from qbss_pin.studies.scenario import Scenario
@@ -92,6 +93,9 @@ def check_workspace(
         >>> check.samples, round(check.max_condition_number, 1), check.worst_arm
         (2001, 4.8, 1)
     """
+    for name, value in (("step", step), ("condition_warning", condition_warning)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} = {value!r} is invalid: a finite number > 0")
     cell = cell if cell is not None else build_cell(scenario)
     trajectory = build_trajectory(scenario)
     offset = np.array(scenario.trajectory.initial_offset)

@@ -231,7 +231,7 @@ def build_animation_html(
     runs = named_results(results)
     if not runs:
         raise ViewerError("no results to animate")
-    if fps <= 0:
+    if not (math.isfinite(fps) and fps > 0):
         raise ViewerError(f"fps must be positive, got {fps}")
     window = _RecordingWindow()
     vis = meshcat.Visualizer(window=window)

@@ -37,6 +37,14 @@ class ParameterError(QbssPinError, ValueError):
     """
 
 
+class ArgumentTypeError(ParameterError, TypeError):
+    """An argument of a public call is of a type its parameter does not take.
+
+    The message names the call, the parameter, what it takes and what it got (see
+    :func:`~qbss_pin.utils.arguments.checked_arguments`). Also a ``TypeError``.
+    """
+
+
 class ModelError(QbssPinError):
     """A robot description (URDF) cannot be used as a planar 3-DOF arm.
 
@@ -141,7 +149,8 @@ class SimulationError(QbssPinError):
     The message says what went wrong and when.
 
     Attributes:
-        time: Simulated time at which the failure was detected [s].
+        time: Simulated time at which the failure was detected [s] (a plain ``float``, never
+            later than where the solver stopped).
         quantity: The quantity that failed (e.g. ``"currents"``, ``"object twist"``).
         result: The partial :class:`~qbss_pin.simulation.result.SimulationResult` up to the failure
             (saveable), or ``None`` if nothing was recorded.
@@ -170,7 +179,7 @@ class SimulationError(QbssPinError):
 
     def __init__(self, message: str, time: float, quantity: str, result: object = None) -> None:
         super().__init__(message)
-        self.time = time
+        self.time = float(time)  # a plain float, whatever the solver's scalar type
         self.quantity = quantity
         self.result = result
 

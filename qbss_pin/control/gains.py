@@ -17,6 +17,7 @@ import warnings
 from dataclasses import dataclass, fields
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 
 class GainConditionWarning(UserWarning):
@@ -33,6 +34,7 @@ class GainConditionWarning(UserWarning):
     """
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class ControlGains:
     """Scalar gains of (38)-(41) and (18), all > 0 (``k_internal`` >= 0).

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 #: Radius used for the visual cylinders and the (irrelevant) out-of-plane inertia [m].
 ROD_RADIUS = 0.03
@@ -31,6 +32,7 @@ def _check_positive(name: str, values: Sequence[float]) -> None:
             )
 
 
+@checked_arguments
 def planar_arm_urdf(
     name: str,
     lengths: Sequence[float],
@@ -66,6 +68,10 @@ def planar_arm_urdf(
         )
     _check_positive("lengths", lengths)
     _check_positive("masses", masses)
+    if not (math.isfinite(pedestal_height) and pedestal_height >= 0):
+        raise ParameterError(
+            f"pedestal_height = {pedestal_height!r} is invalid: a finite height >= 0 [m]"
+        )
     r = ROD_RADIUS
     rgba = " ".join(f"{c:g}" for c in colour)
     out = [
@@ -131,6 +137,7 @@ def planar_arm_urdf(
     return "\n".join(out)
 
 
+@checked_arguments
 def box_object_urdf(
     name: str,
     size: Sequence[float],

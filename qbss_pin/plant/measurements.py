@@ -14,10 +14,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class SensorNoise:
     """Sensor imperfections: Gaussian noise at ``rate``, a force bias, encoder quantisation.

@@ -9,7 +9,7 @@ solvers and ``RK45``/``DOP853`` its explicit ones, for non-stiff loops.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from qbss_pin.errors import (
     ParameterError,
 )
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 #: Continuous-mode solvers: ``BDF`` is qbss_pin's compiled port of SciPy's BDF, the others
@@ -39,6 +40,7 @@ class CompiledLawWarning(UserWarning):
     """A controller's compiled right-hand side disagreed with its ``evaluate``; not used."""
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class DivergenceLimits:
     """Bounds beyond which a run is declared diverged.
@@ -77,7 +79,18 @@ class DivergenceLimits:
     max_closure_residual: float = 1e-9
     max_controller_state: float = 1e9
 
+    def __post_init__(self) -> None:
+        """Every bound is a number > 0 (``math.inf``: no bound); NaN is refused."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ParameterError(
+                    f"DivergenceLimits.{f.name} = {value!r}: must be a number > 0 "
+                    "(math.inf for no limit)"
+                )
 
+
+@checked_arguments
 @dataclass(frozen=True)
 class SimulationOptions:
     """How to run a simulation.
@@ -162,6 +175,8 @@ class SimulationOptions:
             raise ParameterError(
                 f"SimulationOptions.mode = {self.mode!r}: valid modes are 'continuous', 'sampled'"
             )
+        if self.rate is not None:  # (ignored in continuous mode, but never a bad number)
+            positive("rate")
         if self.mode == "sampled":
             if self.rate is None:
                 raise ParameterError(

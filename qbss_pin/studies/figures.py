@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
-from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.simulation.result import SimulationResult, named_results
 from qbss_pin.studies.metrics import (
     desired_internal_force,
     signal_array,
@@ -45,6 +45,7 @@ from qbss_pin.studies.metrics import (
     true_uncertainty,
     velocity_estimation_error,
 )
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path
 
 Array = NDArray[np.float64]
@@ -106,8 +107,9 @@ def controller_style(name: str, names: Sequence[str] = ()) -> dict[str, str]:
     return dict(_EXTRA_STYLES[index % len(_EXTRA_STYLES)])
 
 
+@checked_arguments
 def plot_study(
-    results: Mapping[str, SimulationResult],
+    results: Mapping[str, SimulationResult] | Sequence[SimulationResult] | SimulationResult,
     folder: str | Path,
     formats: Sequence[str] = ("png",),
     only: Sequence[str] | None = None,
@@ -119,7 +121,9 @@ def plot_study(
     with ``weight_norm``; runs without samples are left out of every figure.
 
     Args:
-        results: Study ``{controller_name: SimulationResult}`` (completed or failed runs).
+        results: The runs (completed or failed): one result, ``{name: SimulationResult}``
+            (a study's) or a sequence of results (named by their controllers, made unique
+            when repeated: ``observer``, ``observer-2``).
         folder: Output folder (created if missing).
         formats: Image formats, from :data:`FORMATS`.
         only: Figure stems to draw (keys of :data:`FIGURE_CAPTIONS`); all by default.
@@ -130,6 +134,7 @@ def plot_study(
 
     Raises:
         ParameterError: An unknown format or figure name.
+        ResultTypeError: ``results`` is not in one of these forms (a ``TypeError``).
 
     Examples:
         >>> import tempfile
@@ -150,6 +155,7 @@ def plot_study(
     unknown = [stem for stem in wanted if stem not in FIGURE_CAPTIONS]
     if unknown:
         raise ParameterError(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURE_CAPTIONS)}")
+    results = named_results(results)
     folder = Path(folder)
     runs = {name: r for name, r in results.items() if len(r.t) > 0}
     names = list(results)

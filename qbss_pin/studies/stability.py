@@ -37,7 +37,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,7 @@ from qbss_pin.studies.builders import (
     simulation_options,
 )
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario, with_values
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
 Array = NDArray[np.float64]
@@ -780,6 +781,7 @@ def _gain_grid(low: float, high: float, n: int = 41) -> Array:
     return np.geomspace(low, high, n)
 
 
+@checked_arguments
 def stability_report(
     scenario: Scenario,
     out_dir: str | Path,
@@ -791,6 +793,7 @@ def stability_report(
     horizon: float = 1.0,
     sampled_controller: str | None = None,
     delay: int | None = None,
+    reference_gains: Mapping[str, float] | float | None = None,
 ) -> dict[str, Any]:
     """All stability numbers of a scenario; writes ``stability.json`` and ``stability.png``.
 
@@ -807,6 +810,11 @@ def stability_report(
         sampled_controller: Controller of the sampled-data analysis (default: the first).
         delay: Samples of computation delay of the sampled-data analysis (default: the
             scenario's ``simulation.delay_samples``).
+        reference_gains: Adaptation gain of the run whose path the frozen-time eigenvalues
+            follow when the run at the scenario's own gain diverges (see
+            :func:`frozen_time_eigenvalues`): one gain for every controller, or
+            ``{controller: gain}``; default (and for a controller not named): the
+            scenario's own gain, which must then be stable.
 
     Returns:
         A JSON-serialisable dict: per controller the scenario gain, the dominant frozen-time
@@ -830,6 +838,9 @@ def stability_report(
         >>> round(report["sampled"]["predicted_k_internal_limit"], 2)  # doctest: +SKIP
         0.37
     """
+    for label, value in (("rate", rate), ("low", low), ("high", high), ("horizon", horizon)):
+        if not (math.isfinite(value) and value > 0):  # before any run starts
+            raise StabilityError(f"{label} = {value!r}: give a finite number > 0")
     out = Path(out_dir)
     sampled_scenario = scenario
     scenario = continuous_twin(scenario)  # the continuous-time questions
@@ -857,15 +868,21 @@ def stability_report(
         grid = _gain_grid(low, high)
         curve = np.array([initial_max_real_part(scenario, name, g) for g in grid])
         curves[name] = (grid, curve)
-        times, ev_path = frozen_time_eigenvalues(scenario, name)
+        reference = (
+            reference_gains.get(name) if isinstance(reference_gains, Mapping) else reference_gains
+        )
+        times, ev_path = frozen_time_eigenvalues(scenario, name, reference_gain=reference)
         predicted_start = predicted_adaptation_gain_limit(
             scenario, name, low, high, whole_run=False
         )
-        predicted = predicted_adaptation_gain_limit(scenario, name, low, high)
+        predicted = predicted_adaptation_gain_limit(
+            scenario, name, low, high, reference_gain=reference
+        )
         simulated = largest_stable_adaptation_gain(scenario, name, low, high, horizon)
         report["controllers"][name] = {
             "scenario_gain": own,
             "predicted_gain_limit_at_t0": predicted_start,
+            "reference_gain": own if reference is None else float(reference),
             "dominant_eigenvalue_at_t0": table,
             "path_times_s": times.tolist(),
             "path_max_real_part_per_s": np.asarray(max_real_part(ev_path)).tolist(),

@@ -135,8 +135,8 @@ def test_the_reference_gain_option_reaches_the_report(monkeypatch, tmp_path):
 
     seen = {}
 
-    def fake_report(scenario, out, controllers, rate, reference_gains):
-        seen.update(controllers=controllers, reference_gains=reference_gains)
+    def fake_report(scenario, out, controllers, rate, reference_gains, delay):
+        seen.update(controllers=controllers, reference_gains=reference_gains, delay=delay)
         return {}
 
     monkeypatch.setattr(stability, "stability_report", fake_report)
@@ -147,6 +147,9 @@ def test_the_reference_gain_option_reaches_the_report(monkeypatch, tmp_path):
     assert seen["reference_gains"] == {"full": 3e5, "observer": 200.0, "full-filtered": 200.0}
     args = _stability_args("--controller", "observer", "--out", str(tmp_path))
     assert args.func(args) == 0 and seen["reference_gains"] is None  # the scenario's own
+    assert seen["delay"] is None  # the scenario's simulation.delay_samples
+    args = _stability_args("--delay", "1", "--out", str(tmp_path))
+    assert args.func(args) == 0 and seen["delay"] == 1
 
 
 @pytest.mark.parametrize(

@@ -18,6 +18,8 @@ from qbss_pin.control.kernels import digital_internal_force
 from qbss_pin.control.trajectories import Trajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.motor import DCMotor
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -58,7 +60,8 @@ def internal_force_demand(
     return internal
 
 
-def internal_force_sample_bound(motor: object, rate: float) -> tuple[float, float]:
+@checked_arguments
+def internal_force_sample_bound(motor: DCMotor, rate: float) -> tuple[float, float]:
     """``(a, K_I limit)`` of the paper's law (18) sampled at ``rate`` [Hz] with a zero-order hold.
 
     The one-sample model of the motor electrics and the rigid grasp: a held voltage step
@@ -81,8 +84,10 @@ def internal_force_sample_bound(motor: object, rate: float) -> tuple[float, floa
         >>> round(a, 3), round(limit, 3)
         (0.717, 0.373)
     """
-    a = math.exp(-motor.resistance / (rate * motor.inductance))  # type: ignore[attr-defined]
-    b = motor.joint_torque_per_ampere / motor.resistance  # type: ignore[attr-defined]
+    if not (math.isfinite(rate) and rate > 0):
+        raise ParameterError(f"rate = {rate!r} [Hz]: must be finite and > 0")
+    a = math.exp(-motor.resistance / (rate * motor.inductance))
+    b = motor.joint_torque_per_ampere / motor.resistance
     return a, (1.0 + a) / ((1.0 - a) * b)
 
 
@@ -138,6 +143,7 @@ def one_sample_internal_force_matrix(
     return M
 
 
+@checked_arguments
 class DigitalInternalForceLaw:
     """A sampled-data internal-force law: PI plus double integral on the one-sample model.
 
@@ -184,6 +190,10 @@ class DigitalInternalForceLaw:
                 raise ParameterError(
                     f"internal-force gain {name} = {value!r}: must be finite and >= 0"
                 )
+        if voltage_limit is not None and not (math.isfinite(voltage_limit) and voltage_limit > 0):
+            raise ParameterError(
+                f"voltage_limit = {voltage_limit!r} [V]: must be finite and > 0, or None"
+            )
         self.k_p, self.k_i, self.k_ii = float(k_p), float(k_i), float(k_ii)
         self.voltage_limit = voltage_limit
         #: The rate [Hz] and delay [samples] the gains were designed for (:meth:`design`).

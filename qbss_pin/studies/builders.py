@@ -308,6 +308,7 @@ def build_controller(
     )
 
 
+@checked_arguments
 def build_internal_force_law(
     scenario: Scenario, cell: CooperativeCell
 ) -> DigitalInternalForceLaw | None:

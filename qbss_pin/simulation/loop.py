@@ -131,6 +131,9 @@ class _Loop:
             self._law_reference = None if rows is None else (rows[0], rows[1], rows[2])
             self._write_disturbance = _disturbance_writer(plant, ws[TAU_D])
         self._share_samples = options.mode == "sampled"
+        #: The sampled loop's plant RK4 (``sampled._PlantRK4``), made at its first sample;
+        #: False when the plant needs the general one.
+        self._plant_rk4: Any = None
 
     @staticmethod
     def _compiled_law(plant: CooperativePlant, controller: Controller) -> CompiledLaw | None:

@@ -39,11 +39,18 @@ from qbss_pin.plant.cooperative_plant import (
 from qbss_pin.simulation.kernels.loop import (
     loop_rate_into,
 )
+from qbss_pin.model.kernels import velocity_buffers
 from qbss_pin.simulation.kernels.stepping import (
+    RK4_Q,
+    RK4_STAGE,
+    RK4_Y,
     all_finite,
     axpy,
     euler_state,
     rk4_combine,
+    rk4_stage,
+    rk4_start,
+    rk4_workspace,
 )
 from qbss_pin.simulation.loop import (
     _NO_STATES,
@@ -53,6 +60,7 @@ from qbss_pin.simulation.options import (
     SimulationOptions,
 )
 from qbss_pin.simulation.progress import _Progress
+from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
 #: Growth rate [1/s] of the linearised one-sample map above which the sampled-data loop is
@@ -82,6 +90,89 @@ def _rk4_plant(
     return y
 
 
+class _PlantRK4:
+    """The plant's RK4 under held voltages, one compiled call per stage: :func:`_rk4_plant`.
+
+    Each stage is the Pinocchio calls of the stage state (the cell's chain terms) and one
+    call of :func:`~qbss_pin.simulation.kernels.stepping.rk4_stage`, which computes the
+    stage's ``dy/dt`` with the plant's kernel, the next stage state and its inverse
+    kinematics; the state, the stages and the joint angles stay in one workspace. The same
+    operations in the same order as :func:`_rk4_plant` on
+    :meth:`~qbss_pin.plant.cooperative_plant.CooperativePlant.state_derivative`: bitwise
+    the same states, and the same errors at an unreachable or singular stage state.
+    For a plant whose :meth:`usable` is false (a subclass that changes its dynamics, or
+    motor current limits, which clip the voltages at each stage) the engine keeps
+    :func:`_rk4_plant`.
+    """
+
+    def __init__(self, plant: CooperativePlant) -> None:
+        ws = self._ws = rk4_workspace(plant._motor_table, plant._ik_table, plant._constants)
+        self._y = ws[RK4_Y : RK4_Y + 12]
+        self._stage_state = ws[RK4_STAGE : RK4_STAGE + 12]
+        self._q = ws[RK4_Q : RK4_Q + 6]
+        self._velocity = velocity_buffers()
+        self._chain_terms = plant.cell._chain_terms
+        self._ik = plant.cell.ik
+        self._disturbance_at = plant.disturbance_at
+        # the shipped disturbances write tau_d(t) into an array: the values __call__ returns
+        self._write_disturbance = getattr(plant.disturbance, "write_into", None)
+        self._tau_d = np.zeros(6)
+
+    @staticmethod
+    def usable(plant: CooperativePlant) -> bool:
+        """Whether this stepper reproduces :func:`_rk4_plant` for ``plant``."""
+        names = ("state_derivative", "disturbance_at", "drive_voltages")
+        return (
+            uses_definitions_of(plant, CooperativePlant, names)
+            and not any(name in vars(plant) for name in names)
+            and plant._current_band is None
+        )
+
+    def integrate(
+        self, t: float, y: Array, v: Array, h: float, steps: int, k1_first: Array,
+        qd: Array = _NO_STATES,
+    ) -> Array:  # fmt: skip
+        """:func:`_rk4_plant`: ``steps`` RK4 steps of ``h`` [s] from ``(t, y)`` under ``v`` [V].
+
+        ``k1_first`` is ``dy/dt`` at ``(t, y)`` (the first stage of the first step); with
+        ``qd`` (6,) [rad/s] (the joint rates of ``y``) its current rates are first replaced
+        by those of ``v``.
+
+        Returns:
+            The plant state after the steps (12,): a view of the workspace, valid until the
+            next call.
+        """
+        ws = self._ws
+        reached, first = rk4_start(y, k1_first, qd, v, h, ws), 1
+        stage_state, q, velocity = self._stage_state, self._q, self._velocity
+        block = velocity.block
+        chain_terms, write, tau_d = self._chain_terms, self._write_disturbance, self._tau_d
+        for step in range(steps):
+            last = step == steps - 1
+            for stage in range(first, 4):
+                if not reached:  # raises UnreachablePoseError naming the arm and the shortfall
+                    self._ik(stage_state[0:3])
+                M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+                at = t if stage == 0 else (t + 0.5 * h if stage < 3 else t + h)
+                if write is None:
+                    tau_d = self._disturbance_at(at)
+                elif stage != 2:  # stage 2 shares stage 1's time
+                    write(at, tau_d)
+                reached = rk4_stage(block, M, nle, bias1, bias2, tau_d, ws,
+                                    4 if last and stage == 3 else stage)  # fmt: skip
+            first = 0
+            t += h
+        return self._y
+
+
+def _plant_rk4(loop: _Loop) -> _PlantRK4 | None:
+    """The loop's :class:`_PlantRK4` (made at its first use), or None if it cannot be used."""
+    stepper = loop._plant_rk4
+    if stepper is None:
+        stepper = loop._plant_rk4 = _PlantRK4(loop.plant) if _PlantRK4.usable(loop.plant) else False
+    return stepper or None
+
+
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
     """One controller period of the sampled loop: ZOH voltages, RK4 plant, Euler controller."""
     return _sample_step(loop, t, Y, period, substeps)[0]
@@ -100,6 +191,15 @@ def _sample_step(
     compiled = loop.compiled_sample(t, Y)
     if compiled is not None:  # the controller's law in one compiled call (bitwise the same)
         k1, v, dz = compiled
+        stepper = _plant_rk4(loop)
+        if stepper is not None:  # the same numbers, in fewer calls
+            # with a delay, dI/dt under the held voltages at the joint rates the compiled
+            # call left in the plant's scratch (as below)
+            qd = _NO_STATES if held is None else loop._scratch.velocity.qd
+            v_plant = v if held is None else held
+            y_next = stepper.integrate(t, y, v_plant, period / substeps, substeps, k1, qd)
+            loop.n_rhs += 4 * substeps - 1
+            return euler_state(y_next, z, period, dz), v
         if held is not None:  # dI/dt under the held voltages, as the general path gives it
             k1 = k1.copy()
             # the compiled call left the joint rates at (t, y) in the plant's scratch
@@ -130,7 +230,11 @@ def _sample_step(
         k1 = np.empty(N_STATES)
         drive = loop.plant.drive_voltages(v_plant, mech.qd)  # the current limits
         loop_rate_into(y, mech.xdd_o, mech.qd, drive, _NO_STATES, loop._motor_table, k1)
-    y_next = _rk4_plant(loop.plant, t, y, v_plant, period / substeps, substeps, k1)
+    stepper = _plant_rk4(loop) if k1 is not None else None
+    if stepper is not None:
+        y_next = stepper.integrate(t, y, v_plant, period / substeps, substeps, k1)
+    else:
+        y_next = _rk4_plant(loop.plant, t, y, v_plant, period / substeps, substeps, k1)
     loop.n_rhs += 4 * substeps - (k1 is not None)
     if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
         return np.concatenate([y_next, z + period * dz]), v

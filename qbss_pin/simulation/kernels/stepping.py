@@ -11,6 +11,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from qbss_pin.model.kernels import closed_chain_ik_into
+from qbss_pin.plant.kernels import plant_state_rate_block
+from qbss_pin.simulation.kernels.loop import loop_rate_into
+
 Array = NDArray[np.float64]
 
 
@@ -78,3 +82,130 @@ def state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pra
     for k in range(12, Y.shape[0]):
         controller_state = max(controller_state, abs(Y[k]))
     return total, np.hypot(Y[3], Y[4]), abs(Y[5]), current, controller_state
+
+
+# ---------------------------------------------------------------------- RK4 of the plant
+# The plant's RK4 step under held voltages (sampled data), one compiled call per stage after
+# its Pinocchio calls: the stage's dy/dt (the plant's own kernel), the next stage state (as
+# ``axpy``) or the combination (as ``rk4_combine``), and the inverse kinematics of the state
+# the next Pinocchio calls read. Bit for bit ``sampled._rk4_plant`` on
+# ``CooperativePlant.state_derivative``, with three calls fewer per stage.
+#
+# Workspace layout (``rk4_workspace``): the step h [s] (1), the columns of the IK table (1),
+# the state at the start of the step ``y`` (12), the stage state (12), the stages k1..k4
+# (4 x 12), the held voltages (6) [V], the joint angles of the stage state (6) [rad] (what
+# Pinocchio reads), the IK's elbow cosines (2), the motor table (4 x 6), then the IK table
+# (2 x columns) and the cell's kernel constants.
+RK4_Y = 2
+RK4_STAGE = RK4_Y + 12
+RK4_K = RK4_STAGE + 12
+RK4_V = RK4_K + 48
+RK4_Q = RK4_V + 6
+_RK4_COS = RK4_Q + 6
+_RK4_MOTORS = _RK4_COS + 2
+_RK4_IK = _RK4_MOTORS + 24
+
+
+def rk4_workspace(motors: Array, ik_table: Array, constants: Array) -> Array:
+    """A plant RK4 workspace (layout above) for a plant's motor table, IK table and constants."""
+    header = np.zeros(_RK4_MOTORS)
+    header[1] = ik_table.shape[1]
+    return np.concatenate([header, np.ravel(motors), np.ravel(ik_table), np.ravel(constants)])
+
+
+@njit(cache=True)
+def _rk4_stage_ik(ws: Array) -> bool:  # pragma: no cover - compiled
+    """The inverse kinematics of the stage state into the joint angles; whether both reach."""
+    columns = int(ws[1])
+    table = ws[_RK4_IK : _RK4_IK + 2 * columns].reshape(2, columns)
+    return closed_chain_ik_into(
+        ws[RK4_STAGE : RK4_STAGE + 12], table, ws[RK4_Q : RK4_Q + 6], ws[_RK4_COS : _RK4_COS + 2]
+    )
+
+
+@njit(cache=True)
+def rk4_start(
+    y: Array, k1: Array, qd: Array, v: Array, h: float, ws: Array
+) -> bool:  # pragma: no cover - compiled
+    """Start an RK4 step at ``y`` whose first stage ``k1`` (12,) is known; stage 2's state.
+
+    With ``qd`` (6,) [rad/s] given (not empty), ``k1``'s current rates are those of the
+    voltages ``v`` (``loop_rate_into`` at the joint rates ``qd`` of ``y``, as the delayed
+    loop replaces them); otherwise ``k1`` is taken as it is. Then the stage state
+    ``y + (h / 2) k1`` (as ``axpy``) and its IK.
+
+    Returns:
+        Whether both arms reach the stage state.
+    """
+    ws[0] = h
+    for i in range(12):
+        ws[RK4_Y + i] = y[i]
+        ws[RK4_K + i] = k1[i]
+    for i in range(6):
+        ws[RK4_V + i] = v[i]
+    k = ws[RK4_K : RK4_K + 12]
+    if qd.shape[0]:
+        motors = ws[_RK4_MOTORS : _RK4_IK].reshape(4, 6)
+        loop_rate_into(ws[RK4_Y : RK4_Y + 12], k[3:6], qd, ws[RK4_V : RK4_V + 6], np.empty(0),
+                       motors, k)  # fmt: skip
+    a = 0.5 * h
+    for i in range(12):
+        ws[RK4_STAGE + i] = ws[RK4_Y + i] + a * k[i]
+    return _rk4_stage_ik(ws)
+
+
+@njit(cache=True)
+def rk4_stage(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    tau_d: Array,
+    ws: Array,
+    stage: int,
+) -> bool:  # pragma: no cover - compiled
+    """One RK4 stage of the plant at the stage state, from its Pinocchio terms.
+
+    ``k_(stage + 1) = dy/dt`` at the stage state (``plant_state_rate_block``, the held
+    voltages, ``tau_d`` (6,) [N m] at the stage's time); then, for ``stage`` 0 and 1, the
+    stage state ``y + (h / 2) k`` and for 2 ``y + h k`` (as ``axpy``); for 3 and 4 the step
+    ``y + (h / 6) (k1 + 2 k2 + 2 k3 + k4)`` (as ``rk4_combine``) into ``y``, and for 3 (another
+    step follows) the stage state set to it. The IK of the new stage state follows (not for 4).
+
+    Args:
+        velocity: The velocity block of the stage state.
+        M: Joint-space inertia from ``crba``.
+        h: Nonlinear effects ``C qd + G`` [N m].
+        bias1: Classical acceleration (6,) of end effector 1 at ``qdd = 0``.
+        bias2: Same for end effector 2.
+        tau_d: Disturbance torques (6,) [N m] at the stage's time.
+        ws: The RK4 workspace.
+        stage: 0-3 as above; 4 is stage 3 of the last step.
+
+    Returns:
+        Whether both arms reach the new stage state (true for 4).
+    """
+    s = 3 if stage == 4 else stage
+    k = ws[RK4_K + 12 * s : RK4_K + 12 * s + 12]
+    columns = int(ws[1])
+    constants = ws[_RK4_IK + 2 * columns :]
+    motors = ws[_RK4_MOTORS:_RK4_IK].reshape(4, 6)
+    plant_state_rate_block(velocity, M, h, bias1, bias2, ws[RK4_STAGE : RK4_STAGE + 12],
+                           ws[RK4_V : RK4_V + 6], tau_d, constants, motors, k)  # fmt: skip
+    step = ws[0]
+    if s < 3:
+        a = step if s == 2 else 0.5 * step
+        for i in range(12):
+            ws[RK4_STAGE + i] = ws[RK4_Y + i] + a * k[i]
+        return _rk4_stage_ik(ws)
+    c = step / 6.0
+    for i in range(12):
+        y_i = ws[RK4_Y + i] + c * (
+            ws[RK4_K + i] + 2.0 * ws[RK4_K + 12 + i] + 2.0 * ws[RK4_K + 24 + i] + k[i]
+        )
+        ws[RK4_Y + i] = y_i
+        ws[RK4_STAGE + i] = y_i
+    if stage == 4:
+        return True
+    return _rk4_stage_ik(ws)

@@ -32,6 +32,7 @@ from qbss_pin.errors import (
     SingularityError,
     UnreachablePoseError,
 )
+from qbss_pin.model.kernels import velocity_buffers
 from qbss_pin.plant.cooperative_plant import (
     N_STATES,
     CooperativePlant,
@@ -39,7 +40,6 @@ from qbss_pin.plant.cooperative_plant import (
 from qbss_pin.simulation.kernels.loop import (
     loop_rate_into,
 )
-from qbss_pin.model.kernels import velocity_buffers
 from qbss_pin.simulation.kernels.stepping import (
     RK4_Q,
     RK4_STAGE,
@@ -48,6 +48,7 @@ from qbss_pin.simulation.kernels.stepping import (
     axpy,
     euler_state,
     rk4_combine,
+    rk4_last_stage,
     rk4_stage,
     rk4_start,
     rk4_workspace,
@@ -130,23 +131,41 @@ class _PlantRK4:
 
     def integrate(
         self, t: float, y: Array, v: Array, h: float, steps: int, k1_first: Array,
-        qd: Array = _NO_STATES,
+        qd: Array = _NO_STATES, euler: tuple[Array, float, Array] | None = None,
     ) -> Array:  # fmt: skip
         """:func:`_rk4_plant`: ``steps`` RK4 steps of ``h`` [s] from ``(t, y)`` under ``v`` [V].
 
         ``k1_first`` is ``dy/dt`` at ``(t, y)`` (the first stage of the first step); with
         ``qd`` (6,) [rad/s] (the joint rates of ``y``) its current rates are first replaced
-        by those of ``v``.
+        by those of ``v``. ``euler = (z, period, dz)``: the controller's states, the period
+        [s] and their rates, advanced by forward Euler in the last stage's call.
 
         Returns:
-            The plant state after the steps (12,): a view of the workspace, valid until the
-            next call.
+            With ``euler``, the next loop state ``[y_next, z + period dz]`` (a new array, as
+            ``euler_state`` gives); otherwise the plant state after the steps (12,), a view of
+            the workspace, valid until the next call.
         """
         ws = self._ws
         reached, first = rk4_start(y, k1_first, qd, v, h, ws), 1
         stage_state, q, velocity = self._stage_state, self._q, self._velocity
         block = velocity.block
         chain_terms, write, tau_d = self._chain_terms, self._write_disturbance, self._tau_d
+        if steps == 1 and write is not None and euler is not None:  # 1 kHz: stages 2-4, unrolled
+            if not reached:  # raises UnreachablePoseError naming the arm and the shortfall
+                self._ik(stage_state[0:3])
+            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+            write(t + 0.5 * h, tau_d)
+            if not rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, 1):
+                self._ik(stage_state[0:3])
+            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)  # the same time
+            if not rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, 2):
+                self._ik(stage_state[0:3])
+            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+            write(t + h, tau_d)
+            z, period, dz = euler
+            out = np.empty(N_STATES + len(z))
+            rk4_last_stage(block, M, nle, bias1, bias2, tau_d, ws, z, period, dz, out)
+            return out
         for step in range(steps):
             last = step == steps - 1
             for stage in range(first, 4):
@@ -158,11 +177,18 @@ class _PlantRK4:
                     tau_d = self._disturbance_at(at)
                 elif stage != 2:  # stage 2 shares stage 1's time
                     write(at, tau_d)
-                reached = rk4_stage(block, M, nle, bias1, bias2, tau_d, ws,
-                                    4 if last and stage == 3 else stage)  # fmt: skip
+                if last and stage == 3:
+                    if euler is None:
+                        rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, 4)
+                        return self._y
+                    z, period, dz = euler
+                    out = np.empty(N_STATES + len(z))
+                    rk4_last_stage(block, M, nle, bias1, bias2, tau_d, ws, z, period, dz, out)
+                    return out
+                reached = rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, stage)
             first = 0
             t += h
-        return self._y
+        raise AssertionError("unreachable: steps >= 1")  # pragma: no cover
 
 
 def _plant_rk4(loop: _Loop) -> _PlantRK4 | None:
@@ -183,7 +209,8 @@ def _sample_step(
 ) -> tuple[Array, Array]:
     """One controller period: ``(Y_next, v)``, ``v`` the voltages computed at this sample.
 
-    ``v`` (6,) [V] is the controller's output within the voltage limit. The plant is driven
+    ``v`` (6,) [V] is the controller's output within the voltage limit, a new array (the
+    delay queue keeps it). The plant is driven
     over the period by ``held`` (the voltages computed ``delay_samples`` periods ago) when
     given, else by ``v`` (no delay).
     """
@@ -197,9 +224,10 @@ def _sample_step(
             # call left in the plant's scratch (as below)
             qd = _NO_STATES if held is None else loop._scratch.velocity.qd
             v_plant = v if held is None else held
-            y_next = stepper.integrate(t, y, v_plant, period / substeps, substeps, k1, qd)
+            Y_next = stepper.integrate(t, y, v_plant, period / substeps, substeps, k1, qd,
+                                       (z, period, dz))  # fmt: skip
             loop.n_rhs += 4 * substeps - 1
-            return euler_state(y_next, z, period, dz), v
+            return Y_next, v
         if held is not None:  # dI/dt under the held voltages, as the general path gives it
             k1 = k1.copy()
             # the compiled call left the joint rates at (t, y) in the plant's scratch
@@ -237,8 +265,8 @@ def _sample_step(
         y_next = _rk4_plant(loop.plant, t, y, v_plant, period / substeps, substeps, k1)
     loop.n_rhs += 4 * substeps - (k1 is not None)
     if dz.shape != z.shape:  # what NumPy broadcasting accepted (e.g. a scalar dz)
-        return np.concatenate([y_next, z + period * dz]), v
-    return euler_state(y_next, z, period, dz), v
+        return np.concatenate([y_next, z + period * dz]), np.array(v, dtype=float)
+    return euler_state(y_next, z, period, dz), np.array(v, dtype=float)  # v may be reused
 
 
 def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _Progress) -> None:
@@ -266,7 +294,7 @@ def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _
             else:
                 Y, v = _sample_step(loop, t, Y, period, substeps, held)
                 queue.popleft()
-                queue.append(np.array(v, dtype=float))  # a copy: v may be a reused buffer
+                queue.append(v)  # a new array (_sample_step)
         except UnreachablePoseError as exc:
             raise LoopClosureError(
                 f"loop closure lost between t = {t:.6g} s and {t + period:.6g} s: {exc}",

@@ -145,7 +145,7 @@ def rk4_start(
         ws[RK4_V + i] = v[i]
     k = ws[RK4_K : RK4_K + 12]
     if qd.shape[0]:
-        motors = ws[_RK4_MOTORS : _RK4_IK].reshape(4, 6)
+        motors = ws[_RK4_MOTORS:_RK4_IK].reshape(4, 6)
         loop_rate_into(ws[RK4_Y : RK4_Y + 12], k[3:6], qd, ws[RK4_V : RK4_V + 6], np.empty(0),
                        motors, k)  # fmt: skip
     a = 0.5 * h
@@ -209,3 +209,29 @@ def rk4_stage(
     if stage == 4:
         return True
     return _rk4_stage_ik(ws)
+
+
+@njit(cache=True)
+def rk4_last_stage(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    tau_d: Array,
+    ws: Array,
+    z: Array,
+    period: float,
+    dz: Array,
+    out: Array,
+) -> None:  # pragma: no cover - compiled
+    """:func:`rk4_stage` 4 (the last stage of the last step), then ``euler_state`` into ``out``.
+
+    ``out`` (12 + n,) receives ``[y_next, z + period dz]``: the next loop state of a sample
+    (the plant by RK4, the controller's states ``z`` (n,) by forward Euler).
+    """
+    rk4_stage(velocity, M, h, bias1, bias2, tau_d, ws, 4)
+    for i in range(12):
+        out[i] = ws[RK4_Y + i]
+    for i in range(z.shape[0]):
+        out[12 + i] = z[i] + period * dz[i]

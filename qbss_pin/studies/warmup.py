@@ -33,6 +33,7 @@ from qbss_pin.control.pd_controller import TaskSpacePID
 from qbss_pin.plant.measurements import Measurements
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.options import SimulationOptions
+from qbss_pin.simulation.sampled import _rk4_plant
 from qbss_pin.studies.builders import (
     build_cell,
     build_plant,
@@ -165,6 +166,9 @@ def _workload() -> None:
     simulate(plant, pid, y0, sampled_options)
     simulate(plant, _GeneralPID(cell, build_trajectory(continuous), k_internal=0.3), y0,
              sampled_options)  # a user's controller: the general path  # fmt: skip
+    # the plain RK4 of the sampled loop, for plants with motor current limits or dynamics of
+    # their own (the shipped plant takes the fused stepper, sampled._PlantRK4)
+    _rk4_plant(plant, 0.0, y0, plant.holding_voltages(y0), 1e-3, 1)
     x_o = y0[:3]
     q = cell.ik(x_o)
     tau = cell.holding_torques(x_o, q)

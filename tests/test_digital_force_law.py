@@ -183,3 +183,27 @@ def test_stability_report_analyses_the_digital_law(tmp_path):
         early = float(np.max(F[(result.t >= 0.1) & (result.t < 0.2)]))
         late = float(np.max(F[result.t >= result.t[-1] - 0.1]))
         assert (ok and late < 0.5 * early) == decays, (factor, ok, early, late)
+
+
+def test_the_compiled_projector_is_the_cells():
+    from qbss_pin.control.kernels import internal_force_projector_into
+
+    cell = qp.CooperativeCell.default()
+    P = np.empty((6, 6))
+    rng = np.random.default_rng(3)
+    for phi in rng.uniform(-math.pi, math.pi, 8):
+        internal_force_projector_into(float(phi), np.ravel(cell.grasp_offsets), P)
+        np.testing.assert_allclose(P, cell.internal_force_projector([0.0, 1.6, phi]), atol=1e-14)
+    # grasp points off the object's axis: against J_o written out
+    offsets = np.array([-0.3, 0.05, 0.2, -0.02])
+    phi = 0.7
+    internal_force_projector_into(phi, offsets, P)
+    R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+    J = np.vstack(
+        [
+            [[1.0, 0.0, -rho[1]], [0.0, 1.0, rho[0]], [0.0, 0.0, 1.0]]
+            for rho in (R @ offsets[:2], R @ offsets[2:])
+        ]
+    )
+    np.testing.assert_allclose(P, np.eye(6) - J @ np.linalg.solve(J.T @ J, J.T), atol=1e-14)
+    np.testing.assert_allclose(P @ P, P, atol=1e-14)

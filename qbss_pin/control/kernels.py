@@ -240,6 +240,7 @@ def internal_force_projector_into(
     ``rho_i = R(phi) r_i`` and ``J_oi = [[1, 0, -rho_iy], [0, 1, rho_ix], [0, 0, 1]]``.
     """
     c, s = math.cos(phi), math.sin(phi)
+    # J_o's third column (rows x, y of each arm): -rho_iy, rho_ix; the rest is [I; I]
     J = np.zeros((6, 3))
     for i in range(2):
         rx, ry = offsets[2 * i], offsets[2 * i + 1]
@@ -248,12 +249,26 @@ def internal_force_projector_into(
         J[3 * i + 2, 2] = 1.0
         J[3 * i, 2] = -(s * rx + c * ry)
         J[3 * i + 1, 2] = c * rx - s * ry
-    A = J.T @ J
-    X = np.linalg.solve(A, J.T)  # (3, 6)
-    H = J @ X
+    # A = J_o^T J_o = [[2, 0, p], [0, 2, q], [p, q, r]], inverted by its cofactors
+    p = J[0, 2] + J[3, 2]
+    q = J[1, 2] + J[4, 2]
+    r = 2.0 + J[0, 2] * J[0, 2] + J[1, 2] * J[1, 2] + J[3, 2] * J[3, 2] + J[4, 2] * J[4, 2]
+    det = 2.0 * (2.0 * r - q * q) - p * (2.0 * p)
+    inv = np.empty((3, 3))
+    inv[0, 0] = (2.0 * r - q * q) / det
+    inv[0, 1] = inv[1, 0] = (p * q) / det
+    inv[0, 2] = inv[2, 0] = -(2.0 * p) / det
+    inv[1, 1] = (2.0 * r - p * p) / det
+    inv[1, 2] = inv[2, 1] = -(2.0 * q) / det
+    inv[2, 2] = 4.0 / det
+    X = np.empty((6, 3))  # J A^-1
+    for a in range(6):
+        for k in range(3):
+            X[a, k] = J[a, 0] * inv[0, k] + J[a, 1] * inv[1, k] + J[a, 2] * inv[2, k]
     for a in range(6):
         for b in range(6):
-            P[a, b] = (1.0 if a == b else 0.0) - H[a, b]
+            h = X[a, 0] * J[b, 0] + X[a, 1] * J[b, 1] + X[a, 2] * J[b, 2]
+            P[a, b] = (1.0 if a == b else 0.0) - h
 
 
 @njit(cache=True)

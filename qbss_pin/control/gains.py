@@ -85,7 +85,7 @@ class ControlGains:
                 f"mu = {self.mu:g} break the paper's stability proof: {'; '.join(broken)}; the "
                 f"loop may still be stable (check it with qbss-pin stability)",
                 GainConditionWarning,
-                stacklevel=3,
+                stacklevel=4,  # past __post_init__, __init__ and the argument check
             )
 
     def proof_conditions(self) -> list[str]:

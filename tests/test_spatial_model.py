@@ -488,3 +488,33 @@ def test_the_voltage_map_puts_u_on_the_object_and_the_posture_projector_spares_i
     assert np.allclose(ur5.null_space_projector(ur5.ik(ur5_nominal)), 0.0, atol=1e-10)
     with pytest.raises(ParameterError, match="u must have shape"):
         cell.task_space_voltages(q, pose, np.zeros(3), F_Ic)
+
+
+def test_the_shared_voltage_map_and_twist_error_agree_with_each_cells_own(ur5_pair):
+    """Protocol step 1: ``voltage_map`` takes a pose on both cells; planar numbers unchanged."""
+    planar, spatial_planar, in_plane = _planar_and_spatial()
+    rng = np.random.default_rng(11)
+    x = np.array([0.05, 1.62, 0.15])
+    q = planar.ik(x)
+    u, F_Ic = rng.normal(size=3), planar.internal_force(x, rng.normal(size=6))
+    v = planar.voltage_map(q, x, u, F_Ic)
+    assert np.array_equal(v, planar.task_space_voltages(q, x[2], u, F_Ic))
+    assert np.array_equal(v, planar.task_space_voltages_from_jacobians(
+        planar.planar_jacobians(q), x[2], u, F_Ic))  # fmt: skip
+    # the same voltages from the spatial cell of the same arms (planar u = D u_spatial)
+    D2 = np.kron(np.eye(2), _D)
+    pose = _spatial_pose(in_plane, x)
+    assert np.allclose(spatial_planar.voltage_map(q, pose, _D @ u, D2 @ F_Ic), v, atol=1e-12)
+    assert np.array_equal(planar.internal_wrench(x, F_Ic), planar.internal_force(x, F_Ic))
+    xd, xd_d = rng.normal(size=3), rng.normal(size=3)
+    assert np.array_equal(planar.twist_error(xd, xd_d), xd - xd_d)
+    assert np.allclose(_D @ spatial_planar.twist_error(_D @ xd, _D @ xd_d), xd - xd_d)
+    cell, nominal = ur5_pair
+    q6 = cell.ik(nominal)
+    u6, F6 = rng.normal(size=6), cell.internal_wrench(nominal, rng.normal(size=12))
+    assert np.array_equal(cell.voltage_map(q6, nominal, u6, F6),
+                          cell.task_space_voltages(q6, nominal, u6, F6))  # fmt: skip
+    V, V_d = rng.normal(size=6), rng.normal(size=6)
+    assert np.array_equal(cell.twist_error(V, V_d), V - V_d)
+    with pytest.raises(ParameterError, match="twist"):
+        cell.twist_error(V[:3], V_d)

@@ -9,6 +9,10 @@ against it takes either (docs/spatial-cells-design.md, section 2). ``k = n_task`
 - :meth:`CellModel.pose_error` is the tracking error ``e`` (k,) of the laws: ``x_o - x_d`` for
   the planar cell (as the planar laws compute it, unwrapped), ``[p - p_d; log3(R R_d^T)]`` on
   the task axes for the spatial one (the rotation error in world axes);
+- :meth:`CellModel.twist_error` is the error rate ``e_dot`` (k,) the laws use: the twist
+  difference (world axes), the exact rate of ``e`` at zero error;
+- :meth:`CellModel.voltage_map` is the voltage map (17) at a pose: ``v = J_e^T F_Ic +
+  J_e^T G^+ u`` (n,) [V] (the planar cell reads ``phi`` from its pose);
 - :meth:`CellModel.grasp_jacobian` maps the object twist to the two end-effector twists
   (2k x k); its transpose is the grasp matrix of wrenches.
 """
@@ -62,3 +66,12 @@ class CellModel(Protocol):
 
     def internal_wrench_projector(self, pose: Any) -> Array:
         """``I - G^+ G`` (2k x 2k) with ``G = J_o^T``."""
+
+    def internal_wrench(self, pose: Any, F: ArrayLike) -> Array:
+        """``F_I = (I - G^+ G) F`` (2k,) [N, N m]: the internal part of grasp wrenches."""
+
+    def twist_error(self, twist: ArrayLike, twist_d: ArrayLike) -> Array:
+        """Error rate ``e_dot`` (k,) [m/s, rad/s]: the twist difference, world axes."""
+
+    def voltage_map(self, q: ArrayLike, pose: Any, u: ArrayLike, F_Ic: ArrayLike) -> Array:
+        """The voltage map (17) (n,) [V] from ``u`` (k,) and ``F_Ic`` (2k,) at ``pose``."""

@@ -426,6 +426,10 @@ class CooperativeCell:
         """The laws' tracking error ``e = x_o - x_d`` (3,) [m, m, rad] (unwrapped, as (11))."""
         return _pose(x_o) - _pose(x_d)
 
+    def twist_error(self, xd_o: ArrayLike, xd_d: ArrayLike) -> Array:
+        """The laws' error rate ``e_dot = xd_o - xd_d`` (3,) [m/s, m/s, rad/s]."""
+        return _pose(xd_o) - _pose(xd_d)
+
     def grasp_matrix_dot_times_xd(self, x_o: ArrayLike, xd_o: ArrayLike) -> Array:
         """``Jdot_o xd_o`` (6,): centripetal accelerations of the grasp points [m/s^2, rad/s^2]."""
         phi = _pose(x_o)[2]
@@ -456,6 +460,10 @@ class CooperativeCell:
     def internal_force(self, x_o: ArrayLike, F: ArrayLike) -> Array:
         """Internal force ``F_I = (I_6 - pinv(J_o^T) J_o^T) F`` (6,) [N, N, N m]."""
         return self.internal_force_projector(x_o) @ np.asarray(F, dtype=float)
+
+    def internal_wrench(self, x_o: ArrayLike, F: ArrayLike) -> Array:
+        """:meth:`internal_force` under the name the spatial cell shares (6,) [N, N, N m]."""
+        return self.internal_force(x_o, F)
 
     def joint_velocities(
         self, x_o: ArrayLike, xd_o: ArrayLike, q: ArrayLike | None = None
@@ -725,6 +733,25 @@ class CooperativeCell:
             Voltages (6,) [V].
         """
         return self.task_space_voltages_from_jacobians(self.planar_jacobians(q), phi, u, F_Ic)
+
+    def voltage_map(self, q: ArrayLike, x_o: ArrayLike, u: ArrayLike, F_Ic: ArrayLike) -> Array:
+        """The voltage map (17) at the object pose, the member shared with the spatial cell.
+
+        :meth:`task_space_voltages` with ``phi = x_o[2]``: ``v = J_e^T F_Ic + J_e^T
+        pinv(J_o^T) u`` (6,) [V].
+
+        Args:
+            q: Joint angles (6,) [rad].
+            x_o: Object pose ``(x, y, phi)`` [m, m, rad] (its ``phi`` sets the grasp matrix).
+            u: Task-space input (3,) of (11) or (36).
+            F_Ic: Internal-force command (6,) of (18).
+        """
+        return self.task_space_voltages(
+            np.asarray(q, dtype=float),
+            float(_pose(x_o)[2]),
+            np.asarray(u, dtype=float),
+            np.asarray(F_Ic, dtype=float),
+        )
 
     # ------------------------------------------------------------------ internals
     def _rho(self, phi: float) -> Array:

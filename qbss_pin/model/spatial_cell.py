@@ -247,6 +247,14 @@ class SpatialCell:
                             pin.log3(oMo.rotation @ oMd.rotation.T)])  # fmt: skip
         return e[list(self.task_axes)]
 
+    def twist_error(self, twist: ArrayLike, twist_d: ArrayLike) -> Array:
+        """The laws' error rate ``e_dot = [v - v_d; w - w_d]`` (k,) [m/s, rad/s].
+
+        The twist difference, world axes: the rate of :meth:`pose_error` at zero error (the
+        exact rate of the log map differs by ``Jlog3``, the identity there).
+        """
+        return self._twist(twist) - self._twist(twist_d)
+
     def ik(self, pose: pin.SE3 | ArrayLike, seed: ArrayLike | None = None) -> Array:
         """Closed-chain inverse kinematics: ``q`` (n,) [rad] that holds the object at ``pose``.
 
@@ -341,6 +349,15 @@ class SpatialCell:
                 f"got {u.shape} and {F_Ic.shape}"
             )
         return J_e.T @ (F_Ic + self.grasp_matrix_pinv(pose) @ u)
+
+    def voltage_map(
+        self, q: ArrayLike, pose: pin.SE3 | ArrayLike, u: ArrayLike, F_Ic: ArrayLike
+    ) -> Array:
+        """The voltage map (17) at the object pose, the member shared with the planar cell.
+
+        The same as :meth:`task_space_voltages`: ``v = J_e^T F_Ic + J_e^T G^+ u`` (n,) [V].
+        """
+        return self.task_space_voltages(q, pose, u, F_Ic)
 
     def self_motion_basis(self, q: ArrayLike) -> Array:
         """An orthonormal basis (n x (n - 2k)) of ``null(J_e)``: the arms' self-motions."""

@@ -83,7 +83,9 @@ def test_wheel_contains_urdfs(installed_wheel: Path) -> None:
     assert shipped == sorted(p.name for p in (REPO / "urdf").glob("*.urdf"))
 
 
-@pytest.mark.parametrize("folder", ["model/cells", "studies/scenarios", "sweeps/specs"])
+@pytest.mark.parametrize(
+    "folder", ["model/cells", "model/spatial_cells", "studies/scenarios", "sweeps/specs"]
+)
 def test_wheel_contains_the_shipped_toml_files(installed_wheel: Path, folder: str) -> None:
     shipped = sorted(p.name for p in (installed_wheel / "qbss_pin" / folder).glob("*.toml"))
     assert shipped == sorted(p.name for p in (REPO / "qbss_pin" / folder).glob("*.toml"))

@@ -53,6 +53,34 @@ def se3_placement(placement: pin.SE3 | ArrayLike) -> pin.SE3:
     return pin.SE3(R.copy(), array[:3, 3].copy())
 
 
+def pose_placement(pose: ArrayLike) -> pin.SE3:
+    """``pin.SE3`` of a pose ``[p (3), quaternion (x, y, z, w)]`` (7,) [m, 1] (normalised).
+
+    Raises:
+        ParameterError: Not seven finite numbers, or a zero quaternion.
+    """
+    x = np.asarray(pose, dtype=float)
+    if x.shape != (7,) or not np.all(np.isfinite(x)):
+        raise ParameterError(
+            f"a spatial pose must be seven finite numbers [p (3), quaternion (x, y, z, w)], "
+            f"got shape {x.shape}"
+        )
+    norm = float(np.linalg.norm(x[3:]))
+    if norm < 1e-12:
+        raise ParameterError("a spatial pose's quaternion must not be zero")
+    quat = pin.Quaternion(x[6] / norm, x[3] / norm, x[4] / norm, x[5] / norm)
+    return pin.SE3(quat.toRotationMatrix(), x[:3].copy())
+
+
+def placement_pose(placement: pin.SE3 | ArrayLike) -> Array:
+    """The pose ``[p (3), quaternion (x, y, z, w)]`` (7,) of a placement (``w >= 0``)."""
+    M = se3_placement(placement)
+    quat = pin.Quaternion(M.rotation).coeffs()
+    if quat[3] < 0:
+        quat = -quat
+    return np.concatenate([M.translation, quat])
+
+
 class SpatialArm:
     """A serial chain of revolute joints from a URDF, placed in the world.
 

@@ -125,6 +125,10 @@ class SpatialCell:
         task_axes: The world-aligned twist axes the cell moves in (indices of
             ``(v_x, v_y, v_z, w_x, w_y, w_z)``); all six by default. Fewer axes describe arms
             whose motion stays in a subspace (the planar arms in a vertical plane: ``(0, 2, 4)``).
+        self_motion_joints: Per arm, the joint (name or index in the arm) whose angle is the
+            self-motion coordinate of an arm with one joint more than task axes (a Panda on
+            six axes); ``None`` for an arm: its third joint (index 2, the Panda's
+            ``panda_joint3``). Ignored (``None``) for arms without redundancy.
 
     Raises:
         ParameterError: Not two arms, a grasp or motor argument of the wrong kind, bad axes.
@@ -155,6 +159,7 @@ class SpatialCell:
         motors: DCMotor | Sequence[DCMotor] | None = None,
         gravity: float = 9.81,
         task_axes: Sequence[int] = ALL_AXES,
+        self_motion_joints: Sequence[str | int | None] | None = None,
     ) -> None:
         arms = tuple(arms)
         if len(arms) != 2 or not all(isinstance(a, SpatialArm) for a in arms):
@@ -201,6 +206,10 @@ class SpatialCell:
         self.lower: Array = np.concatenate([a.lower for a in arms])
         self.upper: Array = np.concatenate([a.upper for a in arms])
         self._S = np.eye(6)[list(self.task_axes)]  # (k, 6) selection of the task axes
+        #: Per arm, the index (in the arm) of its self-motion joint, or ``None`` (no redundancy).
+        self.self_motion_joints: tuple[int | None, int | None] = _self_motion_joints(
+            self.arms, self.n_task, self_motion_joints
+        )
         if self.n_task < 6:
             self._check_subspace()
 
@@ -274,6 +283,98 @@ class SpatialCell:
                 seeds[i], arm.lower, arm.upper, arm_label=i + 1,
             )  # fmt: skip
         return out
+
+    def ik_at_self_motion(
+        self, pose: pin.SE3 | ArrayLike, self_motion: ArrayLike, seed: ArrayLike | None = None
+    ) -> Array:
+        """Closed-chain IK with each redundant arm's self-motion joint held at a given angle.
+
+        The other joints of each arm are solved (a square problem), from ``seed`` (n,) or the
+        arms' homes, the held joints set to ``self_motion`` (r,) [rad] (one per redundant arm,
+        arm order; ``r = 0`` without redundancy). This is how the spatial plant makes ``q`` a
+        function of its state.
+
+        Raises:
+            UnreachablePoseError: An arm cannot reach its grasp with that joint held.
+            ParameterError: ``self_motion`` has the wrong size.
+        """
+        seeds = (self.arms[0].home, self.arms[1].home) if seed is None else self._split(seed)
+        held = np.asarray(self_motion, dtype=float).reshape(-1)
+        r = sum(j is not None for j in self.self_motion_joints)
+        if held.shape != (r,):
+            raise ParameterError(
+                f"self_motion must have {r} angle(s) [rad] (one per redundant arm), got "
+                f"{held.shape}"
+            )
+        out = np.empty(self.nq)
+        k = 0
+        targets = self.grasp_placements(pose)
+        for i, (arm, target) in enumerate(zip(self.arms, targets, strict=True)):
+            start = np.array(seeds[i], dtype=float)
+            fixed = self.self_motion_joints[i]
+            if fixed is not None:
+                start[fixed] = held[k]
+                k += 1
+            out[self.arm_slices[i]] = arm_ik(
+                arm.model, arm.data, arm.ee_frame_id, arm.base_placement.actInv(target),
+                start, arm.lower, arm.upper, arm_label=i + 1, fixed=fixed,
+            )  # fmt: skip
+        return out
+
+    def self_motion_indices(self) -> Array:
+        """Indices (r,) in ``q`` (n,) of the redundant arms' self-motion joints."""
+        return np.array(
+            [s.start + j for s, j in zip(self.arm_slices, self.self_motion_joints, strict=True)
+             if j is not None],
+            dtype=int,
+        )  # fmt: skip
+
+    def joint_rates_at_self_motion(
+        self,
+        q: ArrayLike,
+        pose: pin.SE3 | ArrayLike,
+        twist: ArrayLike,
+        self_motion_rates: ArrayLike,
+    ) -> Array:
+        """``qd`` (n,) [rad/s]: ``J_e qd = J_o V``, the self-motion joints at the rates given.
+
+        Per arm, ``J_i[:, free] qd_free = (J_o V)_i - J_i[:, s] sd_i``: a square solve.
+
+        Raises:
+            SingularConfigurationError: An arm's Jacobian without its self-motion column is
+                singular (the held joint does not parametrise the self-motion there).
+        """
+        q = self._q(q)
+        J_e = self.jacobian_ee_in_world(q)
+        J_o_V = self.grasp_jacobian(pose) @ self._twist(twist)
+        rates = np.asarray(self_motion_rates, dtype=float).reshape(-1)
+        idx = self.self_motion_indices()
+        if rates.shape != idx.shape:
+            raise ParameterError(
+                f"self_motion_rates must have {len(idx)} rate(s) [rad/s], got {rates.shape}"
+            )
+        qd = np.zeros(self.nq)
+        qd[idx] = rates
+        target = J_o_V - J_e @ qd
+        k = self.n_task
+        for i, s in enumerate(self.arm_slices):
+            cols = [c for c in range(s.start, s.stop) if c not in idx]
+            block = J_e[i * k : (i + 1) * k][:, cols]
+            if block.shape[0] != block.shape[1]:
+                raise ModelError(
+                    f"arm {i + 1}: {len(cols)} joints besides the self-motion joint on "
+                    f"{k} task axes; the rates need a square problem"
+                )
+            cond = float(np.linalg.cond(block))
+            if not np.isfinite(cond) or cond > _SINGULAR_CONDITION:
+                raise SingularConfigurationError(
+                    f"arm {i + 1}: its Jacobian without the self-motion joint is singular at "
+                    f"q = {np.round(q, 6)} (condition number {cond:.3g})",
+                    arm=i + 1,
+                    condition_number=cond,
+                )
+            qd[cols] = np.linalg.solve(block, target[i * k : (i + 1) * k])
+        return qd
 
     # ------------------------------------------------------------------ kinematics
     def arm_jacobians(self, q: ArrayLike) -> tuple[Array, Array]:
@@ -589,6 +690,50 @@ def _expand_motors(
             f"motors must be one DCMotor, {n} DCMotor (arm-major) or None; got {len(motors)} items"
         )
     return motors
+
+
+def _self_motion_joints(
+    arms: Sequence[SpatialArm], n_task: int, given: Sequence[str | int | None] | None
+) -> tuple[int | None, int | None]:
+    """Per arm, the index of its self-motion joint (``None`` without redundancy)."""
+    given = (None, None) if given is None else tuple(given)
+    if len(given) != 2:
+        raise ParameterError(
+            f"self_motion_joints must give two entries (arm 1, arm 2), got {len(given)}"
+        )
+    out: list[int | None] = []
+    for i, (arm, joint) in enumerate(zip(arms, given, strict=True), start=1):
+        extra = arm.nq - n_task
+        if extra <= 0:
+            out.append(None)
+            continue
+        if extra > 1:
+            raise ModelError(
+                f"arm {i} ({arm.robot_name}) has {arm.nq} joints on {n_task} task axes: a "
+                "self-motion of more than one dimension is not supported (lock joints with "
+                "SpatialArm(locked=...))"
+            )
+        if joint is None:
+            index = 2
+        elif isinstance(joint, str):
+            if joint not in arm.joint_names:
+                raise ModelError(
+                    f"arm {i}: self-motion joint {joint!r} is not on the chain; joints: "
+                    f"{', '.join(arm.joint_names)}"
+                )
+            index = arm.joint_names.index(joint)
+        elif isinstance(joint, (int, np.integer)) and not isinstance(joint, bool):
+            index = int(joint)
+            if not 0 <= index < arm.nq:
+                raise ParameterError(
+                    f"arm {i}: self-motion joint index {joint} out of range 0..{arm.nq - 1}"
+                )
+        else:
+            raise ParameterError(
+                f"arm {i}: self-motion joint {joint!r} must be a joint name, an index or None"
+            )
+        out.append(index)
+    return (out[0], out[1])
 
 
 def _prefixed(model: pin.Model, prefix: str) -> pin.Model:

@@ -42,6 +42,7 @@ def arm_ik(
     damping: float = 1e-10,
     null_gain: float = 1.0,
     max_step: float = 0.5,
+    fixed: int | None = None,
 ) -> Array:
     """Joint angles (n,) [rad] that put frame ``frame_id`` at ``target`` (in the model's frame).
 
@@ -59,6 +60,8 @@ def arm_ik(
         damping: ``lambda`` of the damped least squares [1].
         null_gain: ``k_N`` of the posture term [1].
         max_step: Largest joint step per iteration (2-norm) [rad].
+        fixed: A joint (index) held at its seed value (a redundant arm's self-motion
+            coordinate): the others are solved, a square problem for a 7-joint arm.
 
     Raises:
         UnreachablePoseError: The error does not fall below ``tolerance`` (out of reach, or
@@ -69,16 +72,24 @@ def arm_ik(
     if q.shape != (model.nq,):
         raise ParameterError(f"the IK seed must have shape ({model.nq},), got {q.shape}")
     n = model.nq
+    if fixed is not None and not (0 <= int(fixed) < n):
+        raise ParameterError(f"fixed = {fixed!r}: a joint index in 0..{n - 1}")
+    free = np.array([j for j in range(n) if j != fixed])
+    n_free = len(free)
     error_norm = np.inf
     for _ in range(max_iter):
         pin.framesForwardKinematics(model, data, q)
         iMd = data.oMf[frame_id].actInv(target)
         err = pin.log6(iMd).vector
         error_norm = float(np.linalg.norm(err))
-        J = pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(model, data, q, frame_id, _LOCAL)
-        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
-        if n > 6:  # self-motion toward the seed's posture, in the exact null space of J
-            step += null_gain * (np.eye(n) - np.linalg.pinv(J) @ J) @ (home - q)
+        J_full = pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(
+            model, data, q, frame_id, _LOCAL
+        )
+        J = J_full[:, free]
+        step = np.zeros(n)
+        step[free] = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+        if n_free > 6:  # self-motion toward the seed's posture, in the exact null space of J
+            step[free] += null_gain * (np.eye(n_free) - np.linalg.pinv(J) @ J) @ (home - q)[free]
         if error_norm < tolerance and np.linalg.norm(step) < tolerance:
             return q
         norm = float(np.linalg.norm(step))

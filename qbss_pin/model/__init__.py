@@ -16,7 +16,8 @@ revolute joints (:mod:`~qbss_pin.model.spatial_arm`) and its numerical IK
 (:mod:`~qbss_pin.model.spatial_object`), the grasp matrix and internal wrenches
 (:mod:`~qbss_pin.model.grasp`), the cell with its object-space and forward dynamics
 (:mod:`~qbss_pin.model.spatial_cell`) and its second formulation
-(:mod:`~qbss_pin.model.spatial_full_model`).
+(:mod:`~qbss_pin.model.spatial_full_model`), the spatial cell files and the shipped spatial
+cells (:mod:`~qbss_pin.model.spatial_cell_description`).
 
 May import: foundation, approximation.
 """

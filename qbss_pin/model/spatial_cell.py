@@ -541,6 +541,23 @@ class SpatialCell:
         qdd = free - t.M_inv @ (t.J_e.T @ F)
         return SpatialChainDynamics(Vdot, F, qdd)
 
+    def torque_sensitivity(self, pose: pin.SE3 | ArrayLike, q: ArrayLike) -> tuple[Array, Array]:
+        """Exact ``dVdot/dtau`` (k x n) and ``dF/dtau`` (2k x n) at ``(pose, q)``.
+
+        The forward dynamics are affine in the joint torques, with these slopes (independent
+        of the velocities): ``dVdot/dtau = M_c^-1 J_o^T Jbar_e^T`` and
+        ``dF/dtau = Lambda_e (J_e Mbar^-1 - J_o dVdot/dtau)`` [1/(kg m), N/(N m), ...].
+        """
+        oMo = se3_placement(pose)
+        q = self._q(q)
+        t = self._terms(q, np.zeros(self.nq))
+        J_o = self.grasp_jacobian(oMo)
+        S = self._S
+        M_c = S @ self.rigid_object.mass_matrix(oMo.rotation) @ S.T + J_o.T @ t.Lambda_e @ J_o
+        dV = np.linalg.solve(0.5 * (M_c + M_c.T), J_o.T @ t.J_bar.T)
+        dF = t.Lambda_e @ (t.J_e @ t.M_inv - J_o @ dV)
+        return dV, dF
+
     def object_wrench_of_torques(
         self, q: ArrayLike, tau: ArrayLike, pose: pin.SE3 | ArrayLike
     ) -> Array:

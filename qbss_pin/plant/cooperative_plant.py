@@ -34,7 +34,7 @@ from qbss_pin.model.kernels import (
     internal_force,
     velocity_buffers,
 )
-from qbss_pin.plant.disturbance import NoDisturbance
+from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.kernels import (
     MECHANICS_BLOCK,
     current_sensitivity,
@@ -98,7 +98,7 @@ def _mechanics_buffers() -> _MechanicsBuffers:
     )  # fmt: skip
 
 
-class CooperativePlant:
+class CooperativePlant(MotorDrives):
     """Cooperative cell driven by six DC motors through their voltages.
 
     Args:
@@ -137,40 +137,13 @@ class CooperativePlant:
                 "CooperativePlant needs a cell with motors: build it with motors=DCMotor() "
                 "(or a list of six)"
             )
-        if voltage_limit is not None and not (math.isfinite(voltage_limit) and voltage_limit > 0):
-            raise ParameterError(
-                f"voltage_limit = {voltage_limit!r} [V]: must be None or finite and > 0"
-            )
+        self._init_drives(cell.motors, 6, disturbance, voltage_limit)
         self.cell = cell
-        self.disturbance = disturbance if disturbance is not None else NoDisturbance()
-        self.voltage_limit = voltage_limit
         self.sensor_noise = sensor_noise if sensor_noise is not None else SensorNoise()
-        motors = cell.motors
-        self.resistance: Array = np.array([m.resistance for m in motors])
-        self.inductance: Array = np.array([m.inductance for m in motors])
-        self.torque_per_ampere: Array = np.array([m.joint_torque_per_ampere for m in motors])
-        self.back_emf: Array = np.array([m.joint_back_emf_constant for m in motors])
-        self._motor_table = np.array(
-            [self.torque_per_ampere, self.resistance, self.inductance, self.back_emf]
-        )
-        limits = [m.current_limit for m in motors]
-        #: The drives' current limits (6,) [A] (``inf`` for a motor without), or ``None``
-        #: when no motor has one.
-        self.current_limits: Array | None = (
-            None
-            if all(limit is None for limit in limits)
-            else np.array([np.inf if limit is None else float(limit) for limit in limits])
-        )
-        self._current_band = (
-            None if self.current_limits is None else self.resistance * self.current_limits
-        )
         # hot-path handles (mechanics, state_derivative)
         self._ik_table = cell._ik_table
         self._chain_terms = cell._chain_terms
         self._constants = cell._constants
-        self._tau_d_t: float | None = None
-        self._tau_d: Array = np.zeros(6)
-        self._tau_d_source: Callable[[float], Array] | None = None
         # scratch of state_derivative (never escapes it) and of _loop_readings
         self._scratch_sampled = _mechanics_buffers()
         self._scratch = _mechanics_buffers()
@@ -272,21 +245,6 @@ class CooperativePlant:
         mech = self._mechanics(t, y, buffers)
         return mech, self._measure(t, y, mech, buffers.F_I)
 
-    def disturbance_at(self, t: float) -> Array:
-        """Disturbance torques ``tau_d(t)`` (6,) [N m], read-only.
-
-        The last value is reused while ``t`` repeats (an implicit solver and its Jacobian
-        evaluate many states at one time; the disturbance is a function of time only).
-        """
-        source = self.disturbance
-        if t != self._tau_d_t or source is not self._tau_d_source:
-            tau_d = source(t)
-            if not getattr(type(source), "returns_fresh_arrays", False):
-                tau_d = np.array(tau_d, dtype=float)  # a copy: the caller's stays writable
-            tau_d.setflags(write=False)
-            self._tau_d_t, self._tau_d, self._tau_d_source = t, tau_d, source
-        return self._tau_d
-
     def state_derivative(self, t: float, y: Array, v: Array) -> Array:
         """``dy/dt`` (12,) for held voltages ``v`` [V]: the fused hot path of sampled data.
 
@@ -327,30 +285,6 @@ class CooperativePlant:
         _, J_inv, A, _, rho, M, _, _, _ = self.cell.chain_terms(q, float(x[2]), y[TWIST])
         out = current_sensitivity(J_inv, A, M, rho, self._constants, self._motor_table)
         return out[:3], out[3:]
-
-    def saturate(self, v: Array) -> Array:
-        """Apply the voltage limit (if any) to the commanded voltages (6,) [V]."""
-        if self.voltage_limit is None:
-            return v
-        return np.clip(v, -self.voltage_limit, self.voltage_limit)
-
-    def drive_voltages(self, v: Array, qd: Array) -> Array:
-        """The voltages (6,) [V] the drives apply for the voltages ``v`` (within the limit).
-
-        Without current limits, ``v`` itself. With them (:attr:`current_limits`), each
-        motor's voltage clipped to ``[K_e qd - R I_max, K_e qd + R I_max]`` (see
-        :meth:`~qbss_pin.model.motor.DCMotor.drive_voltage`), then to the voltage limit: the
-        current cannot pass ``+-I_max`` while the supply can give that band.
-
-        Args:
-            v: Voltages within the voltage limit (6,) [V].
-            qd: Joint rates (6,) [rad/s].
-        """
-        band = self._current_band
-        if band is None:
-            return v
-        emf = self.back_emf * qd
-        return self.saturate(np.minimum(np.maximum(v, emf - band), emf + band))
 
     def current_derivative(self, y: Array, qd: Array, v: Array) -> Array:
         """``dI/dt = (v - R I - K_e qd) / L`` (6,) [A/s] for applied voltages ``v`` [V]."""

@@ -168,3 +168,33 @@ class Measurements(NamedTuple):
     F_I: Array
     currents: Array
     J: Array
+
+
+class SpatialMeasurements(NamedTuple):
+    """What a controller of a spatial cell may read at time ``t`` (``k`` task axes, ``n`` joints).
+
+    Attributes:
+        t: Time [s].
+        pose: Object pose ``[p (3), quaternion (x, y, z, w)]`` (7,) [m, 1], from the forward
+            kinematics of the encoders (through arm 1).
+        twist: Object twist ``[v; w]`` (k,) [m/s, rad/s], world axes (only full-state
+            controllers may use it).
+        q: Joint angles from the encoders (n,) [rad], arm-major.
+        qd: Joint rates (n,) [rad/s].
+        F: Grasp wrenches from the wrist force/torque sensors (2k,) [N, N m], world axes.
+        F_I: Their internal part ``(I - G^+ G) F`` (2k,) [N, N m] (Moore-Penrose,
+            docs/spatial-cells-design.md section 4).
+        currents: Armature currents (n,) [A].
+        J: The arms' end-effector Jacobians ``(J_1 (k x n_1), J_2 (k x n_2))`` at the
+            measured angles, world-aligned [m/rad in the linear rows, 1 in the angular ones].
+    """
+
+    t: float
+    pose: Array
+    twist: Array
+    q: Array
+    qd: Array
+    F: Array
+    F_I: Array
+    currents: Array
+    J: tuple[Array, Array]

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.control.kernels import figure_eight_into
 from qbss_pin.errors import ParameterError
+from qbss_pin.model.spatial_arm import placement_pose, pose_placement
 
 Array = NDArray[np.float64]
 _EX = np.array([1.0, 0.0, 0.0])
@@ -149,3 +150,36 @@ class SpatialLemniscate:
         w = R0 @ (th1d * _EX + th2d * ey1)
         wdot = R0 @ (th1dd * _EX + th2dd * ey1 + th1d * th2d * np.cross(_EX, ey1))
         return R, p, v, acc, w, wdot
+
+
+class ConstantPlacement:
+    """A desired pose held still: ``(pose (7,), 0 (6,), 0 (6,))`` at every time.
+
+    Args:
+        placement: The pose (``pin.SE3``, 4x4 matrix or ``[p, quaternion (x, y, z, w)]``).
+
+    Examples:
+        >>> import numpy as np, pinocchio as pin
+        >>> from qbss_pin.control.spatial_trajectories import ConstantPlacement
+        >>> pose, twist, _ = ConstantPlacement(pin.SE3.Identity()).evaluate(3.0)
+        >>> pose.tolist(), bool(np.all(twist == 0.0))
+        ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], True)
+    """
+
+    name = "constant-placement"
+
+    def __init__(self, placement: pin.SE3 | ArrayLike) -> None:
+        array = None if isinstance(placement, pin.SE3) else np.asarray(placement, dtype=float)
+        if array is not None and array.shape == (7,):
+            self._pose = placement_pose(pose_placement(array))
+        else:
+            self._pose = placement_pose(placement)
+        self._zeros = np.zeros(6)
+
+    def placement(self, t: float) -> pin.SE3:
+        """The held pose as ``pin.SE3``."""
+        return pose_placement(self._pose)
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """``(pose (7,), V_d = 0, Vdot_d = 0)``; fresh arrays."""
+        return self._pose.copy(), self._zeros.copy(), self._zeros.copy()

@@ -1,0 +1,356 @@
+"""The paper's adaptive controllers on the six task axes of a spatial cell (general path).
+
+The siblings of ``full``, ``full-filtered`` and ``observer``
+(:mod:`~qbss_pin.control.full_state_controller`, :mod:`~qbss_pin.control.filtered_controller`,
+:mod:`~qbss_pin.control.observer_controller`) for :class:`~qbss_pin.model.spatial_cell.SpatialCell`
+(docs/spatial-cells-design.md, sections 5 and 8): the same laws per axis, with the cell's error
+maps, on six axes::
+
+    e = [p - p_d; log3(R R_d^T)],   e_dot = V - V_d                        (cell error maps)
+    u = Vdot_d - K_v e_dot - K_p e - sigma_hat,   sigma_hat = W_hat^T Z    (11)/(36), (15)
+    W_hat_dot = Gamma^-1 (Z r^T - kappa W_hat)                              (19) or (68)
+    F_Ic = K_I (F_Id - F_I) + F_Id                                          (18), F_I (12,)
+    v = J_e^T F_Ic + J_e^T G^+ u + blkdiag(N_1, N_2)^T v_0                  (17) + posture
+
+with ``r_j = (E B)_j^T [e_j; e_dot_j]`` for ``full`` (19) and ``r = e_dot + mu e`` for
+``full-filtered`` (68); ``observer`` replaces ``e_dot`` by the estimate of the observer (37) on
+every axis and adapts velocity-free by (68)-(69). ``Z`` stacks one basis per axis (12 bases of
+``n_terms``: the regressor evaluated on the translation and on the rotation errors),
+``W_hat`` is ``(2 regressor.size) x 6``. The error system is decoupled per axis, so ``E B`` of
+(22) is the planar one per axis, for the translation gains on the linear axes and the
+rotation gains on the angular ones. The posture term of a redundant arm,
+``v_0,i = -K_N (q_i - q_home,i) - D_N qd_i`` through the kinematic projector
+``N_i = I - pinv(J_i) J_i`` (computed from the encoders), keeps its elbow from drifting.
+
+They read :class:`~qbss_pin.plant.measurements.SpatialMeasurements` only and declare
+``task_dimensions = (6,)``. Not yet compiled and not yet taken by the engine (steps 5 and 7 of
+the design).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.adaptive_controller import INPUT_MATRIX, lyapunov_solution
+from qbss_pin.control.controller import Controller
+from qbss_pin.control.gains import ControlGains
+from qbss_pin.errors import ParameterError
+from qbss_pin.model.spatial_arm import pose_placement
+from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.plant.measurements import SpatialMeasurements
+
+Array = NDArray[np.float64]
+
+
+class SpatialAdaptiveController(Controller):
+    """What the spatial ``full``, ``full-filtered`` and ``observer`` share (a base class).
+
+    Args:
+        cell: The spatial cell's kinematics (its dynamics are never used).
+        trajectory: Desired path: ``evaluate(t) -> (pose (7,), V_d (k,), Vdot_d (k,))``
+            (:class:`~qbss_pin.control.spatial_trajectories.SpatialLemniscate`).
+        regressor: The regressor of one basis per axis, evaluated on the translation and the
+            rotation errors (``Z`` has ``2 regressor.size`` entries on six axes).
+        gains: The gains of (38)-(41) and ``K_I`` of the linear axes [1/s, 1/s^2].
+        rotation_gains: Those of the angular axes; default ``gains``.
+        adaptation_gain: ``Gamma_sigma^-1``: a scalar, one value per entry of one
+            regressor (tiled), or one per entry of ``Z`` (>= 0).
+        kappa: Sigma-modification ``kappa >= 0``.
+        F_Id: Desired internal wrench (2k,) [N, N m] (internal: ``G F_Id = 0``); zero
+            by default.
+        Q: The ``Q`` of (22) (a scalar ``c`` for ``c I``).
+        posture_gain: ``K_N`` [V/rad] of the redundant arms' posture term (>= 0).
+        posture_damping: ``D_N`` [V s/rad] (>= 0).
+
+    Raises:
+        ParameterError: A gain or the desired internal wrench is out of range.
+    """
+
+    #: Task dimensions this controller supports (a planar controller has ``(3,)``).
+    task_dimensions = (6,)
+
+    def __init__(
+        self,
+        cell: SpatialCell,
+        trajectory,
+        regressor: Regressor,
+        gains: ControlGains | None = None,
+        rotation_gains: ControlGains | None = None,
+        adaptation_gain: float | ArrayLike = 1e5,
+        kappa: float = 0.0,
+        F_Id: ArrayLike | None = None,
+        Q: float | ArrayLike = 1.0,
+        posture_gain: float = 0.0,
+        posture_damping: float = 0.0,
+    ) -> None:
+        if not isinstance(cell, SpatialCell):
+            raise ParameterError(
+                f"{type(self).__name__} needs a SpatialCell, got {type(cell).__name__}"
+            )
+        k = cell.n_task
+        if k != 6:
+            raise ParameterError(
+                f"{type(self).__name__} runs on six task axes; the cell has {k} "
+                f"({cell.task_axes})"
+            )
+        self.cell = cell
+        self.trajectory = trajectory
+        self.regressor = regressor
+        self.gains = gains or ControlGains()
+        self.rotation_gains = rotation_gains or self.gains
+        n_z = 2 * regressor.size
+        gain = np.asarray(adaptation_gain, dtype=float)
+        if gain.ndim == 1 and gain.shape == (regressor.size,):
+            gain = np.tile(gain, 2)
+        try:
+            gain = np.broadcast_to(gain, (n_z,)).copy()
+        except ValueError:
+            raise ParameterError(
+                f"adaptation_gain must be a scalar, {regressor.size} or {n_z} values"
+            ) from None
+        if not np.all(np.isfinite(gain)) or np.any(gain < 0):
+            raise ParameterError(f"adaptation_gain = {adaptation_gain!r}: must be finite, >= 0")
+        for label, value in (("kappa", kappa), ("posture_gain", posture_gain),
+                             ("posture_damping", posture_damping)):  # fmt: skip
+            if not (math.isfinite(value) and value >= 0):
+                raise ParameterError(f"{label} = {value!r}: must be finite and >= 0")
+        self.adaptation_gain = gain
+        self.kappa = float(kappa)
+        self.posture_gain = float(posture_gain)
+        self.posture_damping = float(posture_damping)
+        self.Q = Q
+        self.n_z = n_z
+        self.n_weights = n_z * k
+        self.n_states = self.n_weights
+        blocks = (self.gains, self.rotation_gains)
+        self.K_v = np.repeat([g.K_v for g in blocks], 3)
+        self.K_p = np.repeat([g.K_p for g in blocks], 3)
+        EB = [lyapunov_solution(g, Q) @ INPUT_MATRIX for g in blocks]
+        #: ``r_j = c_e,j e_j + c_ed,j e_dot_j`` per axis: the first column of ``E B`` (19).
+        self.error_weights = np.repeat([eb[0, 0] for eb in EB], 3)
+        self.rate_weights = np.repeat([eb[3, 0] for eb in EB], 3)
+        self.mu = np.repeat([g.mu for g in blocks], 3)
+        self.L_v = np.repeat([g.L_v for g in blocks], 3)
+        self.L_p = np.repeat([g.L_p for g in blocks], 3)
+        self.k_internal = np.repeat([g.k_internal for g in blocks], 3)
+        if F_Id is None:
+            self.F_Id = np.zeros(2 * k)
+        else:
+            self.F_Id = np.asarray(F_Id, dtype=float)
+            if self.F_Id.shape != (2 * k,):
+                raise ParameterError(f"F_Id must have shape ({2 * k},), got {self.F_Id.shape}")
+            pose0 = pose_placement(trajectory.evaluate(0.0)[0])
+            external = cell.grasp_matrix(pose0) @ self.F_Id
+            if np.abs(external).max() > 1e-9 * max(1.0, np.abs(self.F_Id).max()):
+                raise ParameterError(
+                    f"F_Id must be internal (G F_Id = 0 at the desired pose of t = 0); its "
+                    f"object wrench is {np.round(external, 6).tolist()} [N, N m]"
+                )
+        self._home = np.concatenate([a.home for a in cell.arms])
+
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Desired pose (7,), twist (6,) and its rate (6,) at ``t`` [s]."""
+        return self.trajectory.evaluate(t)
+
+    def regressor_values(self, t: float, e: Array, e_dot: Array) -> Array:
+        """``Z`` (2 regressor.size,): the regressor on the translation, then the rotation axes."""
+        first = self.regressor.evaluate(t, e[:3], e_dot[:3])[0]
+        second = self.regressor.evaluate(t, e[3:], e_dot[3:])[0]
+        return np.concatenate([first, second])
+
+    def internal_wrench_command(self, meas: SpatialMeasurements) -> Array:
+        """``F_Ic = K_I (F_Id - F_I) + F_Id`` (12,) [N, N m] (18), ``K_I`` per block."""
+        return np.tile(self.k_internal, 2) * (self.F_Id - meas.F_I) + self.F_Id
+
+    def voltages(self, meas: SpatialMeasurements, u: Array, F_Ic: Array) -> Array:
+        """(17) with the measured Jacobians, plus the posture term: ``v`` (n,) [V]."""
+        cell = self.cell
+        J1, J2 = meas.J
+        k = cell.n_task
+        s1, s2 = cell.arm_slices
+        load = F_Ic + cell.grasp_matrix_pinv(pose_placement(meas.pose)) @ u
+        v = np.empty(cell.nq)
+        v[s1] = J1.T @ load[:k]  # (17)
+        v[s2] = J2.T @ load[k:]
+        if self.posture_gain > 0 or self.posture_damping > 0:
+            v += self.posture_voltages(meas)
+        return v
+
+    def errors(self, t: float, meas: SpatialMeasurements) -> tuple[Array, Array, Array]:
+        """``(e (6,), e_dot (6,), Vdot_d (6,))`` from the cell's error maps at ``t``."""
+        pose_d, V_d, Vdot_d = self.reference(t)
+        e = self.cell.pose_error(pose_placement(meas.pose), pose_placement(pose_d))
+        return e, self.cell.twist_error(meas.twist, V_d), Vdot_d
+
+    def law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """Every signal of the law at ``t``, by name (see the subclasses)."""
+        raise NotImplementedError
+
+    def posture_voltages(self, meas: SpatialMeasurements) -> Array:
+        """``blkdiag(N_1, N_2)^T v_0`` (n,) [V]: the redundant arms' posture task.
+
+        ``v_0,i = -K_N (q_i - q_home,i) - D_N qd_i``, ``N_i = I - pinv(J_i) J_i`` (zero for an
+        arm without redundancy).
+        """
+        out = np.zeros(self.cell.nq)
+        v0 = -self.posture_gain * (meas.q - self._home) - self.posture_damping * meas.qd
+        for J, s in zip(meas.J, self.cell.arm_slices, strict=True):
+            if J.shape[1] > J.shape[0]:
+                N = np.eye(J.shape[1]) - np.linalg.pinv(J) @ J
+                out[s] = N.T @ v0[s]
+        return out
+
+    def signals(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """``u``, ``sigma_hat`` (6,) and ``F_Ic`` (12,) to record."""
+        signals = self.law(t, z, meas)
+        return {"u": signals["u"], "sigma_hat": signals["sigma_hat"], "F_Ic": signals["F_Ic"]}
+
+
+class SpatialWeightStateController(SpatialAdaptiveController):
+    """``full`` and ``full-filtered`` on six axes: the state is ``W_hat`` alone.
+
+    They differ in the adaptation signal ``r = c_e e + c_ed e_dot`` per axis: the first
+    column of ``E B`` (19) for ``full``, ``mu e + e_dot`` (68) for ``full-filtered``.
+    """
+
+    def _weights(self) -> tuple[Array, Array]:
+        """``(c_e, c_ed)`` (6,) each."""
+        raise NotImplementedError
+
+    def law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """Every signal of the law at ``t``, by name.
+
+        ``e``, ``e_dot`` (6,) [m, rad, m/s, rad/s], ``u``, ``sigma_hat`` (6,), ``F_Ic`` (12,)
+        [N, N m], ``W_dot`` (flattened like ``z``) and the voltages ``v`` (n,) [V].
+        """
+        e, e_dot, Vdot_d = self.errors(t, meas)
+        Z = self.regressor_values(t, e, e_dot)
+        W = z.reshape(self.n_z, self.cell.n_task)
+        sigma_hat = W.T @ Z  # (15)
+        u = Vdot_d - self.K_v * e_dot - self.K_p * e - sigma_hat  # (11) = (36), e_dot measured
+        c_e, c_ed = self._weights()
+        r = c_e * e + c_ed * e_dot
+        W_dot = self.adaptation_gain[:, None] * (np.outer(Z, r) - self.kappa * W)  # (19), (68)
+        F_Ic = self.internal_wrench_command(meas)  # (18)
+        v = self.voltages(meas, u, F_Ic)
+        return {"e": e, "e_dot": e_dot, "u": u, "sigma_hat": sigma_hat, "F_Ic": F_Ic,
+                "W_dot": W_dot.reshape(-1), "v": v}  # fmt: skip
+
+    def evaluate(self, t: float, z: Array, meas: SpatialMeasurements) -> tuple[Array, Array]:
+        """``(v (n,) [V], W_hat_dot)`` at ``t`` from the measurements."""
+        signals = self.law(t, z, meas)
+        return signals["v"], signals["W_dot"]
+
+
+class SpatialFullStateController(SpatialWeightStateController):
+    """``full`` on a spatial cell: control (11), adaptation (19), internal wrench (17)-(18).
+
+    See :class:`SpatialAdaptiveController` for the arguments.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.control.spatial_adaptive_controller import SpatialFullStateController
+        >>> from qbss_pin.control.spatial_trajectories import ConstantPlacement
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> from qbss_pin.plant.spatial_plant import SpatialPlant
+        >>> described = load_spatial_cell_description("ur5-pair-spatial")
+        >>> cell = described.build()
+        >>> plant = SpatialPlant(cell)
+        >>> path = ConstantPlacement(described.nominal_pose)
+        >>> regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)  # 11 terms
+        >>> full = SpatialFullStateController(cell, path, regressor, adaptation_gain=0.0)
+        >>> full.n_states, full.task_dimensions  # W_hat (66 x 6)
+        (396, (6,))
+        >>> y = plant.initial_state(described.nominal_pose)
+        >>> meas = plant.measure(0.0, y, plant.mechanics(0.0, y))
+        >>> v, dz = full.evaluate(0.0, full.initial_state(meas), meas)
+        >>> v.shape, bool(np.allclose(dz, 0.0))  # [V]; no adaptation
+        ((12,), True)
+    """
+
+    name = "full"
+
+    def _weights(self) -> tuple[Array, Array]:
+        return self.error_weights, self.rate_weights
+
+
+class SpatialFilteredErrorController(SpatialWeightStateController):
+    """``full-filtered`` on a spatial cell: (36) and (68) with the twist measured (``R = e``).
+
+    See :class:`SpatialAdaptiveController` for the arguments.
+    """
+
+    name = "full-filtered"
+
+    def _weights(self) -> tuple[Array, Array]:
+        return self.mu, np.ones(self.cell.n_task)
+
+
+class SpatialObserverController(SpatialAdaptiveController):
+    """``observer`` on a spatial cell: (36), the observer (37), (68)-(69), (17)-(18).
+
+    State ``z = [e_hat (6), rho (6), W_2 ((2 regressor.size) x 6, row-major)]``; the twist is
+    not read. Per axis (the planar law's, :mod:`~qbss_pin.control.observer_controller`)::
+
+        x_tilde = e - e_hat,  e_hat_dot = rho + L_v x_tilde,  rho_dot = L_p x_tilde   (37)
+        R = e + x_tilde,      W_hat = Gamma^-1 Z R^T + W_2                             (69)
+        W_2_dot = Gamma^-1 (mu Z - Z_dot) R^T - kappa Gamma^-1 W_hat                   (68)
+        u = Vdot_d - K_v e_hat_dot - K_p e_hat - sigma_hat                             (36)
+
+    See :class:`SpatialAdaptiveController` for the arguments.
+    """
+
+    name = "observer"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.n_states = 12 + self.n_weights
+
+    def _regressor_and_rate(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
+        first = self.regressor.evaluate(t, e[:3], e_dot[:3])
+        second = self.regressor.evaluate(t, e[3:], e_dot[3:])
+        return np.concatenate([first[0], second[0]]), np.concatenate([first[1], second[1]])
+
+    def initial_state(self, meas: SpatialMeasurements) -> Array:
+        """``e_hat(0) = e(0)`` (measured), ``rho(0) = 0``, ``W_hat(0) = 0``."""
+        e, _, _ = self.errors(meas.t, meas)
+        Z, _ = self._regressor_and_rate(meas.t, e, np.zeros(6))
+        W2 = -self.adaptation_gain[:, None] * np.outer(Z, e)  # x_tilde(0) = 0: R = e
+        return np.concatenate([e, np.zeros(6), W2.reshape(-1)])
+
+    def law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """Every signal of the law at ``t``, by name.
+
+        ``e``, ``e_hat_dot`` (the velocity estimate), ``u``, ``sigma_hat`` (6,), ``F_Ic``
+        (12,), ``dz`` (the state rate) and the voltages ``v`` (n,) [V].
+        """
+        pose_d, _, Vdot_d = self.reference(t)
+        e = self.cell.pose_error(pose_placement(meas.pose), pose_placement(pose_d))
+        e_hat, rho = z[:6], z[6:12]
+        x_tilde = e - e_hat  # (45)
+        e_hat_dot = rho + self.L_v * x_tilde  # (37)
+        R = e + x_tilde  # (69)
+        Z, Z_dot = self._regressor_and_rate(t, e, e_hat_dot)
+        gain = self.adaptation_gain
+        W2 = z[12:].reshape(self.n_z, 6)
+        W = np.outer(gain * Z, R) + W2
+        sigma_hat = W.T @ Z
+        u = Vdot_d - self.K_v * e_hat_dot - self.K_p * e_hat - sigma_hat  # (36) as printed
+        # (68) with W_hat = Gamma^-1 Z R^T + W_2: mu per axis, on the columns
+        W2_dot = np.outer(gain * Z, self.mu * R) - np.outer(gain * Z_dot, R)
+        W2_dot -= self.kappa * gain[:, None] * W
+        dz = np.concatenate([e_hat_dot, self.L_p * x_tilde, W2_dot.reshape(-1)])
+        F_Ic = self.internal_wrench_command(meas)  # (18)
+        v = self.voltages(meas, u, F_Ic)
+        return {"e": e, "e_hat_dot": e_hat_dot, "u": u, "sigma_hat": sigma_hat,
+                "F_Ic": F_Ic, "dz": dz, "v": v}  # fmt: skip
+
+    def evaluate(self, t: float, z: Array, meas: SpatialMeasurements) -> tuple[Array, Array]:
+        """``(v (n,) [V], [e_hat_dot, rho_dot, W_2_dot])`` from the measurements."""
+        signals = self.law(t, z, meas)
+        return signals["v"], signals["dz"]

@@ -94,8 +94,7 @@ class SpatialAdaptiveController(Controller):
         k = cell.n_task
         if k != 6:
             raise ParameterError(
-                f"{type(self).__name__} runs on six task axes; the cell has {k} "
-                f"({cell.task_axes})"
+                f"{type(self).__name__} runs on six task axes; the cell has {k} ({cell.task_axes})"
             )
         self.cell = cell
         self.trajectory = trajectory

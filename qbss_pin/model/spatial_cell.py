@@ -128,7 +128,8 @@ class SpatialCell:
         self_motion_joints: Per arm, the joint (name or index in the arm) whose angle is the
             self-motion coordinate of an arm with one joint more than task axes (a Panda on
             six axes); ``None`` for an arm: its third joint (index 2, the Panda's
-            ``panda_joint3``). Ignored (``None``) for arms without redundancy.
+            ``panda_joint3``). ``None`` for arms without redundancy (and for arms with more
+            than one redundant joint, which the model handles but the spatial plant refuses).
 
     Raises:
         ParameterError: Not two arms, a grasp or motor argument of the wrong kind, bad axes.
@@ -724,12 +725,15 @@ def _self_motion_joints(
         if extra <= 0:
             out.append(None)
             continue
-        if extra > 1:
-            raise ModelError(
-                f"arm {i} ({arm.robot_name}) has {arm.nq} joints on {n_task} task axes: a "
-                "self-motion of more than one dimension is not supported (lock joints with "
-                "SpatialArm(locked=...))"
-            )
+        if extra > 1:  # the model handles it; a plant needs one coordinate per arm
+            if joint is not None:
+                raise ModelError(
+                    f"arm {i} ({arm.robot_name}) has {arm.nq} joints on {n_task} task axes: a "
+                    "self-motion of more than one dimension has no single self-motion joint "
+                    "(lock joints with SpatialArm(locked=...))"
+                )
+            out.append(None)
+            continue
         if joint is None:
             index = 2
         elif isinstance(joint, str):

@@ -126,6 +126,13 @@ class SpatialPlant(MotorDrives):
             )
         if disturbance is None:
             disturbance = NoDisturbance(cell.nq)
+        for i, n_i in enumerate(cell.arm_sizes, start=1):
+            if n_i - cell.n_task > 1:
+                raise ParameterError(
+                    f"arm {i} has {n_i} joints on {cell.n_task} task axes: the spatial plant "
+                    "takes arms with at most one redundant joint (lock the others with "
+                    "SpatialArm(locked=...))"
+                )
         self._init_drives(cell.motors, cell.nq, disturbance, voltage_limit)
         probe = np.asarray(self.disturbance_at(0.0))
         if probe.shape != (cell.nq,):

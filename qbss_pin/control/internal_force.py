@@ -1,10 +1,12 @@
-"""The internal-force loop (17)-(18): what the desired internal force may be, and its sampling.
+"""The internal-force loop (17)-(18): the desired internal force, its sampling, a digital law.
 
 The paper closes the internal-force loop with a proportional law (18),
 ``F_Ic = K_I (F_Id - F_I) + F_Id``, mapped to the voltages by (17). This module holds what every
 controller that uses the loop shares: the check that ``F_Id`` is internal
-(:func:`internal_force_demand`) and the exact stability bound of (18) under a zero-order hold
-(:func:`internal_force_sample_bound`).
+(:func:`internal_force_demand`), the exact stability bound of (18) under a zero-order hold
+(:func:`internal_force_sample_bound`), and the sampled-data law that replaces (18) at a
+robot's rate (:class:`DigitalInternalForceLaw`, designed on the one-sample model of
+:func:`one_sample_internal_force_matrix`; docs/digital-control.md).
 """
 
 from __future__ import annotations

@@ -27,6 +27,10 @@ class Controller(abc.ABC):
     Attributes:
         name: Short name used in results and reports.
         n_states: Number of controller states.
+        task_dimensions: The task-space dimensions the controller is written for: ``(3,)``
+            (the planar cell's ``x, y, phi``; the default) or ``(6,)`` (a spatial cell's
+            twist). The engine refuses, before the run, a plant whose task axes are not
+            among them (a planar controller meeting a spatial plant).
 
     Examples:
         >>> import numpy as np
@@ -57,6 +61,7 @@ class Controller(abc.ABC):
 
     name: str = "controller"
     n_states: int = 0
+    task_dimensions: tuple[int, ...] = (3,)
 
     def initial_state(self, meas: Measurements) -> Array:
         """Controller state at the start of a run, given the first measurements."""

@@ -31,6 +31,7 @@ from qbss_pin.plant.cooperative_plant import (
     N_STATES,
     CooperativePlant,
 )
+from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.simulation.continuous import _run_continuous, continuous_noise_warning
 from qbss_pin.simulation.joint_limits import (
     JointLimitWarning,
@@ -52,6 +53,13 @@ from qbss_pin.simulation.sampled import (
     _run_sampled,
     sampled_data_warnings,
 )
+from qbss_pin.simulation.spatial_loop import (
+    POSE_LAYOUT,
+    _SpatialLoop,
+    check_task_dimensions,
+    run_spatial_sampled,
+    spatial_joint_limit_table,
+)
 from qbss_pin.utils import kernel_cache
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.interrupts import interrupts_restored
@@ -62,7 +70,7 @@ Array = NDArray[np.float64]
 @checked_arguments
 @interrupts_restored()  # a Ctrl-C caught in a kernel's call stays a Ctrl-C
 def simulate(
-    plant: CooperativePlant,
+    plant: CooperativePlant | SpatialPlant,
     controller: Controller,
     y0: Array,
     options: SimulationOptions | None = None,
@@ -71,10 +79,15 @@ def simulate(
     """Run ``plant`` under ``controller`` from the plant state ``y0``.
 
     Args:
-        plant: The electrically driven cell.
-        controller: The controller (its initial state comes from the first measurements).
+        plant: The electrically driven cell: planar (:class:`CooperativePlant`) or spatial
+            (:class:`~qbss_pin.plant.spatial_plant.SpatialPlant`, the general path of
+            :mod:`~qbss_pin.simulation.spatial_loop`, whose module docstring gives the
+            recorded fields' layout: ``x_o`` is ``[p, quaternion (x, y, z, w)]`` (7,)).
+        controller: The controller (its initial state comes from the first measurements);
+            its ``task_dimensions`` must include the plant's task axes (3 planar, 6 spatial).
         y0: Initial plant state ``[x_o, xd_o, I]`` (12,) [m, m, rad, m/s, m/s, rad/s, A]
-            (see :meth:`CooperativePlant.initial_state`).
+            (see :meth:`CooperativePlant.initial_state`); for a spatial plant its
+            ``plant.n_states`` state (:meth:`SpatialPlant.initial_state`).
         options: How to run (continuous by default).
         metadata: Extra JSON-serialisable metadata stored with the result (e.g. the scenario).
 
@@ -82,6 +95,8 @@ def simulate(
         The recorded run (``metadata["status"] == "completed"``).
 
     Raises:
+        ParameterError: ``y0`` of the wrong shape, or a controller whose ``task_dimensions``
+            do not include the plant's (a planar controller on a spatial plant).
         SimulationError: A specific subclass (non-finite state, divergence, loop closure,
             singularity, integrator failure) whose ``.result`` is the partial run, saveable,
             with ``metadata["status"] == "failed"`` and ``metadata["failure"]``.
@@ -103,6 +118,9 @@ def simulate(
     options = options or SimulationOptions()
     kernel_cache.announce_if_cold()  # one line on stderr before a first compilation
     y0 = np.asarray(y0, dtype=float)
+    check_task_dimensions(plant, controller)
+    if isinstance(plant, SpatialPlant):
+        return _simulate_spatial(plant, controller, y0, options, metadata)
     if y0.shape != (N_STATES,):
         raise ParameterError(f"y0 must be the plant state of shape ({N_STATES},), got {y0.shape}")
     loop = _Loop(plant, controller, options)
@@ -152,6 +170,77 @@ def simulate(
         raise
     progress.close()
     meta.update(_finish(loop, start, "completed"))
+    return _with_limit_check(loop.result(meta))
+
+
+def _simulate_spatial(
+    plant: SpatialPlant,
+    controller: Controller,
+    y0: Array,
+    options: SimulationOptions,
+    metadata: dict[str, Any] | None,
+) -> SimulationResult:
+    """:func:`simulate` of a spatial plant: the general path (no compiled kernels).
+
+    The same failure handling, progress and joint-limit check as the planar run; the
+    sampled-data stability warning (the one-sample map's spectral radius) is the planar
+    loop's and is not computed here.
+    """
+    if y0.shape != (plant.n_states,):
+        raise ParameterError(
+            f"y0 must be the spatial plant state of shape ({plant.n_states},) "
+            "([p, quaternion, twist, self-motion, self-motion rates, currents], "
+            f"SpatialPlant.initial_state), got {y0.shape}"
+        )
+    loop = _SpatialLoop(plant, controller, options)
+    mech0 = plant.mechanics(0.0, y0)
+    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, mech0)), dtype=float)
+    if z0.shape != (loop.nz,):
+        raise ParameterError(
+            f"controller {controller.name!r} returned an initial state of shape {z0.shape}, "
+            f"expected ({loop.nz},)"
+        )
+    Y0 = np.concatenate([y0, z0])
+    meta: dict[str, Any] = {
+        "controller": controller.name,
+        "mode": options.mode,
+        "options": asdict(options),
+        "versions": package_versions(),
+        "warnings": [],
+        "joint_limits": spatial_joint_limit_table(plant.cell),
+        "task_dimension": plant.n_task,
+        "pose_layout": POSE_LAYOUT,
+        **(metadata or {}),
+    }
+    if options.mode == "sampled":
+        assert options.rate is not None
+        for message in controller.sampled_data_warnings(options.rate):
+            meta["warnings"].append(message)
+            warnings.warn(message, SampledDataWarning, stacklevel=3)
+    elif plant.sensor_noise.random:
+        message = continuous_noise_warning(plant.sensor_noise.rate, options.t_final)
+        meta["warnings"].append(message)
+        warnings.warn(message, SensorNoiseWarning, stacklevel=3)
+    start = _time.perf_counter()
+    progress = _Progress(options)
+    try:
+        if options.mode == "continuous":
+            _run_continuous(loop, Y0, options, progress)  # type: ignore[arg-type]
+        else:
+            run_spatial_sampled(loop, Y0, options, progress)
+    except SimulationError as exc:
+        progress.close()
+        meta.update(_finish(loop, start, "failed"))  # type: ignore[arg-type]
+        meta["failure"] = {
+            "kind": exc.kind,
+            "message": str(exc),
+            "time_s": float(exc.time),
+            "quantity": exc.quantity,
+        }
+        exc.result = _with_limit_check(loop.result(meta))
+        raise
+    progress.close()
+    meta.update(_finish(loop, start, "completed"))  # type: ignore[arg-type]
     return _with_limit_check(loop.result(meta))
 
 

@@ -69,7 +69,8 @@ def first_violation(t: Array, q: Array, table: dict[str, list[Any]]) -> dict[str
 
     Args:
         t: Sample times (n,) [s].
-        q: Joint angles (n, 6) [rad], unwrapped (as recorded).
+        q: Joint angles (n, joints) [rad], unwrapped (as recorded); one column per row of
+            ``table`` (six for a planar cell).
         table: From :func:`joint_limit_table`.
 
     Returns:
@@ -77,7 +78,7 @@ def first_violation(t: Array, q: Array, table: dict[str, list[Any]]) -> dict[str
         "upper_rad"}`` of the earliest violation (the first joint at that time).
     """
     q = np.asarray(q, dtype=float)
-    if q.ndim != 2 or q.shape[1] != 6 or len(t) == 0:
+    if q.ndim != 2 or q.shape[1] != len(table["lower"]) or len(t) == 0:
         return None
     lower = np.array([-math.inf if v is None else v for v in table["lower"]])
     upper = np.array([math.inf if v is None else v for v in table["upper"]])

@@ -1,0 +1,482 @@
+"""A spatial plant + controller as one ODE: the engine's general path for spatial cells.
+
+The sibling of :class:`~qbss_pin.simulation.loop._Loop` for a
+:class:`~qbss_pin.plant.spatial_plant.SpatialPlant` (issue 27, step 5 of
+docs/spatial-cells-design.md). It has the members that the continuous driver
+(:mod:`~qbss_pin.simulation.continuous`) calls (``rhs``, ``jacobian``, ``record``,
+``check_state``, ``check_reach``) and its own sampled-data driver (:func:`run_spatial_sampled`:
+zero-order hold, RK4 plant, forward-Euler controller, as the planar one). No compiled kernels:
+every evaluation goes through the plant's and the controller's methods.
+
+State sizes come from the plant (``plant.n_states``, its slices), not from the planar
+constant 12. What is recorded, per sample (the fields of
+:class:`~qbss_pin.simulation.result.SimulationResult`, with ``k`` task axes and ``n`` joints):
+
+- ``x_o`` (7,): the object pose as the plant holds it, ``[p (3) [m], quaternion (x, y, z, w)]``
+  (normalised); ``x_d`` (7,) the desired pose the same way (NaN without a reference);
+- ``xd_o``, ``xd_d`` (k,): twists ``[v; w]`` [m/s, rad/s], world axes; ``xdd_o``, ``xdd_d`` their
+  rates;
+- ``q``, ``qd``, ``currents``, ``voltages``, ``voltage_commands``, ``tau``, ``tau_d`` (n,);
+  ``F``, ``F_I`` (2k,) [N, N m]; ``closure_residual`` [m | rad];
+- the pose error ``[p - p_d; log3(R R_d^T)]`` (k,) [m, rad] as the signal ``pose_error``.
+
+A quaternion (not a rotation vector) is recorded because it is the plant's state, has no
+singularity and no branch jump, and the error maps (``SpatialCell.pose_error``) take it as it
+is. The metadata say so: ``metadata["task_dimension"]`` and ``metadata["pose_layout"]``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qbss_pin.control.controller import Controller
+from qbss_pin.errors import (
+    DivergenceError,
+    LoopClosureError,
+    NonFiniteStateError,
+    QbssPinError,
+    SingularConfigurationError,
+    SingularityError,
+    UnreachablePoseError,
+)
+from qbss_pin.model.spatial_arm import pose_placement
+from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.simulation.options import SimulationOptions
+from qbss_pin.simulation.progress import _Progress
+from qbss_pin.simulation.result import SimulationResult
+
+Array = NDArray[np.float64]
+
+#: How a spatial result's ``x_o`` and ``x_d`` columns are laid out (stored in the metadata).
+POSE_LAYOUT = "p_x p_y p_z [m], quaternion q_x q_y q_z q_w (unit, scalar last)"
+
+_FIELDS = (
+    "x_o",
+    "xd_o",
+    "xdd_o",
+    "x_d",
+    "xd_d",
+    "xdd_d",
+    "q",
+    "qd",
+    "currents",
+    "voltages",
+    "voltage_commands",
+    "tau",
+    "tau_d",
+    "F",
+    "F_I",
+    "closure_residual",
+)
+
+
+def spatial_joint_limit_table(cell: Any) -> dict[str, list[Any]]:
+    """Every joint's name and limits, arm-major (the format of ``joint_limit_table``)."""
+    out: dict[str, list[Any]] = {
+        "joints": [],
+        "lower": [],
+        "upper": [],
+        "velocity": [],
+        "effort": [],
+    }
+    for i, arm in enumerate(cell.arms, start=1):
+        for k, name in enumerate(arm.joint_names):
+            out["joints"].append([i, str(name)])
+            for key, values in (
+                ("lower", arm.lower),
+                ("upper", arm.upper),
+                ("velocity", arm.velocity_limit),
+                ("effort", arm.effort_limit),
+            ):
+                value = float(values[k])
+                out[key].append(value if math.isfinite(value) else None)
+    return out
+
+
+def check_task_dimensions(plant: Any, controller: Controller) -> None:
+    """Refuse, before the run, a controller written for another kind of cell than the plant's.
+
+    A planar plant takes controllers with 3 in ``task_dimensions`` (the default, ``(3,)``:
+    ``x, y, phi`` and :class:`~qbss_pin.plant.measurements.Measurements`); a spatial plant
+    takes controllers with 6 in it (they read
+    :class:`~qbss_pin.plant.measurements.SpatialMeasurements`).
+
+    Raises:
+        ParameterError: The controller's ``task_dimensions`` do not include the plant's.
+    """
+    from qbss_pin.errors import ParameterError
+
+    spatial = isinstance(plant, SpatialPlant)
+    needed = 6 if spatial else 3
+    dims = tuple(getattr(controller, "task_dimensions", (3,)))
+    if needed in dims:
+        return
+    if spatial:
+        advice = (
+            "a spatial plant reads SpatialMeasurements (pose as [p, quaternion], twist, "
+            "wrenches (12,), one voltage per joint): use SpatialFullStateController, "
+            "SpatialFilteredErrorController or SpatialObserverController, or write the "
+            "controller for it and set task_dimensions = (6,)"
+        )
+    else:
+        advice = "a planar plant takes a controller with task_dimensions including 3"
+    raise ParameterError(
+        f"controller {controller.name!r} ({type(controller).__name__}) is written for task "
+        f"dimensions {dims} and cannot drive this {'spatial' if spatial else 'planar'} plant "
+        f"({type(plant).__name__}, task dimension {needed}): {advice}"
+    )
+
+
+class _SpatialLoop:
+    """Spatial plant + controller as one ODE, with recording and failure checks (internal)."""
+
+    def __init__(self, plant: SpatialPlant, controller: Controller, options: SimulationOptions):
+        self.plant = plant
+        self.controller = controller
+        self.options = options
+        self.ny = plant.n_states
+        self.nz = controller.n_states
+        self.n = self.ny + self.nz
+        self.n_joints = plant.cell.nq
+        self.last_failure: tuple[float, QbssPinError] | None = None
+        self.last_nonfinite: tuple[float, str] | None = None
+        self.smallest_step = math.inf
+        self.n_rhs = 0
+        self.n_jac = 0
+        self._rows: dict[str, list[Array]] = {name: [] for name in ("t", *_FIELDS)}
+        self._states: list[Array] = []
+        self._signals: dict[str, list[Array]] = {}
+
+    # ------------------------------------------------------------------ one evaluation
+    def evaluate(self, t: float, y: Array, z: Array):
+        """Mechanics, measurements, commanded and applied voltages and ``dz/dt`` at (t, y, z)."""
+        mech = self.plant.mechanics(t, y)
+        meas = self.plant.measure(t, y, mech)
+        v_cmd, dz = self.controller.evaluate(t, z, meas)
+        v_cmd = np.asarray(v_cmd, dtype=float)
+        if v_cmd.shape != (self.n_joints,):
+            from qbss_pin.errors import ParameterError
+
+            raise ParameterError(
+                f"controller {self.controller.name!r} returned voltages of shape "
+                f"{v_cmd.shape}; this plant has {self.n_joints} joints"
+            )
+        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float)
+
+    def _plant_rate(self, y: Array, mech, v: Array) -> Array:
+        plant = self.plant
+        return np.concatenate(
+            [
+                plant.pose_rate(y),
+                mech.twist_dot,
+                y[plant.SELF_MOTION_RATE],
+                mech.qdd[plant.self_motion_indices],
+                plant.current_derivative(y, mech.qd, v),
+            ]
+        )
+
+    def rhs(self, t: float, Y: Array) -> Array:
+        """ODE right-hand side; NaN where the plant cannot be evaluated."""
+        self.n_rhs += 1
+        y, z = Y[: self.ny], Y[self.ny :]
+        try:
+            mech, _, _, v, dz = self.evaluate(t, y, z)
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            self.last_failure = (t, exc)
+            return np.full(self.n, np.nan)
+        v = self.plant.drive_voltages(v, mech.qd)
+        out = np.concatenate([self._plant_rate(y, mech, v), np.broadcast_to(dz, (self.nz,))])
+        if not np.all(np.isfinite(out)):
+            self.last_nonfinite = (t, _nonfinite_quantity(v, dz, mech.twist_dot))
+        return out
+
+    def jacobian(self, t: float, Y: Array) -> Array:
+        """Jacobian of :meth:`rhs` for the implicit solvers, structured as the planar one.
+
+        The plant's columns by forward differences of the whole right-hand side; the
+        controller's columns through the controller only (its analytic
+        ``state_jacobian`` when it has one): the plant depends on ``z`` only through the
+        voltages, and ``dI/dt = (v - R I - K_e qd) / L`` is linear in ``v`` (zero where a
+        voltage is at its limit).
+        """
+        self.n_jac += 1
+        ny, nz = self.ny, self.nz
+        f0 = self.rhs(t, Y)
+        J = np.zeros((self.n, self.n))
+        eps = math.sqrt(np.finfo(float).eps)
+        for k in range(ny):
+            h = eps * max(abs(Y[k]), 1e-3)
+            Yk = Y.copy()
+            Yk[k] += h
+            J[:, k] = (self.rhs(t, Yk) - f0) / h
+        if not nz:
+            return J
+        y, z = Y[:ny], Y[ny:]
+        plant = self.plant
+        try:
+            mech = plant.mechanics(t, y)
+        except (UnreachablePoseError, SingularConfigurationError):
+            J[:, ny:] = np.nan
+            return J
+        meas = plant.measure(t, y, mech)
+        v0, dz0 = self.controller.evaluate(t, z, meas)
+        v0 = np.asarray(v0, dtype=float)
+        limit = plant.voltage_limit
+        active = np.ones(self.n_joints) if limit is None else (np.abs(v0) < limit).astype(float)
+        if plant.current_limits is not None:  # a drive at its current limit ignores v
+            applied = plant.saturate(v0)
+            active = active * (plant.drive_voltages(applied, mech.qd) == applied)
+        gain = active / plant.inductance
+        CURRENT = plant.CURRENT
+        analytic = self.controller.state_jacobian(t, z, meas)
+        if analytic is not None:
+            dv_dz, dzdot_dz = analytic
+            J[CURRENT, ny:] = gain[:, None] * dv_dz
+            J[ny:, ny:] = dzdot_dz
+            return J
+        for k in range(nz):
+            h = eps * max(abs(z[k]), 1e-3)
+            zk = z.copy()
+            zk[k] += h
+            vk, dzk = self.controller.evaluate(t, zk, meas)
+            J[CURRENT, ny + k] = gain * (np.asarray(vk) - v0) / h
+            J[ny:, ny + k] = (np.asarray(dzk) - dz0) / h
+        return J
+
+    # ------------------------------------------------------------------ recording
+    def record(self, t: float, Y: Array, held: Array | None = None) -> None:
+        """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
+        self.check_state(t, Y)
+        y, z = Y[: self.ny], Y[self.ny :]
+        plant, cell = self.plant, self.plant.cell
+        try:
+            mech = plant.mechanics(t, y)
+            meas = plant.measure(t, y, mech)
+            v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            raise _failure(t, exc) from exc
+        v_cmd = np.asarray(v_cmd, dtype=float)
+        v = plant.saturate(v_cmd) if held is None else held
+        v = plant.drive_voltages(v, mech.qd)
+        closure = cell.closure_residual(mech.q, mech.pose)
+        bound = self.options.limits.max_closure_residual
+        if not closure <= bound:
+            raise LoopClosureError(
+                f"loop-closure residual {closure:.3g} exceeds {bound:.3g} at t = {t:.6g} s",
+                t,
+                "closure residual",
+            )
+        self._check_condition(t, meas.J)
+        k = plant.n_task
+        reference = self.controller.reference(t)
+        if reference is None:
+            x_d, xd_d, xdd_d = np.full(7, np.nan), np.full(k, np.nan), np.full(k, np.nan)
+            error = np.full(k, np.nan)
+        else:
+            x_d, xd_d, xdd_d = (np.asarray(r, dtype=float).copy() for r in reference)
+            error = cell.pose_error(mech.pose, pose_placement(x_d))
+        pose = y[:7].copy()
+        pose[3:7] /= np.linalg.norm(pose[3:7])
+        values = (
+            t,
+            pose,
+            y[plant.TWIST],
+            mech.twist_dot,
+            x_d,
+            xd_d,
+            xdd_d,
+            mech.q,
+            mech.qd,
+            y[plant.CURRENT],
+            v,
+            v_cmd,
+            mech.tau,
+            mech.tau_d,
+            mech.F,
+            mech.F_I,
+            closure,
+        )
+        for name, value in zip(("t", *_FIELDS), values, strict=True):
+            self._rows[name].append(np.array(value, dtype=float))
+        self._states.append(np.array(z, dtype=float))
+        signals = {**signals, "pose_error": error}
+        for name, value in signals.items():
+            self._signals.setdefault(name, []).append(np.array(value, dtype=float))
+
+    def _check_condition(self, t: float, jacobians: tuple[Array, Array]) -> None:
+        """Raise SingularityError if an arm's Jacobian's condition number is beyond the limit."""
+        bound = self.options.limits.max_condition_number
+        cond = np.array([np.linalg.cond(J) for J in jacobians])
+        if not np.all(cond <= bound):
+            arm = int(np.argmax(cond)) + 1
+            raise SingularityError(
+                f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
+                f"condition number {np.max(cond):.3g} exceeds {bound:.3g}",
+                t,
+                f"arm {arm} Jacobian",
+            )
+
+    def check_reach(self, t: float, Y: Array) -> None:
+        """Raise if the accepted state is out of an arm's reach or singular (the IK)."""
+        try:
+            self.plant.joint_state(Y[: self.ny])
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            raise _failure(t, exc) from exc
+
+    def check_state(self, t: float, Y: Array) -> None:
+        """Raise if the state is non-finite or outside the divergence limits."""
+        plant, limits = self.plant, self.options.limits
+        names = (
+            ("object pose", slice(0, 7)),
+            ("object twist", plant.TWIST),
+            ("self-motion joints", slice(plant.SELF_MOTION.start, plant.CURRENT.start)),
+            ("currents", plant.CURRENT),
+            ("controller state", slice(self.ny, self.n)),
+        )
+        for name, sl in names:
+            if not np.all(np.isfinite(Y[sl])):
+                raise NonFiniteStateError(f"the {name} became non-finite at t = {t:.6g} s", t, name)
+        twist = plant.cell._S.T @ Y[plant.TWIST]
+        checks = (
+            (float(np.linalg.norm(twist[:3])), limits.max_object_speed, "object speed", "m/s"),
+            (
+                float(np.linalg.norm(twist[3:])),
+                limits.max_angular_rate,
+                "object angular rate",
+                "rad/s",
+            ),
+            (
+                float(np.max(np.abs(Y[plant.CURRENT]), initial=0.0)),
+                limits.max_current,
+                "currents",
+                "A",
+            ),
+            (
+                float(np.max(np.abs(Y[self.ny :]), initial=0.0)),
+                limits.max_controller_state,
+                "controller state",
+                "",
+            ),
+        )
+        for value, bound, name, unit in checks:
+            if value > bound:
+                raise DivergenceError(
+                    f"diverged at t = {t:.6g} s: {name} reached {value:.4g} {unit}, beyond the "
+                    f"limit {bound:.4g} {unit}".replace("  ", " "),
+                    t,
+                    name,
+                )
+
+    def result(self, metadata: dict[str, Any]) -> SimulationResult:
+        """Assemble the recorded samples into a :class:`SimulationResult`."""
+        plant = self.plant
+        k, n = plant.n_task, plant.cell.nq
+        shapes = {
+            "t": (),
+            "x_o": (7,),
+            "xd_o": (k,),
+            "xdd_o": (k,),
+            "x_d": (7,),
+            "xd_d": (k,),
+            "xdd_d": (k,),
+            "F": (2 * k,),
+            "F_I": (2 * k,),
+            "closure_residual": (),
+        }
+        arrays = {}
+        for name, rows in self._rows.items():
+            shape = shapes.get(name, (n,))
+            arrays[name] = np.array(rows, dtype=float).reshape((len(rows), *shape))
+        if len(arrays["t"]):
+            arrays["q"] = np.unwrap(arrays["q"], axis=0)
+        states = np.array(self._states, dtype=float).reshape(len(self._states), self.nz)
+        signals = {name: np.array(values) for name, values in self._signals.items()}
+        t = arrays.pop("t")
+        return SimulationResult(
+            t=t, **arrays, controller_states=states, signals=signals, metadata=metadata
+        )
+
+
+def run_spatial_sampled(
+    loop: _SpatialLoop, Y0: Array, options: SimulationOptions, progress: _Progress
+) -> None:
+    """The sampled-data loop on a spatial plant: ZOH voltages, RK4 plant, Euler controller.
+
+    As :func:`~qbss_pin.simulation.sampled._run_sampled` (the same periods, substeps, output
+    decimation and computation delay), through the plant's and the controller's methods.
+    """
+    assert options.rate is not None
+    plant, ny = loop.plant, loop.ny
+    period = 1.0 / options.rate
+    substeps = max(1, math.ceil(period / options.substep - 1e-9))
+    h = period / substeps
+    n_samples = math.floor(options.t_final * options.rate + 1e-9)
+    every = max(1, round(options.rate / options.output_rate))
+    delay = options.delay_samples
+    queue = [plant.holding_voltages(Y0[:ny])] * delay
+    Y = Y0
+    for step in range(n_samples + 1):
+        t = step * period
+        held = queue[0] if queue else None
+        if step % every == 0 or step == n_samples:
+            loop.record(t, Y, held)
+        else:
+            loop.check_state(t, Y)
+        if step == n_samples:
+            break
+        y, z = Y[:ny], Y[ny:]
+        try:
+            _, _, _, v, dz = loop.evaluate(t, y, z)
+            if not np.all(np.isfinite(v)) or not np.all(np.isfinite(dz)):
+                quantity = (
+                    "voltages (controller output)"
+                    if not np.all(np.isfinite(v))
+                    else "controller state derivative"
+                )
+                raise NonFiniteStateError(
+                    f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity
+                )
+            v_plant = v if held is None else held
+            f = plant.state_derivative
+            s = t
+            for _ in range(substeps):  # RK4 of the plant under held voltages
+                k1 = f(s, y, v_plant)
+                k2 = f(s + 0.5 * h, y + 0.5 * h * k1, v_plant)
+                k3 = f(s + 0.5 * h, y + 0.5 * h * k2, v_plant)
+                k4 = f(s + h, y + h * k3, v_plant)
+                y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                s += h
+            loop.n_rhs += 4 * substeps
+        except (UnreachablePoseError, SingularConfigurationError) as exc:
+            raise _failure(t, exc, t + period) from exc
+        Y = np.concatenate([y, z + period * dz])
+        if queue:
+            queue = [*queue[1:], np.array(v, dtype=float)]
+        progress.update(t + period)
+
+
+def _failure(
+    t: float, exc: UnreachablePoseError | SingularConfigurationError, t_end: float | None = None
+) -> LoopClosureError | SingularityError:
+    where = f"at t = {t:.6g} s" if t_end is None else f"between t = {t:.6g} s and {t_end:.6g} s"
+    if isinstance(exc, UnreachablePoseError):
+        return LoopClosureError(f"loop closure lost {where}: {exc}", t, f"arm {exc.arm} reach")
+    return SingularityError(
+        f"arm {exc.arm} reached a singular configuration {where}: {exc}",
+        t,
+        f"arm {exc.arm} Jacobian",
+    )
+
+
+def _nonfinite_quantity(v: Array, dz: Array, twist_dot: Array) -> str:
+    if not np.all(np.isfinite(v)):
+        return "voltages (controller output)"
+    if not np.all(np.isfinite(dz)):
+        return "controller state derivative"
+    if not np.all(np.isfinite(twist_dot)):
+        return "object acceleration"
+    return "state derivative"

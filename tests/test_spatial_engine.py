@@ -8,7 +8,11 @@
 - sampled data against continuous time (RK45): the gap in the object motion falls at least
   in proportion to the period (1 and 4 kHz), as a zero-order hold's should;
 - a planar controller on a spatial plant is refused before the run, with the reason;
-- a non-finite controller output stops the run with ``NonFiniteStateError`` naming it.
+- a non-finite controller output stops the run with ``NonFiniteStateError`` naming it;
+- the planar special case: the spatial cell of the planar URDF arms, driven by the planar
+  controller's law (its readings written in the plane), gives the planar engine's run (object
+  pose to 1e-9, measured 1.6e-11, over 0.05 s and 57 mm of motion);
+- the stalled-solver diagnosis's condition numbers are the measured Jacobians'.
 """
 
 from __future__ import annotations
@@ -154,3 +158,83 @@ def test_a_nonfinite_controller_output_is_reported(ur5, mode):
     assert error.result is not None and not error.result.completed
     assert error.result.metadata["failure"]["kind"] == error.kind
     assert error.result.x_o.shape[1] == 7 and len(error.result) >= 1
+
+
+class _PlanarLawOnTheSpatialCell(qp.Controller):
+    """A planar controller's law driving the spatial cell of the same planar arms.
+
+    It reads the spatial measurements, writes them in the planar coordinates (the pose in the
+    arms' plane, ``xd = D V``, ``F_I`` and the Jacobians through ``D``) and returns the planar
+    law's voltages: the same joints, motors and order.
+    """
+
+    task_dimensions = (6,)  # it reads SpatialMeasurements
+
+    def __init__(self, planar: qp.Controller, in_plane: pin.SE3, D: np.ndarray) -> None:
+        self.planar, self.in_plane, self.D = planar, in_plane, D
+        self.name, self.n_states = planar.name, planar.n_states
+
+    def _planar(self, meas):
+        local = self.in_plane.inverse() * pose_placement(meas.pose)
+        R = local.rotation
+        x_o = np.array([local.translation[0], local.translation[1], np.arctan2(R[1, 0], R[0, 0])])
+        D, D2 = self.D, np.kron(np.eye(2), self.D)
+        J = np.stack([D @ J_i for J_i in meas.J])
+        return qp.Measurements(meas.t, x_o, D @ meas.twist, meas.q, meas.qd, D2 @ meas.F_I,
+                               meas.currents, J)  # fmt: skip
+
+    def initial_state(self, meas):
+        return self.planar.initial_state(self._planar(meas))
+
+    def evaluate(self, t, z, meas):
+        return self.planar.evaluate(t, z, self._planar(meas))
+
+
+def test_the_planar_special_case_gives_the_planar_run():
+    from test_spatial_model import _D, _planar_and_spatial, _spatial_pose
+
+    planar_cell, spatial_cell, in_plane = _planar_and_spatial()
+    scenario = qp.load_scenario("paper")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", qp.GainConditionWarning)
+        gains = qp.ControlGains(k_v=45.0, mu=80.0, k_internal=1.0)
+    law = qp.FullStateController(planar_cell, qp.build_trajectory(scenario),
+                                 qp.build_regressor(scenario), gains=gains)  # fmt: skip
+    planar_plant = qp.CooperativePlant(planar_cell, qp.PaperDisturbance(1.0), voltage_limit=48.0)
+    spatial_plant = SpatialPlant(spatial_cell, qp.PaperDisturbance(1.0), voltage_limit=48.0)
+    x0, xd0 = np.array([0.05, 1.60, 0.05]), np.array([0.0, 0.0, 0.0])  # [m, m, rad]
+    options = qp.SimulationOptions(t_final=0.05, output_rate=200.0, method="RK45", rtol=1e-10,
+                                   atol=1e-12)  # fmt: skip
+    planar = qp.simulate(planar_plant, law, planar_plant.initial_state(x0, xd0), options)
+    spatial_plant._q_last = planar_cell.ik(x0)  # the planar branch as the IK's warm start
+    y0 = spatial_plant.initial_state(_spatial_pose(in_plane, x0), _D @ xd0)
+    adapter = _PlanarLawOnTheSpatialCell(law, in_plane, _D)
+    spatial = qp.simulate(spatial_plant, adapter, y0, options)
+    assert planar.completed and spatial.completed and np.allclose(spatial.t, planar.t)
+    moved = np.max(np.abs(planar.x_o[-1] - planar.x_o[0]))
+    assert moved > 1e-3
+    pose = [in_plane.inverse() * pose_placement(row) for row in spatial.x_o]
+    x = np.array([[p.translation[0], p.translation[1],
+                   np.arctan2(p.rotation[1, 0], p.rotation[0, 0])] for p in pose])  # fmt: skip
+    assert np.max(np.abs(x - planar.x_o)) < 1e-9  # [m, m, rad] (measured 1.6e-11)
+    assert np.max(np.abs(spatial.currents - planar.currents)) < 1e-6  # [A] (1.1e-7)
+    assert np.max(np.abs(spatial.q - planar.q)) < 1e-9  # [rad]
+
+
+def test_the_loop_condition_numbers_are_the_measured_jacobians(ur5):
+    from qbss_pin.simulation.spatial_loop import _SpatialLoop
+
+    described, cell = ur5
+    plant = SpatialPlant(cell)
+    controller = SpatialFullStateController(cell, ConstantPlacement(described.nominal_pose),
+                                            _REGRESSOR)  # fmt: skip
+    loop = _SpatialLoop(plant, controller, qp.SimulationOptions(t_final=0.01))
+    y = plant.initial_state(described.nominal_pose)
+    meas = plant.measure(0.0, y, plant.mechanics(0.0, y))
+    expected = [np.linalg.svd(J, compute_uv=False) for J in meas.J]
+    expected = [s[0] / s[-1] for s in expected]
+    Y = np.concatenate([y, np.zeros(loop.nz)])
+    assert np.allclose(loop.condition_numbers(Y), expected, rtol=1e-9)
+    far = Y.copy()
+    far[:3] += 5.0  # [m]: out of both arms' reach
+    assert np.all(np.isinf(loop.condition_numbers(far)))

@@ -155,8 +155,12 @@ _STALLED_STEPS = 50
 
 def _raise_stalled(loop: _Loop, t: float, Y: Array, step: float) -> None:
     """Explain a stalled solver: an arm at the edge of its workspace, else the last failure."""
-    cell = loop.plant.cell
-    cond = cell.jacobian_condition_numbers(cell.ik(Y[POSE]))
+    spatial = getattr(loop, "condition_numbers", None)  # the spatial loop's (its own IK)
+    if spatial is not None:
+        cond = spatial(Y)
+    else:
+        cell = loop.plant.cell
+        cond = cell.jacobian_condition_numbers(cell.ik(Y[POSE]))
     arm = int(np.argmax(cond)) + 1
     stalled = f"the {loop.options.method} solver's steps shrank to {step:.3g} s"
     if np.max(cond) > 100.0:

@@ -320,6 +320,14 @@ class _SpatialLoop:
                 f"arm {arm} Jacobian",
             )
 
+    def condition_numbers(self, Y: Array) -> Array:
+        """The arms' Jacobian condition numbers (2,) at state ``Y`` (inf where the IK fails)."""
+        try:
+            _, q, _ = self.plant.joint_state(Y[: self.ny])
+        except (UnreachablePoseError, SingularConfigurationError):
+            return np.array([np.inf, np.inf])
+        return np.array([np.linalg.cond(J) for J in self.plant.cell.arm_jacobians(q)])
+
     def check_reach(self, t: float, Y: Array) -> None:
         """Raise if the accepted state is out of an arm's reach or singular (the IK)."""
         try:

@@ -58,7 +58,7 @@ def _run(ur5, k_internal: float, options: qp.SimulationOptions, cls=SpatialFullS
     return plant, controller, qp.simulate(plant, controller, y0, options)
 
 
-def test_a_continuous_run_with_the_paper_internal_force_gain_completes(ur5):
+def test_a_continuous_run_with_the_paper_internal_force_gain_completes(ur5, tmp_path):
     _, cell = ur5
     options = qp.SimulationOptions(t_final=0.05, output_rate=100.0)  # BDF [s], [Hz]
     _, controller, result = _run(ur5, 100.0, options)
@@ -81,6 +81,10 @@ def test_a_continuous_run_with_the_paper_internal_force_gain_completes(ur5):
     error = np.linalg.norm(result.signals["pose_error"][:, :3], axis=1)
     assert error[-1] < 0.8 * error[0]  # [m]
     assert np.max(np.abs(result.F_I[1:])) < 1.0  # [N, N m]: the internal-wrench loop acts
+    assert result.position_error is result.signals["pose_error"]  # not a quaternion difference
+    loaded = qp.SimulationResult.load(result.save(tmp_path / "spatial"))
+    assert loaded.x_o.shape == (6, 7) and np.array_equal(loaded.F_I, result.F_I)
+    assert np.array_equal(loaded.position_error, result.position_error)
     # and the joint angles are the ones that close the chain at the recorded poses
     assert np.allclose(
         cell.object_pose(result.q[-1]).homogeneous,

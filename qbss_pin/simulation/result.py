@@ -139,7 +139,19 @@ class SimulationResult:
 
     @property
     def position_error(self) -> Array:
-        """Tracking error ``x_o - x_d`` (n, 3) [m, m, rad]."""
+        """Tracking error ``x_o - x_d`` (n, 3) [m, m, rad].
+
+        Of a spatial run (``x_o`` is ``[p, quaternion]``, (n, 7)): the recorded pose error
+        ``[p - p_d; log3(R R_d^T)]`` (n, k) [m, rad] (the signal ``pose_error``), since a
+        difference of quaternions is no error.
+        """
+        if self.x_o.ndim == 2 and self.x_o.shape[1] == 7:
+            if "pose_error" not in self.signals:
+                raise ResultFileError(
+                    "this spatial result has no 'pose_error' signal (recorded by qp.simulate "
+                    "on a SpatialPlant): the error of [p, quaternion] poses is not x_o - x_d"
+                )
+            return self.signals["pose_error"]
         return self.x_o - self.x_d
 
     def __len__(self) -> int:

@@ -242,3 +242,21 @@ def test_the_loop_condition_numbers_are_the_measured_jacobians(ur5):
     far = Y.copy()
     far[:3] += 5.0  # [m]: out of both arms' reach
     assert np.all(np.isinf(loop.condition_numbers(far)))
+
+
+def test_joint_limits_are_checked_on_every_joint_of_a_spatial_cell(ur5):
+    from qbss_pin.simulation.joint_limits import first_violation
+    from qbss_pin.simulation.spatial_loop import spatial_joint_limit_table
+
+    _, cell = ur5
+    table = spatial_joint_limit_table(cell)
+    assert len(table["joints"]) == cell.nq == 12
+    assert table["joints"][7] == [2, str(cell.arms[1].joint_names[1])]
+    assert table["lower"][7] == float(cell.arms[1].lower[1])
+    t = np.array([0.0, 0.1, 0.2])  # [s]
+    q = np.zeros((3, 12))
+    assert first_violation(t, q, table) is None
+    q[2, 7] = float(cell.arms[1].upper[1]) + 0.01  # [rad]
+    violation = first_violation(t, q, table)
+    assert violation is not None and violation["arm"] == 2 and violation["time_s"] == 0.2
+    assert violation["joint"] == str(cell.arms[1].joint_names[1])

@@ -114,7 +114,8 @@ def _wrap(function: Callable, label: str, skip_first: bool = False) -> Callable:
 def _checks(
     function: Callable, signature: inspect.Signature, skip_first: bool
 ) -> list[tuple[str, Callable[[Any], str | None], str]]:
-    namespace = getattr(function, "__globals__", {})
+    # the names of the annotations are those of the module that wrote them: past any wrapper
+    namespace = getattr(inspect.unwrap(function), "__globals__", {})
     out = []
     params = list(signature.parameters.values())[1 if skip_first else 0 :]
     for p in params:

@@ -23,8 +23,9 @@ rotation gains on the angular ones. The posture term of a redundant arm,
 ``N_i = I - pinv(J_i) J_i`` (computed from the encoders), keeps its elbow from drifting.
 
 They read :class:`~qbss_pin.plant.measurements.SpatialMeasurements` only and declare
-``task_dimensions = (6,)``. Not yet compiled and not yet taken by the engine (steps 5 and 7 of
-the design).
+``task_dimensions = (6,)``. The engine runs them on a
+:class:`~qbss_pin.plant.spatial_plant.SpatialPlant` through the general path
+(:mod:`qbss_pin.simulation.spatial_loop`); they are not compiled yet (step 7 of the design).
 """
 
 from __future__ import annotations

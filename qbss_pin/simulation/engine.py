@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
@@ -124,14 +125,7 @@ def simulate(
     if y0.shape != (N_STATES,):
         raise ParameterError(f"y0 must be the plant state of shape ({N_STATES},), got {y0.shape}")
     loop = _Loop(plant, controller, options)
-    mech0 = plant.mechanics(0.0, y0)
-    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, mech0)), dtype=float)
-    if z0.shape != (loop.nz,):
-        raise ParameterError(
-            f"controller {controller.name!r} returned an initial state of shape {z0.shape}, "
-            f"expected ({loop.nz},)"
-        )
-    Y0 = np.concatenate([y0, z0])
+    Y0 = _loop_state(plant, controller, loop.nz, y0)
     meta: dict[str, Any] = {
         "controller": controller.name,
         "mode": options.mode,
@@ -150,27 +144,7 @@ def simulate(
         message = continuous_noise_warning(plant.sensor_noise.rate, options.t_final)
         meta["warnings"].append(message)
         warnings.warn(message, SensorNoiseWarning, stacklevel=2)
-    start = _time.perf_counter()
-    progress = _Progress(options)
-    try:
-        if options.mode == "continuous":
-            _run_continuous(loop, Y0, options, progress)
-        else:
-            _run_sampled(loop, Y0, options, progress)
-    except SimulationError as exc:
-        progress.close()
-        meta.update(_finish(loop, start, "failed"))
-        meta["failure"] = {
-            "kind": exc.kind,
-            "message": str(exc),
-            "time_s": float(exc.time),
-            "quantity": exc.quantity,
-        }
-        exc.result = _with_limit_check(loop.result(meta))
-        raise
-    progress.close()
-    meta.update(_finish(loop, start, "completed"))
-    return _with_limit_check(loop.result(meta))
+    return _run(loop, Y0, options, meta, _run_sampled)
 
 
 def _simulate_spatial(
@@ -193,14 +167,7 @@ def _simulate_spatial(
             f"SpatialPlant.initial_state), got {y0.shape}"
         )
     loop = _SpatialLoop(plant, controller, options)
-    mech0 = plant.mechanics(0.0, y0)
-    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, mech0)), dtype=float)
-    if z0.shape != (loop.nz,):
-        raise ParameterError(
-            f"controller {controller.name!r} returned an initial state of shape {z0.shape}, "
-            f"expected ({loop.nz},)"
-        )
-    Y0 = np.concatenate([y0, z0])
+    Y0 = _loop_state(plant, controller, loop.nz, y0)
     meta: dict[str, Any] = {
         "controller": controller.name,
         "mode": options.mode,
@@ -221,16 +188,48 @@ def _simulate_spatial(
         message = continuous_noise_warning(plant.sensor_noise.rate, options.t_final)
         meta["warnings"].append(message)
         warnings.warn(message, SensorNoiseWarning, stacklevel=3)
+    return _run(loop, Y0, options, meta, run_spatial_sampled)
+
+
+def _loop_state(plant: Any, controller: Controller, nz: int, y0: Array) -> Array:
+    """``[y0, z0]``: the plant state and the controller's initial state from the first readings.
+
+    Raises:
+        ParameterError: The controller's initial state is not of shape ``(nz,)``.
+    """
+    mech0 = plant.mechanics(0.0, y0)
+    z0 = np.asarray(controller.initial_state(plant.measure(0.0, y0, mech0)), dtype=float)
+    if z0.shape != (nz,):
+        raise ParameterError(
+            f"controller {controller.name!r} returned an initial state of shape {z0.shape}, "
+            f"expected ({nz},)"
+        )
+    return np.concatenate([y0, z0])
+
+
+def _run(
+    loop: Any,
+    Y0: Array,
+    options: SimulationOptions,
+    meta: dict[str, Any],
+    run_sampled: Callable[..., None],
+) -> SimulationResult:
+    """Integrate ``loop`` (planar or spatial) from ``Y0``; the result, or the failure with it.
+
+    Continuous time through the solver, sampled data through ``run_sampled``; a
+    :class:`SimulationError` gets the partial run as its ``.result`` (with
+    ``meta["failure"]``) and is raised again.
+    """
     start = _time.perf_counter()
     progress = _Progress(options)
     try:
         if options.mode == "continuous":
-            _run_continuous(loop, Y0, options, progress)  # type: ignore[arg-type]
+            _run_continuous(loop, Y0, options, progress)
         else:
-            run_spatial_sampled(loop, Y0, options, progress)
+            run_sampled(loop, Y0, options, progress)
     except SimulationError as exc:
         progress.close()
-        meta.update(_finish(loop, start, "failed"))  # type: ignore[arg-type]
+        meta.update(_finish(loop, start, "failed"))
         meta["failure"] = {
             "kind": exc.kind,
             "message": str(exc),
@@ -240,7 +239,7 @@ def _simulate_spatial(
         exc.result = _with_limit_check(loop.result(meta))
         raise
     progress.close()
-    meta.update(_finish(loop, start, "completed"))  # type: ignore[arg-type]
+    meta.update(_finish(loop, start, "completed"))
     return _with_limit_check(loop.result(meta))
 
 
@@ -254,7 +253,7 @@ def _with_limit_check(result: SimulationResult) -> SimulationResult:
     if violation is not None:
         message = violation_message(violation)
         result.metadata["warnings"].append(message)
-        warnings.warn(message, JointLimitWarning, stacklevel=3)
+        warnings.warn(message, JointLimitWarning, stacklevel=4)  # past _run
     return result
 
 

@@ -10,6 +10,7 @@ maps, on six axes::
     u = Vdot_d - K_v e_dot - K_p e - sigma_hat,   sigma_hat = W_hat^T Z    (11)/(36), (15)
     W_hat_dot = Gamma^-1 (Z r^T - kappa W_hat)                              (19) or (68)
     F_Ic = K_I (F_Id - F_I) + F_Id                                          (18), F_I (12,)
+         (or, sampled, the digital law DigitalInternalWrenchLaw: PI + double integral)
     v = J_e^T F_Ic + J_e^T G^+ u + blkdiag(N_1, N_2)^T v_0                  (17) + posture
 
 with ``r_j = (E B)_j^T [e_j; e_dot_j]`` for ``full`` (19) and ``r = e_dot + mu e`` for
@@ -39,6 +40,12 @@ from qbss_pin.approximation.regressor import Regressor
 from qbss_pin.control.adaptive_controller import INPUT_MATRIX, lyapunov_solution
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.gains import ControlGains
+from qbss_pin.control.internal_force import (
+    DigitalInternalForceLaw,
+    DigitalInternalWrenchLaw,
+    internal_wrench_sample_matrix,
+    spectral_radius,
+)
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
@@ -66,9 +73,17 @@ class SpatialAdaptiveController(Controller):
         Q: The ``Q`` of (22) (a scalar ``c`` for ``c I``).
         posture_gain: ``K_N`` [V/rad] of the redundant arms' posture term (>= 0).
         posture_damping: ``D_N`` [V s/rad] (>= 0).
+        internal_force_law: ``None`` for the paper's (18) with ``K_I`` (``k_internal`` of
+            ``gains`` and ``rotation_gains``), or a sampled-data law: a
+            :class:`~qbss_pin.control.internal_force.DigitalInternalWrenchLaw`, or the planar
+            :class:`~qbss_pin.control.internal_force.DigitalInternalForceLaw` (its gains on
+            both blocks, ``DigitalInternalWrenchLaw.from_planar``).
+            Its 12 integrator states follow the controller's own; the engine refuses it in
+            continuous time, as the scenarios do for the planar law.
 
     Raises:
-        ParameterError: A gain or the desired internal wrench is out of range.
+        ParameterError: A gain or the desired internal wrench is out of range, or an
+            ``internal_force_law`` of another kind.
     """
 
     #: Task dimensions this controller supports (a planar controller has ``(3,)``).
@@ -87,6 +102,7 @@ class SpatialAdaptiveController(Controller):
         Q: float | ArrayLike = 1.0,
         posture_gain: float = 0.0,
         posture_damping: float = 0.0,
+        internal_force_law: DigitalInternalWrenchLaw | DigitalInternalForceLaw | None = None,
     ) -> None:
         if not isinstance(cell, SpatialCell):
             raise ParameterError(
@@ -125,7 +141,19 @@ class SpatialAdaptiveController(Controller):
         self.Q = Q
         self.n_z = n_z
         self.n_weights = n_z * k
-        self.n_states = self.n_weights
+        if isinstance(internal_force_law, DigitalInternalForceLaw):
+            internal_force_law = DigitalInternalWrenchLaw.from_planar(internal_force_law)
+        elif internal_force_law is not None and not isinstance(
+            internal_force_law, DigitalInternalWrenchLaw
+        ):
+            raise ParameterError(
+                f"internal_force_law must be None (the paper's (18)), a DigitalInternalWrenchLaw "
+                f"or a DigitalInternalForceLaw, got {type(internal_force_law).__name__}"
+            )
+        #: ``None`` (the paper's (18)) or the sampled-data law (its states end ``z``).
+        self.internal_force_law: DigitalInternalWrenchLaw | None = internal_force_law
+        self._force_states = 0 if internal_force_law is None else internal_force_law.n_states
+        self.n_states = self.n_weights + self._force_states
         blocks = (self.gains, self.rotation_gains)
         self.K_v = np.repeat([g.K_v for g in blocks], 3)
         self.K_p = np.repeat([g.K_p for g in blocks], 3)
@@ -165,6 +193,85 @@ class SpatialAdaptiveController(Controller):
     def internal_wrench_command(self, meas: SpatialMeasurements) -> Array:
         """``F_Ic = K_I (F_Id - F_I) + F_Id`` (12,) [N, N m] (18), ``K_I`` per block."""
         return np.tile(self.k_internal, 2) * (self.F_Id - meas.F_I) + self.F_Id
+
+    def _internal_wrench(self, meas: SpatialMeasurements, z: Array) -> tuple[Array, Array]:
+        """``F_Ic`` (12,) and the digital law's integrator rates (empty for (18))."""
+        law = self.internal_force_law
+        if law is None:
+            return self.internal_wrench_command(meas), np.zeros(0)
+        placement = pose_placement(meas.pose)
+        cell = self.cell
+        return law.command(
+            meas.F_I,
+            self.F_Id,
+            z[len(z) - self._force_states :],
+            cell.internal_wrench_projector(placement),
+            cell.grasp_points(placement),
+        )
+
+    def _with_force_rates(self, rates: Array, v: Array, dx: Array) -> Array:
+        """The state rate ``[rates, dx]``, with the digital law's anti-windup applied."""
+        if self.internal_force_law is None:
+            return rates
+        self.internal_force_law.hold_if_saturated(v, dx)
+        return np.concatenate([rates, dx])
+
+    def internal_wrench_sample_map(
+        self,
+        rate: float,
+        delay: int | None = None,
+        pose: object | None = None,
+        q: ArrayLike | None = None,
+    ) -> Array:
+        """The linearised one-sample map of this controller's internal-wrench loop.
+
+        :func:`~qbss_pin.control.internal_force.internal_wrench_sample_matrix` with this
+        controller's law (the digital one, or (18) with ``K_I`` per block) at ``rate`` [Hz].
+
+        Args:
+            rate: Controller rate [Hz].
+            delay: Samples of computation delay (default: the digital law's design delay,
+                0 for (18)).
+            pose: Where to linearise (default: the desired pose at ``t = 0``).
+            q: Joint angles there [rad] (default: the cell's IK).
+        """
+        law = self.internal_force_law
+        if delay is None:
+            delay = 0 if law is None else law.delay
+        if pose is None:
+            pose = pose_placement(self.trajectory.evaluate(0.0)[0])
+        k_internal = (self.gains.k_internal, self.rotation_gains.k_internal)
+        return internal_wrench_sample_matrix(self.cell, pose, rate, delay, law, k_internal, q)
+
+    def sampled_data_warnings(self, rate: float) -> list[str]:
+        """A plain warning when the internal-wrench loop is unstable sampled at ``rate`` [Hz].
+
+        From the closed-form one-sample map of :meth:`internal_wrench_sample_map` at the
+        desired pose of ``t = 0`` (the delay of the digital law's design, none for (18)):
+        spectral radius >= 1 is a mode that grows from sample to sample.
+        """
+        if self.cell.motors is None:
+            return []
+        law = self.internal_force_law
+        if law is None and self.gains.k_internal == 0 and self.rotation_gains.k_internal == 0:
+            return []
+        radius = spectral_radius(self.internal_wrench_sample_map(rate))
+        if radius < 1.0:
+            return []
+        if law is None:
+            return [
+                f"K_I = {self.gains.k_internal:g} (moments: {self.rotation_gains.k_internal:g}) "
+                f"is too large for sampled-data control at {rate:g} Hz: the internal-wrench "
+                f"loop's one-sample map (motor lag a = exp(-R T/L), the cell's sensitivity) has "
+                f"spectral radius {radius:.4g} >= 1; lower K_I or use the digital law "
+                f"(DigitalInternalWrenchLaw.design)"
+            ]
+        return [
+            f"the digital internal-wrench law (forces {law.force_gains}, moments "
+            f"{law.moment_gains}) is unstable at {rate:g} Hz with {law.delay} samples of delay: "
+            f"its one-sample map has spectral radius {radius:.4g} >= 1; design it for this "
+            f"rate (DigitalInternalWrenchLaw.design)"
+        ]
 
     def voltages(self, meas: SpatialMeasurements, u: Array, F_Ic: Array) -> Array:
         """(17) with the measured Jacobians, plus the posture term: ``v`` (n,) [V]."""
@@ -229,19 +336,20 @@ class SpatialWeightStateController(SpatialAdaptiveController):
         """
         e, e_dot, Vdot_d = self.errors(t, meas)
         Z = self.regressor_values(t, e, e_dot)
-        W = z.reshape(self.n_z, self.cell.n_task)
+        W = z[: self.n_weights].reshape(self.n_z, self.cell.n_task)
         sigma_hat = W.T @ Z  # (15)
         u = Vdot_d - self.K_v * e_dot - self.K_p * e - sigma_hat  # (11) = (36), e_dot measured
         c_e, c_ed = self._weights()
         r = c_e * e + c_ed * e_dot
         W_dot = self.adaptation_gain[:, None] * (np.outer(Z, r) - self.kappa * W)  # (19), (68)
-        F_Ic = self.internal_wrench_command(meas)  # (18)
+        F_Ic, dx = self._internal_wrench(meas, z)  # (18) or the digital law
         v = self.voltages(meas, u, F_Ic)
+        dz = self._with_force_rates(W_dot.reshape(-1), v, dx)
         return {"e": e, "e_dot": e_dot, "u": u, "sigma_hat": sigma_hat, "F_Ic": F_Ic,
-                "W_dot": W_dot.reshape(-1), "v": v}  # fmt: skip
+                "W_dot": dz, "v": v}  # fmt: skip
 
     def evaluate(self, t: float, z: Array, meas: SpatialMeasurements) -> tuple[Array, Array]:
-        """``(v (n,) [V], W_hat_dot)`` at ``t`` from the measurements."""
+        """``(v (n,) [V], [W_hat_dot, digital law's integrator rates])`` at ``t``."""
         signals = self.law(t, z, meas)
         return signals["v"], signals["W_dot"]
 
@@ -294,8 +402,9 @@ class SpatialFilteredErrorController(SpatialWeightStateController):
 class SpatialObserverController(SpatialAdaptiveController):
     """``observer`` on a spatial cell: (36), the observer (37), (68)-(69), (17)-(18).
 
-    State ``z = [e_hat (6), rho (6), W_2 ((2 regressor.size) x 6, row-major)]``; the twist is
-    not read. Per axis (the planar law's, :mod:`~qbss_pin.control.observer_controller`)::
+    State ``z = [e_hat (6), rho (6), W_2 ((2 regressor.size) x 6, row-major)]`` (then the
+    digital internal-wrench law's 12 integrators, if any); the twist is not read.
+    Per axis (the planar law's, :mod:`~qbss_pin.control.observer_controller`)::
 
         x_tilde = e - e_hat,  e_hat_dot = rho + L_v x_tilde,  rho_dot = L_p x_tilde   (37)
         R = e + x_tilde,      W_hat = Gamma^-1 Z R^T + W_2                             (69)
@@ -309,7 +418,7 @@ class SpatialObserverController(SpatialAdaptiveController):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.n_states = 12 + self.n_weights
+        self.n_states = 12 + self.n_weights + self._force_states
 
     def _regressor_and_rate(self, t: float, e: Array, e_dot: Array) -> tuple[Array, Array]:
         first = self.regressor.evaluate(t, e[:3], e_dot[:3])
@@ -321,7 +430,7 @@ class SpatialObserverController(SpatialAdaptiveController):
         e, _, _ = self.errors(meas.t, meas)
         Z, _ = self._regressor_and_rate(meas.t, e, np.zeros(6))
         W2 = -self.adaptation_gain[:, None] * np.outer(Z, e)  # x_tilde(0) = 0: R = e
-        return np.concatenate([e, np.zeros(6), W2.reshape(-1)])
+        return np.concatenate([e, np.zeros(6), W2.reshape(-1), np.zeros(self._force_states)])
 
     def law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
         """Every signal of the law at ``t``, by name.
@@ -337,16 +446,18 @@ class SpatialObserverController(SpatialAdaptiveController):
         R = e + x_tilde  # (69)
         Z, Z_dot = self._regressor_and_rate(t, e, e_hat_dot)
         gain = self.adaptation_gain
-        W2 = z[12:].reshape(self.n_z, 6)
+        W2 = z[12 : 12 + self.n_weights].reshape(self.n_z, 6)
         W = np.outer(gain * Z, R) + W2
         sigma_hat = W.T @ Z
         u = Vdot_d - self.K_v * e_hat_dot - self.K_p * e_hat - sigma_hat  # (36) as printed
         # (68) with W_hat = Gamma^-1 Z R^T + W_2: mu per axis, on the columns
         W2_dot = np.outer(gain * Z, self.mu * R) - np.outer(gain * Z_dot, R)
         W2_dot -= self.kappa * gain[:, None] * W
-        dz = np.concatenate([e_hat_dot, self.L_p * x_tilde, W2_dot.reshape(-1)])
-        F_Ic = self.internal_wrench_command(meas)  # (18)
+        F_Ic, dx = self._internal_wrench(meas, z)  # (18) or the digital law
         v = self.voltages(meas, u, F_Ic)
+        dz = self._with_force_rates(
+            np.concatenate([e_hat_dot, self.L_p * x_tilde, W2_dot.reshape(-1)]), v, dx
+        )
         return {"e": e, "e_hat_dot": e_hat_dot, "u": u, "sigma_hat": sigma_hat,
                 "F_Ic": F_Ic, "dz": dz, "v": v}  # fmt: skip
 

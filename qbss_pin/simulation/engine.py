@@ -60,6 +60,7 @@ from qbss_pin.simulation.spatial_loop import (
     check_task_dimensions,
     run_spatial_sampled,
     spatial_joint_limit_table,
+    spatial_sampled_data_warnings,
 )
 from qbss_pin.utils import kernel_cache
 from qbss_pin.utils.arguments import checked_arguments
@@ -157,8 +158,8 @@ def _simulate_spatial(
     """:func:`simulate` of a spatial plant: the general path (no compiled kernels).
 
     The same failure handling, progress and joint-limit check as the planar run; the
-    sampled-data stability warning (the one-sample map's spectral radius) is the planar
-    loop's and is not computed here.
+    sampled-data stability warning from the internal-wrench loop's closed-form one-sample map
+    (:func:`~qbss_pin.simulation.spatial_loop.spatial_sampled_data_warnings`).
     """
     if y0.shape != (plant.n_states,):
         raise ParameterError(
@@ -181,7 +182,7 @@ def _simulate_spatial(
     }
     if options.mode == "sampled":
         assert options.rate is not None
-        for message in controller.sampled_data_warnings(options.rate):
+        for message in spatial_sampled_data_warnings(plant, controller, Y0, options):
             meta["warnings"].append(message)
             warnings.warn(message, SampledDataWarning, stacklevel=3)
     elif plant.sensor_noise.random:

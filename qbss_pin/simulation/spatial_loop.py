@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.control.controller import Controller
+from qbss_pin.control.internal_force import DigitalInternalWrenchLaw, spectral_radius
 from qbss_pin.errors import (
     DivergenceError,
     LoopClosureError,
@@ -48,6 +49,7 @@ from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.progress import _Progress
 from qbss_pin.simulation.result import SimulationResult
+from qbss_pin.simulation.sampled import UNSTABLE_GROWTH_RATE
 
 Array = NDArray[np.float64]
 
@@ -131,10 +133,71 @@ def check_task_dimensions(plant: Any, controller: Controller) -> None:
     )
 
 
+def check_internal_force_law_mode(controller: Controller, options: SimulationOptions) -> None:
+    """Refuse a sampled-data internal-force law in continuous time, before the run.
+
+    The digital law's gains are placed on the one-sample model at its design rate, and its
+    integrators advance once per sample: it has no continuous-time meaning (the scenarios
+    refuse ``gains.internal_force_law = "digital"`` outside sampled mode for the same reason).
+
+    Raises:
+        ParameterError: A :class:`~qbss_pin.control.internal_force.DigitalInternalWrenchLaw`
+            on a continuous run.
+    """
+    law = getattr(controller, "internal_force_law", None)
+    if options.mode != "sampled" and isinstance(law, DigitalInternalWrenchLaw):
+        from qbss_pin.errors import ParameterError
+
+        raise ParameterError(
+            f"controller {controller.name!r} has the sampled-data internal-force law "
+            f"(DigitalInternalWrenchLaw, designed for {law.rate} Hz): it runs in sampled mode "
+            f"only (SimulationOptions(mode='sampled', rate=...)); in continuous time use the "
+            f"paper's (18) (internal_force_law=None, K_I in the gains)"
+        )
+
+
+def spatial_sampled_data_warnings(
+    plant: SpatialPlant, controller: Controller, Y0: Array, options: SimulationOptions
+) -> list[str]:
+    """Plain-language warnings, before a sampled run, when its internal-wrench loop is unstable.
+
+    The controller's own (:meth:`~qbss_pin.control.controller.Controller.sampled_data_warnings`),
+    then, for a controller that gives its internal-wrench loop's one-sample map
+    (``internal_wrench_sample_map``, the shipped spatial controllers), that map's verdict at
+    the run's rate and delay, linearised at the initial pose and joint angles: the closed form
+    of :func:`~qbss_pin.control.internal_force.internal_wrench_sample_matrix` (motor lag, the
+    cell's exact torque-to-wrench sensitivity, the law, the queued voltages). The planar loop
+    differences the whole one-sample map instead; through the spatial plant's iterative IK that
+    is noise-limited (docs/spatial-cells-design.md, section 11), and the internal-wrench loop
+    is the one that sampling destabilises. Reported as the planar one: a growth rate
+    ``rate ln(radius)`` above ``UNSTABLE_GROWTH_RATE`` (1 1/s).
+    """
+    assert options.rate is not None
+    messages = list(controller.sampled_data_warnings(options.rate))
+    sample_map = getattr(controller, "internal_wrench_sample_map", None)
+    if sample_map is None or getattr(plant.cell, "motors", None) is None:
+        return messages
+    pose, q, _ = plant.joint_state(np.asarray(Y0[: plant.n_states], dtype=float))
+    delay = options.delay_samples
+    radius = spectral_radius(sample_map(options.rate, delay, pose, q))
+    growth = math.log(radius) * options.rate  # [1/s]
+    if growth > UNSTABLE_GROWTH_RATE:
+        where = f"{options.rate:g} Hz" + (f" with {delay} sample(s) of delay" if delay else "")
+        messages.append(
+            f"the sampled-data loop at {where} is unstable with these gains: the internal-"
+            f"wrench loop's one-sample map at the initial pose has spectral radius "
+            f"{radius:.4g} > 1, i.e. errors grow by a factor e every {1e3 / growth:.3g} ms "
+            f"(the internal-force gain K_I is too large for this rate; lower it, raise the "
+            f"rate, or use the digital law DigitalInternalWrenchLaw.design)"
+        )
+    return messages
+
+
 class _SpatialLoop:
     """Spatial plant + controller as one ODE, with recording and failure checks (internal)."""
 
     def __init__(self, plant: SpatialPlant, controller: Controller, options: SimulationOptions):
+        check_internal_force_law_mode(controller, options)
         self.plant = plant
         self.controller = controller
         self.options = options

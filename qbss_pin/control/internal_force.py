@@ -522,24 +522,30 @@ class DigitalInternalWrenchLaw:
             rate: Controller rate [Hz].
             delay: Samples of computation delay.
             pose: Where the sensitivity is taken (``pin.SE3`` or 4x4), e.g. the path's pose
-                at ``t = 0`` (required).
+                at ``t = 0``. ``None``: only with one motor on every joint, where the
+                sensitivity is ``b I_6`` at every pose.
             q: Joint angles at ``pose`` [rad] (default: ``cell.ik(pose)``).
             pole: Pole radius (no delay only; default ``(2 + a) / 4``).
             voltage_limit: For anti-windup [V].
 
         Raises:
-            ParameterError: No pose, a cell without motors, or no stable design.
+            ParameterError: No pose with different motors, a cell without motors, or no
+                stable design.
         """
-        if pose is None:
-            raise ParameterError(
-                "DigitalInternalWrenchLaw.design needs the pose at which to take the cell's "
-                "sensitivity (e.g. the path's pose at t = 0)"
-            )
-        a_j, _, T = _motor_channels(cell, rate)
+        a_j, b_j, T = _motor_channels(cell, rate)
         a = float(np.max(a_j))
         g = place_internal_force_poles(a, T, delay, pole)
-        S = internal_wrench_sensitivity(cell, pose, q)
-        s_f, s_m = float(np.trace(S[:3, :3])) / 3.0, float(np.trace(S[3:, 3:])) / 3.0
+        if pose is None:
+            if np.ptp(b_j) > 1e-12 * np.max(np.abs(b_j)):
+                raise ParameterError(
+                    "DigitalInternalWrenchLaw.design: the cell's joints have different motors, "
+                    "so the sensitivity depends on the pose; give the pose at which to take it "
+                    "(e.g. the path's pose at t = 0)"
+                )
+            s_f = s_m = float(b_j[0])  # one motor: S = b I_6 at every pose
+        else:
+            S = internal_wrench_sensitivity(cell, pose, q)
+            s_f, s_m = float(np.trace(S[:3, :3])) / 3.0, float(np.trace(S[3:, 3:])) / 3.0
         if not (s_f > 0 and s_m > 0):
             raise ParameterError(
                 f"the internal-wrench sensitivity at this pose has a non-positive block "

@@ -19,10 +19,11 @@ from qbss_pin.control.controller import Controller
 from qbss_pin.control.filtered_controller import FilteredErrorController
 from qbss_pin.control.full_state_controller import FullStateController
 from qbss_pin.control.gains import ControlGains
-from qbss_pin.control.internal_force import DigitalInternalForceLaw
+from qbss_pin.control.internal_force import DigitalInternalForceLaw, DigitalInternalWrenchLaw
 from qbss_pin.control.observer_controller import ObserverController
 from qbss_pin.control.trajectories import ConstantPose, Trajectory, trajectory_by_name
 from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.measurements import SensorNoise
@@ -310,14 +311,16 @@ def build_controller(
 
 @checked_arguments
 def build_internal_force_law(
-    scenario: Scenario, cell: CooperativeCell
-) -> DigitalInternalForceLaw | None:
+    scenario: Scenario, cell: CooperativeCell | SpatialCell
+) -> DigitalInternalForceLaw | DigitalInternalWrenchLaw | None:
     """The scenario's digital internal-force law, or ``None`` for the paper's (18).
 
     With ``gains.internal_force_law = "digital"``: the given gains, or (none given) the
     design of :meth:`DigitalInternalForceLaw.design` for the scenario's rate, its
     ``simulation.delay_samples`` and the cell's first motor; anti-windup at
-    ``plant.voltage_limit``.
+    ``plant.voltage_limit``. For a spatial cell the 6-D law
+    (:class:`~qbss_pin.control.internal_force.DigitalInternalWrenchLaw`): the given gains on
+    both blocks, or its design from the cell's motors.
 
     Examples:
         >>> import qbss_pin as qp
@@ -331,6 +334,15 @@ def build_internal_force_law(
         return None
     limit = scenario.plant.voltage_limit
     delay = int(getattr(scenario.simulation, "delay_samples", 0) or 0)
+    if isinstance(cell, SpatialCell):
+        if g.internal_force_kp is None:
+            return DigitalInternalWrenchLaw.design(
+                cell, scenario.simulation.rate, delay, voltage_limit=limit
+            )
+        given = (g.internal_force_kp, g.internal_force_ki, g.internal_force_kii)
+        law = DigitalInternalWrenchLaw(given, given, limit)
+        law.rate, law.delay = scenario.simulation.rate, delay
+        return law
     if g.internal_force_kp is not None:
         law = DigitalInternalForceLaw(
             g.internal_force_kp, g.internal_force_ki, g.internal_force_kii, limit

@@ -20,7 +20,10 @@ twice, once by a cheap linear prediction and once by short simulations:
 3. **Largest stable internal-force gain** ``K_I`` of the sampled-data loop at a rate
    (:func:`largest_stable_internal_gain`, by bisection on the spectral radius of the
    linearised one-sample map, :func:`~qbss_pin.simulation.sampled.sampled_loop_spectral_radius`;
-   :func:`sampled_run_is_stable` confirms with a short sampled run).
+   :func:`sampled_run_is_stable` confirms with a short sampled run). For a spatial cell
+   the internal-wrench loop's closed-form one-sample map instead
+   (:func:`spatial_sampled_verdict`, :func:`spatial_largest_stable_internal_gain`,
+   :func:`spatial_largest_stable_force_gain_scale`).
 
 Short runs keep the scenario's horizon ``T_f`` in the regressor (the basis input
 ``s = t / T_f`` must not change with the run length): the controller is built from the full
@@ -46,8 +49,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.control.controller import Controller
+from qbss_pin.control.internal_force import (
+    DigitalInternalWrenchLaw,
+    internal_wrench_sample_matrix,
+    spectral_radius,
+)
 from qbss_pin.errors import QbssPinError, SimulationError
 from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.plant.cooperative_plant import N_STATES, CooperativePlant
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.loop import _Loop
@@ -777,6 +786,135 @@ def simulated_force_gain_scale_limit(
 
 
 # ---------------------------------------------------------------------- report
+# ---------------------------------------------------------------------- spatial cells
+def _spatial_radius(
+    controller: Any,
+    rate: float,
+    delay: int,
+    pose: Any,
+    q: ArrayLike | None,
+    law: DigitalInternalWrenchLaw | None,
+    k_internal: ArrayLike,
+) -> float:
+    """Spectral radius of the closed-form internal-wrench map of a spatial controller's cell."""
+    if pose is None:
+        pose = pose_placement(controller.trajectory.evaluate(0.0)[0])
+    M = internal_wrench_sample_matrix(controller.cell, pose, rate, delay, law, k_internal, q)
+    return spectral_radius(M)
+
+
+def spatial_sampled_verdict(
+    controller: Any,
+    rate: float,
+    delay: int = 0,
+    pose: Any | None = None,
+    q: ArrayLike | None = None,
+) -> dict[str, Any]:
+    """The sampled-data verdict of a spatial controller's internal-wrench loop.
+
+    From the closed-form one-sample map of
+    :func:`~qbss_pin.control.internal_force.internal_wrench_sample_matrix` (motor lag, the
+    cell's exact torque-to-wrench sensitivity at ``pose``, the law, ``delay`` queued
+    voltages): the spectral radius, the growth rate ``rate ln(radius)`` [1/s] and the verdict
+    with the threshold of the simulator's pre-run warning
+    (:data:`~qbss_pin.simulation.sampled.UNSTABLE_GROWTH_RATE`), and the margin: for (18) the
+    largest stable ``K_I`` (both blocks together, :func:`spatial_largest_stable_internal_gain`),
+    for the digital law the largest stable factor on its gains
+    (:func:`spatial_largest_stable_force_gain_scale`).
+
+    Args:
+        controller: A spatial adaptive controller
+            (:class:`~qbss_pin.control.spatial_adaptive_controller.SpatialAdaptiveController`).
+        rate: Controller rate [Hz].
+        delay: Samples of computation delay.
+        pose: Where to linearise (default: the desired pose at ``t = 0``).
+        q: Joint angles there [rad] (default: the cell's IK).
+
+    Returns:
+        ``law`` (``"paper"`` / ``"digital"``), ``rate``, ``delay``, ``spectral_radius``,
+        ``growth_rate`` [1/s], ``stable``, and ``largest_stable_k_internal`` or
+        ``largest_stable_force_gain_scale``.
+    """
+    law = controller.internal_force_law
+    k = (controller.gains.k_internal, controller.rotation_gains.k_internal)
+    radius = _spatial_radius(controller, rate, delay, pose, q, law, k)
+    growth = math.log(radius) * rate
+    out: dict[str, Any] = {
+        "law": "paper" if law is None else "digital",
+        "rate": float(rate),
+        "delay": int(delay),
+        "spectral_radius": radius,
+        "growth_rate": growth,
+        "stable": bool(growth <= UNSTABLE_GROWTH_RATE),
+    }
+    if law is None:
+        out["largest_stable_k_internal"] = spatial_largest_stable_internal_gain(
+            controller, rate, delay, pose, q
+        )
+    else:
+        out["largest_stable_force_gain_scale"] = spatial_largest_stable_force_gain_scale(
+            controller, rate, delay, pose, q
+        )
+    return out
+
+
+def spatial_largest_stable_internal_gain(
+    controller: Any,
+    rate: float,
+    delay: int = 0,
+    pose: Any | None = None,
+    q: ArrayLike | None = None,
+    low: float = 1e-3,
+    high: float = 1e3,
+    tol: float = 1e-3,
+) -> float:
+    """Largest ``K_I`` of (18), on forces and moments alike, with a stable sampled loop.
+
+    Bisection (log scale) on the closed-form internal-wrench map's growth rate (see
+    :func:`spatial_sampled_verdict`). With one motor on every joint the map is the planar
+    channel's per internal coordinate, so this is ``(1 + a) / ((1 - a) b)`` without delay
+    and ``1 / ((1 - a) b)`` with one sample (``b = K_m / (r R)``, a test checks it).
+    """
+
+    def stable(k: float) -> bool:
+        radius = _spatial_radius(controller, rate, delay, pose, q, None, k)
+        return math.log(radius) * rate <= UNSTABLE_GROWTH_RATE
+
+    return _log_bisect(stable, low, high, tol, f"spatial K_I limit at {rate:g} Hz")
+
+
+def spatial_largest_stable_force_gain_scale(
+    controller: Any,
+    rate: float,
+    delay: int = 0,
+    pose: Any | None = None,
+    q: ArrayLike | None = None,
+    low: float = 0.05,
+    high: float = 20.0,
+    tol: float = 1e-3,
+) -> float:
+    """Largest factor on the digital law's six gains (both blocks) with a stable sampled loop.
+
+    Bisection (log scale) on the closed-form internal-wrench map's growth rate; 1 is the
+    design, the factor its gain margin.
+
+    Raises:
+        StabilityError: The controller has no digital internal-force law.
+    """
+    law = controller.internal_force_law
+    if law is None:
+        raise StabilityError("the controller has the paper's (18): no digital law to scale")
+
+    def stable(scale: float) -> bool:
+        scaled = DigitalInternalWrenchLaw(
+            tuple(scale * g for g in law.force_gains), tuple(scale * g for g in law.moment_gains)
+        )
+        radius = _spatial_radius(controller, rate, delay, pose, q, scaled, 0.0)
+        return math.log(radius) * rate <= UNSTABLE_GROWTH_RATE
+
+    return _log_bisect(stable, low, high, tol, f"spatial digital gain limit at {rate:g} Hz")
+
+
 def _gain_grid(low: float, high: float, n: int = 41) -> Array:
     return np.geomspace(low, high, n)
 

@@ -153,8 +153,11 @@ def test_the_closed_form_map_is_the_planar_channel(ur5):
 
 
 def test_the_controllers_take_the_law_with_the_planar_keyword(ur5):
-    _, cell = ur5
+    described, cell = ur5
     planar = qp.DigitalInternalForceLaw.design(cell.motors[0], _RATE, 1, voltage_limit=48.0)
+    plant = SpatialPlant(cell)
+    y = plant.initial_state(described.nominal_pose)
+    meas0 = plant.measure(0.0, y, plant.mechanics(0.0, y))
     for cls in (SpatialFullStateController, SpatialObserverController,
                 SpatialFilteredErrorController):  # fmt: skip
         paper = _controller(ur5, cls=cls)
@@ -163,6 +166,19 @@ def test_the_controllers_take_the_law_with_the_planar_keyword(ur5):
         assert isinstance(digital.internal_force_law, DigitalInternalWrenchLaw)
         assert digital.internal_force_law.voltage_limit == 48.0
         assert digital.n_states == paper.n_states + 12
+        # the integrators ride at the end of the state: their rates are the law's own
+        F = np.zeros(12)
+        F[1], F[7] = 2.0, -2.0  # a 2 N squeeze along the grasp line (internal)
+        meas = meas0._replace(F=F, F_I=cell.internal_wrench(described.nominal_pose, F))
+        z = digital.initial_state(meas)
+        v, dz = digital.evaluate(0.0, z, meas)
+        assert v.shape == (cell.nq,) and dz.shape == (digital.n_states,)
+        F_Ic, dx = digital.internal_force_law.command(
+            meas.F_I, digital.F_Id, z[-12:], cell.internal_wrench_projector(described.nominal_pose),
+            cell.grasp_points(described.nominal_pose),
+        )  # fmt: skip
+        assert np.allclose(dz[-12:], dx) and np.allclose(dx[7], -planar.k_ii * 2.0)
+        assert np.allclose(digital.signals(0.0, z, meas)["F_Ic"], F_Ic)
     with pytest.raises(ParameterError, match="internal_force_law must be"):
         _controller(ur5, law="digital")
     # the study builder gives the 6-D law for a spatial cell

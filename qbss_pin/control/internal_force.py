@@ -421,6 +421,15 @@ def internal_wrench_sensitivity(cell: object, pose: object, q: ArrayLike | None 
         cell: A :class:`~qbss_pin.model.spatial_cell.SpatialCell` with motors.
         pose: Object pose (``pin.SE3`` or 4x4).
         q: Joint angles (n,) [rad] closing the chain at ``pose`` (default: ``cell.ik(pose)``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from qbss_pin.control.internal_force import internal_wrench_sensitivity
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> described = load_spatial_cell_description("ur5-pair-spatial")
+        >>> S = internal_wrench_sensitivity(described.build(), described.nominal_pose)
+        >>> bool(np.allclose(S, 16.25 * np.eye(6)))  # b = K_m / (r R) [N m/V]
+        True
     """
     _, b, _ = _motor_channels(cell, 1.0)
     q = cell.ik(pose) if q is None else np.asarray(q, dtype=float)  # type: ignore[attr-defined]
@@ -461,6 +470,7 @@ class DigitalInternalWrenchLaw:
 
     Examples:
         >>> import qbss_pin as qp
+        >>> from qbss_pin.control.internal_force import DigitalInternalWrenchLaw
         >>> planar = qp.DigitalInternalForceLaw.design(qp.DCMotor(), rate=1000.0, delay=1)
         >>> law = DigitalInternalWrenchLaw.from_planar(planar)  # the same gains, both blocks
         >>> law.n_states, law.force_gains == law.moment_gains  # x_1, x_2 on (f_1, m_1)
@@ -624,6 +634,20 @@ def internal_wrench_sample_matrix(
 
     Returns:
         The square map of ``[tau (n), x (12, digital law only), queued v (n d)]``.
+
+    Examples:
+        >>> from qbss_pin.control.internal_force import (
+        ...     DigitalInternalWrenchLaw, internal_wrench_sample_matrix, spectral_radius)
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> described = load_spatial_cell_description("ur5-pair-spatial")
+        >>> cell, pose = described.build(), described.nominal_pose
+        >>> paper = internal_wrench_sample_matrix(cell, pose, 1000.0, 1, k_internal=100.0)
+        >>> round(spectral_radius(paper), 1)  # (18) with K_I = 100 at 1 kHz: unstable
+        21.5
+        >>> law = DigitalInternalWrenchLaw.design(cell, 1000.0, 1)
+        >>> digital = internal_wrench_sample_matrix(cell, pose, 1000.0, 1, law)
+        >>> round(spectral_radius(digital), 3)  # the motors' lag a = exp(-R T/L) dominates
+        0.717
     """
     if not (isinstance(delay, int) and delay >= 0):
         raise ParameterError(f"delay = {delay!r}: must be an integer >= 0 (samples)")

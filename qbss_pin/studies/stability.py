@@ -834,6 +834,26 @@ def spatial_sampled_verdict(
         ``law`` (``"paper"`` / ``"digital"``), ``rate``, ``delay``, ``spectral_radius``,
         ``growth_rate`` [1/s], ``stable``, and ``largest_stable_k_internal`` or
         ``largest_stable_force_gain_scale``.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.control.internal_force import DigitalInternalWrenchLaw
+        >>> from qbss_pin.control.spatial_adaptive_controller import SpatialFullStateController
+        >>> from qbss_pin.control.spatial_trajectories import ConstantPlacement
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> from qbss_pin.studies.stability import spatial_sampled_verdict
+        >>> described = load_spatial_cell_description("ur5-pair-spatial")
+        >>> cell, path = described.build(), ConstantPlacement(described.nominal_pose)
+        >>> regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)
+        >>> paper = SpatialFullStateController(cell, path, regressor)  # K_I = 100
+        >>> verdict = spatial_sampled_verdict(paper, 1000.0, delay=1)
+        >>> verdict["stable"], round(verdict["largest_stable_k_internal"], 3)
+        (False, 0.217)
+        >>> law = DigitalInternalWrenchLaw.design(cell, 1000.0, 1)
+        >>> digital = SpatialFullStateController(cell, path, regressor, internal_force_law=law)
+        >>> verdict = spatial_sampled_verdict(digital, 1000.0, delay=1)
+        >>> verdict["stable"], round(verdict["largest_stable_force_gain_scale"], 1)
+        (True, 2.9)
     """
     law = controller.internal_force_law
     k = (controller.gains.k_internal, controller.rotation_gains.k_internal)

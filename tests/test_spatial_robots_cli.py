@@ -144,3 +144,18 @@ def test_spatial_options_are_refused_where_they_do_not_apply(capsys) -> None:
     assert "--joints and --all" in capsys.readouterr().err
     assert main(["robots", "ur5", "--ee-frame", "tool0"]) == 2
     assert "--ee-frame is an option of robots NAME --spatial" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("robot", "axis"), [("ur5", (0, 0, 1)), ("z1", (1, 0, 0))])
+def test_the_tool_axis_points_into_the_box_whatever_the_frame_convention(robot, axis) -> None:
+    """A UR's tool0 has its tool axis along z, a Z1's gripperStator along x: the grasps put
+    that axis into the box along +-y (``ends``) or down (``top``)."""
+    from qbss_pin.model.spatial_cell_template import _grasp_rpy, approach_axis
+
+    tool = approach_axis(SpatialArm(robot))
+    assert tool.tolist() == list(map(float, axis))
+    wanted = {"ends": ((0, 1, 0), (0, -1, 0)), "top": ((0, 0, -1), (0, 0, -1))}
+    for style, directions in wanted.items():
+        for rpy, direction in zip(_grasp_rpy(style, tool), directions, strict=True):
+            R = np.array(pin.rpy.rpyToMatrix(*rpy))
+            assert np.abs(R @ tool - direction).max() < 1e-12

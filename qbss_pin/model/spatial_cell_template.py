@@ -204,6 +204,25 @@ def chain_length(arm: SpatialArm) -> float:
     return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
 
 
+def approach_axis(arm: SpatialArm) -> np.ndarray:
+    """The end-effector frame's axis (3,) that points away from the last joint (its tool axis).
+
+    The signed coordinate axis closest to the direction from the last joint's origin to the
+    end-effector frame, in that frame: ``z`` for a UR's ``tool0`` and a Panda's hand, ``x``
+    for a Z1's ``gripperStator``; ``z`` when the two coincide (an xArm7's ``link_eef``).
+    """
+    model, data = arm.model, arm.data
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    ee = data.oMf[arm.ee_frame_id]
+    away = -ee.actInv(data.oMi[model.njoints - 1].translation)
+    if np.linalg.norm(away) < 1e-6:
+        return np.array([0.0, 0.0, 1.0])
+    k = int(np.argmax(np.abs(away)))
+    out = np.zeros(3)
+    out[k] = math.copysign(1.0, away[k])
+    return out
+
+
 def spatial_cell_template(
     robot: str | os.PathLike[str],
     path_check: PathCheck,
@@ -233,13 +252,15 @@ def spatial_cell_template(
     source = str(robot) if _is_path(robot) else None
     probe = SpatialArm(robot, ee_frame=ee, package_dirs=package_dirs)
     scale = round(chain_length(probe) / UR5_CHAIN_LENGTH, 2)
+    approach = approach_axis(probe)
     tried: list[str] = []
     for d_unit, h_unit, style in LAYOUTS:
         d, h = round(d_unit * scale, 3), round(h_unit * scale, 3)
         label = f"{style}, bases +-{d:g} m, box at {h:g} m"
         size = tuple(round(e * scale, 3) for e in _UR5_BOX)
         mass = round(_UR5_BOX_MASS * scale**3, 2)
-        text = _render(name, source, ee, package_dirs, style, d, h, size, mass, None, None, scale)
+        layout = (name, source, ee, package_dirs, style, approach, d, h)
+        text = _render(*layout, size, mass, None, None, scale)
         cell, described = _build(text)
         outcome = _choose_branch(cell, described, path_check, scale, condition_bound,
                                  margin_bound)  # fmt: skip
@@ -252,14 +273,12 @@ def spatial_cell_template(
         fraction = _holding_fraction(cell, described.nominal_pose, home)
         while fraction > 0.5 and mass > 0.01:
             mass = round(mass / 2, 3)
-            text = _render(name, source, ee, package_dirs, style, d, h, size, mass, None, None,
-                           scale)  # fmt: skip
+            text = _render(*layout, size, mass, None, None, scale)
             cell, described = _build(text)
             fraction = _holding_fraction(cell, described.nominal_pose, home)
         larger = path_check(cell, described.nominal_pose, scale, 1.1, home)
         arm_home = home[: cell.arm_sizes[0]]
-        text = _render(name, source, ee, package_dirs, style, d, h, size, mass, arm_home, smj,
-                       scale, check, larger)  # fmt: skip
+        text = _render(*layout, size, mass, arm_home, smj, scale, check, larger)
         cell, described = _build(text)
         closure = cell.closure_residual(cell.ik(described.nominal_pose), described.nominal_pose)
         return SpatialCellTemplate(text, described, scale, style, check, larger, closure,
@@ -352,6 +371,25 @@ def _choose_branch(
     return "; ".join(dict.fromkeys(reasons))  # each reason once
 
 
+def _grasp_rpy(style: str, approach: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """``object_M_ee`` rotations (rpy) of both arms for the tool axis ``approach``.
+
+    The tool axis goes where a tool ``z`` axis goes in :data:`_GRASP_RPY` (unchanged for a
+    ``z`` tool axis).
+    """
+    rpy = _GRASP_RPY[style]
+    if approach[2] == 1.0:
+        return rpy
+    axis = np.cross(approach, [0.0, 0.0, 1.0])  # the turn carrying the tool axis onto z
+    turn = pin.exp3(math.pi * np.array([1.0, 0.0, 0.0])) if np.linalg.norm(axis) < 1e-12 else (
+        pin.exp3(axis / np.linalg.norm(axis) * math.acos(float(approach[2]))))  # fmt: skip
+    out = []
+    for r in rpy:
+        R = np.array(pin.rpy.rpyToMatrix(*r)) @ turn
+        out.append(tuple(float(v) for v in pin.rpy.matrixToRpy(R)))
+    return tuple(out)
+
+
 def _when(exc: UnreachablePoseError) -> str:
     time = getattr(exc, "time", None)
     return "" if time is None else f" at t = {time:.3g} s"
@@ -383,6 +421,7 @@ def _render(
     ee: str,
     package_dirs: Sequence[str | os.PathLike[str]],
     style: str,
+    approach: np.ndarray,
     d: float,
     h: float,
     size: tuple[float, ...],
@@ -395,7 +434,7 @@ def _render(
 ) -> str:
     """The cell file text (``home`` ``None``: the default home, for the search)."""
     half = size[1] / 2
-    r1, r2 = _GRASP_RPY[style]
+    r1, r2 = _grasp_rpy(style, approach)
     robot_key = f'urdf = "{_posix(source)}"' if source is not None else f'robot = "{name}"'
     dirs = ", ".join(f'"{_posix(p)}"' for p in package_dirs)
     home_line = "" if home is None else f"home = [{', '.join(repr(float(v)) for v in home)}]\n"

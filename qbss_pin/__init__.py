@@ -17,6 +17,10 @@ The whole workflow is here, at the top level (``import qbss_pin as qp``):
   controller on a scenario), :func:`run_study` (results, metrics, figures, report, HTML);
 - results: :class:`SimulationResult`, :func:`load_result`, :func:`run_metrics`,
   :func:`plot_study`;
+- spatial cells (two full arms in SE(3), docs/spatial-cells.md): :class:`SpatialCell`
+  (:class:`SpatialArm`, :class:`SpatialObject`, :func:`load_spatial_cell`), :class:`SpatialPlant`,
+  the paper's three laws on six axes (:class:`SpatialFullStateController`, ...), the path
+  :class:`SpatialLemniscate` and its check :func:`check_spatial_path`;
 - Meshcat: :class:`CellViewer`, :func:`open_viewer`, :func:`write_html`;
 - sweeps: :func:`load_sweep`, :func:`run_sweep`, :func:`read_sweep_table` (a DataFrame).
 
@@ -103,6 +107,20 @@ _EXPORTS: dict[str, str] = {
     "PaperPrintedPath": "qbss_pin.control.trajectories",
     "TaskSpacePID": "qbss_pin.control.pd_controller",
     "Trajectory": "qbss_pin.control.trajectories",
+    # spatial cells (two full arms in SE(3), docs/spatial-cells.md)
+    "SpatialArm": "qbss_pin.model.spatial_arm",
+    "SpatialCell": "qbss_pin.model.spatial_cell",
+    "SpatialObject": "qbss_pin.model.spatial_object",
+    "load_spatial_cell": "qbss_pin.model.spatial_cell_description",
+    "load_spatial_cell_description": "qbss_pin.model.spatial_cell_description",
+    "shipped_spatial_cells": "qbss_pin.model.spatial_cell_description",
+    "SpatialPlant": "qbss_pin.plant.spatial_plant",
+    "SpatialMeasurements": "qbss_pin.plant.measurements",
+    "SpatialFilteredErrorController": "qbss_pin.control.spatial_adaptive_controller",
+    "SpatialFullStateController": "qbss_pin.control.spatial_adaptive_controller",
+    "SpatialObserverController": "qbss_pin.control.spatial_adaptive_controller",
+    "SpatialLemniscate": "qbss_pin.control.spatial_trajectories",
+    "check_spatial_path": "qbss_pin.studies.spatial_workspace_check",
     # simulation
     "DivergenceLimits": "qbss_pin.simulation.options",
     "SimulationOptions": "qbss_pin.simulation.options",
@@ -193,6 +211,15 @@ __all__ = [
     "SimulationResult",
     "SingularConfigurationError",
     "SingularityError",
+    "SpatialArm",
+    "SpatialCell",
+    "SpatialFilteredErrorController",
+    "SpatialFullStateController",
+    "SpatialLemniscate",
+    "SpatialMeasurements",
+    "SpatialObject",
+    "SpatialObserverController",
+    "SpatialPlant",
     "StudyOutcome",
     "SweepError",
     "SweepOutcome",
@@ -211,6 +238,7 @@ __all__ = [
     "build_plant",
     "build_regressor",
     "build_trajectory",
+    "check_spatial_path",
     "check_workspace",
     "compare_approximators",
     "controller_names",
@@ -221,6 +249,8 @@ __all__ = [
     "load_cell_description",
     "load_result",
     "load_scenario",
+    "load_spatial_cell",
+    "load_spatial_cell_description",
     "load_sweep",
     "make_approximator",
     "open_viewer",
@@ -234,6 +264,7 @@ __all__ = [
     "scenario_to_toml",
     "shipped_cells",
     "shipped_scenarios",
+    "shipped_spatial_cells",
     "simulate",
     "simulate_scenario",
     "simulation_options",
@@ -277,6 +308,12 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
     )
     from qbss_pin.control.observer_controller import ObserverController
     from qbss_pin.control.pd_controller import TaskSpacePID
+    from qbss_pin.control.spatial_adaptive_controller import (
+        SpatialFilteredErrorController,
+        SpatialFullStateController,
+        SpatialObserverController,
+    )
+    from qbss_pin.control.spatial_trajectories import SpatialLemniscate
     from qbss_pin.control.trajectories import (
         ConstantPose,
         Lemniscate,
@@ -309,10 +346,19 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
     from qbss_pin.model.motor import DCMotor
     from qbss_pin.model.planar_arm import PlanarArm
     from qbss_pin.model.rigid_object import RigidObject
+    from qbss_pin.model.spatial_arm import SpatialArm
+    from qbss_pin.model.spatial_cell import SpatialCell
+    from qbss_pin.model.spatial_cell_description import (
+        load_spatial_cell,
+        load_spatial_cell_description,
+        shipped_spatial_cells,
+    )
+    from qbss_pin.model.spatial_object import SpatialObject
     from qbss_pin.model.urdf_writer import box_object_urdf, planar_arm_urdf
     from qbss_pin.plant.cooperative_plant import CooperativePlant
     from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
-    from qbss_pin.plant.measurements import Measurements, SensorNoise
+    from qbss_pin.plant.measurements import Measurements, SensorNoise, SpatialMeasurements
+    from qbss_pin.plant.spatial_plant import SpatialPlant
     from qbss_pin.simulation.engine import simulate
     from qbss_pin.simulation.options import DivergenceLimits, SimulationOptions
     from qbss_pin.simulation.result import SimulationResult, load_result
@@ -341,6 +387,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and the API reference (mk
         with_horizon,
         with_values,
     )
+    from qbss_pin.studies.spatial_workspace_check import check_spatial_path
     from qbss_pin.studies.stability import stability_report
     from qbss_pin.studies.study import StudyOutcome, run_study, simulate_scenario
     from qbss_pin.studies.workspace_check import check_workspace

@@ -17,6 +17,7 @@ unless someone says why not.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 import re
@@ -49,6 +50,8 @@ NOT_WALKED: dict[str, str] = {
     "shipped_cells": "takes no argument",
     "shipped_scenarios": "takes no argument",
     "NoDisturbance": "takes no argument",
+    "SpatialMeasurements": "a record the spatial plant fills in for a controller",
+    "shipped_spatial_cells": "takes no argument",
 }
 
 #: Parameters not walked, and why (the value is passed on untouched by design).
@@ -61,6 +64,36 @@ NOT_WALKED_PARAMETERS: dict[tuple[str, str], str] = {
     ("open_viewer", "forces"): "checked by CellViewer once a server runs",
     ("open_viewer", "cell"): "checked by CellViewer once a server runs",
 }
+
+_LAW = ("trajectory", "regressor", "gains", "rotation_gains", "adaptation_gain", "kappa", "F_Id",
+        "Q", "posture_gain", "posture_damping")  # fmt: skip
+#: Walked parameters whose checks are still to be written, in modules being changed elsewhere
+#: (issue 27: qbss_pin/control, plant and studies belong to other steps; the spatial model's
+#: calls are checked). Strict expected failures, so that a mark goes as soon as its check
+#: arrives: `@checked_arguments` on the class or function and a check that ``trajectory``
+#: has ``evaluate`` and ``disturbance`` is callable.
+ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
+    [(law, p) for law in ("SpatialFullStateController", "SpatialFilteredErrorController",
+                          "SpatialObserverController") for p in _LAW]
+    + [("SpatialLemniscate", p) for p in ("center", "amplitude", "plane_rotation", "rotation",
+                                          "angles", "phase", "name")]
+    + [("SpatialPlant", p) for p in ("disturbance", "voltage_limit", "sensor_noise")]
+    + [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]
+)  # fmt: skip
+#: The same for the malformed values (NaN, -inf).
+MALFORMED_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
+    {("check_spatial_path", "jump_limit")}
+)
+
+
+def _case(name: str, parameter: str, pending: frozenset[tuple[str, str]]):
+    marks = (
+        [pytest.mark.xfail(strict=True, reason="argument check pending")]
+        if (name, parameter) in pending
+        else []
+    )
+    return pytest.param(name, parameter, id=f"{name}-{parameter}", marks=marks)
+
 
 #: Exceptions a wrong argument may end in.
 ACCEPTED = (qp.QbssPinError, TypeError, ValueError)
@@ -89,6 +122,19 @@ class _Context:
     def out(self, name: str) -> Path:
         return self.folder / name
 
+    # the spatial cell, built on first use (only the spatial names' walks need it)
+    @functools.cached_property
+    def spatial_described(self):
+        return qp.load_spatial_cell_description("ur5-pair-spatial")
+
+    @functools.cached_property
+    def spatial_cell(self) -> qp.SpatialCell:
+        return self.spatial_described.build()
+
+    @functools.cached_property
+    def spatial_path(self) -> qp.SpatialLemniscate:
+        return qp.SpatialLemniscate(center=tuple(self.spatial_described.nominal_pose.translation))
+
 
 #: A valid call of each walked name: ``(args, kwargs)`` from the context.
 VALID: dict[str, Callable[[_Context], tuple[tuple, dict]]] = {
@@ -96,6 +142,23 @@ VALID: dict[str, Callable[[_Context], tuple[tuple, dict]]] = {
     "FullStateController": lambda c: ((c.cell, c.trajectory, c.regressor), {}),
     "ObserverController": lambda c: ((c.cell, c.trajectory, c.regressor), {}),  # as keywords
     "TaskSpacePID": lambda c: ((c.cell, c.trajectory), {}),
+    "SpatialFullStateController": lambda c: ((c.spatial_cell, c.spatial_path, c.regressor), {}),
+    "SpatialFilteredErrorController": lambda c: (
+        (c.spatial_cell, c.spatial_path, c.regressor),
+        {},
+    ),
+    "SpatialObserverController": lambda c: ((c.spatial_cell, c.spatial_path, c.regressor), {}),
+    "SpatialLemniscate": lambda c: ((), {}),
+    "SpatialArm": lambda c: (("ur5",), {}),
+    "SpatialCell": lambda c: (
+        (c.spatial_cell.arms, qp.SpatialObject(), c.spatial_cell.grasps),
+        {},
+    ),
+    "SpatialObject": lambda c: ((), {}),
+    "SpatialPlant": lambda c: ((c.spatial_cell,), {}),
+    "check_spatial_path": lambda c: ((c.spatial_cell, c.spatial_path, 0.1), {"step": 0.1}),
+    "load_spatial_cell": lambda c: (("ur5-pair-spatial",), {}),
+    "load_spatial_cell_description": lambda c: (("ur5-pair-spatial",), {}),
     "ConstantPose": lambda c: ((), {}),
     "ControlGains": lambda c: ((), {}),
     "Lemniscate": lambda c: ((), {}),
@@ -258,7 +321,7 @@ def _parameters(name: str) -> list[inspect.Parameter]:
 
 
 CASES = [
-    pytest.param(name, p.name, id=f"{name}-{p.name}")
+    _case(name, p.name, ARGUMENT_CHECKS_PENDING)
     for name in WALKED
     for p in _parameters(name)
     if _wrong_values(str(p.annotation))
@@ -355,7 +418,7 @@ def _malformed_values(annotation: str) -> list[tuple[str, Any]]:
 
 
 MALFORMED = [
-    pytest.param(name, p.name, id=f"{name}-{p.name}")
+    _case(name, p.name, MALFORMED_CHECKS_PENDING)
     for name in WALKED
     for p in _parameters(name)
     if _malformed_values(str(p.annotation))

@@ -283,6 +283,22 @@ class SpatialFilteredErrorController(SpatialWeightStateController):
     """``full-filtered`` on a spatial cell: (36) and (68) with the twist measured (``R = e``).
 
     See :class:`SpatialAdaptiveController` for the arguments.
+
+    Examples:
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.control.spatial_adaptive_controller import (
+        ...     SpatialFilteredErrorController)
+        >>> from qbss_pin.control.spatial_trajectories import ConstantPlacement
+        >>> described = qp.load_spatial_cell_description("ur5-pair-spatial")
+        >>> cell = described.build()
+        >>> regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)  # 11 terms
+        >>> law = SpatialFilteredErrorController(
+        ...     cell, ConstantPlacement(described.nominal_pose), regressor,
+        ...     rotation_gains=qp.ControlGains(k_v=20.0, l_v=60.0), adaptation_gain=1e3)
+        >>> law.n_states  # W_hat (66 x 6): one basis per axis on translation and rotation
+        396
+        >>> law.K_v.tolist()  # k_v + gamma per block [1/s]: translation, then rotation
+        [20.0, 20.0, 20.0, 25.0, 25.0, 25.0]
     """
 
     name = "full-filtered"
@@ -303,6 +319,23 @@ class SpatialObserverController(SpatialAdaptiveController):
         u = Vdot_d - K_v e_hat_dot - K_p e_hat - sigma_hat                             (36)
 
     See :class:`SpatialAdaptiveController` for the arguments.
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.control.spatial_adaptive_controller import SpatialObserverController
+        >>> from qbss_pin.control.spatial_trajectories import ConstantPlacement
+        >>> described = qp.load_spatial_cell_description("ur5-pair-spatial")
+        >>> cell = described.build()
+        >>> plant = qp.SpatialPlant(cell)
+        >>> regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)  # 11 terms
+        >>> law = SpatialObserverController(
+        ...     cell, ConstantPlacement(described.nominal_pose), regressor)
+        >>> y = plant.initial_state(described.nominal_pose)
+        >>> meas = plant.measure(0.0, y, plant.mechanics(0.0, y))
+        >>> z0 = law.initial_state(meas)  # [e_hat (6), rho (6), W_2 (66 x 6)]
+        >>> z0.shape, bool(np.allclose(z0[:6], 0.0))  # at the desired pose: e_hat(0) = e = 0
+        ((408,), True)
     """
 
     name = "observer"

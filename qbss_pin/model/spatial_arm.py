@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ModelError, ParameterError
 from qbss_pin.model.robot_loading import frame_id, load_robot
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -39,7 +40,13 @@ def se3_placement(placement: pin.SE3 | ArrayLike) -> pin.SE3:
     """
     if isinstance(placement, pin.SE3):
         return pin.SE3(placement)
-    array = np.asarray(placement, dtype=float)
+    try:
+        array = np.asarray(placement, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            "a placement must be a pin.SE3, a 4x4 homogeneous matrix or a position (x, y, z) [m]; "
+            f"got {type(placement).__name__} {placement!r:.60}"
+        ) from None
     if array.shape == (3,):
         return pin.SE3(np.eye(3), array.copy())
     if array.shape != (4, 4) or not np.all(np.isfinite(array)):
@@ -81,6 +88,7 @@ def placement_pose(placement: pin.SE3 | ArrayLike) -> Array:
     return np.concatenate([M.translation, quat])
 
 
+@checked_arguments
 class SpatialArm:
     """A serial chain of revolute joints from a URDF, placed in the world.
 
@@ -132,6 +140,21 @@ class SpatialArm:
     ) -> None:
         if not (math.isfinite(gravity) and gravity >= 0):
             raise ParameterError(f"gravity = {gravity!r} is invalid: must be finite and >= 0")
+        if not isinstance(robot, (str, os.PathLike)):
+            raise ParameterError(
+                f"robot must be an example-robot-data short name or a URDF path, got "
+                f"{type(robot).__name__} {robot!r:.60}"
+            )
+        if isinstance(package_dirs, (str, bytes)) or not all(
+            isinstance(d, (str, os.PathLike)) for d in package_dirs
+        ):
+            raise ParameterError(
+                f"package_dirs must be folders (str or paths), got {package_dirs!r:.40}"
+            )
+        try:
+            base = se3_placement(base_placement)
+        except ParameterError as exc:
+            raise ParameterError(f"base_placement: {exc}") from None
         loaded = load_robot(robot, package_dirs=package_dirs)
         full = loaded.model
         name = ee_frame if ee_frame is not None else loaded.default_ee_frame
@@ -176,7 +199,7 @@ class SpatialArm:
         self.robot_name = loaded.name
         self.urdf = loaded.urdf
         self.package_dirs = loaded.package_dirs
-        self.base_placement = se3_placement(base_placement)
+        self.base_placement = base
         self.model = model
         self.ee_frame = name
         self.ee_frame_id = frame_id(model, name)

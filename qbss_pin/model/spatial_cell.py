@@ -37,6 +37,7 @@ redundant arm's posture task) give none.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -57,6 +58,7 @@ from qbss_pin.model.robot_loading import frame_id
 from qbss_pin.model.spatial_arm import SpatialArm, se3_placement
 from qbss_pin.model.spatial_ik import arm_ik
 from qbss_pin.model.spatial_object import SpatialObject
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -107,6 +109,7 @@ class _Terms(NamedTuple):
     J_bar: Array  # (n, 2k) dynamically consistent inverse of J_e
 
 
+@checked_arguments
 class SpatialCell:
     """Two serial arms rigidly grasping one rigid object, in SE(3).
 
@@ -162,6 +165,10 @@ class SpatialCell:
         task_axes: Sequence[int] = ALL_AXES,
         self_motion_joints: Sequence[str | int | None] | None = None,
     ) -> None:
+        if not (isinstance(gravity, (int, float)) and math.isfinite(gravity) and gravity >= 0):
+            raise ParameterError(
+                f"gravity = {gravity!r} [m/s^2] is invalid: must be finite and >= 0"
+            )
         arms = tuple(arms)
         if len(arms) != 2 or not all(isinstance(a, SpatialArm) for a in arms):
             raise ParameterError("a spatial cell needs exactly two SpatialArm")

@@ -59,6 +59,7 @@ from qbss_pin.model.motor import DCMotor
 from qbss_pin.model.robot_registry import robot_files
 from qbss_pin.model.spatial_arm import SpatialArm
 from qbss_pin.model.spatial_object import SpatialObject
+from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.text_file import read_text_file
 
 if sys.version_info >= (3, 11):
@@ -265,13 +266,32 @@ def spatial_cell_path(name_or_path: str | Path) -> Path:
     )
 
 
+@checked_arguments
 def load_spatial_cell_description(name_or_path: str | Path) -> SpatialCellDescription:
-    """Read and validate a shipped spatial cell or a spatial cell file."""
+    """Read and validate a shipped spatial cell or a spatial cell file.
+
+    Args:
+        name_or_path: A shipped spatial cell's name (:func:`shipped_spatial_cells`) or the
+            path of a spatial cell file (TOML, the keys of the module docstring).
+
+    Raises:
+        CellDescriptionError: Not found, not valid TOML, or a key is unknown, missing, of
+            the wrong type or out of range (the message names the file and the key).
+
+    Examples:
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> described = load_spatial_cell_description("panda-pair-spatial")
+        >>> [a.robot for a in described.arms], described.arms[0].self_motion_joint
+        (['panda', 'panda'], 'panda_joint3')
+        >>> described.arms[0].base.translation.tolist()  # world_M_root of arm 1 [m]
+        [0.0, -0.65, 0.0]
+    """
     path = spatial_cell_path(name_or_path)
     text = read_text_file(path, CellDescriptionError, "cell")
     return spatial_cell_description_from_text(text, str(path), base_dir=path.parent)
 
 
+@checked_arguments
 def load_spatial_cell(name_or_path: str | Path, motors: bool = True) -> Any:
     """The :class:`~qbss_pin.model.spatial_cell.SpatialCell` of a spatial cell file.
 

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -35,6 +36,7 @@ def skew(vector: ArrayLike) -> Array:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
+@checked_arguments
 @dataclass(frozen=True)
 class SpatialObject:
     """A rigid body carried by a spatial cell, centre of mass at the object frame origin.

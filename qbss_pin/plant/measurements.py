@@ -189,6 +189,19 @@ class SpatialMeasurements(NamedTuple):
         currents: Armature currents (n,) [A].
         J: The arms' end-effector Jacobians ``(J_1 (k x n_1), J_2 (k x n_2))`` at the
             measured angles, world-aligned [m/rad in the linear rows, 1 in the angular ones].
+
+    Examples:
+        >>> import numpy as np
+        >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> from qbss_pin.plant.spatial_plant import SpatialPlant
+        >>> described = load_spatial_cell_description("ur5-pair-spatial")
+        >>> plant = SpatialPlant(described.build())
+        >>> y = plant.initial_state(described.nominal_pose)  # at rest, holding currents
+        >>> meas = plant.measure(0.0, y, plant.mechanics(0.0, y))
+        >>> meas.pose.shape, meas.F_I.shape, [J.shape for J in meas.J]  # [m, 1], [N, N m]
+        ((7,), (12,), [(6, 6), (6, 6)])
+        >>> bool(np.abs(meas.F_I).max() < 1e-9)  # held without squeezing [N, N m]
+        True
     """
 
     t: float

@@ -83,6 +83,7 @@ def check_spatial_path(
     Examples:
         >>> from qbss_pin.control.spatial_trajectories import SpatialLemniscate
         >>> from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+        >>> from qbss_pin.studies.spatial_workspace_check import check_spatial_path
         >>> described = load_spatial_cell_description("ur5-pair-spatial")
         >>> centre = described.nominal_pose.translation
         >>> path = SpatialLemniscate(center=tuple(centre), plane_rotation=(0.5, 0.0, 0.0))

@@ -124,6 +124,7 @@ nav:
       - Meshcat: viewer.md
       - URDF swapping: urdf-swapping.md
       - Real robots: real-robots.md
+      - Spatial cells: spatial-cells.md
       - Sweeps: sweeps.md
       - Stability: stability.md
       - Performance: performance.md

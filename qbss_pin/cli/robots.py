@@ -197,7 +197,11 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
         "or a URDF path): a spatial cell file of two full arms facing each other in SE(3), "
         "checked along the design path.",
     )
-    p.add_argument("name", nargs="?", help="robot short name (e.g. ur10, xarm7, z1)")
+    p.add_argument(
+        "name",
+        nargs="?",
+        help="robot short name (e.g. ur10, xarm7, z1); with --spatial also a URDF path",
+    )
     p.add_argument("--all", action="store_true", help="every robot, not only the arms")
     p.add_argument(
         "--joints", nargs=3, metavar=("J1", "J2", "J3"), help="the planar chain (default: preset)"

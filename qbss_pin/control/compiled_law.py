@@ -18,7 +18,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from qbss_pin.approximation.qbss import QBSSBasis
 from qbss_pin.approximation.regressor import Regressor
+from qbss_pin.control.kernels import figure_eight_into, qbss_regressor_into
+from qbss_pin.control.trajectories import Lemniscate, PaperPrintedPath
 from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
@@ -64,7 +67,13 @@ def reference_writer(controller: object, rows: Array) -> Callable[[float], None]
     ``write_into`` (the shipped paths have one) when the controller's ``reference`` is the
     base one, ``trajectory.evaluate(t)`` (the caller checks); otherwise through ``reference``.
     """
-    into = getattr(getattr(controller, "trajectory", None), "write_into", None)
+    trajectory = getattr(controller, "trajectory", None)
+    if type(trajectory) in (Lemniscate, PaperPrintedPath) and "write_into" not in vars(trajectory):
+        # the shipped paths (85): the kernel their write_into calls, its arguments bound
+        printed = type(trajectory) is PaperPrintedPath
+        phase, (cx, cy), (ax, ay) = trajectory.phase, trajectory.center, trajectory.amplitude
+        return lambda t: figure_eight_into(float(t), phase, printed, cx, cy, ax, ay, rows)
+    into = getattr(trajectory, "write_into", None)
     if into is not None:
         return lambda t: into(t, rows)
     reference = controller.reference  # type: ignore[attr-defined]
@@ -85,6 +94,23 @@ def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]
     ``evaluate(t, 0, 0)``. For the time and phase inputs (the compiled laws' domain).
     """
     if uses_definitions_of(regressor, Regressor, ("evaluate", "write_into", "_time_input")):
+        basis = regressor.basis  # type: ignore[attr-defined]
+        if (
+            type(basis) is QBSSBasis
+            and uses_definitions_of(basis, QBSSBasis, ("values_and_derivatives_at",))
+            and basis.coefficients.shape == (regressor.n_terms,)  # type: ignore[attr-defined]
+        ):  # write_into's two compiled calls in one, its Python layers left out
+            time_input = regressor._time_input  # type: ignore[attr-defined]
+            values, derivs = np.empty(regressor.n_terms), np.empty(regressor.n_terms)  # type: ignore[attr-defined]
+            q_pow, one_minus_q_pow = basis._q_pow, basis._one_minus_q_pow
+            coefficients = basis.coefficients
+
+            def write_qbss(t: float, Z: Array, Z_dot: Array) -> None:
+                s, s_dot = time_input(t)
+                qbss_regressor_into(float(s), float(s_dot), q_pow, one_minus_q_pow,
+                                    coefficients, values, derivs, Z, Z_dot)  # fmt: skip
+
+            return write_qbss
         return regressor.write_into  # type: ignore[attr-defined]
     zeros = np.zeros(3)
 

@@ -40,6 +40,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from qbss_pin.approximation.kernels import basis_at, stack_three
+
 Array = NDArray[np.float64]
 
 #: Length of the adaptive laws' parameter vector ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p,
@@ -539,3 +541,19 @@ def figure_eight_rows(
     """:func:`figure_eight_into` at each of ``times`` (n,) [s], into ``out[k]`` (n, 3, 3)."""
     for k in range(times.shape[0]):
         figure_eight_into(times[k], phase, printed, cx, cy, ax, ay, out[k])
+
+
+@njit(cache=True)
+def qbss_regressor_into(
+    s: float, s_dot: float, q_pow: Array, one_minus_q_pow: Array, coefficients: Array,
+    values: Array, derivs: Array, Z: Array, Z_dot: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The regressor of a q-BSS basis at one input ``s`` on every axis, into ``Z``, ``Z_dot``.
+
+    ``basis_at`` (the basis (7) and its derivatives at ``s``, into ``values``, ``derivs``)
+    then ``stack_three`` (``Z = [xi; xi; xi]``, ``Z_dot = [dxi; dxi; dxi] s_dot``): what
+    ``Regressor.write_into`` computes for a :class:`~qbss_pin.approximation.qbss.QBSSBasis`
+    with the time or phase input, in one call.
+    """
+    basis_at(s, q_pow, one_minus_q_pow, coefficients, values, derivs)
+    stack_three(values, derivs, s_dot, Z, Z_dot)

@@ -24,20 +24,24 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ParameterError
-from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.cooperative_cell import CooperativeCell, _raise_singular
 from qbss_pin.model.kernels import (
     VelocityBuffers,
     closed_chain_ik_into,
+    closed_chain_velocity_block,
     internal_force,
     velocity_buffers,
 )
+from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.kernels import (
     MECHANICS_BLOCK,
     current_sensitivity,
+    paper_disturbance_into,
     plant_mechanics_block,
     plant_state_rate_block,
 )
@@ -373,3 +377,60 @@ class CooperativePlant(MotorDrives):
             "damping": float(mech.qd @ (self.cell.reflected_damping * mech.qd)),
             "disturbance": float(mech.tau_d @ mech.qd),
         }
+
+
+# ---------------------------------------------------------------------- lean hot-path handles
+def lean_chain_terms(
+    cell: CooperativeCell, velocity: VelocityBuffers
+) -> Callable[[Array, Array], tuple[Array, Array, Array, Array]]:
+    """``terms(q, state)``: ``cell._chain_terms(q, state, velocity)`` with its handles bound.
+
+    The same nine Pinocchio calls and the same compiled velocity block, in the same order
+    (bitwise the same terms); the model, data, frame ids, grasp offsets and buffers are looked
+    up once instead of at every call. A cell whose class changes ``_chain_terms`` gets its own
+    method. ``cell.grasp_offsets`` is read now: the engine's hot paths assume a cell does not
+    change during a run.
+    """
+    if type(cell)._chain_terms is not CooperativeCell._chain_terms:
+        chain_terms = cell._chain_terms
+        return lambda q, state: chain_terms(q, state, velocity)
+    model, data = cell.model, cell.data
+    f1, f2 = cell.ee_frame_ids
+    offsets, zeros = cell.grasp_offsets, cell._zeros6
+    block, qd, J = velocity.block, velocity.qd, velocity.J
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    joint_jacobians, frame_jacobian = pin.computeJointJacobians, pin.getFrameJacobian
+    forward_kinematics = pin.forwardKinematics
+    classical_acceleration = pin.getFrameClassicalAcceleration
+    crba, nonlinear_effects = pin.crba, pin.nonLinearEffects
+    velocity_block = closed_chain_velocity_block
+
+    def terms(q: Array, state: Array) -> tuple[Array, Array, Array, Array]:
+        joint_jacobians(model, data, q)
+        J1, J2 = frame_jacobian(model, data, f1, lwa), frame_jacobian(model, data, f2, lwa)
+        singular = velocity_block(J1, J2, state, offsets, block)
+        if singular:
+            _raise_singular(J, singular, q)
+        forward_kinematics(model, data, q, qd, zeros)
+        bias1 = classical_acceleration(model, data, f1, lwa).vector
+        bias2 = classical_acceleration(model, data, f2, lwa).vector
+        return crba(model, data, q), nonlinear_effects(model, data, q, qd), bias1, bias2
+
+    return terms
+
+
+def disturbance_writer(disturbance: object) -> Callable[[float, Array], None] | None:
+    """``write(t, out)``: the disturbance's ``write_into``, straight to its kernel when it can.
+
+    For :class:`~qbss_pin.plant.disturbance.PaperDisturbance` on the paper's cell (its own
+    ``write_into``), the compiled (84) with its scale bound: what ``write_into`` calls, without
+    its Python frame. Otherwise the disturbance's ``write_into``, or None when it has none.
+    """
+    if (
+        type(disturbance) is PaperDisturbance
+        and "write_into" not in vars(disturbance)
+        and disturbance._is_paper_cell()
+    ):
+        scale = float(disturbance.scale)  # type: ignore[arg-type]
+        return lambda t, out: paper_disturbance_into(float(t), scale, out)
+    return getattr(disturbance, "write_into", None)

@@ -42,7 +42,7 @@ from qbss_pin.errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from qbss_pin.model.kernels import condition_numbers
+from qbss_pin.model.kernels import closed_chain_ik_into, condition_numbers
 from qbss_pin.plant.cooperative_plant import (
     CURRENT,
     N_STATES,
@@ -50,6 +50,8 @@ from qbss_pin.plant.cooperative_plant import (
     TWIST,
     CooperativePlant,
     _mechanics_buffers,
+    disturbance_writer,
+    lean_chain_terms,
 )
 from qbss_pin.plant.measurements import Measurements
 from qbss_pin.simulation.kernels.loop import (
@@ -64,6 +66,7 @@ from qbss_pin.simulation.kernels.loop import (
 from qbss_pin.simulation.kernels.record import unwrap_rows
 from qbss_pin.simulation.kernels.stepping import (
     state_extremes,
+    state_within,
 )
 from qbss_pin.simulation.options import (
     CompiledLawWarning,
@@ -123,6 +126,8 @@ class _Loop:
             self._scratch = plant._scratch
             self._velocity_block = plant._scratch.velocity.block
             self._chain_inputs = plant._chain_inputs
+            self._ik_table = plant._ik_table
+            self._terms = lean_chain_terms(plant.cell, plant._scratch.velocity)
             ws = self._plant_workspace  # what a recorded sample reads after the rate call
             mechanics = ws[MECHANICS]  # tau, xdd_o, F, F_I
             self._recorded_outputs = (mechanics[6:9], ws[APPLIED], ws[COMMANDS], mechanics[0:6],
@@ -131,6 +136,10 @@ class _Loop:
             self._law_reference = None if rows is None else (rows[0], rows[1], rows[2])
             self._write_disturbance = _disturbance_writer(plant, ws[TAU_D])
         self._share_samples = options.mode == "sampled"
+        limits = options.limits  # frozen: the bounds of check_state, as one array
+        bounds = (limits.max_object_speed, limits.max_angular_rate, limits.max_current,
+                  limits.max_controller_state)  # fmt: skip
+        self._state_bounds = np.array(bounds, dtype=float)
         #: The sampled loop's plant RK4 (``sampled._PlantRK4``), made at its first sample;
         #: False when the plant needs the general one.
         self._plant_rk4: Any = None
@@ -268,7 +277,11 @@ class _Loop:
             return None
         if t != self._law_t:
             self._at_new_time(t)
-        M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+        # CooperativePlant._chain_inputs (which the compiled law requires), handles bound once
+        scratch = self._scratch
+        if not closed_chain_ik_into(Y, self._ik_table, scratch.q, scratch.cos_beta):  # Y[:3]
+            self.plant.cell.ik(Y[POSE])  # raises UnreachablePoseError naming the arm
+        M, h, bias1, bias2 = self._terms(scratch.q, Y)
         out = np.empty(self.n)
         total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
                      self._law_workspace, out)  # fmt: skip
@@ -517,6 +530,8 @@ class _Loop:
 
     def check_state(self, t: float, Y: Array) -> None:
         """Raise if the state is non-finite or outside the divergence limits."""
+        if state_within(Y, self._state_bounds):  # the common case, in one compiled call
+            return
         y = Y[:N_STATES]
         names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
         total, speed, angular_rate, current, controller_state = state_extremes(Y)
@@ -568,7 +583,7 @@ def _disturbance_writer(plant: CooperativePlant, tau_d: Array) -> Callable[[floa
     Straight from the disturbance's ``write_into`` when it has one (the shipped ones do),
     else through :meth:`CooperativePlant.disturbance_at`.
     """
-    into = getattr(plant.disturbance, "write_into", None)
+    into = disturbance_writer(plant.disturbance)
     if into is not None:
         return lambda t: into(t, tau_d)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +37,8 @@ from qbss_pin.model.kernels import velocity_buffers
 from qbss_pin.plant.cooperative_plant import (
     N_STATES,
     CooperativePlant,
+    disturbance_writer,
+    lean_chain_terms,
 )
 from qbss_pin.simulation.kernels.loop import (
     loop_rate_into,
@@ -52,6 +55,7 @@ from qbss_pin.simulation.kernels.stepping import (
     rk4_stage,
     rk4_start,
     rk4_workspace,
+    state_within,
 )
 from qbss_pin.simulation.loop import (
     _NO_STATES,
@@ -112,11 +116,12 @@ class _PlantRK4:
         self._stage_state = ws[RK4_STAGE : RK4_STAGE + 12]
         self._q = ws[RK4_Q : RK4_Q + 6]
         self._velocity = velocity_buffers()
-        self._chain_terms = plant.cell._chain_terms
+        # the cell's chain terms into this stepper's velocity buffers, handles bound once
+        self._terms = lean_chain_terms(plant.cell, self._velocity)
         self._ik = plant.cell.ik
         self._disturbance_at = plant.disturbance_at
         # the shipped disturbances write tau_d(t) into an array: the values __call__ returns
-        self._write_disturbance = getattr(plant.disturbance, "write_into", None)
+        self._write_disturbance = disturbance_writer(plant.disturbance)
         self._tau_d = np.zeros(6)
 
     @staticmethod
@@ -149,18 +154,18 @@ class _PlantRK4:
         reached, first = rk4_start(y, k1_first, qd, v, h, ws), 1
         stage_state, q, velocity = self._stage_state, self._q, self._velocity
         block = velocity.block
-        chain_terms, write, tau_d = self._chain_terms, self._write_disturbance, self._tau_d
+        terms, write, tau_d = self._terms, self._write_disturbance, self._tau_d
         if steps == 1 and write is not None and euler is not None:  # 1 kHz: stages 2-4, unrolled
             if not reached:  # raises UnreachablePoseError naming the arm and the shortfall
                 self._ik(stage_state[0:3])
-            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+            M, nle, bias1, bias2 = terms(q, stage_state)
             write(t + 0.5 * h, tau_d)
             if not rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, 1):
                 self._ik(stage_state[0:3])
-            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)  # the same time
+            M, nle, bias1, bias2 = terms(q, stage_state)  # the same time
             if not rk4_stage(block, M, nle, bias1, bias2, tau_d, ws, 2):
                 self._ik(stage_state[0:3])
-            M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+            M, nle, bias1, bias2 = terms(q, stage_state)
             write(t + h, tau_d)
             z, period, dz = euler
             out = np.empty(N_STATES + len(z))
@@ -171,7 +176,7 @@ class _PlantRK4:
             for stage in range(first, 4):
                 if not reached:  # raises UnreachablePoseError naming the arm and the shortfall
                     self._ik(stage_state[0:3])
-                M, nle, bias1, bias2 = chain_terms(q, stage_state, velocity)
+                M, nle, bias1, bias2 = terms(q, stage_state)
                 at = t if stage == 0 else (t + 0.5 * h if stage < 3 else t + h)
                 if write is None:
                     tau_d = self._disturbance_at(at)
@@ -197,6 +202,60 @@ def _plant_rk4(loop: _Loop) -> _PlantRK4 | None:
     if stepper is None:
         stepper = loop._plant_rk4 = _PlantRK4(loop.plant) if _PlantRK4.usable(loop.plant) else False
     return stepper or None
+
+
+def _compiled_sampler(
+    loop: _Loop, period: float
+) -> Callable[[float, Array, Array | None], tuple[Array, Array] | None] | None:
+    """``sample(t, Y, held)``: :func:`_sample_step` at one RK4 step per period, calls bound once.
+
+    The compiled law's sample (:meth:`_Loop.compiled_sample`) and the plant's RK4
+    (:meth:`_PlantRK4.integrate`, its unrolled branch) in one Python frame, with every
+    handle looked up when the run starts: the same calls on the same arrays in the same
+    order, so bitwise the same ``(Y_next, v)``.
+    ``sample`` returns None where :func:`_sample_step` would take the general path (the law
+    dropped at its first-call check, a non-finite rate); the caller then calls it. None (no
+    sampler) when the run has no compiled law or the plant needs the general RK4.
+    """
+    stepper = _plant_rk4(loop) if loop._law is not None else None
+    if stepper is None or stepper._write_disturbance is None:
+        return None
+    compiled_sample, qd_now = loop.compiled_sample, loop._scratch.velocity.qd
+    ws, stage_state, q_stage = stepper._ws, stepper._stage_state, stepper._q
+    stage_block, stage_terms = stepper._velocity.block, stepper._terms
+    write, tau_d, stage_ik = stepper._write_disturbance, stepper._tau_d, stepper._ik
+    h = period / 1  # integrate's h at one step per period
+    n = loop.n
+
+    def sample(t: float, Y: Array, held: Array | None) -> tuple[Array, Array] | None:
+        compiled = compiled_sample(t, Y)
+        if compiled is None:
+            return None
+        k1, v, dz = compiled
+        # _PlantRK4.integrate, one step: the first stage is the sample's (with a delay, its
+        # current rates under the held voltages at the joint rates of (t, Y))
+        if held is None:
+            reached = rk4_start(Y, k1, _NO_STATES, v, h, ws)
+        else:  # the compiled sample left the joint rates at (t, Y) in the plant's scratch
+            reached = rk4_start(Y, k1, qd_now, held, h, ws)
+        if not reached:
+            stage_ik(stage_state[0:3])
+        M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)
+        write(t + 0.5 * h, tau_d)
+        if not rk4_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 1):
+            stage_ik(stage_state[0:3])
+        M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)  # the same time
+        if not rk4_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 2):
+            stage_ik(stage_state[0:3])
+        M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)
+        write(t + h, tau_d)
+        Y_next = np.empty(n)
+        rk4_last_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, Y[N_STATES:], period, dz,
+                       Y_next)  # fmt: skip
+        loop.n_rhs += 3
+        return Y_next, v
+
+    return sample
 
 
 def _sample_map(loop: _Loop, t: float, Y: Array, period: float, substeps: int) -> Array:
@@ -278,18 +337,26 @@ def _run_sampled(loop: _Loop, Y0: Array, options: SimulationOptions, progress: _
     delay = options.delay_samples
     # the voltages on their way to the motors: v_(k-d), ..., v_(k-1) (oldest first)
     queue = deque([loop.plant.holding_voltages(Y0[:N_STATES])] * delay) if delay else None
+    sampler = _compiled_sampler(loop, period) if substeps == 1 else None
+    bounds = loop._state_bounds
     Y = Y0
     for k in range(n_samples + 1):
         t = k * period
         held = queue[0] if queue else None
         if k % every == 0 or k == n_samples:
             loop.record(t, Y, held)
-        else:
+        elif not state_within(Y, bounds):  # loop.check_state's common case
             loop.check_state(t, Y)
         if k == n_samples:
             break
         try:
-            if queue is None:
+            if sampler is not None:
+                step = sampler(t, Y, held)
+                Y, v = step if step is not None else _sample_step(loop, t, Y, period, 1, held)
+                if queue is not None:
+                    queue.popleft()
+                    queue.append(v)  # a new array
+            elif queue is None:
                 Y = _sample_map(loop, t, Y, period, substeps)
             else:
                 Y, v = _sample_step(loop, t, Y, period, substeps, held)

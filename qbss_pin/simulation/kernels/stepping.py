@@ -84,6 +84,23 @@ def state_extremes(Y: Array) -> tuple[float, float, float, float, float]:  # pra
     return total, np.hypot(Y[3], Y[4]), abs(Y[5]), current, controller_state
 
 
+@njit(cache=True)
+def state_within(Y: Array, bounds: Array) -> bool:  # pragma: no cover - compiled
+    """Whether :meth:`_Loop.check_state` passes ``Y``: finite and within ``bounds``.
+
+    ``bounds`` (4,): the largest object speed [m/s], angular rate [rad/s], current [A] and
+    controller state, compared as the check compares :func:`state_extremes`' values.
+    """
+    total, speed, angular_rate, current, controller_state = state_extremes(Y)
+    return (
+        np.isfinite(total)
+        and speed <= bounds[0]
+        and angular_rate <= bounds[1]
+        and current <= bounds[2]
+        and controller_state <= bounds[3]
+    )
+
+
 # ---------------------------------------------------------------------- RK4 of the plant
 # The plant's RK4 step under held voltages (sampled data), one compiled call per stage after
 # its Pinocchio calls: the stage's dy/dt (the plant's own kernel), the next stage state (as

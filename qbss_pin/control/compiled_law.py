@@ -20,7 +20,11 @@ from numpy.typing import NDArray
 
 from qbss_pin.approximation.qbss import QBSSBasis
 from qbss_pin.approximation.regressor import Regressor
-from qbss_pin.control.kernels import figure_eight_into, qbss_regressor_into
+from qbss_pin.control.kernels import (
+    figure_eight_into,
+    qbss_regressor_into,
+    qbss_time_regressor_into,
+)
 from qbss_pin.control.trajectories import Lemniscate, PaperPrintedPath
 from qbss_pin.utils.overrides import uses_definitions_of
 
@@ -110,7 +114,17 @@ def regressor_writer(regressor: object) -> Callable[[float, Array, Array], None]
                 qbss_regressor_into(float(s), float(s_dot), q_pow, one_minus_q_pow,
                                     coefficients, values, derivs, Z, Z_dot)  # fmt: skip
 
-            return write_qbss
+            if regressor.basis_input != "time":  # type: ignore[attr-defined]
+                return write_qbss
+            time_scale = float(regressor.time_scale)  # type: ignore[attr-defined]
+
+            def write_time(t: float, Z: Array, Z_dot: Array) -> None:
+                # s = t / T_f within [0, 1] in the kernel; _time_input at and past the ends
+                at = (float(t), time_scale, q_pow, one_minus_q_pow, coefficients, values, derivs)
+                if not qbss_time_regressor_into(*at, Z, Z_dot):
+                    write_qbss(t, Z, Z_dot)
+
+            return write_time
         return regressor.write_into  # type: ignore[attr-defined]
     zeros = np.zeros(3)
 

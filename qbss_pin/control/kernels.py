@@ -557,3 +557,25 @@ def qbss_regressor_into(
     """
     basis_at(s, q_pow, one_minus_q_pow, coefficients, values, derivs)
     stack_three(values, derivs, s_dot, Z, Z_dot)
+
+
+@njit(cache=True)
+def qbss_time_regressor_into(
+    t: float, time_scale: float, q_pow: Array, one_minus_q_pow: Array, coefficients: Array,
+    values: Array, derivs: Array, Z: Array, Z_dot: Array,
+) -> bool:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`qbss_regressor_into` at the time input ``s = t / T_f``, ``ds/dt = 1 / T_f``.
+
+    Only while ``0 <= t / T_f <= 1`` (the regressor's ``_time_input`` there, computed the
+    same way); otherwise nothing is written and the caller takes ``_time_input``, which
+    holds the input at the ends and warns past ``T_f``.
+
+    Returns:
+        Whether ``Z`` and ``Z_dot`` were written.
+    """
+    ratio = t / time_scale
+    if not (0.0 <= ratio <= 1.0):
+        return False
+    qbss_regressor_into(ratio, 1.0 / time_scale, q_pow, one_minus_q_pow, coefficients, values,
+                        derivs, Z, Z_dot)  # fmt: skip
+    return True

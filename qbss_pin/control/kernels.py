@@ -579,3 +579,19 @@ def qbss_time_regressor_into(
     qbss_regressor_into(ratio, 1.0 / time_scale, q_pow, one_minus_q_pow, coefficients, values,
                         derivs, Z, Z_dot)  # fmt: skip
     return True
+
+
+@njit(cache=True)
+def observer_weight_norm(
+    sign: float, gain: Array, Z: Array, x_o: Array, x_d: Array, z: Array
+) -> float:  # pragma: no cover - compiled
+    """The observer's recorded ``||W_hat||_F``: :func:`frobenius_norm` at ``R = e + (e - e_hat)``.
+
+    ``e = x_o - x_d``, ``R = e + (e - z[:3])`` ((69) with ``x_tilde = e - e_hat`` (45)),
+    ``W_2 = z[6:]``: what ``ObserverController._signals`` computes with NumPy, in one call.
+    """
+    R = np.empty(3)
+    for j in range(3):
+        e = x_o[j] - x_d[j]
+        R[j] = e + (e - z[j])
+    return frobenius_norm(sign, gain, Z, R, z[6:])

@@ -41,6 +41,7 @@ from qbss_pin.control.kernels import (
     frobenius_norm,
     observer_law,
     observer_loop_law,
+    observer_weight_norm,
     observer_workspace,
 )
 from qbss_pin.errors import ParameterError
@@ -167,12 +168,14 @@ class ObserverController(AdaptiveTaskSpaceController):
             write_reference(t)
             write_regressor(t, Z, Z_dot)
 
-        reference = ws.reference
+        x_d = ws.reference[0]
 
         def signals(t: float, Y: Array) -> dict[str, Array]:
-            # x_d and Z at t as at_time wrote them: what _signals would evaluate again
-            return self._signals(t, Y[12:], Y[0:3], outputs[0:3], outputs[3:6], outputs[6:9],
-                                 reference[0], Z)  # fmt: skip
+            # _signals with x_d and Z at t as at_time wrote them (not evaluated again)
+            norm = observer_weight_norm(float(self.adaptation_sign), self.adaptation_gain, Z,
+                                        Y[0:3], x_d, Y[12:])  # fmt: skip
+            return {"u": outputs[0:3], "sigma_hat": outputs[3:6], "weight_norm": np.array([norm]),
+                    "velocity_estimate": outputs[6:9]}  # fmt: skip
 
         recorded = uses_definitions_of(
             self, ObserverController, ("evaluate_recorded", "signals", "_signals")
@@ -202,18 +205,12 @@ class ObserverController(AdaptiveTaskSpaceController):
         return v, dz, self._signals(t, z, meas.x_o, u, sigma_hat, e_hat_dot)
 
     def _signals(
-        self, t: float, z: Array, x_o: Array, u: Array, sigma_hat: Array, e_hat_dot: Array,
-        x_d: Array | None = None, Z: Array | None = None,
-    ) -> dict[str, Array]:  # fmt: skip
-        """The recorded signals at ``t``, given the measured pose and the law's outputs.
-
-        ``x_d`` (``reference(t)[0]``) and ``Z`` (the regressor at ``t``, time or phase input)
-        when the caller has them already (the compiled path's workspace); evaluated if not.
-        """
-        e = x_o - (self.reference(t)[0] if x_d is None else x_d)
+        self, t: float, z: Array, x_o: Array, u: Array, sigma_hat: Array, e_hat_dot: Array
+    ) -> dict[str, Array]:
+        """The recorded signals at ``t``, given the measured pose and the law's outputs."""
+        e = x_o - self.reference(t)[0]
         R = e + (e - z[:3])  # (69) with x_tilde = e - e_hat (45), as in _terms
-        if Z is None:
-            Z, _ = self.regressor.evaluate(t, e, e_hat_dot)
+        Z, _ = self.regressor.evaluate(t, e, e_hat_dot)
         # ||W_hat||_F with W_hat = s Gamma Z R^T + W_2, without forming W_hat
         weight_norm = frobenius_norm(float(self.adaptation_sign), self.adaptation_gain, Z, R, z[6:])
         return {

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from qbss_pin.control.compiled_law import CompiledLaw
@@ -42,7 +43,9 @@ from qbss_pin.errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from qbss_pin.model.kernels import closed_chain_ik_into, condition_numbers
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.kernels import closed_chain_ik_into, closure_errors, condition_numbers
+from qbss_pin.model.planar import wrap_angle
 from qbss_pin.plant.cooperative_plant import (
     CURRENT,
     N_STATES,
@@ -128,6 +131,7 @@ class _Loop:
             self._chain_inputs = plant._chain_inputs
             self._ik_table = plant._ik_table
             self._terms = lean_chain_terms(plant.cell, plant._scratch.velocity)
+            self._closure_after_rate = _closure_after_chain_terms(plant.cell)
             ws = self._plant_workspace  # what a recorded sample reads after the rate call
             mechanics = ws[MECHANICS]  # tau, xdd_o, F, F_I
             self._recorded_outputs = (mechanics[6:9], ws[APPLIED], ws[COMMANDS], mechanics[0:6],
@@ -478,7 +482,7 @@ class _Loop:
             return False
         scratch = self._scratch
         self._check_condition(t, condition_numbers(scratch.velocity.J))
-        closure = self.plant.cell.closure_residual(scratch.q, Y[POSE])
+        closure = self._closure_after_rate(scratch.q, Y[POSE])
         self._check_closure(t, closure)
         xdd, applied, commands, tau, tau_d, F, F_I = self._recorded_outputs
         reference = self._law_reference or self.controller.reference(t)
@@ -591,6 +595,29 @@ def _disturbance_writer(plant: CooperativePlant, tau_d: Array) -> Callable[[floa
         tau_d[:] = plant.disturbance_at(t)
 
     return write
+
+
+def _closure_after_chain_terms(cell: CooperativeCell) -> Callable[[Array, Array], float]:
+    """``closure(q, x_o)``: :meth:`CooperativeCell.closure_residual` after chain terms at ``q``.
+
+    The chain terms' Pinocchio calls at ``q`` leave the joint placements of ``q`` in the
+    cell's data (each of them computes them the same way), so the end-effector placements
+    need only ``updateFramePlacement``, not the forward kinematics of every joint and frame
+    again: the same numbers. A cell whose class changes ``closure_residual`` gets its own.
+    """
+    if type(cell).closure_residual is not CooperativeCell.closure_residual:
+        return cell.closure_residual
+    model, data = cell.model, cell.data
+    f1, f2 = cell.ee_frame_ids
+    offsets, angles = cell.grasp_offsets, cell._grasp_angle_array
+    update, wrap = pin.updateFramePlacement, wrap_angle
+
+    def closure(q: Array, x_o: Array) -> float:
+        T1, T2 = update(model, data, f1).homogeneous, update(model, data, f2).homogeneous
+        distance, angle1, angle2 = closure_errors(T1, T2, x_o, offsets, angles)
+        return max(distance, abs(wrap(angle1)), abs(wrap(angle2)))
+
+    return closure
 
 
 def _recording_failure(

@@ -51,9 +51,13 @@ def grasp_jacobian(rhos: ArrayLike, task_axes: tuple[int, ...] = ALL_AXES) -> Ar
         rhos: The two grasp points relative to the object origin, world axes (2, 3) [m].
         task_axes: World-aligned axes kept (indices into ``(v_x, v_y, v_z, w_x, w_y, w_z)``).
     """
-    axes = list(task_axes)
-    blocks = [grasp_jacobian_block(rho)[np.ix_(axes, axes)] for rho in np.asarray(rhos)]
-    return np.vstack(blocks)
+    rhos = np.asarray(rhos, dtype=float)
+    out = np.zeros((12, 6))
+    for i in range(2):  # grasp_jacobian_block of each grasp point, stacked
+        block = out[6 * i : 6 * i + 6]
+        block[_DIAGONAL, _DIAGONAL] = 1.0
+        block[:3, 3:] = -skew(rhos[i])
+    return out if tuple(task_axes) == ALL_AXES else _restricted(out, task_axes)
 
 
 def grasp_matrix(rhos: ArrayLike, task_axes: tuple[int, ...] = ALL_AXES) -> Array:
@@ -80,11 +84,33 @@ def grasp_jacobian_dot(
 
     Block ``i`` is ``[[0, -[w x rho_i]x], [0, 0]]``, so ``Jdot_oi V = (w x (w x rho_i), 0)``.
     """
-    axes = list(task_axes)
     w = np.asarray(angular_velocity, dtype=float)
-    blocks = []
-    for rho in np.asarray(rhos):
-        block = np.zeros((6, 6))
-        block[:3, 3:] = -skew(np.cross(w, rho))
-        blocks.append(block[np.ix_(axes, axes)])
-    return np.vstack(blocks)
+    out = np.zeros((12, 6))
+    for i, rho in enumerate(np.asarray(rhos, dtype=float)):
+        out[6 * i : 6 * i + 3, 3:] = -skew(cross3(w, rho))
+    return out if tuple(task_axes) == ALL_AXES else _restricted(out, task_axes)
+
+
+def cross3(a: Array, b: Array) -> Array:
+    """``a x b`` (3,) of two 3-vectors: ``numpy.cross``'s products and differences, in Python."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+_DIAGONAL = np.arange(6)
+_ROWS_AND_COLUMNS: dict[tuple[int, ...], tuple[Array, Array]] = {}
+
+
+def _restricted(stacked: Array, task_axes: tuple[int, ...]) -> Array:
+    """Rows ``axes`` of each 6-row block of ``stacked`` (12, 6) and columns ``axes``: (2k, k).
+
+    What ``block[np.ix_(axes, axes)]`` of each block, stacked, gives; the index arrays are
+    made once per set of axes.
+    """
+    key = tuple(task_axes)
+    index = _ROWS_AND_COLUMNS.get(key)
+    if index is None:
+        axes = np.array(key, dtype=int)
+        index = _ROWS_AND_COLUMNS[key] = (np.concatenate([axes, axes + 6])[:, None], axes)
+    return stacked[index]

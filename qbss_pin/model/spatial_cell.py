@@ -37,6 +37,7 @@ redundant arm's posture task) give none.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -191,6 +192,8 @@ class SpatialCell:
         self.arms: tuple[SpatialArm, SpatialArm] = (arms[0], arms[1])
         self.rigid_object = rigid_object
         self.grasps: tuple[pin.SE3, pin.SE3] = (se3_placement(grasps[0]), se3_placement(grasps[1]))
+        self._grasp_offsets = (self.grasps[0].translation, self.grasps[1].translation)  # r_i [m]
+        self._rate_columns: dict[bytes, list[list[int]]] = {}  # _joint_rates' columns
         self.gravity = float(gravity)
         self.arm_sizes = (arms[0].nq, arms[1].nq)
         self.nq = arms[0].nq + arms[1].nq
@@ -217,8 +220,8 @@ class SpatialCell:
     # ------------------------------------------------------------------ poses
     def grasp_points(self, pose: pin.SE3 | ArrayLike) -> Array:
         """``rho_i = R r_i`` (2, 3) [m]: grasp points relative to the object origin, world axes."""
-        oMo = se3_placement(pose)
-        return np.array([oMo.rotation @ g.translation for g in self.grasps])
+        R = se3_placement(pose).rotation
+        return np.array([R @ r for r in self._grasp_offsets])
 
     def grasp_placements(self, pose: pin.SE3 | ArrayLike) -> tuple[pin.SE3, pin.SE3]:
         """``world_M_grasp_i = world_M_object object_M_grasp_i``: the end effectors' targets."""
@@ -354,19 +357,28 @@ class SpatialCell:
             raise ParameterError(
                 f"self_motion_rates must have {len(idx)} rate(s) [rad/s], got {rates.shape}"
             )
+        return self._joint_rates(q, J_e, J_o_V, rates, idx)
+
+    def _joint_rates(self, q: Array, J_e: Array, J_o_V: Array, rates: Array, idx: Array) -> Array:
+        """:meth:`joint_rates_at_self_motion` from ``J_e`` and ``J_o V`` (internal)."""
         qd = np.zeros(self.nq)
         qd[idx] = rates
         target = J_o_V - J_e @ qd
         k = self.n_task
-        for i, s in enumerate(self.arm_slices):
-            cols = [c for c in range(s.start, s.stop) if c not in idx]
+        columns = self._rate_columns.get(idx.tobytes())
+        if columns is None:  # per arm, its joints besides the self-motion joint
+            held = set(idx.tolist())
+            columns = self._rate_columns[idx.tobytes()] = [
+                [c for c in range(s.start, s.stop) if c not in held] for s in self.arm_slices
+            ]
+        for i, cols in enumerate(columns):
             block = J_e[i * k : (i + 1) * k][:, cols]
             if block.shape[0] != block.shape[1]:
                 raise ModelError(
                     f"arm {i + 1}: {len(cols)} joints besides the self-motion joint on "
                     f"{k} task axes; the rates need a square problem"
                 )
-            cond = float(np.linalg.cond(block))
+            cond = _condition_number(block)
             if not np.isfinite(cond) or cond > _SINGULAR_CONDITION:
                 raise SingularConfigurationError(
                     f"arm {i + 1}: its Jacobian without the self-motion joint is singular at "
@@ -542,6 +554,43 @@ class SpatialCell:
         qdd = free - t.M_inv @ (t.J_e.T @ F)
         return SpatialChainDynamics(Vdot, F, qdd)
 
+    def _state_dynamics(
+        self, oMo: pin.SE3, V: Array, q: Array, self_motion_rates: Array, tau_net: Array
+    ) -> tuple[Array, Array, Array, Array, Array]:
+        """``(qd, Vdot, F, qdd, F_I)`` at a plant state, each kinematic quantity made once.
+
+        :meth:`joint_rates_at_self_motion`, :meth:`forward_dynamics` (with ``tau_d`` in
+        ``tau_net``) and :meth:`internal_wrench` in a row, with the same expressions, sharing
+        the arms' Jacobians (one ``computeJointJacobians``), ``J_o``, the grasp points and
+        ``Jdot_o`` (the plant's hot path; internal). ``q`` (n,) [rad] holds the object at
+        ``oMo``; ``V`` (k,) is the twist, ``tau_net`` (n,) the torques minus the disturbance.
+
+        Raises:
+            SingularConfigurationError: An arm's Jacobian (without its self-motion column)
+                is singular.
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        J_arms = self._arm_jacobians()
+        rhos = self.grasp_points(oMo)
+        J_o = grasp_jacobian(rhos, self.task_axes)
+        idx = self.self_motion_indices()
+        qd = self._joint_rates(q, self._block(J_arms), J_o @ V, self_motion_rates, idx)
+        # an arm without a self-motion joint: _joint_rates checked its S J_i (_block's rows)
+        checked = (self.self_motion_joints[0] is None, self.self_motion_joints[1] is None)
+        t = self._terms(q, qd, J_arms, checked)
+        w = (self._S.T @ V)[3:]
+        Jdot_o = grasp_jacobian_dot(rhos, w, self.task_axes)
+        M_c, C_c, G_c, h_N = self._reduce(oMo, V, qd, t, J_o, Jdot_o)
+        rhs = J_o.T @ (t.J_bar.T @ tau_net) - C_c @ V - h_N - G_c
+        Vdot = np.linalg.solve(M_c, rhs)
+        free = t.M_inv @ (tau_net - t.C_B @ qd - t.G)  # qdd without the grasp wrenches
+        bias_o = Jdot_o @ V
+        F = t.Lambda_e @ (t.J_e @ free + t.Jdot_e @ qd - bias_o - J_o @ Vdot)
+        qdd = free - t.M_inv @ (t.J_e.T @ F)
+        F_I = internal_wrench_projector(J_o.T) @ F
+        return qd, Vdot, F, qdd, F_I
+
     def torque_sensitivity(self, pose: pin.SE3 | ArrayLike, q: ArrayLike) -> tuple[Array, Array]:
         """Exact ``dVdot/dtau`` (k x n) and ``dF/dtau`` (2k x n) at ``(pose, q)``.
 
@@ -589,8 +638,9 @@ class SpatialCell:
 
     # ------------------------------------------------------------------ internals
     def _reduce(
-        self, oMo: pin.SE3, V: Array, qd: Array, t: _Terms, J_o: Array
-    ) -> SpatialObjectSpaceDynamics:
+        self, oMo: pin.SE3, V: Array, qd: Array, t: _Terms, J_o: Array,
+        Jdot_o: Array | None = None,
+    ) -> SpatialObjectSpaceDynamics:  # fmt: skip
         """``(M_c, C_c, G_c, h_N)`` from the arm terms (the module's equations)."""
         S = self._S
         R = oMo.rotation
@@ -599,7 +649,8 @@ class SpatialCell:
         M_o = S @ obj.mass_matrix(R) @ S.T
         C_o = S @ obj.coriolis_matrix(R, w) @ S.T
         G_o = S @ obj.gravity_wrench(self.gravity)
-        Jdot_o = grasp_jacobian_dot(self.grasp_points(oMo), w, self.task_axes)
+        if Jdot_o is None:
+            Jdot_o = grasp_jacobian_dot(self.grasp_points(oMo), w, self.task_axes)
         JoT_L = J_o.T @ t.Lambda_e
         D = t.J_e @ t.M_inv @ t.C_B - t.Jdot_e  # (2k, n)
         M_c = M_o + JoT_L @ J_o
@@ -609,14 +660,25 @@ class SpatialCell:
         h_N = JoT_L @ (D @ qd_N)
         return SpatialObjectSpaceDynamics(0.5 * (M_c + M_c.T), C_c, G_c, h_N)
 
-    def _terms(self, q: Array, qd: Array) -> _Terms:
-        """Jacobians and their rates, ``Mbar^-1``, ``C + B``, ``G``, ``Lambda_e``, ``Jbar_e``."""
+    def _terms(
+        self, q: Array, qd: Array, J_arms: tuple[Array, Array] | None = None,
+        checked: tuple[bool, bool] = (False, False),
+    ) -> _Terms:  # fmt: skip
+        """Jacobians and their rates, ``Mbar^-1``, ``C + B``, ``G``, ``Lambda_e``, ``Jbar_e``.
+
+        ``J_arms``: the arms' Jacobians at ``q`` (:meth:`_arm_jacobians`) when the caller
+        has them already; ``checked``: per arm, whether the caller has checked that arm's
+        ``S J`` for a singularity already (the same matrix, the same test).
+        """
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        J_arms = self._arm_jacobians()
+        if J_arms is None:
+            pin.computeJointJacobians(model, data, q)
+            J_arms = self._arm_jacobians()
         for i, J in enumerate(J_arms, start=1):
+            if checked[i - 1]:
+                continue
             Jr = self._S @ J
-            cond = float(np.linalg.cond(Jr))
+            cond = _condition_number(Jr)
             if not np.isfinite(cond) or cond > _SINGULAR_CONDITION:
                 raise SingularConfigurationError(
                     f"arm {i}: the end-effector Jacobian on the task axes is singular at "
@@ -693,6 +755,13 @@ class SpatialCell:
                     f"axes {others} outside task_axes {self.task_axes} (|J| up to {leak:.3g}); "
                     "mount it so its motion stays in the task axes or use all six"
                 )
+
+
+def _condition_number(a: Array) -> float:
+    """``numpy.linalg.cond(a)`` (2-norm): the singular values' ratio, ``inf`` when singular."""
+    singular = np.linalg.svd(a, compute_uv=False)
+    smallest = float(singular[-1])
+    return float(singular[0]) / smallest if smallest > 0.0 else math.inf
 
 
 def _expand_motors(

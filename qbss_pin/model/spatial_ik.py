@@ -18,6 +18,8 @@ solution near the seed's posture. Along a path, seed each pose with the previous
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +28,11 @@ from qbss_pin.errors import ParameterError, UnreachablePoseError
 
 Array = NDArray[np.float64]
 _LOCAL = pin.ReferenceFrame.LOCAL
+# the Pinocchio functions of one iteration, looked up once
+_joint_jacobians = pin.computeJointJacobians
+_frame_placement = pin.updateFramePlacement
+_frame_jacobian = pin.getFrameJacobian
+_log6, _jlog6 = pin.log6, pin.Jlog6
 
 
 def arm_ik(
@@ -76,26 +83,32 @@ def arm_ik(
         raise ParameterError(f"fixed = {fixed!r}: a joint index in 0..{n - 1}")
     free = np.array([j for j in range(n) if j != fixed])
     n_free = len(free)
+    all_free = n_free == n
+    damped = damping * np.eye(6)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     error_norm = np.inf
     for _ in range(max_iter):
-        pin.framesForwardKinematics(model, data, q)
-        iMd = data.oMf[frame_id].actInv(target)
-        err = pin.log6(iMd).vector
-        error_norm = float(np.linalg.norm(err))
-        J_full = pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(
-            model, data, q, frame_id, _LOCAL
-        )
-        J = J_full[:, free]
-        step = np.zeros(n)
-        step[free] = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+        # one kinematic pass: the joint placements and Jacobians, then the frame's
+        _joint_jacobians(model, data, q)
+        iMd = _frame_placement(model, data, frame_id).actInv(target)
+        err = _log6(iMd).vector
+        error_norm = math.sqrt(float(err @ err))
+        J_full = _jlog6(iMd.inverse()) @ _frame_jacobian(model, data, frame_id, _LOCAL)
+        J = J_full if all_free else J_full[:, free]
+        solved = J.T @ np.linalg.solve(J @ J.T + damped, err)
+        if all_free:
+            step = solved
+        else:
+            step = np.zeros(n)
+            step[free] = solved
         if n_free > 6:  # self-motion toward the seed's posture, in the exact null space of J
             step[free] += null_gain * (np.eye(n_free) - np.linalg.pinv(J) @ J) @ (home - q)[free]
-        if error_norm < tolerance and np.linalg.norm(step) < tolerance:
+        norm = math.sqrt(float(step @ step))
+        if error_norm < tolerance and norm < tolerance:
             return q
-        norm = float(np.linalg.norm(step))
         if norm > max_step:
             step *= max_step / norm
-        q = np.clip(q + step, lower, upper)
+        q = np.minimum(np.maximum(q + step, lower), upper)  # np.clip, without its overhead
     if error_norm < tolerance:
         return q
     raise UnreachablePoseError(

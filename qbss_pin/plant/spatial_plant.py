@@ -239,12 +239,18 @@ class SpatialPlant(MotorDrives):
             UnreachablePoseError: The object pose left an arm's workspace.
             SingularConfigurationError: An arm Jacobian is singular.
         """
-        oMo, q, qd = self.joint_state(y)
+        oMo = self.pose(y)
+        cell = self.cell
+        q = cell.ik_at_self_motion(oMo, y[self.SELF_MOTION], seed=self._q_last)
+        self._q_last = q
         tau = self.torque_per_ampere * y[self.CURRENT]
         tau_d = self.disturbance_at(t)
-        dyn = self.cell.forward_dynamics(oMo, y[self.TWIST], tau, q, qd=qd, tau_d=tau_d)
-        F_I = self.cell.internal_wrench(oMo, dyn.F)
-        return SpatialMechanicalState(oMo, q, qd, dyn.twist_dot, dyn.qdd, dyn.F, F_I, tau, tau_d)
+        # joint_rates_at_self_motion, forward_dynamics and internal_wrench in one pass
+        V = cell._twist(y[self.TWIST])
+        rates = np.asarray(y[self.SELF_MOTION_RATE], dtype=float)
+        tau_net = tau - cell._q(tau_d, "tau_d")
+        qd, twist_dot, F, qdd, F_I = cell._state_dynamics(oMo, V, q, rates, tau_net)
+        return SpatialMechanicalState(oMo, q, qd, twist_dot, qdd, F, F_I, tau, tau_d)
 
     def current_derivative(self, y: Array, qd: Array, v: Array) -> Array:
         """``dI/dt = (v - R I - K_e qd) / L`` (n,) [A/s] for applied voltages ``v`` [V]."""

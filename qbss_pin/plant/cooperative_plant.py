@@ -426,11 +426,22 @@ def disturbance_writer(disturbance: object) -> Callable[[float, Array], None] | 
     ``write_into``), the compiled (84) with its scale bound: what ``write_into`` calls, without
     its Python frame. Otherwise the disturbance's ``write_into``, or None when it has none.
     """
+    scale = paper_disturbance_scale(disturbance)
+    if scale is not None:
+        return lambda t, out: paper_disturbance_into(float(t), scale, out)
+    return getattr(disturbance, "write_into", None)
+
+
+def paper_disturbance_scale(disturbance: object) -> float | None:
+    """The scale of a :class:`~qbss_pin.plant.disturbance.PaperDisturbance` on the paper's cell.
+
+    For such a disturbance (its own ``write_into``), ``write_into(t, out)`` is
+    ``paper_disturbance_into(t, scale, out)``; None for any other disturbance.
+    """
     if (
         type(disturbance) is PaperDisturbance
         and "write_into" not in vars(disturbance)
         and disturbance._is_paper_cell()
     ):
-        scale = float(disturbance.scale)  # type: ignore[arg-type]
-        return lambda t, out: paper_disturbance_into(float(t), scale, out)
-    return getattr(disturbance, "write_into", None)
+        return float(disturbance.scale)  # type: ignore[arg-type]
+    return None

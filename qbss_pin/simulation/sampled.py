@@ -39,6 +39,7 @@ from qbss_pin.plant.cooperative_plant import (
     CooperativePlant,
     disturbance_writer,
     lean_chain_terms,
+    paper_disturbance_scale,
 )
 from qbss_pin.simulation.kernels.loop import (
     loop_rate_into,
@@ -52,6 +53,8 @@ from qbss_pin.simulation.kernels.stepping import (
     euler_state,
     rk4_combine,
     rk4_last_stage,
+    rk4_paper_last_stage,
+    rk4_paper_stage,
     rk4_stage,
     rk4_start,
     rk4_workspace,
@@ -226,6 +229,8 @@ def _compiled_sampler(
     write, tau_d, stage_ik = stepper._write_disturbance, stepper._tau_d, stepper._ik
     h = period / 1  # integrate's h at one step per period
     n = loop.n
+    # the paper's (84): written by the stages' compiled calls (what write would write)
+    scale = paper_disturbance_scale(loop.plant.disturbance)
 
     def sample(t: float, Y: Array, held: Array | None) -> tuple[Array, Array] | None:
         compiled = compiled_sample(t, Y)
@@ -241,17 +246,26 @@ def _compiled_sampler(
         if not reached:
             stage_ik(stage_state[0:3])
         M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)
-        write(t + 0.5 * h, tau_d)
-        if not rk4_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 1):
+        if scale is None:
+            write(t + 0.5 * h, tau_d)
+            reached = rk4_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 1)
+        else:  # the paper's (84) at t + h / 2 in the stage's call
+            reached = rk4_paper_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 1,
+                                      t + 0.5 * h, scale)  # fmt: skip
+        if not reached:
             stage_ik(stage_state[0:3])
         M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)  # the same time
         if not rk4_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, 2):
             stage_ik(stage_state[0:3])
         M, nle, bias1, bias2 = stage_terms(q_stage, stage_state)
-        write(t + h, tau_d)
         Y_next = np.empty(n)
-        rk4_last_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, Y[N_STATES:], period, dz,
-                       Y_next)  # fmt: skip
+        if scale is None:
+            write(t + h, tau_d)
+            rk4_last_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, Y[N_STATES:], period,
+                           dz, Y_next)  # fmt: skip
+        else:
+            rk4_paper_last_stage(stage_block, M, nle, bias1, bias2, tau_d, ws, t + h, scale,
+                                 Y[N_STATES:], period, dz, Y_next)  # fmt: skip
         loop.n_rhs += 3
         return Y_next, v
 

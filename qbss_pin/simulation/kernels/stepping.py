@@ -12,7 +12,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from qbss_pin.model.kernels import closed_chain_ik_into
-from qbss_pin.plant.kernels import plant_state_rate_block
+from qbss_pin.plant.kernels import paper_disturbance_into, plant_state_rate_block
 from qbss_pin.simulation.kernels.loop import loop_rate_into
 
 Array = NDArray[np.float64]
@@ -252,3 +252,46 @@ def rk4_last_stage(
         out[i] = ws[RK4_Y + i]
     for i in range(z.shape[0]):
         out[12 + i] = z[i] + period * dz[i]
+
+
+@njit(cache=True)
+def rk4_paper_stage(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    tau_d: Array,
+    ws: Array,
+    stage: int,
+    t: float,
+    scale: float,
+) -> bool:  # pragma: no cover - compiled
+    """:func:`rk4_stage` after writing the paper's disturbance (84) at ``t`` into ``tau_d``.
+
+    ``scale`` is the disturbance's; the same ``paper_disturbance_into`` its ``write_into``
+    calls, in the stage's compiled call instead of one of its own.
+    """
+    paper_disturbance_into(t, scale, tau_d)
+    return rk4_stage(velocity, M, h, bias1, bias2, tau_d, ws, stage)
+
+
+@njit(cache=True)
+def rk4_paper_last_stage(
+    velocity: Array,
+    M: Array,
+    h: Array,
+    bias1: Array,
+    bias2: Array,
+    tau_d: Array,
+    ws: Array,
+    t: float,
+    scale: float,
+    z: Array,
+    period: float,
+    dz: Array,
+    out: Array,
+) -> None:  # pragma: no cover - compiled
+    """:func:`rk4_last_stage` after writing the paper's disturbance (84) at ``t`` (as above)."""
+    paper_disturbance_into(t, scale, tau_d)
+    rk4_last_stage(velocity, M, h, bias1, bias2, tau_d, ws, z, period, dz, out)

@@ -37,6 +37,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.model.grasp import cross3
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement, se3_placement
 from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.disturbance import NoDisturbance
@@ -262,7 +263,7 @@ class SpatialPlant(MotorDrives):
         v, w = full[:3], full[3:]
         quat = y[3:7] / np.linalg.norm(y[3:7])
         vec, scalar = quat[:3], quat[3]
-        return np.concatenate([v, 0.5 * (scalar * w + np.cross(w, vec)), [-0.5 * w @ vec]])
+        return np.concatenate([v, 0.5 * (scalar * w + cross3(w, vec)), [-0.5 * w @ vec]])
 
     def derivatives(self, t: float, y: Array, v: Array) -> tuple[Array, SpatialMechanicalState]:
         """State derivative ``dy/dt`` for voltages ``v`` (n,) within the voltage limit [V].

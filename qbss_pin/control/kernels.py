@@ -40,6 +40,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from qbss_pin.approximation.kernels import basis_at, stack_three
+
 Array = NDArray[np.float64]
 
 #: Length of the adaptive laws' parameter vector ``(K_v, K_p, sign, kappa, K_I, mu, L_v, L_p,
@@ -539,3 +541,57 @@ def figure_eight_rows(
     """:func:`figure_eight_into` at each of ``times`` (n,) [s], into ``out[k]`` (n, 3, 3)."""
     for k in range(times.shape[0]):
         figure_eight_into(times[k], phase, printed, cx, cy, ax, ay, out[k])
+
+
+@njit(cache=True)
+def qbss_regressor_into(
+    s: float, s_dot: float, q_pow: Array, one_minus_q_pow: Array, coefficients: Array,
+    values: Array, derivs: Array, Z: Array, Z_dot: Array,
+) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The regressor of a q-BSS basis at one input ``s`` on every axis, into ``Z``, ``Z_dot``.
+
+    ``basis_at`` (the basis (7) and its derivatives at ``s``, into ``values``, ``derivs``)
+    then ``stack_three`` (``Z = [xi; xi; xi]``, ``Z_dot = [dxi; dxi; dxi] s_dot``): what
+    ``Regressor.write_into`` computes for a :class:`~qbss_pin.approximation.qbss.QBSSBasis`
+    with the time or phase input, in one call.
+    """
+    basis_at(s, q_pow, one_minus_q_pow, coefficients, values, derivs)
+    stack_three(values, derivs, s_dot, Z, Z_dot)
+
+
+@njit(cache=True)
+def qbss_time_regressor_into(
+    t: float, time_scale: float, q_pow: Array, one_minus_q_pow: Array, coefficients: Array,
+    values: Array, derivs: Array, Z: Array, Z_dot: Array,
+) -> bool:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`qbss_regressor_into` at the time input ``s = t / T_f``, ``ds/dt = 1 / T_f``.
+
+    Only while ``0 <= t / T_f <= 1`` (the regressor's ``_time_input`` there, computed the
+    same way); otherwise nothing is written and the caller takes ``_time_input``, which
+    holds the input at the ends and warns past ``T_f``.
+
+    Returns:
+        Whether ``Z`` and ``Z_dot`` were written.
+    """
+    ratio = t / time_scale
+    if not (0.0 <= ratio <= 1.0):
+        return False
+    qbss_regressor_into(ratio, 1.0 / time_scale, q_pow, one_minus_q_pow, coefficients, values,
+                        derivs, Z, Z_dot)  # fmt: skip
+    return True
+
+
+@njit(cache=True)
+def observer_weight_norm(
+    sign: float, gain: Array, Z: Array, x_o: Array, x_d: Array, z: Array
+) -> float:  # pragma: no cover - compiled
+    """The observer's recorded ``||W_hat||_F``: :func:`frobenius_norm` at ``R = e + (e - e_hat)``.
+
+    ``e = x_o - x_d``, ``R = e + (e - z[:3])`` ((69) with ``x_tilde = e - e_hat`` (45)),
+    ``W_2 = z[6:]``: what ``ObserverController._signals`` computes with NumPy, in one call.
+    """
+    R = np.empty(3)
+    for j in range(3):
+        e = x_o[j] - x_d[j]
+        R[j] = e + (e - z[j])
+    return frobenius_norm(sign, gain, Z, R, z[6:])

@@ -41,6 +41,7 @@ from qbss_pin.control.kernels import (
     frobenius_norm,
     observer_law,
     observer_loop_law,
+    observer_weight_norm,
     observer_workspace,
 )
 from qbss_pin.errors import ParameterError
@@ -167,8 +168,14 @@ class ObserverController(AdaptiveTaskSpaceController):
             write_reference(t)
             write_regressor(t, Z, Z_dot)
 
+        x_d = ws.reference[0]
+
         def signals(t: float, Y: Array) -> dict[str, Array]:
-            return self._signals(t, Y[12:], Y[0:3], outputs[0:3], outputs[3:6], outputs[6:9])
+            # _signals with x_d and Z at t as at_time wrote them (not evaluated again)
+            norm = observer_weight_norm(float(self.adaptation_sign), self.adaptation_gain, Z,
+                                        Y[0:3], x_d, Y[12:])  # fmt: skip
+            return {"u": outputs[0:3], "sigma_hat": outputs[3:6], "weight_norm": np.array([norm]),
+                    "velocity_estimate": outputs[6:9]}  # fmt: skip
 
         recorded = uses_definitions_of(
             self, ObserverController, ("evaluate_recorded", "signals", "_signals")

@@ -37,6 +37,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.model.grasp import cross3
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement, se3_placement
 from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.disturbance import NoDisturbance
@@ -239,12 +240,18 @@ class SpatialPlant(MotorDrives):
             UnreachablePoseError: The object pose left an arm's workspace.
             SingularConfigurationError: An arm Jacobian is singular.
         """
-        oMo, q, qd = self.joint_state(y)
+        oMo = self.pose(y)
+        cell = self.cell
+        q = cell.ik_at_self_motion(oMo, y[self.SELF_MOTION], seed=self._q_last)
+        self._q_last = q
         tau = self.torque_per_ampere * y[self.CURRENT]
         tau_d = self.disturbance_at(t)
-        dyn = self.cell.forward_dynamics(oMo, y[self.TWIST], tau, q, qd=qd, tau_d=tau_d)
-        F_I = self.cell.internal_wrench(oMo, dyn.F)
-        return SpatialMechanicalState(oMo, q, qd, dyn.twist_dot, dyn.qdd, dyn.F, F_I, tau, tau_d)
+        # joint_rates_at_self_motion, forward_dynamics and internal_wrench in one pass
+        V = cell._twist(y[self.TWIST])
+        rates = np.asarray(y[self.SELF_MOTION_RATE], dtype=float)
+        tau_net = tau - cell._q(tau_d, "tau_d")
+        qd, twist_dot, F, qdd, F_I = cell._state_dynamics(oMo, V, q, rates, tau_net)
+        return SpatialMechanicalState(oMo, q, qd, twist_dot, qdd, F, F_I, tau, tau_d)
 
     def current_derivative(self, y: Array, qd: Array, v: Array) -> Array:
         """``dI/dt = (v - R I - K_e qd) / L`` (n,) [A/s] for applied voltages ``v`` [V]."""
@@ -256,7 +263,7 @@ class SpatialPlant(MotorDrives):
         v, w = full[:3], full[3:]
         quat = y[3:7] / np.linalg.norm(y[3:7])
         vec, scalar = quat[:3], quat[3]
-        return np.concatenate([v, 0.5 * (scalar * w + np.cross(w, vec)), [-0.5 * w @ vec]])
+        return np.concatenate([v, 0.5 * (scalar * w + cross3(w, vec)), [-0.5 * w @ vec]])
 
     def derivatives(self, t: float, y: Array, v: Array) -> tuple[Array, SpatialMechanicalState]:
         """State derivative ``dy/dt`` for voltages ``v`` (n,) within the voltage limit [V].

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from qbss_pin.control.compiled_law import CompiledLaw
@@ -42,7 +43,9 @@ from qbss_pin.errors import (
     SingularityError,
     UnreachablePoseError,
 )
-from qbss_pin.model.kernels import condition_numbers
+from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.kernels import closed_chain_ik_into, closure_errors, condition_numbers
+from qbss_pin.model.planar import wrap_angle
 from qbss_pin.plant.cooperative_plant import (
     CURRENT,
     N_STATES,
@@ -50,6 +53,8 @@ from qbss_pin.plant.cooperative_plant import (
     TWIST,
     CooperativePlant,
     _mechanics_buffers,
+    disturbance_writer,
+    lean_chain_terms,
 )
 from qbss_pin.plant.measurements import Measurements
 from qbss_pin.simulation.kernels.loop import (
@@ -64,6 +69,7 @@ from qbss_pin.simulation.kernels.loop import (
 from qbss_pin.simulation.kernels.record import unwrap_rows
 from qbss_pin.simulation.kernels.stepping import (
     state_extremes,
+    state_within,
 )
 from qbss_pin.simulation.options import (
     CompiledLawWarning,
@@ -123,6 +129,9 @@ class _Loop:
             self._scratch = plant._scratch
             self._velocity_block = plant._scratch.velocity.block
             self._chain_inputs = plant._chain_inputs
+            self._ik_table = plant._ik_table
+            self._terms = lean_chain_terms(plant.cell, plant._scratch.velocity)
+            self._closure_after_rate = _closure_after_chain_terms(plant.cell)
             ws = self._plant_workspace  # what a recorded sample reads after the rate call
             mechanics = ws[MECHANICS]  # tau, xdd_o, F, F_I
             self._recorded_outputs = (mechanics[6:9], ws[APPLIED], ws[COMMANDS], mechanics[0:6],
@@ -131,6 +140,10 @@ class _Loop:
             self._law_reference = None if rows is None else (rows[0], rows[1], rows[2])
             self._write_disturbance = _disturbance_writer(plant, ws[TAU_D])
         self._share_samples = options.mode == "sampled"
+        limits = options.limits  # frozen: the bounds of check_state, as one array
+        bounds = (limits.max_object_speed, limits.max_angular_rate, limits.max_current,
+                  limits.max_controller_state)  # fmt: skip
+        self._state_bounds = np.array(bounds, dtype=float)
         #: The sampled loop's plant RK4 (``sampled._PlantRK4``), made at its first sample;
         #: False when the plant needs the general one.
         self._plant_rk4: Any = None
@@ -268,7 +281,11 @@ class _Loop:
             return None
         if t != self._law_t:
             self._at_new_time(t)
-        M, h, bias1, bias2 = self._chain_inputs(Y, self._scratch)
+        # CooperativePlant._chain_inputs (which the compiled law requires), handles bound once
+        scratch = self._scratch
+        if not closed_chain_ik_into(Y, self._ik_table, scratch.q, scratch.cos_beta):  # Y[:3]
+            self.plant.cell.ik(Y[POSE])  # raises UnreachablePoseError naming the arm
+        M, h, bias1, bias2 = self._terms(scratch.q, Y)
         out = np.empty(self.n)
         total = rate(self._velocity_block, M, h, bias1, bias2, Y, self._plant_workspace,
                      self._law_workspace, out)  # fmt: skip
@@ -465,7 +482,7 @@ class _Loop:
             return False
         scratch = self._scratch
         self._check_condition(t, condition_numbers(scratch.velocity.J))
-        closure = self.plant.cell.closure_residual(scratch.q, Y[POSE])
+        closure = self._closure_after_rate(scratch.q, Y[POSE])
         self._check_closure(t, closure)
         xdd, applied, commands, tau, tau_d, F, F_I = self._recorded_outputs
         reference = self._law_reference or self.controller.reference(t)
@@ -517,6 +534,8 @@ class _Loop:
 
     def check_state(self, t: float, Y: Array) -> None:
         """Raise if the state is non-finite or outside the divergence limits."""
+        if state_within(Y, self._state_bounds):  # the common case, in one compiled call
+            return
         y = Y[:N_STATES]
         names = (("object pose", POSE), ("object twist", TWIST), ("currents", CURRENT))
         total, speed, angular_rate, current, controller_state = state_extremes(Y)
@@ -568,7 +587,7 @@ def _disturbance_writer(plant: CooperativePlant, tau_d: Array) -> Callable[[floa
     Straight from the disturbance's ``write_into`` when it has one (the shipped ones do),
     else through :meth:`CooperativePlant.disturbance_at`.
     """
-    into = getattr(plant.disturbance, "write_into", None)
+    into = disturbance_writer(plant.disturbance)
     if into is not None:
         return lambda t: into(t, tau_d)
 
@@ -576,6 +595,29 @@ def _disturbance_writer(plant: CooperativePlant, tau_d: Array) -> Callable[[floa
         tau_d[:] = plant.disturbance_at(t)
 
     return write
+
+
+def _closure_after_chain_terms(cell: CooperativeCell) -> Callable[[Array, Array], float]:
+    """``closure(q, x_o)``: :meth:`CooperativeCell.closure_residual` after chain terms at ``q``.
+
+    The chain terms' Pinocchio calls at ``q`` leave the joint placements of ``q`` in the
+    cell's data (each of them computes them the same way), so the end-effector placements
+    need only ``updateFramePlacement``, not the forward kinematics of every joint and frame
+    again: the same numbers. A cell whose class changes ``closure_residual`` gets its own.
+    """
+    if type(cell).closure_residual is not CooperativeCell.closure_residual:
+        return cell.closure_residual
+    model, data = cell.model, cell.data
+    f1, f2 = cell.ee_frame_ids
+    offsets, angles = cell.grasp_offsets, cell._grasp_angle_array
+    update, wrap = pin.updateFramePlacement, wrap_angle
+
+    def closure(q: Array, x_o: Array) -> float:
+        T1, T2 = update(model, data, f1).homogeneous, update(model, data, f2).homogeneous
+        distance, angle1, angle2 = closure_errors(T1, T2, x_o, offsets, angles)
+        return max(distance, abs(wrap(angle1)), abs(wrap(angle2)))
+
+    return closure
 
 
 def _recording_failure(

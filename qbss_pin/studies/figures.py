@@ -18,6 +18,12 @@ Figures (file stem, what it shows, the paper's figure it regenerates):
 - ``tracking_error``: tracking-error norm (log scale) and per-axis errors (not in the paper);
 - ``weights``: Frobenius norm of the adaptive weights (not in the paper).
 
+A spatial study (object pose in SE(3), ``metadata["task_dimension"] == 6``) draws the figures
+of :mod:`~qbss_pin.studies.spatial_figures` instead (``spatial_path_3d``,
+``spatial_pose_errors``, ``spatial_internal_wrench_arm1``/``_arm2``, ``spatial_voltages``,
+``spatial_currents``) and ``weights``; the planar figures it has no data for are skipped, as
+the spatial figures are for a planar study (:data:`PLANAR_FIGURES`, :data:`SPATIAL_FIGURES`).
+
 Each controller keeps its colour and line style across figures (:data:`CONTROLLER_STYLES`).
 A diverged run is drawn up to its failure, its last sample marked with a cross and its
 legend entry ending in "(diverged at t = ... s)"; when its values dwarf the completed runs',
@@ -64,7 +70,21 @@ FIGURE_CAPTIONS: dict[str, str] = {
     "fig7_uncertainty_estimate": "Fig. 7: estimate of the lumped uncertainty sigma(t)",
     "tracking_error": "Tracking error (norm and per axis)",
     "weights": "Norm of the adaptive weights",
+    # spatial studies (qbss_pin.studies.spatial_figures)
+    "spatial_path_3d": "Object path in 3D (desired and each controller)",
+    "spatial_pose_errors": "Pose error per axis: position [mm] and rotation [deg], world axes",
+    "spatial_internal_wrench_arm1": "Internal wrench of arm 1: force [N] and moment [N m]",
+    "spatial_internal_wrench_arm2": "Internal wrench of arm 2: force [N] and moment [N m]",
+    "spatial_voltages": "Motor voltages of every joint (both arms)",
+    "spatial_currents": "Motor currents of every joint (both arms)",
 }
+
+#: The stems a spatial study draws (when it has their data), in drawing order.
+SPATIAL_FIGURES: tuple[str, ...] = tuple(
+    s for s in FIGURE_CAPTIONS if s.startswith("spatial_") or s == "weights"
+)
+#: The stems a planar study draws (when it has their data), in drawing order.
+PLANAR_FIGURES: tuple[str, ...] = tuple(s for s in FIGURE_CAPTIONS if not s.startswith("spatial_"))
 
 #: Colour and line style of each known controller; others cycle through :data:`_EXTRA_STYLES`.
 CONTROLLER_STYLES: dict[str, dict[str, str]] = {
@@ -118,7 +138,9 @@ def plot_study(
 
     Figures without data are skipped: ``fig6`` without a run with a velocity estimate,
     ``fig7`` without a run with ``xdd_o``, ``u`` and ``sigma_hat``, ``weights`` without a run
-    with ``weight_norm``; runs without samples are left out of every figure.
+    with ``weight_norm``; runs without samples are left out of every figure. A planar study
+    draws :data:`PLANAR_FIGURES`, a spatial one (object pose in SE(3))
+    :data:`SPATIAL_FIGURES` (:mod:`~qbss_pin.studies.spatial_figures`).
 
     Args:
         results: The runs (completed or failed): one result, ``{name: SimulationResult}``
@@ -133,7 +155,8 @@ def plot_study(
         format.
 
     Raises:
-        ParameterError: An unknown format or figure name.
+        ParameterError: An unknown format or figure name, or planar and spatial runs in
+            one study.
         ResultTypeError: ``results`` is not in one of these forms (a ``TypeError``).
 
     Examples:
@@ -173,6 +196,18 @@ def plot_study(
     written: list[Path] = []
     if not runs:
         return written
+    from qbss_pin.studies import spatial_figures
+
+    spatial = {name: spatial_figures.is_spatial(r) for name, r in runs.items()}
+    if any(spatial.values()):
+        if not all(spatial.values()):
+            kinds = ", ".join(f"{n} ({'spatial' if s else 'planar'})" for n, s in spatial.items())
+            raise ParameterError(
+                f"one study's runs must all be planar or all spatial; got {kinds}: "
+                "plot them separately"
+            )
+        spatial_drawers = {**spatial_figures.drawers(), "weights": _fig_weights}
+        drawers = {stem: spatial_drawers[stem] for stem in SPATIAL_FIGURES}
     for stem, draw in drawers.items():
         if stem not in wanted:
             continue

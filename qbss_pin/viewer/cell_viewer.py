@@ -35,6 +35,8 @@ from qbss_pin.viewer.scene import (
     LINE_Z,
     RUN_COLOURS,
     RUN_Z_STEP,
+    SPATIAL_RUN_GAP,
+    SPATIAL_VIEW,
     _arm_models,
     _decimate,
     _node_name,
@@ -42,7 +44,13 @@ from qbss_pin.viewer.scene import (
     _rgb_int,
     _Run,
     _sample,
+    _sample_spatial,
+    _spatial_arm_models,
+    _spatial_object_models,
     cell_of_result,
+    is_spatial_cell,
+    is_spatial_result,
+    spatial_cell_of_result,
 )
 from qbss_pin.viewer.server import (
     DEFAULT_HOST,
@@ -63,11 +71,20 @@ Array = NDArray[np.float64]
 class CellViewer:
     """Runs of the cooperative cell in one Meshcat scene (see the module docstring).
 
+    A spatial cell (:class:`~qbss_pin.model.spatial_cell.SpatialCell`, or a spatial run
+    without ``cell``: the cell of its scenario) is drawn in 3D: both full arms (every joint,
+    the meshes of the robot, at their SE(3) bases), the box placed by the pose ``x_o``
+    (position and quaternion), the desired and travelled paths in 3D; several runs stand
+    side by side (:data:`~qbss_pin.viewer.scene.SPATIAL_RUN_GAP` apart), each with its own
+    copy of the desired path.
+
     Args:
         visualizer: A ``meshcat.Visualizer`` (live, or recording for :func:`write_html`).
-        cell: The cell (default: :meth:`CooperativeCell.default`).
+        cell: The cell (default: :meth:`CooperativeCell.default`; for a spatial run, the
+            cell of its scenario).
         forces: ``None`` (no arrows), ``"grasp"`` (the grasp wrenches ``F`` on the object) or
-            ``"internal"`` (the internal forces ``F_I``): one arrow per arm at its grasp point.
+            ``"internal"`` (the internal forces ``F_I``): one arrow per arm at its grasp point
+            (forces only; moments are not drawn).
         force_scale: Arrow length per newton [m/N].
         server: The server subprocess owned by this viewer (closed by :meth:`close`), if any.
             A live viewer with its own server comes from :func:`open_viewer` (``host=``
@@ -108,6 +125,8 @@ class CellViewer:
         self._server = server
         self._closed = False
         self._desired_drawn = False
+        self.spatial = is_spatial_cell(self.cell)
+        self._spatial_frame: tuple[Array, Array, float] | None = None
         self._setup_scene()
         if server is not None:
             _register_cleanup(self)
@@ -115,6 +134,9 @@ class CellViewer:
     # -- scene ------------------------------------------------------------------------
 
     def _setup_scene(self) -> None:
+        if self.spatial:
+            self._setup_spatial_scene()
+            return
         vis = self.vis
         vis["/Background"].set_property("top_color", list(BACKGROUND))
         vis["/Background"].set_property("bottom_color", list(BACKGROUND))
@@ -168,10 +190,25 @@ class CellViewer:
         from pinocchio.visualize import MeshcatVisualizer
 
         if self._cell_from_first_run and not self.runs and result is not None:
-            own = cell_of_result(result)
-            if own is not None:  # a run on another cell than the default: show that one
-                self.cell = own
+            if is_spatial_result(result):  # its cell, rebuilt from its scenario
+                self.cell = spatial_cell_of_result(result)
+                self.spatial = True
                 self._setup_scene()
+            else:
+                own = cell_of_result(result)
+                if own is not None:  # a run on another cell than the default: show that one
+                    self.cell = own
+                    self._setup_scene()
+        if result is not None and is_spatial_result(result) != self.spatial:
+            run_kind, cell_kind = (
+                ("spatial", "planar") if self.spatial is False else ("planar", "spatial")
+            )
+            raise ViewerError(
+                f"run {name!r} is a {run_kind} run and the viewer draws a {cell_kind} cell; "
+                f"pass cell= a {run_kind} cell (or view the runs of each kind separately)"
+            )
+        if self.spatial:
+            return self._add_spatial_run(name, result, colour)
         index = len(self.runs)
         rgb = tuple(colour) if colour is not None else RUN_COLOURS[index % len(RUN_COLOURS)]
         node = _node_name(name)
@@ -246,7 +283,7 @@ class CellViewer:
         run = self.runs[name]
         if run.result is None:
             raise ViewerError(f"run {name!r} has no result to show")
-        x_o, q, F, F_I = _sample(run.result, t)
+        x_o, q, F, F_I = (_sample_spatial if self.spatial else _sample)(run.result, t)
         self.display(name, x_o, q, F if self.forces == "grasp" else F_I)
 
     def display(
@@ -256,16 +293,21 @@ class CellViewer:
 
         Args:
             name: The run.
-            x_o: Object pose ``(x, y, phi)`` (3,) [m, m, rad].
-            q: Joint angles (6,) ``[q_1; q_2]`` [rad].
+            x_o: Object pose ``(x, y, phi)`` (3,) [m, m, rad]; of a spatial cell
+                ``[p (3) [m], quaternion (x, y, z, w)]`` (7,).
+            q: Joint angles (6,) ``[q_1; q_2]`` [rad]; of a spatial cell (n,).
             forces: Arrow forces (6,) ``(f_x, f_y, m_z)`` per arm [N, N, N m] (moments are
-                not drawn); ignored without arrows.
+                not drawn); of a spatial cell ``[f_1, m_1, f_2, m_2]`` (12,) [N, N m];
+                ignored without arrows.
         """
         run = self.runs[name]
         x = np.asarray(x_o, dtype=float)
         qq = np.asarray(q, dtype=float)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(qq))):
             return  # a diverged run stays where it was
+        if self.spatial:
+            self._display_spatial(run, x, qq, forces)
+            return
         run.arms[0].display(qq[:3])
         run.arms[1].display(qq[3:6])
         run.obj.display(np.array([x[0], x[1], math.cos(x[2]), math.sin(x[2])]))
@@ -278,6 +320,8 @@ class CellViewer:
 
     def _arrow_transforms(self, x: Array, F: Array) -> list[tuple[Array, float]]:
         """Pose (4x4, unscaled) and length [m] of the two force arrows."""
+        if self.spatial:
+            return self._spatial_arrow_transforms(x, F)
         c, s = math.cos(x[2]), math.sin(x[2])
         out = []
         for i in range(2):
@@ -290,6 +334,172 @@ class CellViewer:
             ca, sa = math.cos(angle), math.sin(angle)
             T = np.eye(4)
             T[:2, :2] = [[ca, -sa], [sa, ca]]
+            T[:3, 3] = p
+            out.append((T, max(norm * self.force_scale, 1e-6)))
+        return out
+
+    # -- spatial cells ----------------------------------------------------------------
+
+    def _setup_spatial_scene(self) -> None:
+        """Background, grid and camera of a spatial cell (re-framed as runs are added)."""
+        vis = self.vis
+        vis["/Background"].set_property("top_color", list(BACKGROUND))
+        vis["/Background"].set_property("bottom_color", list(BACKGROUND))
+        vis["/Axes"].set_property("visible", False)
+        vis["/Grid"].set_property("visible", True)
+        vis["/Lights/FillLight"].set_property("intensity", 0.6)
+        self._spatial_frame = None
+        self._frame_spatial(max(len(self.runs), 1))
+
+    def _spatial_points(self) -> Array:
+        """Points that the drawing of one run spans [m]: the arms' joints and the object.
+
+        At the first run's first finite sample (else the arms' IK seeds ``home`` and the
+        bases), world axes.
+        """
+        import pinocchio as pin
+
+        cell = self.cell
+        q = np.concatenate([arm.home for arm in cell.arms])
+        pose = None
+        first = next((r.result for r in self.runs.values() if r.result is not None), None)
+        if first is not None:
+            qs = np.asarray(first.q, dtype=float)
+            xs = np.asarray(first.x_o, dtype=float)
+            ok = np.flatnonzero(np.all(np.isfinite(qs), axis=1) & np.all(np.isfinite(xs), axis=1))
+            if ok.size:
+                q, pose = qs[ok[0]], xs[ok[0], :3]
+        points = []
+        for arm, sl in zip(cell.arms, cell.arm_slices, strict=True):
+            model, _ = _spatial_arm_models(arm)
+            data = model.createData()
+            pin.forwardKinematics(model, data, q[sl])
+            points += [data.oMi[j].translation.copy() for j in range(1, model.njoints)]
+            points.append(arm.base_placement.translation.copy())
+        if pose is not None:
+            points.append(pose)
+        return np.array(points)
+
+    def _frame_spatial(self, runs: int) -> None:
+        """Centre the scene on ``runs`` runs side by side and aim the camera at them all."""
+        if self._spatial_frame is None:
+            points = self._spatial_points()
+            lo, hi = points.min(axis=0) - 0.15, points.max(axis=0) + 0.15
+            bases = [arm.base_placement.translation for arm in self.cell.arms]
+            line = np.array([bases[1][0] - bases[0][0], bases[1][1] - bases[0][1], 0.0])
+            if np.linalg.norm(line) < 1e-9:
+                line = np.array([0.0, 1.0, 0.0])
+            side = np.array([line[1], -line[0], 0.0]) / np.linalg.norm(line)
+            if side @ np.array([1.0, 0.0, 0.0]) < 0:
+                side = -side
+            corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1])
+                                for c in (lo[2], hi[2])])  # fmt: skip
+            width = float(np.ptp(corners @ side))
+            self._spatial_frame = (np.array([lo, hi]), side, width + SPATIAL_RUN_GAP)
+        box, side, step = self._spatial_frame
+        lo = box[0]
+        hi = box[1] + side * step * (runs - 1) * (side > 0)
+        lo = lo + side * step * (runs - 1) * (side < 0)
+        centre = (lo + hi) / 2.0
+        centre[2] = max(centre[2], 0.0)
+        radius = 0.5 * float(np.linalg.norm(hi - lo))
+        half_fov = math.radians(75.0 / 2.0)  # meshcat's default camera (vertical)
+        dist = 1.1 * radius / math.sin(half_fov)  # the sphere around the runs in view
+        view = np.asarray(SPATIAL_VIEW, dtype=float)
+        eye = dist * view / np.linalg.norm(view)
+        shift = np.eye(4)
+        shift[:3, 3] = -centre
+        self.vis["qbss_pin"].set_transform(shift)
+        self.vis["/Grid"].set_transform(shift)
+        # meshcat's camera frame "rotated" is Rx(pi/2) (y up): world (X, Y, Z) is (X, Z, -Y)
+        self.vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(eye[0]), float(eye[2]), float(-eye[1])]
+        )
+
+    def _add_spatial_run(
+        self, name: str, result: Any | None, colour: tuple[float, float, float] | None
+    ) -> str:
+        """:meth:`add_run` for a spatial cell (the run's group placed beside the earlier ones)."""
+        from pinocchio.visualize import MeshcatVisualizer
+
+        index = len(self.runs)
+        rgb = tuple(colour) if colour is not None else RUN_COLOURS[index % len(RUN_COLOURS)]
+        node = _node_name(name)
+        if node in {r.node for r in self.runs.values()}:
+            node = f"{node}_{index}"
+        root = f"qbss_pin/{node}"
+        vizs = []
+        for i, arm in enumerate(self.cell.arms):
+            model, visual = _spatial_arm_models(arm)
+            viz = MeshcatVisualizer(model, None, visual)
+            viz.initViewer(viewer=self.vis)
+            viz.loadViewerModel(rootNodeName=f"{root}/arm{i + 1}", visual_color=[*rgb, 1.0])
+            vizs.append(viz)
+        model, visual = _spatial_object_models(tuple(self.cell.rigid_object.size))
+        obj = MeshcatVisualizer(model, visual, visual)
+        obj.initViewer(viewer=self.vis)
+        dark = [0.55 * c for c in rgb]
+        obj.loadViewerModel(rootNodeName=f"{root}/object", visual_color=[*dark, 1.0])
+        run = _Run(name, node, rgb, (vizs[0], vizs[1]), obj, result)
+        self.runs[name] = run
+        self._frame_spatial(len(self.runs))  # the first run's pose frames the scene
+        _, side, step = self._spatial_frame  # type: ignore[misc]
+        place = np.eye(4)
+        place[:3, 3] = side * step * index
+        self.vis[root].set_transform(place)
+        if self.forces is not None:
+            self._add_arrows(run)
+        if result is not None:
+            x_d = np.asarray(result.x_d, dtype=float)[:, :3]
+            x_d = x_d[np.all(np.isfinite(x_d), axis=1)]
+            if len(x_d) >= 2:
+                self._line3(f"{root}/desired", _decimate(x_d, 2000), DESIRED_COLOUR)
+            xyz = np.asarray(result.x_o, dtype=float)[:, :3]
+            xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
+            if len(xyz) >= 2:
+                self._line3(f"{root}/trail/full", _decimate(xyz, 2000), rgb)
+            self.show(name, float(np.asarray(result.t, dtype=float)[0]))
+        return node
+
+    def _line3(self, path: str, xyz: Array, rgb: Iterable[float]) -> None:
+        import meshcat.geometry as mg
+
+        pts = np.ascontiguousarray(np.asarray(xyz, dtype=float).T, dtype=np.float32)
+        self.vis[path].set_object(
+            mg.Line(mg.PointsGeometry(pts), mg.LineBasicMaterial(color=_rgb_int(rgb)))
+        )
+
+    def _display_spatial(self, run: _Run, x: Array, q: Array, forces: ArrayLike | None) -> None:
+        cell = self.cell
+        run.arms[0].display(q[cell.arm_slices[0]])
+        run.arms[1].display(q[cell.arm_slices[1]])
+        run.obj.display(_unit_pose(x))
+        if self.forces is not None and forces is not None:
+            arrows = self._spatial_arrow_transforms(x, np.asarray(forces, dtype=float))
+            for i, (T, length) in enumerate(arrows):
+                self.vis[f"qbss_pin/{run.node}/forces/arm{i + 1}"].set_transform(
+                    T @ np.diag([1.0, length, 1.0, 1.0])
+                )
+
+    def _spatial_arrow_transforms(self, x: Array, F: Array) -> list[tuple[Array, float]]:
+        """Pose (4x4, unscaled) and length [m] of the two force arrows of a spatial cell.
+
+        Each starts at its grasp point (``p + R r_i``) along the arm's force ``f_i`` (the
+        first three of its wrench, world axes); the arrow's own axis is its local y.
+        """
+        import pinocchio as pin
+
+        pose = _unit_pose(x)
+        R = pin.Quaternion(float(pose[6]), *map(float, pose[3:6])).matrix()
+        out = []
+        for i in range(2):
+            p = pose[:3] + R @ self.cell.grasps[i].translation
+            f = F[6 * i : 6 * i + 3] if np.all(np.isfinite(F)) else np.zeros(3)
+            norm = float(np.linalg.norm(f))
+            T = np.eye(4)
+            if norm > 0:
+                turn = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), f / norm)
+                T[:3, :3] = turn.matrix()
             T[:3, 3] = p
             out.append((T, max(norm * self.force_scale, 1e-6)))
         return out
@@ -366,6 +576,13 @@ class CellViewer:
     def __exit__(self, *exc: object) -> None:
         """Close the viewer (and its server)."""
         self.close()
+
+
+def _unit_pose(x: Array) -> Array:
+    """``[p, quaternion (x, y, z, w)]`` (7,) with the quaternion normalised (Pinocchio's q)."""
+    pose = np.array(x, dtype=float)
+    pose[3:7] /= np.linalg.norm(pose[3:7])
+    return pose
 
 
 # --------------------------------------------------------------------------------------

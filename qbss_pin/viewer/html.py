@@ -35,6 +35,7 @@ from qbss_pin.viewer.scene import (
     _rgb_int,
     _Run,
     _sample,
+    _sample_spatial,
 )
 
 Array = NDArray[np.float64]
@@ -173,7 +174,7 @@ def _page(commands: list[bytes], title: str, overlay: str) -> str:
     )
 
 
-def _legend(runs: Iterable[_Run], horizon: float) -> tuple[str, str]:
+def _legend(runs: Iterable[_Run], horizon: float, spatial: bool = False) -> tuple[str, str]:
     runs = list(runs)
     title = "qbss_pin: " + ", ".join(f"{r.name} = {_colour_name(r.colour)}" for r in runs)
     rows = "".join(
@@ -185,9 +186,10 @@ def _legend(runs: Iterable[_Run], horizon: float) -> tuple[str, str]:
         f'<div><span class="sw" style="background:#{_rgb_int(DESIRED_COLOUR):06x};'
         'height:2px;vertical-align:3px"></span>desired path</div>'
     )
+    axes = "world z up; drag to turn, scroll to zoom" if spatial else "x right, y up"
     overlay = (
         f'<div id="qbss-legend">{rows}{desired}'
-        f'<div style="color:#666">{horizon:g} s; x right, y up</div></div>'
+        f'<div style="color:#666">{horizon:g} s; {axes}</div></div>'
     )
     return title, overlay
 
@@ -217,13 +219,19 @@ def build_animation_html(
             interpolation), ``k = 0 .. floor(horizon * fps)``.
         forces: Force arrows: ``None``, ``"grasp"`` or ``"internal"``.
         cell: The cell to draw (default: the cell of the first run's scenario, the
-            default cell for a run without one).
+            default cell for a run without one). A spatial run is drawn on a
+            :class:`~qbss_pin.model.spatial_cell.SpatialCell`: the full arms, the box in
+            SE(3), the paths in 3D (see :class:`~qbss_pin.viewer.cell_viewer.CellViewer`).
         trail: Reveal the travelled path progressively (pieces of
             :data:`TRAIL_PIECE_S` shown as the object reaches them); if false, the whole
             path is drawn from the start.
 
     Returns:
         The HTML text (Meshcat's JavaScript inline, no external URL).
+
+    Raises:
+        ViewerError: No runs, ``fps`` not positive, planar and spatial runs together, or
+            a spatial run without ``cell`` whose scenario names no spatial cell to rebuild.
     """
     import meshcat
     import meshcat.animation as ma
@@ -257,7 +265,7 @@ def build_animation_html(
         if first < len(times) - 1:
             anim.at_frame(vis, len(times) - 1)[name].set_property("scale", "vector3", shown)
     vis.set_animation(anim, play=True, repetitions=1)
-    title, overlay = _legend(viewer.runs.values(), horizon)
+    title, overlay = _legend(viewer.runs.values(), horizon, viewer.spatial)
     return _page(window.commands(), title, overlay)
 
 
@@ -272,15 +280,21 @@ def _record_runs(anim: Any, vis: Any, viewer: CellViewer, times: Array, forces: 
     at a fifth of the time (``tests/test_viewer_html_frames.py`` compares the two). A frame
     where a run is not finite (after a divergence) has no key: the run stays where it was.
     """
+    sample = _sample_spatial if viewer.spatial else _sample
     for run in viewer.runs.values():
-        samples = [_sample(run.result, float(t)) for t in times]
+        samples = [sample(run.result, float(t)) for t in times]
         finite = [
             k for k, (x, q, _, _) in enumerate(samples)
             if np.all(np.isfinite(x)) and np.all(np.isfinite(q))
         ]  # fmt: skip
         q = np.array([samples[k][1] for k in finite], dtype=float).reshape(len(finite), -1)
         x = np.array([samples[k][0] for k in finite], dtype=float).reshape(len(finite), -1)
-        if finite:
+        if finite and viewer.spatial:  # the arms' joints by the cell's slices, x_o as q
+            first, second = viewer.cell.arm_slices
+            for viz, configs in ((run.arms[0], q[:, first]), (run.arms[1], q[:, second]),
+                                 (run.obj, x)):  # fmt: skip
+                _record_placements(anim, vis.path, viz, finite, configs)
+        elif finite:
             pose = np.column_stack([x[:, 0], x[:, 1], np.cos(x[:, 2]), np.sin(x[:, 2])])
             for viz, configs in (
                 (run.arms[0], q[:, :3]),
@@ -433,6 +447,8 @@ def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[
     """
     import meshcat.geometry as mg
 
+    if viewer.spatial:
+        return _progressive_trail_3d(viewer, run, fps)
     result = run.result
     ts = np.asarray(result.t, dtype=float)
     xy = np.asarray(result.x_o, dtype=float)[:, :2]
@@ -452,6 +468,33 @@ def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[
         pts = np.vstack([piece[:, 0], piece[:, 1], np.full(len(piece), LINE_Z)])
         name = f"qbss_pin/{run.node}/trail/p{j:04d}"
         viewer.vis[name].set_object(mg.Line(mg.PointsGeometry(pts.astype(np.float32)), material))
+        pieces.append((name, max(math.ceil(edges[j] * fps - 1e-9), 0)))
+    return pieces
+
+
+def _progressive_trail_3d(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[str, int]]:
+    """:func:`_progressive_trail` of a spatial run: pieces of the object's path in 3D."""
+    import meshcat.geometry as mg
+
+    result = run.result
+    ts = np.asarray(result.t, dtype=float)
+    xyz = np.asarray(result.x_o, dtype=float)[:, :3]
+    ok = np.all(np.isfinite(xyz), axis=1)
+    ts, xyz = ts[ok], xyz[ok]
+    if len(ts) < 2:
+        return []
+    viewer.vis[f"qbss_pin/{run.node}/trail/full"].delete()
+    edges = np.arange(ts[0], ts[-1] + TRAIL_PIECE_S, TRAIL_PIECE_S)
+    material = mg.LineBasicMaterial(color=_rgb_int(run.colour))
+    pieces = []
+    for j in range(len(edges) - 1):
+        sel = (ts >= edges[j]) & (ts <= edges[j + 1] + 1e-12)
+        piece = _decimate(xyz[sel], 200)
+        if len(piece) < 2:
+            continue
+        pts = np.ascontiguousarray(piece.T, dtype=np.float32)
+        name = f"qbss_pin/{run.node}/trail/p{j:04d}"
+        viewer.vis[name].set_object(mg.Line(mg.PointsGeometry(pts), material))
         pieces.append((name, max(math.ceil(edges[j] * fps - 1e-9), 0)))
     return pieces
 

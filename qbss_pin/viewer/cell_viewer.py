@@ -404,7 +404,7 @@ class CellViewer:
         centre[2] = max(centre[2], 0.0)
         radius = 0.5 * float(np.linalg.norm(hi - lo))
         half_fov = math.radians(75.0 / 2.0)  # meshcat's default camera (vertical)
-        dist = 1.1 * radius / math.sin(half_fov)  # the sphere around the runs in view
+        dist = 0.8 * radius / math.sin(half_fov)  # the runs (a sphere round their corners) in view
         view = np.asarray(SPATIAL_VIEW, dtype=float)
         eye = dist * view / np.linalg.norm(view)
         shift = np.eye(4)

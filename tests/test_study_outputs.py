@@ -18,14 +18,14 @@ import numpy as np
 import pytest
 
 from qbss_pin.simulation.result import ARRAY_FIELDS, SimulationResult
-from qbss_pin.studies.figures import CONTROLLER_STYLES, FIGURE_CAPTIONS, plot_study
+from qbss_pin.studies.figures import CONTROLLER_STYLES, PLANAR_FIGURES, plot_study
 from qbss_pin.studies.metrics import METRIC_KEYS, run_metrics, study_metrics
 from qbss_pin.studies.report import format_number, write_report
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 T_FINAL = 10.0
 DT = 0.01
-ALL_FIGURES = list(FIGURE_CAPTIONS)
+ALL_FIGURES = list(PLANAR_FIGURES)  # a planar study: the spatial figures have no data
 
 
 def make_result(

@@ -282,7 +282,7 @@ def test_a_study_run_side_by_side_writes_what_it_writes_one_run_at_a_time(tmp_pa
     assert metrics[0] == metrics[1]
 
 
-@pytest.mark.parametrize("stem", list(figures_module.FIGURE_CAPTIONS))
+@pytest.mark.parametrize("stem", list(figures_module.PLANAR_FIGURES))
 def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
     figures_module.warm_up(runs=len(runs))  # an empty figure of each layout, drawn once
     assert figures_module.is_prepared(runs=len(runs))
@@ -298,7 +298,7 @@ def test_a_prepared_figure_draws_the_bytes_of_a_new_one(runs, tmp_path, stem):
     figures_module._PREPARED.clear()
 
 
-@pytest.mark.parametrize("stem", list(figures_module.FIGURE_CAPTIONS))
+@pytest.mark.parametrize("stem", list(figures_module.PLANAR_FIGURES))
 def test_kept_mathtext_parses_draw_the_pixels_of_matplotlibs_own(runs, tmp_path, monkeypatch, stem):
     from PIL import Image
 

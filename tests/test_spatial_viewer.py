@@ -29,9 +29,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
-import os
 import re
-import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -342,8 +340,6 @@ def test_run_html_renders_in_headless_chromium(run, ur5, tmp_path):
     image = imread(shot)[:, :, :3]
     saturation = image.max(axis=2) - image.min(axis=2)
     assert (saturation > 0.3).mean() > 0.05  # measured: 11 %
-    if os.environ.get("QBSS_PIN_UPDATE_DOCS") == "1":  # refresh docs/viewer.md's screenshot
-        shutil.copyfile(shot, ROOT / "docs" / "images" / "meshcat_spatial.png")
 
 
 def test_a_20_s_study_page_stays_under_30_mb(study, ur5, run):

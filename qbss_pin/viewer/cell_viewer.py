@@ -35,6 +35,7 @@ from qbss_pin.viewer.scene import (
     LINE_Z,
     RUN_COLOURS,
     RUN_Z_STEP,
+    SPATIAL_BOX_OPACITY,
     SPATIAL_RUN_GAP,
     SPATIAL_VIEW,
     _arm_models,
@@ -75,7 +76,7 @@ class CellViewer:
     without ``cell``: the cell of its scenario) is drawn in 3D: both full arms (every joint,
     the meshes of the robot, at their SE(3) bases), the box placed by the pose ``x_o``
     (position and quaternion), the desired and travelled paths in 3D; several runs stand
-    side by side (:data:`~qbss_pin.viewer.scene.SPATIAL_RUN_GAP` apart), each with its own
+    side by side (with a gap of :data:`~qbss_pin.viewer.scene.SPATIAL_RUN_GAP`), each with its own
     copy of the desired path.
 
     Args:
@@ -438,8 +439,8 @@ class CellViewer:
         model, visual = _spatial_object_models(tuple(self.cell.rigid_object.size))
         obj = MeshcatVisualizer(model, visual, visual)
         obj.initViewer(viewer=self.vis)
-        dark = [0.55 * c for c in rgb]
-        obj.loadViewerModel(rootNodeName=f"{root}/object", visual_color=[*dark, 1.0])
+        dark = [*(0.55 * c for c in rgb), SPATIAL_BOX_OPACITY]
+        obj.loadViewerModel(rootNodeName=f"{root}/object", visual_color=dark)
         run = _Run(name, node, rgb, (vizs[0], vizs[1]), obj, result)
         self.runs[name] = run
         self._frame_spatial(len(self.runs))  # the first run's pose frames the scene

@@ -190,6 +190,10 @@ def _decimate(xy: Array, n_max: int) -> Array:
 SPATIAL_VIEW = (0.35, -0.75, 0.55)
 
 
+#: Opacity of a spatial cell's box: the object's path runs through it (its centre's path).
+SPATIAL_BOX_OPACITY = 0.6
+
+
 #: Gap between the drawings of two runs of a spatial cell, side by side [m].
 SPATIAL_RUN_GAP = 0.3
 

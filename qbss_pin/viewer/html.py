@@ -576,7 +576,9 @@ def write_html(
 
 
 @checked_arguments
-def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float = 30.0) -> Any:
+def inline_html(
+    results: Mapping[str, Any] | Any, height: int = 500, fps: float = 30.0, cell: Any | None = None
+) -> Any:
     """An offline animation as an ``IPython.display.HTML`` (``srcdoc`` iframe) for notebooks.
 
     Args:
@@ -585,6 +587,7 @@ def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float 
             ``observer-2``).
         height: Height of the frame [px].
         fps: Animation frame rate [Hz].
+        cell: The cell to draw (default: the first run's, as :func:`write_html`).
 
     Returns:
         The ``IPython.display.HTML`` object (the page of :func:`write_html`, inlined).
@@ -598,7 +601,7 @@ def inline_html(results: Mapping[str, Any] | Any, height: int = 500, fps: float 
     """
     from IPython.display import HTML
 
-    page = build_animation_html(results, fps=fps)
+    page = build_animation_html(results, fps=fps, cell=cell)
     escaped = page.replace("&", "&amp;").replace('"', "&quot;")
     return HTML(
         f'<div style="height:{height}px;width:100%"><iframe srcdoc="{escaped}" '

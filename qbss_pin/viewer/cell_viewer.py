@@ -443,7 +443,9 @@ class CellViewer:
         obj.loadViewerModel(rootNodeName=f"{root}/object", visual_color=dark)
         run = _Run(name, node, rgb, (vizs[0], vizs[1]), obj, result)
         self.runs[name] = run
-        self._frame_spatial(len(self.runs))  # the first run's pose frames the scene
+        if index == 0:
+            self._spatial_frame = None  # framed anew on the first run's first sample
+        self._frame_spatial(len(self.runs))
         _, side, step = self._spatial_frame  # type: ignore[misc]
         place = np.eye(4)
         place[:3, 3] = side * step * index

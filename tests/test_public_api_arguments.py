@@ -65,17 +65,13 @@ NOT_WALKED_PARAMETERS: dict[tuple[str, str], str] = {
     ("open_viewer", "cell"): "checked by CellViewer once a server runs",
 }
 
-_LAW = ("trajectory", "regressor", "gains", "rotation_gains", "adaptation_gain", "kappa", "F_Id",
-        "Q", "posture_gain", "posture_damping")  # fmt: skip
 #: Walked parameters whose checks are still to be written, in modules being changed elsewhere
 #: (issue 27: qbss_pin/control, plant and studies belong to other steps; the spatial model's
 #: calls are checked). Strict expected failures, so that a mark goes as soon as its check
 #: arrives: `@checked_arguments` on the class or function and a check that ``trajectory``
 #: has ``evaluate`` and ``disturbance`` is callable.
 ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
-    [(law, p) for law in ("SpatialFullStateController", "SpatialFilteredErrorController",
-                          "SpatialObserverController") for p in _LAW]
-    + [("SpatialLemniscate", p) for p in ("center", "amplitude", "plane_rotation", "rotation",
+    [("SpatialLemniscate", p) for p in ("center", "amplitude", "plane_rotation", "rotation",
                                           "angles", "phase", "name")]
     + [("SpatialPlant", p) for p in ("disturbance", "voltage_limit", "sensor_noise")]
     + [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]

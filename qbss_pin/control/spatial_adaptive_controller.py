@@ -46,14 +46,17 @@ from qbss_pin.control.internal_force import (
     internal_wrench_sample_matrix,
     spectral_radius,
 )
+from qbss_pin.control.spatial_trajectories import SpatialTrajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.measurements import SpatialMeasurements
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
 
+@checked_arguments
 class SpatialAdaptiveController(Controller):
     """What the spatial ``full``, ``full-filtered`` and ``observer`` share (a base class).
 
@@ -92,7 +95,7 @@ class SpatialAdaptiveController(Controller):
     def __init__(
         self,
         cell: SpatialCell,
-        trajectory,
+        trajectory: SpatialTrajectory,
         regressor: Regressor,
         gains: ControlGains | None = None,
         rotation_gains: ControlGains | None = None,

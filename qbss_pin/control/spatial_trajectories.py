@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -31,10 +32,25 @@ from numpy.typing import ArrayLike, NDArray
 from qbss_pin.control.kernels import figure_eight_into
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 _EX = np.array([1.0, 0.0, 0.0])
 _EY = np.array([0.0, 1.0, 0.0])
+
+
+class SpatialTrajectory(Protocol):
+    """A desired object path in SE(3) for a spatial cell.
+
+    Any object with ``evaluate(t)`` returning ``(pose (7,), V_d (6,), Vdot_d (6,))`` at time
+    ``t`` [s] is one: the pose ``[p; quaternion (x, y, z, w)]`` [m, 1], the twist ``[v; w]``
+    [m/s, rad/s] and its rate [m/s^2, rad/s^2], world axes (:class:`SpatialLemniscate`,
+    :class:`ConstantPlacement`). No base class is needed.
+    """
+
+    def evaluate(self, t: float) -> tuple[Array, Array, Array]:
+        """``(pose (7,), V_d (6,), Vdot_d (6,))`` at ``t`` [s]."""
+        ...
 
 
 def rotation_from_rpy(rpy: ArrayLike) -> Array:
@@ -59,6 +75,7 @@ def _rotation(value: ArrayLike, name: str) -> Array:
     return R
 
 
+@checked_arguments
 @dataclass(frozen=True, eq=False)
 class SpatialLemniscate:
     """The lemniscate (85) in a tilted plane with an orientation motion on two axes.

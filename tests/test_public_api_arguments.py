@@ -71,9 +71,7 @@ NOT_WALKED_PARAMETERS: dict[tuple[str, str], str] = {
 #: arrives: `@checked_arguments` on the class or function and a check that ``trajectory``
 #: has ``evaluate`` and ``disturbance`` is callable.
 ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
-    [("SpatialLemniscate", p) for p in ("center", "amplitude", "plane_rotation", "rotation",
-                                          "angles", "phase", "name")]
-    + [("SpatialPlant", p) for p in ("disturbance", "voltage_limit", "sensor_noise")]
+    [("SpatialPlant", p) for p in ("disturbance", "voltage_limit", "sensor_noise")]
     + [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]
 )  # fmt: skip
 #: The same for the malformed values (NaN, -inf).

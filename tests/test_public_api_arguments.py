@@ -71,8 +71,7 @@ NOT_WALKED_PARAMETERS: dict[tuple[str, str], str] = {
 #: arrives: `@checked_arguments` on the class or function and a check that ``trajectory``
 #: has ``evaluate`` and ``disturbance`` is callable.
 ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
-    [("SpatialPlant", p) for p in ("disturbance", "voltage_limit", "sensor_noise")]
-    + [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]
+    [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]
 )  # fmt: skip
 #: The same for the malformed values (NaN, -inf).
 MALFORMED_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(

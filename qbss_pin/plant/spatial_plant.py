@@ -42,6 +42,7 @@ from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.disturbance import NoDisturbance
 from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -71,6 +72,7 @@ class SpatialMechanicalState(NamedTuple):
     tau_d: Array
 
 
+@checked_arguments
 class SpatialPlant(MotorDrives):
     """A spatial cell driven by a DC motor on every joint through their voltages.
 

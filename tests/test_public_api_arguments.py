@@ -65,18 +65,12 @@ NOT_WALKED_PARAMETERS: dict[tuple[str, str], str] = {
     ("open_viewer", "cell"): "checked by CellViewer once a server runs",
 }
 
-#: Walked parameters whose checks are still to be written, in modules being changed elsewhere
-#: (issue 27: qbss_pin/control, plant and studies belong to other steps; the spatial model's
-#: calls are checked). Strict expected failures, so that a mark goes as soon as its check
-#: arrives: `@checked_arguments` on the class or function and a check that ``trajectory``
-#: has ``evaluate`` and ``disturbance`` is callable.
-ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
-    [("check_spatial_path", p) for p in ("cell", "horizon", "step", "seed", "jump_limit")]
-)  # fmt: skip
+#: Walked parameters whose checks are still to be written (none now: issue 27's spatial names
+#: are checked). Strict expected failures, so that a mark goes as soon as its check arrives:
+#: `@checked_arguments` on the class or function, and the call's own range checks.
+ARGUMENT_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset()
 #: The same for the malformed values (NaN, -inf).
-MALFORMED_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset(
-    {("check_spatial_path", "jump_limit")}
-)
+MALFORMED_CHECKS_PENDING: frozenset[tuple[str, str]] = frozenset()
 
 
 def _case(name: str, parameter: str, pending: frozenset[tuple[str, str]]):

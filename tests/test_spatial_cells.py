@@ -95,6 +95,22 @@ def test_a_path_out_of_reach_names_the_time_and_the_arm():
     assert info.value.arm in (1, 2) and info.value.time > 0.0
 
 
+def test_the_path_check_refuses_a_bad_seed_or_jump_limit_and_takes_the_homes_as_seed():
+    described = load_spatial_cell_description("ur5-pair-spatial")
+    cell = described.build(motors=False)
+    path = _design_path(described)
+    for seed in ([0.0] * (cell.nq - 1), [math.nan] * cell.nq):
+        with pytest.raises(ParameterError, match=rf"seed must be {cell.nq} finite"):
+            check_spatial_path(cell, path, horizon=0.1, step=0.1, seed=seed)
+    for limit in (math.nan, -math.inf, 0.0):
+        with pytest.raises(ParameterError, match="jump_limit"):
+            check_spatial_path(cell, path, horizon=0.1, step=0.1, jump_limit=limit)
+    homes = np.concatenate([a.home for a in cell.arms])
+    seeded = check_spatial_path(cell, path, horizon=0.2, step=0.1, seed=homes)
+    default = check_spatial_path(cell, path, horizon=0.2, step=0.1, jump_limit=math.inf)
+    assert np.allclose(seeded.joints, default.joints, atol=1e-9)
+
+
 def test_closed_chain_dynamics_match_constraint_dynamics_at_30_random_states(shipped):
     """Acceptance of issue 27: agreement to 1e-8 at 30 random states of each shipped cell."""
     described, cell = shipped

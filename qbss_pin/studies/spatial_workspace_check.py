@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qbss_pin.control.spatial_trajectories import SpatialTrajectory
 from qbss_pin.errors import ParameterError, UnreachablePoseError, WorkspaceError
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
 
@@ -56,9 +57,10 @@ class SpatialPathCheck:
     joints: Array
 
 
+@checked_arguments
 def check_spatial_path(
     cell: SpatialCell,
-    path: Any,
+    path: SpatialTrajectory,
     horizon: float,
     step: float = 0.01,
     seed: ArrayLike | None = None,
@@ -74,9 +76,12 @@ def check_spatial_path(
         step: Sampling step [s], > 0.
         seed: IK seed of the first sample (n,) [rad]; default the arms' homes.
         jump_limit: Joint step between samples above which a :class:`BranchChangeWarning`
-            is issued [rad].
+            is issued [rad], > 0 (``inf``: never).
 
     Raises:
+        ArgumentTypeError: An argument of the wrong type.
+        ParameterError: ``horizon``, ``step`` or ``jump_limit`` not > 0, or a ``seed`` not
+            of ``cell.nq`` finite angles.
         WorkspaceError: A sampled pose is out of reach within the joint limits (names the
             arm, the time [s] and the remaining error).
 
@@ -93,8 +98,15 @@ def check_spatial_path(
     """
     if not (np.isfinite(horizon) and horizon > 0 and np.isfinite(step) and step > 0):
         raise ParameterError(f"horizon = {horizon!r} and step = {step!r} [s] must be > 0")
-    times = np.arange(0.0, horizon + 0.5 * step, step)
+    if not jump_limit > 0:  # NaN and -inf fail too
+        raise ParameterError(f"jump_limit = {jump_limit!r} [rad] must be > 0 (inf: never warn)")
     q = None if seed is None else np.asarray(seed, dtype=float)
+    if q is not None and (q.shape != (cell.nq,) or not np.all(np.isfinite(q))):
+        raise ParameterError(
+            f"seed must be {cell.nq} finite joint angles [rad] (one per joint of the cell), "
+            f"got shape {q.shape}"
+        )
+    times = np.arange(0.0, horizon + 0.5 * step, step)
     joints = np.empty((len(times), cell.nq))
     worst = (0.0, 0.0, 1)
     margin, jump, closure = np.inf, 0.0, 0.0

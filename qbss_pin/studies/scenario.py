@@ -16,6 +16,11 @@ any simulation starts, with the file, the section and the key in the message.
 - ``[trajectory]``: ``name`` ("lemniscate" | "paper-printed" | "constant"),
   ``initial_offset`` of the object from ``x_d(0)`` [m, m, rad], ``center`` of the path
   [m, m] (default the paper's (0, 1.65)) and ``scale`` of its amplitudes about it (default 1);
+  on a spatial cell (see below) ``name`` is "spatial-lemniscate" | "constant-placement",
+  ``initial_offset`` has six entries (position [m], then a rotation vector [rad], world
+  axes), ``center`` three [m] (default the cell's nominal pose), and ``amplitude`` [m, m],
+  ``plane_rpy`` [rad] and ``turns`` [rad, rad] shape the path
+  (:class:`~qbss_pin.control.spatial_trajectories.SpatialLemniscate`);
 - ``[gains]``: ``l_v``, ``gamma``, ``k_v``, ``mu`` (38)-(41), ``k_internal`` = K_I of (18),
   ``F_Id`` (6,) [N, N, N m] (projected onto the internal subspace; a component that would
   move the object is refused), ``observer_position_error`` ("estimate": ``K_p e_hat`` in
@@ -31,6 +36,17 @@ any simulation starts, with the file, the section and the key in the message.
 - ``[adaptation]``: ``kappa`` (sigma-modification), ``Q`` (scalar c of Q = c I_6 in (22)),
   ``enabled``; ``[adaptation.learning_rate]``: the paper's ``Gamma_sigma`` (times I_33) per
   controller (``full``, ``observer``, ``full-filtered``); the adaptation gain is its inverse.
+
+Spatial cells. A ``cell`` that names a spatial cell file (a shipped one of
+:func:`~qbss_pin.model.spatial_cell_description.shipped_spatial_cells`, or a file whose arms
+carry their own ``grasp``; :func:`cell_kind`) makes a spatial scenario
+(:attr:`Scenario.spatial`): the builders give the spatial cell, plant, path and controllers.
+Its keys besides the planar ones: ``[gains]`` ``rotation_l_v``, ``rotation_gamma``,
+``rotation_k_v``, ``rotation_mu``, ``rotation_k_internal`` (the gains of the three rotation
+axes; each defaults to its translation gain), ``posture_gain`` K_N [V/rad] and
+``posture_damping`` D_N [V s/rad] (the posture task of redundant arms), and ``F_Id`` has
+twelve entries [N, N m] (two wrenches). Spatial-only keys on a planar scenario, and planar
+values on a spatial one, are refused with the key named.
 """
 
 from __future__ import annotations
@@ -121,17 +137,32 @@ class TrajectorySettings:
     amplitudes about that centre (``x_d = c_x + 0.5 s cos(t + 4) / (1 + sin^2 t)``, ...),
     so that the lemniscate fits arms of any size; its speed and acceleration scale with it.
     For ``constant``, ``center`` is the held position. The defaults give the paper's path.
+
+    On a spatial cell: ``initial_offset`` is ``[dp (3) [m], dr (3) [rad]]`` (the object
+    starts at ``p_d(0) + dp`` turned by ``exp(dr)`` from ``R_d(0)``, world axes, so that its
+    initial pose error is exactly ``(dp, dr)``), ``center`` (3,) [m], and ``amplitude``
+    ``(a_x, a_y)`` [m] (times ``scale``), ``plane_rpy`` (the plane's roll, pitch, yaw [rad])
+    and ``turns`` ``(alpha_1, alpha_2)`` [rad] are the fields of
+    :class:`~qbss_pin.control.spatial_trajectories.SpatialLemniscate`; they are ``None`` on a
+    planar scenario.
     """
 
     name: str = "lemniscate"
-    initial_offset: tuple[float, float, float] = (0.05, -0.05, 0.0)
-    center: tuple[float, float] = PAPER_PATH_CENTER
+    initial_offset: tuple[float, ...] = (0.05, -0.05, 0.0)
+    center: tuple[float, ...] = PAPER_PATH_CENTER
     scale: float = 1.0
+    amplitude: tuple[float, float] | None = None
+    plane_rpy: tuple[float, float, float] | None = None
+    turns: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
 class GainSettings:
-    """``[gains]``: (38)-(41), ``K_I`` and ``F_Id``."""
+    """``[gains]``: (38)-(41), ``K_I`` and ``F_Id``.
+
+    On spatial cells also the rotation axes' gains and the posture task (``None`` on planar
+    scenarios).
+    """
 
     l_v: float = 45.0
     gamma: float = 5.0
@@ -144,6 +175,21 @@ class GainSettings:
     internal_force_kp: float | None = None
     internal_force_ki: float | None = None
     internal_force_kii: float | None = None
+    rotation_l_v: float | None = None
+    rotation_gamma: float | None = None
+    rotation_k_v: float | None = None
+    rotation_mu: float | None = None
+    rotation_k_internal: float | None = None
+    posture_gain: float | None = None
+    posture_damping: float | None = None
+
+    def rotation(self, name: str) -> float:
+        """The rotation axes' gain ``name`` (``k_v``, ...) of a spatial scenario.
+
+        ``rotation_<name>``, or the translation gain ``name`` when it is not given.
+        """
+        value = getattr(self, f"rotation_{name}")
+        return getattr(self, name) if value is None else value
 
 
 @dataclass(frozen=True)
@@ -252,6 +298,29 @@ class Scenario:
         ts = self.approximator.time_scale
         return self.simulation.horizon if ts is None else ts
 
+    @property
+    def spatial(self) -> bool:
+        """Whether the scenario's cell is a spatial cell (:func:`cell_kind`)."""
+        return cell_kind(self.cell) == "spatial"
+
+
+#: Values of ``trajectory.name`` on a planar cell.
+PLANAR_TRAJECTORIES = ("lemniscate", "paper-printed", "constant")
+#: Values of ``trajectory.name`` on a spatial cell.
+SPATIAL_TRAJECTORIES = ("spatial-lemniscate", "constant-placement")
+#: Keys that only a spatial scenario takes.
+SPATIAL_KEYS = (
+    "trajectory.amplitude", "trajectory.plane_rpy", "trajectory.turns", "gains.rotation_l_v",
+    "gains.rotation_gamma", "gains.rotation_k_v", "gains.rotation_mu",
+    "gains.rotation_k_internal", "gains.posture_gain", "gains.posture_damping",
+)  # fmt: skip
+#: The design path's defaults (docs/spatial-cells-design.md, section 10): amplitudes [m],
+#: the plane tilted 0.5 rad about x, turns of +-15 deg [rad].
+SPATIAL_PATH_DEFAULTS: dict[str, tuple[float, ...]] = {
+    "trajectory.amplitude": (0.15, 0.15),
+    "trajectory.plane_rpy": (0.5, 0.0, 0.0),
+    "trajectory.turns": (math.radians(15.0), math.radians(15.0)),
+}
 
 # ---------------------------------------------------------------------- validation rules
 # (section.key) -> (kind, constraint); kinds: float, int, str, bool, vector:N, choice:...
@@ -277,21 +346,31 @@ _RULES: dict[str, tuple[str, str | tuple[str, ...] | None]] = {
     "plant.noise.seed": ("int", _NONNEG),
     "plant.noise.force_bias": ("float|vector:6", None),
     "plant.noise.encoder_counts_per_rev": ("int", "in [0, 1e9]"),
-    "trajectory.name": ("choice", ("lemniscate", "paper-printed", "constant")),
-    "trajectory.initial_offset": ("vector:3", None),
-    "trajectory.center": ("vector:2", None),
+    "trajectory.name": ("choice", (*PLANAR_TRAJECTORIES, *SPATIAL_TRAJECTORIES)),
+    "trajectory.initial_offset": ("vector:3|6", None),
+    "trajectory.center": ("vector:2|3", None),
     "trajectory.scale": ("float", _POSITIVE),
+    "trajectory.amplitude": ("vector:2", _NONNEG),
+    "trajectory.plane_rpy": ("vector:3", None),
+    "trajectory.turns": ("vector:2", None),
     "gains.l_v": ("float", _POSITIVE),
     "gains.gamma": ("float", _POSITIVE),
     "gains.k_v": ("float", _POSITIVE),
     "gains.mu": ("float", _POSITIVE),
     "gains.k_internal": ("float", _NONNEG),
-    "gains.F_Id": ("vector:6", None),
+    "gains.F_Id": ("vector:6|12", None),
     "gains.observer_position_error": ("choice", ("estimate", "measured")),
     "gains.internal_force_law": ("choice", ("paper", "digital")),
     "gains.internal_force_kp": ("float", _NONNEG),
     "gains.internal_force_ki": ("float", _NONNEG),
     "gains.internal_force_kii": ("float", _NONNEG),
+    "gains.rotation_l_v": ("float", _POSITIVE),
+    "gains.rotation_gamma": ("float", _POSITIVE),
+    "gains.rotation_k_v": ("float", _POSITIVE),
+    "gains.rotation_mu": ("float", _POSITIVE),
+    "gains.rotation_k_internal": ("float", _NONNEG),
+    "gains.posture_gain": ("float", _NONNEG),
+    "gains.posture_damping": ("float", _NONNEG),
     "approximator.name": ("choice", APPROXIMATOR_CHOICES),
     "approximator.n_terms": ("int", "in [1, 500]"),
     "approximator.width": ("float", _POSITIVE),
@@ -344,6 +423,16 @@ def _check_value(where: str, key: str, value: Any) -> Any:
         return value
     if kind == "float|vector:6":  # one number for all six components, or six
         kind = "vector:6" if isinstance(value, (list, tuple)) else "float"
+    if kind.startswith("vector:") and "|" in kind:  # a planar or a spatial length
+        lengths = [int(n) for n in kind[len("vector:") :].split("|")]
+        size = len(value) if isinstance(value, list) else None
+        if size not in lengths:
+            raise bad(
+                f"{where}: {key} = {value!r} must be a list of "
+                f"{' or '.join(str(n) for n in lengths)} numbers ({lengths[0]} on a planar "
+                f"cell, {lengths[-1]} on a spatial cell)"
+            )
+        kind = f"vector:{size}"
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise bad(f"{where}: {key} = {value!r} must be an integer")
@@ -404,9 +493,126 @@ def _flatten(table: dict[str, Any], where: str, prefix: str = "") -> dict[str, A
     return flat
 
 
+def cell_kind(cell: str | Path) -> str:
+    """``"spatial"`` or ``"planar"``: the kind of a scenario's ``cell``, by its file.
+
+    A shipped spatial cell name
+    (:func:`~qbss_pin.model.spatial_cell_description.shipped_spatial_cells`) is spatial, a
+    shipped planar one (and ``default``) planar; a file is spatial when it has no top-level
+    ``[grasp]`` section and its arms carry their own ``grasp`` placement (the spatial cell
+    files' layout, :mod:`~qbss_pin.model.spatial_cell_description`), else planar (a file that
+    is neither is refused by the planar cell reader, with the key named).
+
+    Examples:
+        >>> from qbss_pin.studies.scenario import cell_kind
+        >>> cell_kind("default"), cell_kind("ur5-pair"), cell_kind("ur5-pair-spatial")
+        ('planar', 'planar', 'spatial')
+    """
+    from qbss_pin.model.spatial_cell_description import shipped_spatial_cells
+
+    text = str(cell)
+    if text in shipped_spatial_cells() and not Path(text).is_file():
+        return "spatial"
+    path = Path(text)
+    if path.suffix != ".toml" or not path.is_file():
+        return "planar"
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return "planar"  # the cell reader says what is wrong with it
+    arms = [table.get(a) for a in ("arm1", "arm2")]
+    has_grasps = any(isinstance(a, dict) and "grasp" in a for a in arms)
+    return "spatial" if has_grasps and "grasp" not in table else "planar"
+
+
+def _length_of(values: dict[str, Any], key: str, expected: int, kind: str, where: str) -> None:
+    value = values.get(key)
+    if value is not None and len(value) != expected:
+        raise ScenarioError(
+            f"{where}: {key} has {len(value)} entries; a {kind} cell takes {expected}"
+        )
+
+
+def _planar_values(values: dict[str, Any], where: str) -> None:
+    """Refuse the spatial keys and values on a planar scenario."""
+    given = [k for k in SPATIAL_KEYS if values.get(k) is not None]
+    if given:
+        raise ScenarioError(
+            f"{where}: {given[0]} applies to spatial cells only; the cell "
+            f"{values.get('cell', 'default')!r} is planar (a spatial cell: "
+            'cell = "ur5-pair-spatial", "panda-pair-spatial" or a spatial cell file)'
+        )
+    name = values.get("trajectory.name")
+    if name in SPATIAL_TRAJECTORIES:
+        raise ScenarioError(
+            f"{where}: trajectory.name = {name!r} is a spatial path; on a planar cell choose one "
+            f"of: {', '.join(PLANAR_TRAJECTORIES)}"
+        )
+    _length_of(values, "trajectory.initial_offset", 3, "planar", where)
+    _length_of(values, "trajectory.center", 2, "planar", where)
+    _length_of(values, "gains.F_Id", 6, "planar", where)
+
+
+def _spatial_values(values: dict[str, Any], where: str) -> None:
+    """Fill the spatial defaults into ``values`` and refuse planar values (spatial cell)."""
+    from qbss_pin.errors import CellDescriptionError
+    from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+
+    name = values.setdefault("trajectory.name", SPATIAL_TRAJECTORIES[0])
+    if name not in SPATIAL_TRAJECTORIES:
+        raise ScenarioError(
+            f"{where}: trajectory.name = {name!r} is a planar path; on the spatial cell "
+            f"{values['cell']!r} choose one of: {', '.join(SPATIAL_TRAJECTORIES)}"
+        )
+    if "trajectory.center" not in values:
+        try:
+            nominal = load_spatial_cell_description(values["cell"]).nominal_pose
+        except CellDescriptionError as exc:
+            raise ScenarioError(f"{where}: cell = {values['cell']!r}: {exc}") from exc
+        values["trajectory.center"] = tuple(float(v) for v in nominal.translation)
+    values.setdefault("trajectory.initial_offset", (0.0,) * 6)
+    values.setdefault("gains.F_Id", (0.0,) * 12)
+    for key, default in SPATIAL_PATH_DEFAULTS.items():
+        values.setdefault(key, default)
+    _length_of(values, "trajectory.initial_offset", 6, "spatial", where)
+    _length_of(values, "trajectory.center", 3, "spatial", where)
+    _length_of(values, "gains.F_Id", 12, "spatial", where)
+    bias = values.get("plant.noise.force_bias")
+    if isinstance(bias, tuple):
+        raise ScenarioError(
+            f"{where}: plant.noise.force_bias has {len(bias)} entries; a spatial cell takes one "
+            "number for all twelve wrench components [N, N m]"
+        )
+    if values.get("gains.observer_position_error", "estimate") != "estimate":
+        raise ScenarioError(
+            f"{where}: gains.observer_position_error = "
+            f"{values['gains.observer_position_error']!r}: the spatial observer controller "
+            "feeds back K_p e_hat, (36) as printed; use 'estimate'"
+        )
+    if values.get("gains.internal_force_law") == "digital" and not _spatial_digital_law():
+        raise ScenarioError(
+            f"{where}: gains.internal_force_law = 'digital' is not available on a spatial cell "
+            "yet (the spatial controllers take no sampled-data internal-force law); use "
+            "'paper', the law (18) in 6D"
+        )
+
+
+def _spatial_digital_law() -> bool:
+    """Whether the spatial controllers take ``internal_force_law=`` (the 6-D digital law)."""
+    import inspect
+
+    from qbss_pin.control.spatial_adaptive_controller import SpatialAdaptiveController
+
+    return "internal_force_law" in inspect.signature(SpatialAdaptiveController).parameters
+
+
 def _build(flat: dict[str, Any], where: str, source: str) -> Scenario:
     """Validated :class:`Scenario` from flat dotted keys."""
     values = {k: (v if k in _TOP_KEYS else _check_value(where, k, v)) for k, v in flat.items()}
+    if cell_kind(values.get("cell", "default")) == "spatial":
+        _spatial_values(values, where)
+    else:
+        _planar_values(values, where)
 
     def section(cls: type, prefix: str) -> Any:
         kwargs = {}
@@ -611,13 +817,16 @@ def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
     """A shipped cell name as is, or the absolute path of a cell file (checked to exist)."""
     from qbss_pin.errors import CellDescriptionError
     from qbss_pin.model.cell_description import cell_path, shipped_cells
+    from qbss_pin.model.spatial_cell_description import shipped_spatial_cells
 
     if not isinstance(value, str) or not value:
         raise ScenarioError(
             f"{where}: cell = {value!r} must be a shipped cell name "
-            f"({', '.join(shipped_cells())}) or the path of a cell .toml file"
+            f"({', '.join(shipped_cells())}; spatial: {', '.join(shipped_spatial_cells())}) or "
+            "the path of a cell .toml file"
         )
-    if value in shipped_cells() and not (base_dir / value).is_file():
+    shipped = [*shipped_cells(), *shipped_spatial_cells()]
+    if value in shipped and not (base_dir / value).is_file():
         return value
     try:
         return str(cell_path(value, relative_to=base_dir).resolve())

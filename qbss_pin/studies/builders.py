@@ -3,6 +3,13 @@
 Each ``build_*`` function turns the scenario's sections into the object the engine takes; the
 study, the sweeps, the stability tools and the approximator comparison all build through
 them, so a scenario means the same run everywhere.
+
+A spatial scenario (:attr:`~qbss_pin.studies.scenario.Scenario.spatial`: its ``cell`` is a
+spatial cell file) gets the spatial siblings behind the same functions:
+:class:`~qbss_pin.model.spatial_cell.SpatialCell`,
+:class:`~qbss_pin.plant.spatial_plant.SpatialPlant` (the disturbance (84) on every joint),
+:class:`~qbss_pin.control.spatial_trajectories.SpatialLemniscate` and the spatial ``full``,
+``observer`` and ``full-filtered`` controllers.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
+import pinocchio as pin
 
 from qbss_pin.approximation.approximators import approximator_from_settings
 from qbss_pin.approximation.regressor import Regressor
@@ -21,11 +29,22 @@ from qbss_pin.control.full_state_controller import FullStateController
 from qbss_pin.control.gains import ControlGains
 from qbss_pin.control.internal_force import DigitalInternalForceLaw
 from qbss_pin.control.observer_controller import ObserverController
+from qbss_pin.control.spatial_adaptive_controller import (
+    SpatialAdaptiveController,
+    SpatialFilteredErrorController,
+    SpatialFullStateController,
+    SpatialObserverController,
+)
+from qbss_pin.control.spatial_trajectories import ConstantPlacement, SpatialLemniscate
 from qbss_pin.control.trajectories import ConstantPose, Trajectory, trajectory_by_name
+from qbss_pin.errors import QbssPinError
 from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.spatial_arm import placement_pose, pose_placement
+from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.cooperative_plant import CooperativePlant
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.measurements import SensorNoise
+from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario, ScenarioError
 from qbss_pin.utils.arguments import checked_arguments
@@ -45,9 +64,17 @@ _CLASSES: dict[str, type[AdaptiveTaskSpaceController]] = {
     "observer": ObserverController,
     "full-filtered": FilteredErrorController,
 }
+#: The spatial siblings (six task axes), for a spatial scenario.
+_SPATIAL_CLASSES: dict[str, type[SpatialAdaptiveController]] = {
+    "full": SpatialFullStateController,
+    "observer": SpatialObserverController,
+    "full-filtered": SpatialFilteredErrorController,
+}
 
+#: A planar or a spatial cell (what :func:`build_cell` returns).
+Cell = CooperativeCell | SpatialCell
 #: ``factory(scenario, cell) -> Controller``: how a controller registered by name is built.
-ControllerFactory = Callable[[Scenario, CooperativeCell], Controller]
+ControllerFactory = Callable[[Scenario, Cell], Controller]
 
 #: Controllers registered with :func:`register_controller`, by name.
 _FACTORIES: dict[str, ControllerFactory] = {}
@@ -121,15 +148,20 @@ def registered_factories(names: Sequence[str]) -> tuple[tuple[str, ControllerFac
 
 
 @checked_arguments
-def build_cell(scenario: Scenario) -> CooperativeCell:
+def build_cell(scenario: Scenario) -> CooperativeCell | SpatialCell:
     """The cooperative cell of the scenario (``scenario.cell``: a shipped name or a file).
+
+    A spatial cell file (:func:`~qbss_pin.studies.scenario.cell_kind`) gives a
+    :class:`~qbss_pin.model.spatial_cell.SpatialCell`
+    (:func:`~qbss_pin.model.spatial_cell_description.load_spatial_cell`), a planar one a
+    :class:`~qbss_pin.model.cooperative_cell.CooperativeCell`.
 
     Returns:
         The cell, with its motors.
 
     Raises:
         CellDescriptionError: The cell file is invalid.
-        ModelError: A URDF of the cell is not a planar 3R arm.
+        ModelError: A URDF of the cell is not a planar 3R arm (planar cell files).
 
     Examples:
         >>> import numpy as np
@@ -140,15 +172,25 @@ def build_cell(scenario: Scenario) -> CooperativeCell:
         ((6,), True)
     """
     from qbss_pin.model.cell_description import load_cell
+    from qbss_pin.model.spatial_cell_description import load_spatial_cell
 
+    if scenario.spatial:
+        return load_spatial_cell(scenario.cell)
     if scenario.cell == "default":
         return CooperativeCell.default()
     return load_cell(scenario.cell)
 
 
 @checked_arguments
-def build_trajectory(scenario: Scenario) -> Trajectory:
+def build_trajectory(scenario: Scenario) -> Trajectory | SpatialLemniscate | ConstantPlacement:
     """The desired trajectory of the scenario, moved to ``center`` and scaled by ``scale``.
+
+    On a spatial scenario: :class:`~qbss_pin.control.spatial_trajectories.SpatialLemniscate`
+    (``spatial-lemniscate``) with ``center`` [m], ``amplitude`` times ``scale`` [m], the
+    plane's ``plane_rpy`` [rad], ``turns`` [rad] and the orientation ``R_0`` of the cell's
+    nominal pose; or that pose held at ``center``
+    (:class:`~qbss_pin.control.spatial_trajectories.ConstantPlacement`,
+    ``constant-placement``).
 
     The paper's path (85) has its centre at (0, 1.65) m and amplitudes (0.5, 0.5) m; the
     scenario's ``trajectory.center`` [m] and ``trajectory.scale`` move it and multiply the
@@ -164,6 +206,8 @@ def build_trajectory(scenario: Scenario) -> Trajectory:
         [-0.3268, 1.65, 0.0]
     """
     settings = scenario.trajectory
+    if scenario.spatial:
+        return _spatial_trajectory(scenario)
     shipped = trajectory_by_name(settings.name)
     if isinstance(shipped, ConstantPose):
         return replace(shipped, pose=(*settings.center, shipped.pose[2]))
@@ -173,9 +217,36 @@ def build_trajectory(scenario: Scenario) -> Trajectory:
     return replace(shipped, center=tuple(settings.center), amplitude=amplitude)
 
 
+def _spatial_trajectory(scenario: Scenario) -> SpatialLemniscate | ConstantPlacement:
+    """The SE(3) path of a spatial scenario (see :func:`build_trajectory`)."""
+    from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+
+    settings = scenario.trajectory
+    rotation = np.array(load_spatial_cell_description(scenario.cell).nominal_pose.rotation)
+    center = np.array(settings.center, dtype=float)
+    if settings.name == "constant-placement":
+        return ConstantPlacement(pin.SE3(rotation, center))
+    assert settings.amplitude is not None and settings.plane_rpy is not None
+    assert settings.turns is not None  # filled in by the scenario for a spatial cell
+    amplitude = tuple(settings.scale * a for a in settings.amplitude)
+    return SpatialLemniscate(
+        center=tuple(float(c) for c in center),
+        amplitude=amplitude,
+        plane_rotation=tuple(settings.plane_rpy),
+        rotation=rotation,
+        angles=tuple(settings.turns),
+    )
+
+
 @checked_arguments
-def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
+def build_plant(
+    scenario: Scenario, cell: CooperativeCell | SpatialCell
+) -> CooperativePlant | SpatialPlant:
     """The electrically driven plant: disturbance (84) scaled, voltage limit, sensor noise.
+
+    A spatial cell gets a :class:`~qbss_pin.plant.spatial_plant.SpatialPlant` with (84) on
+    every joint (``PaperDisturbance(scale, arm_joints=cell.arm_sizes)``: the pattern repeats
+    along each arm, docs/spatial-cells-design.md section 7).
 
     The motors' current limits (``[motors] current_limit`` [A] of the cell file) come with
     the cell's motors.
@@ -195,19 +266,29 @@ def build_plant(scenario: Scenario, cell: CooperativeCell) -> CooperativePlant:
         [0.4, 1.0, 0.0, 0.4, 1.0, 0.0]
     """
     n = scenario.plant.noise
+    noise = SensorNoise(
+        n.joint_angle_std,
+        n.twist_std,
+        n.force_std,
+        n.rate,
+        n.seed,
+        force_bias=n.force_bias,
+        encoder_counts_per_rev=n.encoder_counts_per_rev,
+    )
+    if isinstance(cell, SpatialCell):
+        return SpatialPlant(
+            cell,
+            disturbance=PaperDisturbance(
+                scenario.plant.disturbance_scale, arm_joints=cell.arm_sizes
+            ),
+            voltage_limit=scenario.plant.voltage_limit,
+            sensor_noise=noise,
+        )
     return CooperativePlant(
         cell,
         disturbance=PaperDisturbance(scenario.plant.disturbance_scale),
         voltage_limit=scenario.plant.voltage_limit,
-        sensor_noise=SensorNoise(
-            n.joint_angle_std,
-            n.twist_std,
-            n.force_std,
-            n.rate,
-            n.seed,
-            force_bias=n.force_bias,
-            encoder_counts_per_rev=n.encoder_counts_per_rev,
-        ),
+        sensor_noise=noise,
     )
 
 
@@ -240,9 +321,9 @@ def build_regressor(scenario: Scenario) -> Regressor:
 def build_controller(
     name: str,
     scenario: Scenario,
-    cell: CooperativeCell,
+    cell: CooperativeCell | SpatialCell,
     adaptation_sign: int = 1,
-    trajectory: Trajectory | None = None,
+    trajectory: Trajectory | SpatialLemniscate | ConstantPlacement | None = None,
     regressor: Regressor | None = None,
 ) -> Controller:
     """Controller ``name`` of the scenario, for ``cell`` (its model of the plant).
@@ -259,9 +340,18 @@ def build_controller(
         regressor: The regressor of a paper controller instead of the scenario's (for an
             approximator of your own: ``Regressor(MyBasis(...), time_scale=...)``).
 
+    On a spatial cell the paper's names give their six-axis siblings
+    (:class:`~qbss_pin.control.spatial_adaptive_controller.SpatialFullStateController`,
+    ``SpatialObserverController``, ``SpatialFilteredErrorController``) with the translation
+    gains on the linear axes, the ``rotation_*`` gains on the angular ones and the posture
+    task's ``posture_gain``, ``posture_damping``; a registered controller must declare
+    ``task_dimensions`` including 6 to run there.
+
     Raises:
-        ScenarioError: An unknown name (the message lists the valid ones), or a factory that
-            does not return a :class:`~qbss_pin.control.controller.Controller`.
+        ScenarioError: An unknown name (the message lists the valid ones), a factory that
+            does not return a :class:`~qbss_pin.control.controller.Controller`, or a
+            registered controller that cannot drive the scenario's kind of cell (the message
+            says why).
 
     Examples:
         >>> import qbss_pin as qp
@@ -271,20 +361,14 @@ def build_controller(
         ('observer', 105)
     """
     if name in _FACTORIES:
-        made = _FACTORIES[name](scenario, cell)
-        if not isinstance(made, Controller):
-            raise ScenarioError(
-                f"the factory of controller {name!r} returned {type(made).__name__}, not a "
-                "qbss_pin Controller"
-            )
-        if made.name != name:  # results, tables and figures name the run by the controller
-            made.name = name
-        return made
+        return _registered_controller(name, scenario, cell)
     if name not in _CLASSES:
         raise ScenarioError(
             f"unknown controller {name!r}; valid: {', '.join(controller_names())} (register "
             "your own with register_controller)"
         )
+    if isinstance(cell, SpatialCell):
+        return _spatial_controller(name, scenario, cell, adaptation_sign, trajectory, regressor)
     g = scenario.gains
     gains = ControlGains(l_v=g.l_v, gamma=g.gamma, k_v=g.k_v, mu=g.mu, k_internal=g.k_internal)
     ad = scenario.adaptation
@@ -308,9 +392,92 @@ def build_controller(
     )
 
 
+def _registered_controller(name: str, scenario: Scenario, cell: Cell) -> Controller:
+    """The controller of a registered factory, checked against the scenario's kind of cell."""
+    spatial = isinstance(cell, SpatialCell)
+    kind = "spatial" if spatial else "planar"
+    try:
+        made = _FACTORIES[name](scenario, cell)
+    except QbssPinError as exc:
+        if not spatial:
+            raise
+        raise ScenarioError(
+            f"controller {name!r} (registered) could not be built for the spatial cell "
+            f"{scenario.cell!r}: {exc}. Its factory receives a SpatialCell (6 task axes, "
+            f"{cell.nq} joints); a controller written for planar cells runs on planar "
+            "scenarios only (write one for SpatialMeasurements and declare task_dimensions = "
+            "(6,), or use full, observer, full-filtered)"
+        ) from exc
+    if not isinstance(made, Controller):
+        raise ScenarioError(
+            f"the factory of controller {name!r} returned {type(made).__name__}, not a "
+            "qbss_pin Controller"
+        )
+    if made.name != name:  # results, tables and figures name the run by the controller
+        made.name = name
+    needed = 6 if spatial else 3
+    dims = tuple(getattr(made, "task_dimensions", (3,)))
+    if needed not in dims:
+        raise ScenarioError(
+            f"controller {name!r} ({type(made).__name__}, registered) declares task_dimensions "
+            f"{dims} and cannot drive the {kind} cell {scenario.cell!r} of scenario "
+            f"{scenario.name!r} ({needed} task axes): "
+            + (
+                "a spatial cell's plant reads SpatialMeasurements (pose [p, quaternion], "
+                "twist (6,), wrenches (12,), one voltage per joint); write the controller for "
+                "them and declare task_dimensions = (6,), or run it on a planar scenario"
+                if spatial
+                else "a planar cell takes controllers with 3 in task_dimensions"
+            )
+        )
+    return made
+
+
+def _spatial_controller(
+    name: str,
+    scenario: Scenario,
+    cell: SpatialCell,
+    adaptation_sign: int,
+    trajectory: object | None,
+    regressor: Regressor | None,
+) -> Controller:
+    """The paper's controller ``name`` on the six task axes of a spatial cell."""
+    g = scenario.gains
+    if adaptation_sign != 1:
+        raise ScenarioError(
+            f"adaptation_sign = {adaptation_sign}: the spatial controllers have no flipped "
+            "adaptation law; use +1"
+        )
+    gains = ControlGains(l_v=g.l_v, gamma=g.gamma, k_v=g.k_v, mu=g.mu, k_internal=g.k_internal)
+    names = ("l_v", "gamma", "k_v", "mu", "k_internal")
+    rotation_gains = None  # the translation gains on the rotation axes too
+    if any(getattr(g, f"rotation_{k}") is not None for k in names):
+        rotation_gains = ControlGains(**{k: g.rotation(k) for k in names})
+    ad = scenario.adaptation
+    gain = 1.0 / ad.learning_rate.for_controller(name) if ad.enabled else 0.0
+    cls = _SPATIAL_CLASSES[name]
+    kwargs: dict[str, object] = {"Q": ad.Q} if name == "full" else {}
+    law = build_internal_force_law(scenario, cell)
+    if law is not None:  # the scenario refuses "digital" until the controllers take it
+        kwargs["internal_force_law"] = law
+    return cls(
+        cell,
+        trajectory if trajectory is not None else build_trajectory(scenario),
+        regressor if regressor is not None else build_regressor(scenario),
+        gains=gains,
+        rotation_gains=rotation_gains,
+        adaptation_gain=gain,
+        kappa=ad.kappa,
+        F_Id=np.array(g.F_Id),
+        posture_gain=g.posture_gain or 0.0,
+        posture_damping=g.posture_damping or 0.0,
+        **kwargs,
+    )
+
+
 @checked_arguments
 def build_internal_force_law(
-    scenario: Scenario, cell: CooperativeCell
+    scenario: Scenario, cell: CooperativeCell | SpatialCell
 ) -> DigitalInternalForceLaw | None:
     """The scenario's digital internal-force law, or ``None`` for the paper's (18).
 
@@ -380,9 +547,16 @@ def simulation_options(scenario: Scenario, progress: bool | None = None) -> Simu
 
 @checked_arguments
 def initial_plant_state(
-    scenario: Scenario, plant: CooperativePlant, trajectory: Trajectory | None = None
+    scenario: Scenario,
+    plant: CooperativePlant | SpatialPlant,
+    trajectory: Trajectory | SpatialLemniscate | ConstantPlacement | None = None,
 ) -> np.ndarray:
     """At rest at ``x_d(0) + initial_offset``, holding currents, zero internal force.
+
+    On a spatial plant the offset is ``[dp (3) [m], dr (3) [rad]]``: the object starts at
+    ``p_d(0) + dp`` with the orientation ``exp(dr) R_d(0)`` (``dr`` in world axes), so its
+    initial pose error ``[p - p_d; log3(R R_d^T)]`` is ``(dp, dr)``
+    (:func:`offset_pose`); the state is ``SpatialPlant.initial_state`` of that pose.
 
     Args:
         scenario: Gives ``trajectory.initial_offset`` [m, m, rad] (and the path, unless
@@ -407,5 +581,33 @@ def initial_plant_state(
         [-1.42, 1.25, 0.15, 0.42, -1.4, -0.15]
     """
     path = trajectory if trajectory is not None else build_trajectory(scenario)
-    x_d0 = path.evaluate(0.0)[0]
-    return plant.initial_state(x_d0 + np.array(scenario.trajectory.initial_offset))
+    return plant.initial_state(offset_pose(scenario, path.evaluate(0.0)[0]))
+
+
+def offset_pose(scenario: Scenario, pose_d: np.ndarray) -> np.ndarray:
+    """``pose_d`` moved by the scenario's ``trajectory.initial_offset``.
+
+    Planar: ``x_d + offset`` (3,) [m, m, rad]. Spatial: ``pose_d`` is ``[p, quaternion (x, y,
+    z, w)]`` (7,) and the result the pose ``(exp(dr) R_d, p_d + dp)`` (7,) for the offset
+    ``[dp, dr]`` (6,) [m, rad].
+
+    Examples:
+        >>> import numpy as np
+        >>> import qbss_pin as qp
+        >>> from qbss_pin.studies.builders import offset_pose
+        >>> scenario = qp.load_scenario("ur5-pair-spatial")
+        >>> pose_d = qp.build_trajectory(scenario).evaluate(0.0)[0]
+        >>> pose = offset_pose(scenario, pose_d)
+        >>> cell = qp.build_cell(scenario)
+        >>> from qbss_pin.model.spatial_arm import pose_placement
+        >>> e = cell.pose_error(pose_placement(pose), pose_placement(pose_d))
+        >>> bool(np.allclose(e, scenario.trajectory.initial_offset))  # [m, rad]
+        True
+    """
+    offset = np.array(scenario.trajectory.initial_offset, dtype=float)
+    pose_d = np.asarray(pose_d, dtype=float)
+    if pose_d.shape != (7,):
+        return pose_d + offset
+    oMd = pose_placement(pose_d)
+    rotation = pin.exp3(offset[3:]) @ oMd.rotation
+    return placement_pose(pin.SE3(rotation, oMd.translation + offset[:3]))

@@ -145,9 +145,23 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("cells (scenario key cell = NAME, or a cell .toml path):")
     for name in shipped_cells():
         print(f"  {name:22s} {load_cell_description(name).description}")
+    from qbss_pin.model.spatial_cell_description import (
+        load_spatial_cell_description,
+        shipped_spatial_cells,
+    )
+
+    print("spatial cells (SE(3), full arms; scenario key cell = NAME):")
+    for name in shipped_spatial_cells():
+        print(f"  {name:22s} {load_spatial_cell_description(name).description}")
     print("trajectories:")
     for name, cls in TRAJECTORIES.items():
         print(f"  {name:22s} {(cls.__doc__ or '').strip().splitlines()[0]}")
+    from qbss_pin.control.spatial_trajectories import ConstantPlacement, SpatialLemniscate
+
+    for name, cls in (("spatial-lemniscate", SpatialLemniscate),
+                      ("constant-placement", ConstantPlacement)):  # fmt: skip
+        summary = (cls.__doc__ or "").strip().splitlines()[0]
+        print(f"  {name:22s} (spatial cells) {summary}")
     from qbss_pin.approximation.approximators import APPROXIMATORS
 
     print("approximators ([approximator] name = ...):")

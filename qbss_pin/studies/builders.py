@@ -37,7 +37,6 @@ from qbss_pin.control.spatial_adaptive_controller import (
 )
 from qbss_pin.control.spatial_trajectories import ConstantPlacement, SpatialLemniscate
 from qbss_pin.control.trajectories import ConstantPose, Trajectory, trajectory_by_name
-from qbss_pin.errors import QbssPinError
 from qbss_pin.model.cooperative_cell import CooperativeCell
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
@@ -398,7 +397,7 @@ def _registered_controller(name: str, scenario: Scenario, cell: Cell) -> Control
     kind = "spatial" if spatial else "planar"
     try:
         made = _FACTORIES[name](scenario, cell)
-    except QbssPinError as exc:
+    except Exception as exc:  # a factory written for planar cells may fail in any way here
         if not spatial:
             raise
         raise ScenarioError(

@@ -144,15 +144,46 @@ def draw_figures_and_html(
 
     results = dict(results)
     tasks: list[Callable[[], Any]] = list(first)
+    drawing: list[tuple[str, Callable[[], Any]]] = []
     if html:  # the longest task first
-        tasks.append(functools.partial(_write_html, results, folder / "run.html"))
+        drawing.append(("run.html", functools.partial(_write_html, results, folder / "run.html")))
     if figures:
         for stem in FIGURE_CAPTIONS:
-            tasks.append(functools.partial(plot_study, results, folder / "figures", only=[stem]))
+            task = functools.partial(plot_study, results, folder / "figures", only=[stem])
+            drawing.append((f"figure {stem}", task))
+    if _any_spatial(results):  # the drawing may not know spatial runs yet: skip, not crash
+        drawing = [(what, functools.partial(_or_skipped, what, task)) for what, task in drawing]
+    tasks += [task for _, task in drawing]
     written = helper.run(tasks) if helper is not None else run_forked(tasks)
     paths = [path for paths in written for path in paths]
     order = {stem: k for k, stem in enumerate(FIGURE_CAPTIONS)}
     return sorted(paths, key=lambda p: order.get(p.stem, len(order)))
+
+
+def _any_spatial(results: Mapping[str, SimulationResult]) -> bool:
+    """Whether a run of ``results`` is spatial (six task axes, poses ``[p, quaternion]``)."""
+    from qbss_pin.studies.metrics import is_spatial_result
+
+    return any(is_spatial_result(r) for r in results.values())
+
+
+def _or_skipped(what: str, task: Callable[[], list[Path]]) -> list[Path]:
+    """Run a drawing task of a spatial study; if it fails, say so and skip it.
+
+    The figures and ``run.html`` are drawn by the planar study's entry points
+    (:func:`~qbss_pin.studies.figures.plot_study`, :func:`~qbss_pin.viewer.html.write_html`);
+    one that cannot draw a spatial run yet is left out with a printed note, so that the
+    study's results, metrics and report are still written.
+    """
+    try:
+        return task()
+    except Exception as exc:  # any failure of the drawing is reported and skipped
+        print(
+            f"note: {what} skipped for this spatial study: the drawing does not take spatial "
+            f"runs yet ({type(exc).__name__}: {exc})",
+            flush=True,
+        )
+        return []
 
 
 def _write_html(results: Mapping[str, SimulationResult], path: Path) -> list[Path]:

@@ -5,6 +5,11 @@ controller; tracking errors are in [mm] (x, y) and [mrad] (phi), voltages in [V]
 internal-force error in [N] (all six components, N m for the moments), the observer velocity
 error in [m/s] (Euclidean norm of the three components), wall time in [s]. Figures are linked
 relative to the report, so the folder can be moved or shared whole.
+
+A spatial study (its metrics have the rotation-error keys) gets the spatial table instead:
+per-axis errors ``x / y / z`` [mm] and ``r_x / r_y / r_z`` [mrad], the position error [mm] and
+as a fraction of the path's extent [%], the rotation error [deg], the internal force [N] and
+internal moment [N m], the joints' limits.
 """
 
 from __future__ import annotations
@@ -184,13 +189,51 @@ _COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+#: The table of a spatial study: the per-axis lists have six entries [m, m, m, rad, rad, rad]
+#: ("xyphi" writes them in [mm] and [mrad]), "deg" converts [rad] to [deg], "pct" a fraction
+#: to [%], "bool" writes yes / no.
+_SPATIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("RMS error, whole run, x / y / z / r_x / r_y / r_z [mm, mrad]", "rms_error_whole_per_axis",
+     "xyphi"),
+    ("RMS error, last half, x / y / z / r_x / r_y / r_z [mm, mrad]",
+     "rms_error_last_half_per_axis", "xyphi"),
+    ("max error, last half, x / y / z / r_x / r_y / r_z [mm, mrad]",
+     "max_error_last_half_per_axis", "xyphi"),
+    ("RMS position error, last half [mm]", "rms_position_error_last_half_m", "mm"),
+    ("RMS position error / path extent, last half [%]",
+     "rms_position_error_last_half_per_path_extent", "pct"),
+    ("RMS rotation error, last half [deg]", "rms_rotation_error_last_half_rad", "deg"),
+    ("max rotation error, last half [deg]", "max_rotation_error_last_half_rad", "deg"),
+    ("peak voltage, t >= 1 s [V]", "peak_voltage_after_1s_V", ""),
+    ("RMS voltage, t >= 1 s [V]", "rms_voltage_V", ""),
+    ("RMS internal-force error [N]", "rms_internal_force_error_N", ""),
+    ("RMS internal-force error, t >= 1 s [N]", "rms_internal_force_error_after_1s_N", ""),
+    ("RMS internal-moment error [N m]", "rms_internal_moment_error_Nm", ""),
+    ("RMS internal-moment error, t >= 1 s [N m]", "rms_internal_moment_error_after_1s_Nm", ""),
+    ("joints within limits", "joints_within_limits", "bool"),
+    ("smallest joint-limit margin [rad]", "joint_limit_margin_rad", ""),
+    ("wall time [s]", "wall_time_s", ""),
+)  # fmt: skip
+
+
 def _column_text(m: Mapping[str, Any], key: str, conversion: str) -> str:
     value = m.get(key)
     if conversion == "xyphi":
         return _triple(value)
     if conversion == "mm":
         return format_number(_mm(value))
+    if conversion == "deg":
+        return format_number(None if value is None else math.degrees(value))
+    if conversion == "pct":
+        return format_number(None if value is None else 100.0 * value)
+    if conversion == "bool":
+        return "n/a" if value is None else ("yes" if value else "no")
     return format_number(value)
+
+
+def _is_spatial(metrics: Mapping[str, Mapping[str, Any]]) -> bool:
+    """Whether the study's runs are spatial (their metrics have the rotation-error keys)."""
+    return any("rms_rotation_error_last_half_rad" in m for m in metrics.values())
 
 
 def _status_cell(m: Mapping[str, Any]) -> str:
@@ -204,27 +247,40 @@ def _cell(text: str) -> str:
 
 
 def _table_section(names: Sequence[str], metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    header = ["controller", "status"] + [title for title, _, _ in _COLUMNS]
+    spatial = _is_spatial(metrics)
+    columns = _SPATIAL_COLUMNS if spatial else _COLUMNS
+    header = ["controller", "status"] + [title for title, _, _ in columns]
     lines = [
         "## Comparison",
         "",
         "| " + " | ".join(header) + " |",
-        "|" + "|".join(["---", "---"] + ["---:"] * len(_COLUMNS)) + "|",
+        "|" + "|".join(["---", "---"] + ["---:"] * len(columns)) + "|",
     ]
     for name in names:
         m = metrics.get(name, {})
         cells = [_cell(name), _cell(_status_cell(m))]
-        cells += [_cell(_column_text(m, key, conversion)) for _, key, conversion in _COLUMNS]
+        cells += [_cell(_column_text(m, key, conversion)) for _, key, conversion in columns]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append(
-        "Last half: t >= t_final / 2. The xy error is the Euclidean norm of the position error; "
-        "per-axis errors are absolute values (phi wrapped). Voltages are the applied ones over "
-        "all six motors. The internal-force error is the RMS of F_I - F_Id over all six "
-        "components (N and N m). The observer velocity error is the RMS of the norm of "
-        "e_hat_dot - e_dot; first s: 0 <= t <= 1 s. n/a: not applicable or no sample in the "
-        "window."
-    )
+    if spatial:
+        lines.append(
+            "Last half: t >= t_final / 2. Errors are e = [p - p_d; log3(R R_d^T)] (world axes); "
+            "the position error is the norm of its three position components, the rotation "
+            "error the angle |log3(R_d^T R)|; per-axis errors are absolute values. The path "
+            "extent is the largest edge of the desired positions' bounding box. Voltages are "
+            "the applied ones over every motor. The internal force and moment are the force "
+            "and moment parts of arm 1's share of F_I - F_Id (an internal wrench has f_2 = "
+            "-f_1), RMS over time of their norms. n/a: not applicable or no sample in the window."
+        )
+    else:
+        lines.append(
+            "Last half: t >= t_final / 2. The xy error is the Euclidean norm of the position "
+            "error; per-axis errors are absolute values (phi wrapped). Voltages are the applied "
+            "ones over all six motors. The internal-force error is the RMS of F_I - F_Id over "
+            "all six components (N and N m). The observer velocity error is the RMS of the norm "
+            "of e_hat_dot - e_dot; first s: 0 <= t <= 1 s. n/a: not applicable or no sample in "
+            "the window."
+        )
     if any(metrics.get(n, {}).get("diverged") for n in names):
         lines.append("")
         lines.append(

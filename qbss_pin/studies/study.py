@@ -32,6 +32,7 @@ import numpy as np
 from qbss_pin.control.controller import Controller
 from qbss_pin.errors import QbssPinError, SimulationError
 from qbss_pin.model.cooperative_cell import CooperativeCell
+from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.progress import set_bar_slot
 from qbss_pin.simulation.result import SimulationResult
@@ -39,12 +40,14 @@ from qbss_pin.studies.builders import (
     build_cell,
     build_controller,
     build_plant,
+    build_trajectory,
     controller_names,
     initial_plant_state,
+    offset_pose,
     simulation_options,
 )
 from qbss_pin.studies.outputs import STUDY_OUTPUTS
-from qbss_pin.studies.scenario import Scenario, ScenarioError, scenario_to_toml
+from qbss_pin.studies.scenario import CONTROLLERS, Scenario, ScenarioError, scenario_to_toml
 from qbss_pin.studies.workspace_check import check_workspace
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
@@ -140,8 +143,8 @@ def run_controller(
     progress: bool | None = None,
     controller: Controller | None = None,
     check: bool = True,
-    plant_cell: CooperativeCell | None = None,
-    cell: CooperativeCell | None = None,
+    plant_cell: CooperativeCell | SpatialCell | None = None,
+    cell: CooperativeCell | SpatialCell | None = None,
 ) -> SimulationResult:
     """Simulate one controller on the scenario; a diverged run returns its partial result.
 
@@ -162,7 +165,7 @@ def run_controller(
     cell = cell if cell is not None else build_cell(scenario)
     true_cell = cell if plant_cell is None else plant_cell
     if check:
-        check_workspace(scenario, true_cell)
+        check_scenario_workspace(scenario, true_cell)
     plant = build_plant(scenario, true_cell)
     ctrl = controller or build_controller(name, scenario, cell)
     from qbss_pin.studies.warmup import ensure_warm
@@ -172,9 +175,7 @@ def run_controller(
     if reference is None:
         y0 = initial_plant_state(scenario, plant)
     else:
-        y0 = plant.initial_state(
-            np.asarray(reference[0], dtype=float) + np.array(scenario.trajectory.initial_offset)
-        )
+        y0 = plant.initial_state(offset_pose(scenario, np.asarray(reference[0], dtype=float)))
     meta = {
         "scenario": scenario_to_toml(scenario),
         "scenario_name": scenario.name,
@@ -186,6 +187,42 @@ def run_controller(
         if exc.result is None:  # pragma: no cover - simulate always attaches it
             raise
         return exc.result
+
+
+def check_scenario_workspace(scenario: Scenario, cell: CooperativeCell | SpatialCell) -> None:
+    """Before a run: both arms reach the initial pose and the desired path (either kind of cell).
+
+    A planar cell: :func:`~qbss_pin.studies.workspace_check.check_workspace`. A spatial cell:
+    the initial pose (``x_d(0)`` with the offset) by the closed-chain IK, then
+    :func:`~qbss_pin.studies.spatial_workspace_check.check_spatial_path` every 0.05 s over the
+    horizon, at most one period ``2 pi`` s of the path (the path repeats).
+
+    Raises:
+        UnreachablePoseError: The initial pose is out of reach.
+        WorkspaceError: The path leaves a workspace (names the arm and the time [s]).
+    """
+    if not isinstance(cell, SpatialCell):
+        check_workspace(scenario, cell)
+        return
+    import math
+
+    from qbss_pin.errors import UnreachablePoseError
+    from qbss_pin.model.spatial_arm import pose_placement
+    from qbss_pin.studies.spatial_workspace_check import check_spatial_path
+
+    path = build_trajectory(scenario)
+    start = offset_pose(scenario, path.evaluate(0.0)[0])
+    try:
+        cell.ik(pose_placement(start))
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(
+            f"initial object pose x_d(0) + trajectory.initial_offset "
+            f"{scenario.trajectory.initial_offset} is out of reach: {exc}",
+            arm=exc.arm,
+            shortfall=exc.shortfall,
+        ) from exc
+    horizon = min(scenario.simulation.horizon, 2.0 * math.pi)
+    check_spatial_path(cell, path, horizon, step=min(0.05, horizon))
 
 
 @checked_arguments
@@ -348,7 +385,11 @@ def run_study(
         )
     entries = _study_controllers(controllers)
     cell = build_cell(scenario)
-    check_workspace(scenario, cell)  # before any simulation or output
+    check_scenario_workspace(scenario, cell)  # before any simulation or output
+    if isinstance(cell, SpatialCell):  # a registered planar controller says why, here
+        for name, controller in entries:
+            if controller is None and name not in CONTROLLERS:
+                build_controller(name, scenario, cell)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     draw = {"figures": "figures" in wanted, "html": "html" in wanted}
@@ -387,7 +428,7 @@ def _simulate_all(
     log: Callable[[str], None],
     save_to: Path | None,
     save_here: bool = True,
-    cell: CooperativeCell | None = None,
+    cell: CooperativeCell | SpatialCell | None = None,
 ) -> tuple[dict[str, SimulationResult], dict[str, dict], list[str]]:
     """Run every controller of a study; side by side, one per core, when this process may fork.
 
@@ -451,7 +492,7 @@ def _run_entry(
     progress: bool | None,
     save_to: Path | None,
     bar_line: int | None = None,
-    cell: CooperativeCell | None = None,
+    cell: CooperativeCell | SpatialCell | None = None,
 ) -> tuple[SimulationResult, dict, float]:
     """One run of a study: ``(result, run_metrics, wall time [s])``, its result saved.
 
@@ -474,9 +515,14 @@ def _summary(result: SimulationResult, m: dict, seconds: float) -> str:
     """The one-line outcome of a run: its errors and voltage, or why it diverged."""
     if m["diverged"]:
         return f"DIVERGED: {result.failure['message']}"
+    rotation = ""
+    if "rms_rotation_error_last_half_rad" in m:  # a spatial run
+        rotation = (
+            f", rotation error {_format(m['rms_rotation_error_last_half_rad'], 180 / np.pi, 'deg')}"
+        )
     return (
         f"done in {seconds:.1f} s: RMS position error over the last half "
-        f"{_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}, "
+        f"{_format(m['rms_position_error_last_half_m'], 1e3, 'mm')}{rotation}, "
         f"peak voltage after 1 s {_format(m['peak_voltage_after_1s_V'], 1.0, 'V')}"
     )
 

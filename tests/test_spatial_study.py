@@ -294,3 +294,10 @@ def test_planar_metrics_keep_their_keys():
     assert set(metrics) == set(METRIC_KEYS)
     assert len(metrics["rms_error_last_half_per_axis"]) == 3
     assert len(metrics["joint_limit_margin_rad_per_joint"]) == 6
+
+
+def test_a_planar_controller_object_is_refused_on_a_spatial_scenario():
+    paper = qp.load_scenario("paper")
+    planar = qp.build_controller("observer", paper, qp.build_cell(paper))
+    with pytest.raises(ScenarioError, match=r"'observer' \(ObserverController\).*spatial cell"):
+        qp.simulate_scenario("ur5-pair-spatial", planar, horizon=0.1)

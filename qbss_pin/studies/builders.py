@@ -394,7 +394,6 @@ def build_controller(
 def _registered_controller(name: str, scenario: Scenario, cell: Cell) -> Controller:
     """The controller of a registered factory, checked against the scenario's kind of cell."""
     spatial = isinstance(cell, SpatialCell)
-    kind = "spatial" if spatial else "planar"
     try:
         made = _FACTORIES[name](scenario, cell)
     except Exception as exc:  # a factory written for planar cells may fail in any way here
@@ -414,22 +413,42 @@ def _registered_controller(name: str, scenario: Scenario, cell: Cell) -> Control
         )
     if made.name != name:  # results, tables and figures name the run by the controller
         made.name = name
-    needed = 6 if spatial else 3
-    dims = tuple(getattr(made, "task_dimensions", (3,)))
-    if needed not in dims:
-        raise ScenarioError(
-            f"controller {name!r} ({type(made).__name__}, registered) declares task_dimensions "
-            f"{dims} and cannot drive the {kind} cell {scenario.cell!r} of scenario "
-            f"{scenario.name!r} ({needed} task axes): "
-            + (
-                "a spatial cell's plant reads SpatialMeasurements (pose [p, quaternion], "
-                "twist (6,), wrenches (12,), one voltage per joint); write the controller for "
-                "them and declare task_dimensions = (6,), or run it on a planar scenario"
-                if spatial
-                else "a planar cell takes controllers with 3 in task_dimensions"
-            )
-        )
+    check_controller_kind(made, scenario, cell)
     return made
+
+
+def check_controller_kind(
+    controller: Controller, scenario: Scenario, cell: CooperativeCell | SpatialCell
+) -> None:
+    """Refuse a controller written for the other kind of cell than the scenario's.
+
+    A planar cell takes controllers with 3 in ``task_dimensions`` (the default), a spatial
+    cell controllers with 6 (they read
+    :class:`~qbss_pin.plant.measurements.SpatialMeasurements`).
+
+    Raises:
+        ScenarioError: The controller's ``task_dimensions`` do not include the cell's; the
+            message names the controller, the cell and what to do.
+    """
+    spatial = isinstance(cell, SpatialCell)
+    needed = 6 if spatial else 3
+    dims = tuple(getattr(controller, "task_dimensions", (3,)))
+    if needed in dims:
+        return
+    kind = "spatial" if spatial else "planar"
+    advice = (
+        "a spatial cell's plant reads SpatialMeasurements (pose [p, quaternion], twist (6,), "
+        "wrenches (12,), one voltage per joint); write the controller for them and declare "
+        "task_dimensions = (6,), use full, observer or full-filtered, or run it on a planar "
+        "scenario"
+        if spatial
+        else "a planar cell takes controllers with 3 in task_dimensions"
+    )
+    raise ScenarioError(
+        f"controller {controller.name!r} ({type(controller).__name__}) declares task_dimensions "
+        f"{dims} and cannot drive the {kind} cell {scenario.cell!r} of scenario "
+        f"{scenario.name!r} ({needed} task axes): {advice}"
+    )
 
 
 def _spatial_controller(

@@ -303,6 +303,7 @@ def _comparison_section(
         lines += [f"Not available: the study has no `{'` or `'.join(missing)}` run.", ""]
         return lines
     ref, cmp_ = metrics[reference], metrics[compared]
+    error = "position" if _is_spatial(metrics) else "xy"  # the norm of p - p_d, or of (x, y)
     for name, m in ((reference, ref), (compared, cmp_)):
         value = m.get("rms_position_error_last_half_m")
         suffix = " (diverged)" if m.get("diverged") else ""
@@ -311,7 +312,7 @@ def _comparison_section(
             if value is None
             else f"{format_number(_mm(value))} mm"
         )
-        lines.append(f"- `{name}`{suffix}: RMS xy tracking error over the last half {text}")
+        lines.append(f"- `{name}`{suffix}: RMS {error} tracking error over the last half {text}")
     lines.append("")
     diverged = [n for n, m in ((reference, ref), (compared, cmp_)) if m.get("diverged")]
     value = ratio(
@@ -326,7 +327,7 @@ def _comparison_section(
         lines.append("No ratio: a last-half RMS error is missing or zero.")
     else:
         lines.append(
-            f"Ratio of last-half RMS xy errors `{compared}` / `{reference}` = "
+            f"Ratio of last-half RMS {error} errors `{compared}` / `{reference}` = "
             f"**{format_number(value)}** "
             + (
                 f"(`{compared}` tracks better)"

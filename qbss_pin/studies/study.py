@@ -41,6 +41,7 @@ from qbss_pin.studies.builders import (
     build_controller,
     build_plant,
     build_trajectory,
+    check_controller_kind,
     controller_names,
     initial_plant_state,
     offset_pose,
@@ -168,6 +169,7 @@ def run_controller(
         check_scenario_workspace(scenario, true_cell)
     plant = build_plant(scenario, true_cell)
     ctrl = controller or build_controller(name, scenario, cell)
+    check_controller_kind(ctrl, scenario, cell)  # before its reference is read
     from qbss_pin.studies.warmup import ensure_warm
 
     ensure_warm()  # checked input, cold cache: one line, then every kernel compiled once
@@ -386,9 +388,11 @@ def run_study(
     entries = _study_controllers(controllers)
     cell = build_cell(scenario)
     check_scenario_workspace(scenario, cell)  # before any simulation or output
-    if isinstance(cell, SpatialCell):  # a registered planar controller says why, here
+    if isinstance(cell, SpatialCell):  # a planar controller says why, here, before any run
         for name, controller in entries:
-            if controller is None and name not in CONTROLLERS:
+            if controller is not None:
+                check_controller_kind(controller, scenario, cell)
+            elif name not in CONTROLLERS:
                 build_controller(name, scenario, cell)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))

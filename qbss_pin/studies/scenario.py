@@ -493,6 +493,16 @@ def _flatten(table: dict[str, Any], where: str, prefix: str = "") -> dict[str, A
     return flat
 
 
+@functools.cache  # the package does not move while it runs
+def _shipped_spatial_cells() -> frozenset[str]:
+    """Names of the shipped spatial cells, read from their folder without importing Pinocchio.
+
+    The folder is :func:`~qbss_pin.model.spatial_cell_description.shipped_spatial_cells_directory`.
+    """
+    folder = Path(__file__).resolve().parents[1] / "model" / "spatial_cells"
+    return frozenset(p.stem for p in folder.glob("*.toml"))
+
+
 def cell_kind(cell: str | Path) -> str:
     """``"spatial"`` or ``"planar"``: the kind of a scenario's ``cell``, by its file.
 
@@ -508,10 +518,8 @@ def cell_kind(cell: str | Path) -> str:
         >>> cell_kind("default"), cell_kind("ur5-pair"), cell_kind("ur5-pair-spatial")
         ('planar', 'planar', 'spatial')
     """
-    from qbss_pin.model.spatial_cell_description import shipped_spatial_cells
-
     text = str(cell)
-    if text in shipped_spatial_cells() and not Path(text).is_file():
+    if text in _shipped_spatial_cells() and not Path(text).is_file():
         return "spatial"
     path = Path(text)
     if path.suffix != ".toml" or not path.is_file():
@@ -817,15 +825,15 @@ def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:
     """A shipped cell name as is, or the absolute path of a cell file (checked to exist)."""
     from qbss_pin.errors import CellDescriptionError
     from qbss_pin.model.cell_description import cell_path, shipped_cells
-    from qbss_pin.model.spatial_cell_description import shipped_spatial_cells
 
+    spatial = sorted(_shipped_spatial_cells())
     if not isinstance(value, str) or not value:
         raise ScenarioError(
             f"{where}: cell = {value!r} must be a shipped cell name "
-            f"({', '.join(shipped_cells())}; spatial: {', '.join(shipped_spatial_cells())}) or "
+            f"({', '.join(shipped_cells())}; spatial: {', '.join(spatial)}) or "
             "the path of a cell .toml file"
         )
-    shipped = [*shipped_cells(), *shipped_spatial_cells()]
+    shipped = [*shipped_cells(), *spatial]
     if value in shipped and not (base_dir / value).is_file():
         return value
     try:

@@ -44,9 +44,22 @@ from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.studies.builders import unregister_controller
 from qbss_pin.studies.metrics import METRIC_KEYS, SPATIAL_METRIC_KEYS
 from qbss_pin.studies.outputs import _or_skipped
-from qbss_pin.studies.scenario import ScenarioError, cell_kind, scenario_from_text
+from qbss_pin.studies.scenario import (
+    ScenarioError,
+    _spatial_digital_law,
+    cell_kind,
+    scenario_from_text,
+)
 
-FAST = ["simulation.mode=sampled", "simulation.rate=1000", "gains.k_internal=0.3"]
+#: Fast runs: 1 kHz, (18) with a small K_I instead of the digital law (the plumbing, not the loop).
+FAST = [
+    "simulation.mode=sampled", "simulation.rate=1000", "gains.k_internal=0.3",
+    "gains.internal_force_law=paper",
+]  # fmt: skip
+#: Whether the spatial controllers take the 6-D digital law the shipped scenarios name.
+DIGITAL = _spatial_digital_law()
+#: What makes a shipped spatial scenario load where they do not (it names the digital law).
+LOADABLE = [] if DIGITAL else ["gains.internal_force_law=paper"]
 
 
 @pytest.fixture(autouse=True)
@@ -73,7 +86,11 @@ def study(tmp_path_factory):
 # ---------------------------------------------------------------------- scenarios
 @pytest.mark.parametrize("name", ["ur5-pair-spatial", "panda-pair-spatial"])
 def test_the_shipped_spatial_scenarios_load_as_spatial(name):
-    scenario = qp.load_scenario(name)
+    if not DIGITAL:  # the file names the 6-D digital law, which these controllers lack
+        with pytest.raises(ScenarioError, match="internal_force_law = 'digital'"):
+            qp.load_scenario(name)
+    scenario = qp.load_scenario(name, LOADABLE)
+    assert scenario.simulation.mode == "sampled" and scenario.simulation.delay_samples == 1
     assert scenario.spatial and scenario.cell == name and cell_kind(name) == "spatial"
     described = load_spatial_cell_description(name)
     t = scenario.trajectory
@@ -116,7 +133,7 @@ def test_a_spatial_cell_file_is_spatial_by_its_kind(tmp_path):
 )
 def test_bad_values_name_the_key(base, override, named):
     with pytest.raises(ScenarioError, match=named.replace(".", r"\.")):
-        qp.load_scenario(base, [override])
+        qp.load_scenario(base, [*(LOADABLE if base != "paper" else []), override])
 
 
 def test_the_digital_law_on_a_spatial_scenario_is_refused_until_the_controllers_take_it():
@@ -125,7 +142,10 @@ def test_the_digital_law_on_a_spatial_scenario_is_refused_until_the_controllers_
     from qbss_pin.control.spatial_adaptive_controller import SpatialAdaptiveController
 
     overrides = [*FAST, "gains.internal_force_law=digital"]
-    if "internal_force_law" in inspect.signature(SpatialAdaptiveController).parameters:
+    assert DIGITAL == (
+        "internal_force_law" in inspect.signature(SpatialAdaptiveController).parameters
+    )
+    if DIGITAL:
         scenario = qp.load_scenario("ur5-pair-spatial", overrides)  # the law exists: built
         controller = qp.build_controller("observer", scenario, qp.build_cell(scenario))
         assert getattr(controller, "internal_force_law", None) is not None
@@ -137,9 +157,8 @@ def test_the_digital_law_on_a_spatial_scenario_is_refused_until_the_controllers_
 # ---------------------------------------------------------------------- builders
 @pytest.fixture(scope="module")
 def ur5():
-    scenario = qp.load_scenario(
-        "ur5-pair-spatial", ["gains.rotation_k_v=30", "gains.rotation_mu=20"]
-    )
+    more = ["gains.rotation_k_v=30", "gains.rotation_mu=20"]
+    scenario = qp.load_scenario("ur5-pair-spatial", [*LOADABLE, *more])
     return scenario, qp.build_cell(scenario)
 
 
@@ -194,7 +213,7 @@ def test_the_object_starts_at_the_offset_from_the_path(ur5):
 
 
 def test_the_panda_scenario_builds_the_posture_task():
-    scenario = qp.load_scenario("panda-pair-spatial")
+    scenario = qp.load_scenario("panda-pair-spatial", LOADABLE)
     cell = qp.build_cell(scenario)
     controller = qp.build_controller("full-filtered", scenario, cell)
     assert cell.arm_sizes == (7, 7)
@@ -275,7 +294,8 @@ def test_a_registered_planar_controller_is_refused_on_a_spatial_scenario(tmp_pat
     qp.register_controller("planar-pid", planar, replace=True)
     try:
         with pytest.raises(ScenarioError, match=r"task_dimensions.*ur5-pair-spatial"):
-            qp.run_study("ur5-pair-spatial", ["planar-pid"], tmp_path / "out", horizon=0.1)
+            spatial = qp.load_scenario("ur5-pair-spatial", FAST)
+            qp.run_study(spatial, ["planar-pid"], tmp_path / "out", horizon=0.1)
         assert not (tmp_path / "out").exists()  # refused before any run or output
     finally:
         unregister_controller("planar-pid")
@@ -300,4 +320,4 @@ def test_a_planar_controller_object_is_refused_on_a_spatial_scenario():
     paper = qp.load_scenario("paper")
     planar = qp.build_controller("observer", paper, qp.build_cell(paper))
     with pytest.raises(ScenarioError, match=r"'observer' \(ObserverController\).*spatial cell"):
-        qp.simulate_scenario("ur5-pair-spatial", planar, horizon=0.1)
+        qp.simulate_scenario(qp.load_scenario("ur5-pair-spatial", FAST), planar, horizon=0.1)

@@ -138,8 +138,14 @@ def _cmd_list(args: argparse.Namespace) -> int:
     from qbss_pin.studies.scenario import load_scenario, shipped_scenarios
 
     print("scenarios (qbss-pin show NAME prints one):")
+    from qbss_pin.studies.scenario import ScenarioError
+
     for name in shipped_scenarios():
-        print(f"  {name:22s} {load_scenario(name).description}")
+        try:
+            description = load_scenario(name).description
+        except ScenarioError as exc:  # listed all the same, with why it does not load here
+            description = f"(does not load with this installation: {exc})"
+        print(f"  {name:22s} {description}")
     from qbss_pin.model.cell_description import load_cell_description, shipped_cells
 
     print("cells (scenario key cell = NAME, or a cell .toml path):")

@@ -537,7 +537,8 @@ def _length_of(values: dict[str, Any], key: str, expected: int, kind: str, where
     value = values.get(key)
     if value is not None and len(value) != expected:
         raise ScenarioError(
-            f"{where}: {key} has {len(value)} entries; a {kind} cell takes {expected}"
+            f"{where}: {key} = {list(value)!r} must be a list of {expected} numbers on a {kind} "
+            f"cell (cell = {values.get('cell', 'default')!r})"
         )
 
 

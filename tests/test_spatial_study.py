@@ -321,3 +321,29 @@ def test_a_planar_controller_object_is_refused_on_a_spatial_scenario():
     planar = qp.build_controller("observer", paper, qp.build_cell(paper))
     with pytest.raises(ScenarioError, match=r"'observer' \(ObserverController\).*spatial cell"):
         qp.simulate_scenario(qp.load_scenario("ur5-pair-spatial", FAST), planar, horizon=0.1)
+
+
+def test_the_stability_tool_gives_the_spatial_internal_wrench_verdicts(tmp_path):
+    """``stability_report`` of a spatial scenario: the closed-form sampled verdicts, per law.
+
+    Independent reference: with one motor on every joint the internal-wrench loop is the
+    planar one-sample channel, whose largest stable ``K_I`` with one sample of delay is
+    ``1 / ((1 - a) b)``, ``a = exp(-R T / L)``, ``b`` the joint torque per volt.
+    """
+
+    paper = qp.load_scenario("ur5-pair-spatial", ["gains.internal_force_law=paper"])
+    report = qp.stability_report(paper, tmp_path / "paper", controllers=["full-filtered"])
+    verdict = report["controllers"]["full-filtered"]["sampled"]
+    motor = qp.build_cell(paper).motors[0]
+    rate = paper.simulation.rate
+    a = math.exp(-motor.resistance / (rate * motor.inductance))
+    b = motor.joint_torque_per_ampere / motor.resistance
+    assert report["spatial"] and report["delay"] == 1
+    assert not verdict["stable"]  # K_I = 100 of (18) sampled at 1 kHz
+    assert verdict["largest_stable_k_internal"] == pytest.approx(1.0 / ((1.0 - a) * b), rel=1e-2)
+    digital = qp.load_scenario("ur5-pair-spatial")
+    report = qp.stability_report(digital, tmp_path / "digital", controllers=["observer"])
+    verdict = report["controllers"]["observer"]["sampled"]
+    assert verdict["stable"] and verdict["largest_stable_force_gain_scale"] > 2.0
+    written = json.loads((tmp_path / "digital" / "stability.json").read_text())
+    assert written["controllers"]["observer"]["sampled"]["law"] == "digital"

@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.control.controller import Controller
+from qbss_pin.control.gains import GainConditionWarning
 from qbss_pin.control.internal_force import (
     DigitalInternalWrenchLaw,
     internal_wrench_sample_matrix,
@@ -1000,6 +1001,8 @@ def stability_report(
         if not (math.isfinite(value) and value > 0):  # before any run starts
             raise StabilityError(f"{label} = {value!r}: give a finite number > 0")
     out = Path(out_dir)
+    if scenario.spatial:
+        return _spatial_stability_report(scenario, out, controllers, rate, delay)
     sampled_scenario = scenario
     scenario = continuous_twin(scenario)  # the continuous-time questions
     report: dict[str, Any] = {
@@ -1174,8 +1177,78 @@ def _plot(
     return destination
 
 
+def _spatial_stability_report(
+    scenario: Scenario,
+    out: Path,
+    controllers: Sequence[str],
+    rate: float,
+    delay: int | None,
+) -> dict[str, Any]:
+    """:func:`stability_report` of a spatial scenario: what is analysed on six axes.
+
+    Per controller: the proof conditions its gains break (both blocks), and the sampled-data
+    verdict of its internal-wrench loop (:func:`spatial_sampled_verdict`) at the scenario's
+    rate and delay (a sampled scenario) or at ``rate`` and ``delay`` (a continuous one). The
+    frozen-time eigenvalues and the adaptation-gain limits are of the planar loop only (the
+    whole spatial loop's Jacobian is noise-limited through the plant's IK); the report says so.
+    Writes ``stability.json``.
+    """
+    cell = build_cell(scenario)
+    sim = scenario.simulation
+    sampled = sim.mode == "sampled"
+    at_rate = float(sim.rate) if sampled and sim.rate else float(rate)
+    at_delay = int(sim.delay_samples if delay is None and sampled else (delay or 0))
+    report: dict[str, Any] = {
+        "scenario": scenario.name,
+        "spatial": True,
+        "mode": sim.mode,
+        "rate": at_rate,
+        "delay": at_delay,
+        "not_analysed": "frozen-time eigenvalues and adaptation-gain limits (planar cells only)",
+        "controllers": {},
+    }
+    for name in controllers:
+        _check_name(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", GainConditionWarning)
+            controller = build_controller(name, scenario, cell)
+        broken = controller.gains.proof_conditions() + [
+            f"rotation block: {c}" for c in controller.rotation_gains.proof_conditions()
+        ]
+        verdict = spatial_sampled_verdict(controller, at_rate, at_delay)
+        report["controllers"][name] = {"proof_conditions_broken": broken, "sampled": verdict}
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "stability.json", json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def _print_spatial_report(report: dict[str, Any]) -> None:
+    print(
+        f"Stability of spatial scenario {report['scenario']!r}: the internal-wrench loop sampled "
+        f"at {report['rate']:g} Hz with {report['delay']} sample(s) of delay (not analysed on "
+        f"six axes: {report['not_analysed']})"
+    )
+    for name, c in report["controllers"].items():
+        v = c["sampled"]
+        margin = (
+            f"largest stable K_I {v['largest_stable_k_internal']:.4g}"
+            if v["law"] == "paper"
+            else f"largest stable gain factor {v['largest_stable_force_gain_scale']:.3g}"
+        )
+        verdict = "stable" if v["stable"] else "UNSTABLE"
+        print(
+            f"  {name}: {v['law']} law {verdict} (spectral radius {v['spectral_radius']:.3f}, "
+            f"growth {v['growth_rate']:+.3g} 1/s), {margin}"
+        )
+        for broken in c["proof_conditions_broken"]:
+            print(f"    breaks the proof's condition {broken}")
+
+
 def print_report(report: dict[str, Any]) -> None:
     """Print :func:`stability_report`'s numbers."""
+    if report.get("spatial"):
+        _print_spatial_report(report)
+        return
     if report.get("continuous_twin"):
         print(
             "  (the continuous-time numbers are of the scenario's continuous twin: no rate, no "

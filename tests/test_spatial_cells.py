@@ -225,3 +225,18 @@ def test_the_spatial_lemniscate_derivatives_match_finite_differences():
         SpatialLemniscate(amplitude=(0.1, math.inf))
     with pytest.raises(ParameterError, match="rotation matrix"):
         SpatialLemniscate(rotation=np.ones((3, 3)))
+
+
+def test_the_cell_file_meshes_key_reaches_the_viewer(tmp_path):
+    """``meshes`` of an arm table is what the viewer draws (``display_geometry``)."""
+    from qbss_pin.model.spatial_cell_description import (
+        load_spatial_cell_description,
+        shipped_spatial_cells_directory,
+    )
+
+    text = (shipped_spatial_cells_directory() / "ur5-pair-spatial.toml").read_text()
+    assert text.count('meshes = "collision"') == 2
+    path = tmp_path / "visual.toml"
+    path.write_text(text.replace('meshes = "collision"', 'meshes = "visual"', 1))
+    arms = load_spatial_cell_description(path).build().arms
+    assert [arm.display_geometry for arm in arms] == ["visual", "collision"]

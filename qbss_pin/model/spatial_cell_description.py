@@ -121,7 +121,7 @@ class SpatialArmDescription:
 
     def build(self, gravity: float = 9.81) -> SpatialArm:
         """The :class:`~qbss_pin.model.spatial_arm.SpatialArm` of this description."""
-        return SpatialArm(
+        arm = SpatialArm(
             self.robot if self.robot is not None else self.urdf_path,
             self.base,
             ee_frame=self.ee_frame,
@@ -130,6 +130,8 @@ class SpatialArmDescription:
             gravity=gravity,
             package_dirs=self.package_dirs,
         )
+        arm.display_geometry = self.meshes  # what the viewer draws, as the planar arms
+        return arm
 
 
 @dataclass(frozen=True)

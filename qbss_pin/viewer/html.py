@@ -447,13 +447,15 @@ def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[
     """
     import meshcat.geometry as mg
 
-    if viewer.spatial:
-        return _progressive_trail_3d(viewer, run, fps)
     result = run.result
     ts = np.asarray(result.t, dtype=float)
-    xy = np.asarray(result.x_o, dtype=float)[:, :2]
-    ok = np.all(np.isfinite(xy), axis=1)
-    ts, xy = ts[ok], xy[ok]
+    x_o = np.asarray(result.x_o, dtype=float)
+    if viewer.spatial:  # the object's path in 3D
+        points = x_o[:, :3]
+    else:  # the planar path, drawn at the height of the scene's lines
+        points = np.column_stack([x_o[:, :2], np.full(len(x_o), LINE_Z)])
+    ok = np.all(np.isfinite(points), axis=1)
+    ts, points = ts[ok], points[ok]
     if len(ts) < 2:
         return []
     viewer.vis[f"qbss_pin/{run.node}/trail/full"].delete()
@@ -462,34 +464,7 @@ def _progressive_trail(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[
     pieces = []
     for j in range(len(edges) - 1):
         sel = (ts >= edges[j]) & (ts <= edges[j + 1] + 1e-12)
-        piece = _decimate(xy[sel], 200)
-        if len(piece) < 2:
-            continue
-        pts = np.vstack([piece[:, 0], piece[:, 1], np.full(len(piece), LINE_Z)])
-        name = f"qbss_pin/{run.node}/trail/p{j:04d}"
-        viewer.vis[name].set_object(mg.Line(mg.PointsGeometry(pts.astype(np.float32)), material))
-        pieces.append((name, max(math.ceil(edges[j] * fps - 1e-9), 0)))
-    return pieces
-
-
-def _progressive_trail_3d(viewer: CellViewer, run: _Run, fps: float) -> list[tuple[str, int]]:
-    """:func:`_progressive_trail` of a spatial run: pieces of the object's path in 3D."""
-    import meshcat.geometry as mg
-
-    result = run.result
-    ts = np.asarray(result.t, dtype=float)
-    xyz = np.asarray(result.x_o, dtype=float)[:, :3]
-    ok = np.all(np.isfinite(xyz), axis=1)
-    ts, xyz = ts[ok], xyz[ok]
-    if len(ts) < 2:
-        return []
-    viewer.vis[f"qbss_pin/{run.node}/trail/full"].delete()
-    edges = np.arange(ts[0], ts[-1] + TRAIL_PIECE_S, TRAIL_PIECE_S)
-    material = mg.LineBasicMaterial(color=_rgb_int(run.colour))
-    pieces = []
-    for j in range(len(edges) - 1):
-        sel = (ts >= edges[j]) & (ts <= edges[j + 1] + 1e-12)
-        piece = _decimate(xyz[sel], 200)
+        piece = _decimate(points[sel], 200)
         if len(piece) < 2:
             continue
         pts = np.ascontiguousarray(piece.T, dtype=np.float32)

@@ -393,3 +393,19 @@ def test_sizes_that_would_exhaust_memory_are_refused(override: str, key: str, bo
     with pytest.raises(ScenarioError) as info:
         load_scenario("paper", [override])
     assert key in str(info.value) and bound in str(info.value)
+
+
+def test_set_none_unsets_a_numeric_key_so_a_sampled_scenario_runs_continuous():
+    """``--set KEY=none`` reads the file as if it had no KEY (numeric keys only)."""
+    continuous = load_scenario(
+        "paper-sampled-1khz",
+        ["simulation.mode=continuous", "simulation.rate=none", "simulation.delay_samples=0",
+         "gains.internal_force_law=paper"],
+    )  # fmt: skip
+    assert continuous.simulation.mode == "continuous" and continuous.simulation.rate is None
+    with pytest.raises(ScenarioError, match=r"--set simulation.rate=none"):
+        load_scenario("paper-sampled-1khz", ["simulation.mode=continuous",
+                                                "simulation.delay_samples=0",
+                                                "gains.internal_force_law=paper"])  # fmt: skip
+    with pytest.raises(ScenarioError, match=r"simulation\.mode = .none. is not valid"):  # a choice
+        load_scenario("paper", ["simulation.mode=none"])

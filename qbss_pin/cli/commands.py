@@ -283,7 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a scenario field, e.g. --set gains.k_v=20 (repeatable)",
+        help="override a scenario field, e.g. --set gains.k_v=20 (repeatable; KEY=none unsets a "
+        "numeric key)",
     )
     run.add_argument("--force", action="store_true", help="replace an existing output folder")
     run.add_argument(

@@ -666,7 +666,7 @@ def _check_consistency(s: Scenario, where: str) -> None:
     if sim.mode == "continuous" and sim.rate is not None:
         raise ScenarioError(
             f"{where}: simulation.rate = {sim.rate:g} is set but simulation.mode is "
-            "'continuous'; set mode = 'sampled' or remove rate"
+            "'continuous'; set mode = 'sampled' or remove rate (--set simulation.rate=none)"
         )
     g = s.gains
     if g.internal_force_law == "digital" and sim.mode != "sampled":
@@ -815,11 +815,20 @@ def scenario_from_text(
             value = _resolve_cell(value, f"{where} (--set cell)", Path("."))
         elif key in _TOP_KEYS and not isinstance(value, str):
             raise ScenarioError(f"--set {key}: {value!r} must be a string")
+        if value == "none" and _numeric(key):  # KEY=none: the key as if the file had none
+            flat.pop(key, None)
+            continue
         flat[key] = value
     try:
         return _build(flat, where + (" (with --set overrides)" if overrides else ""), where)
     except ParameterError as exc:  # a dataclass further down refused a combination
         raise ScenarioError(f"{where}: {exc}") from exc
+
+
+def _numeric(key: str) -> bool:
+    """Whether ``key`` takes numbers (so ``--set KEY=none`` can only mean: not set)."""
+    rule = _RULES.get(key)
+    return rule is not None and rule[0] != "choice" and rule[0] != "bool"
 
 
 def _resolve_cell(value: Any, where: str, base_dir: Path) -> str:

@@ -47,7 +47,6 @@ from qbss_pin.viewer.scene import (
     _sample,
     _sample_spatial,
     _spatial_arm_models,
-    _spatial_object_models,
     cell_of_result,
     is_spatial_cell,
     is_spatial_result,
@@ -436,7 +435,7 @@ class CellViewer:
             viz.initViewer(viewer=self.vis)
             viz.loadViewerModel(rootNodeName=f"{root}/arm{i + 1}", visual_color=[*rgb, 1.0])
             vizs.append(viz)
-        model, visual = _spatial_object_models(tuple(self.cell.rigid_object.size))
+        model, visual = _object_models(tuple(self.cell.rigid_object.size), spatial=True)
         obj = MeshcatVisualizer(model, visual, visual)
         obj.initViewer(viewer=self.vis)
         dark = [*(0.55 * c for c in rgb), SPATIAL_BOX_OPACITY]

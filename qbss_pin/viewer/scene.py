@@ -113,13 +113,20 @@ def cell_of_result(result: Any) -> Any | None:
         return None
 
 
-def _object_models(size: tuple[float, float, float]) -> tuple[Any, Any]:
-    """A planar joint carrying a box of edge lengths ``size`` [m] (q = x, y, cos, sin)."""
+def _object_models(size: tuple[float, float, float], spatial: bool = False) -> tuple[Any, Any]:
+    """A joint carrying a box of edge lengths ``size`` [m] for the viewer.
+
+    Planar (q = x, y, cos, sin), or with ``spatial`` a free flyer (q = p, quaternion xyzw).
+    """
     import coal
     import pinocchio as pin
 
+    if spatial:
+        joint_model, joint_name = pin.JointModelFreeFlyer(), "object_free_flyer"
+    else:
+        joint_model, joint_name = pin.JointModelPlanar(), "object_planar"
     model = pin.Model()
-    joint = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "object_planar")
+    joint = model.addJoint(0, joint_model, pin.SE3.Identity(), joint_name)
     model.appendBodyToJoint(joint, pin.Inertia.Zero(), pin.SE3.Identity())
     visual = pin.GeometryModel()
     box = pin.GeometryObject("object_box", joint, pin.SE3.Identity(), coal.Box(*map(float, size)))
@@ -322,21 +329,6 @@ def _spatial_arm_models(arm: Any) -> tuple[Any, Any]:
     )
     cache[kind] = (model, with_stl_normals(geometry))
     return cache[kind]
-
-
-def _spatial_object_models(size: tuple[float, float, float]) -> tuple[Any, Any]:
-    """A free-flyer joint carrying a box of edge lengths ``size`` [m] (q = p, quaternion xyzw)."""
-    import coal
-    import pinocchio as pin
-
-    model = pin.Model()
-    joint = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object_free_flyer")
-    model.appendBodyToJoint(joint, pin.Inertia.Zero(), pin.SE3.Identity())
-    visual = pin.GeometryModel()
-    box = pin.GeometryObject("object_box", joint, pin.SE3.Identity(), coal.Box(*map(float, size)))
-    box.meshColor = np.array([0.15, 0.45, 0.85, 1.0])
-    visual.addGeometryObject(box)
-    return model, visual
 
 
 def _sample_spatial(result: Any, t: float) -> tuple[Array, Array, Array, Array]:

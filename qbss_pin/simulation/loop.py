@@ -94,6 +94,53 @@ _SQRT_EPS = math.sqrt(np.finfo(float).eps)
 _RECENT_RHS = 4
 
 
+def controller_columns(
+    controller: Controller,
+    t: float,
+    z: Array,
+    meas: Any,
+    v0: Array,
+    dz0: Array,
+    gain: Array,
+    J: Array,
+    current: slice,
+    eps: float,
+) -> None:
+    """The controller's columns of a loop Jacobian ``J``, its states last, in place.
+
+    From the controller's ``state_jacobian`` when it has one, else forward differences of
+    ``evaluate`` (step ``eps max(|z_k|, 1e-3)``): the current rows get ``gain dv/dz``
+    (``gain`` = d(dI/dt)/dv, zero for a saturated drive), the state rows ``d(dz/dt)/dz``.
+    Shared by the planar and the spatial loop.
+
+    Args:
+        controller: The loop's controller.
+        t: Time [s].
+        z: Its state (n,).
+        meas: The readings at ``t``.
+        v0: Its voltages there [V].
+        dz0: Its state rate there.
+        gain: d(dI/dt)/dv per motor [A/(V s)].
+        J: The Jacobian; its last ``n`` rows and columns are the controller's.
+        current: The current rows of ``J``.
+        eps: Relative step of the differences.
+    """
+    first = J.shape[1] - z.shape[0]
+    analytic = controller.state_jacobian(t, z, meas)
+    if analytic is not None:
+        dv_dz, dzdot_dz = analytic
+        J[current, first:] = gain[:, None] * dv_dz
+        J[first:, first:] = dzdot_dz
+        return
+    for k in range(z.shape[0]):
+        h = eps * max(abs(z[k]), 1e-3)
+        zk = z.copy()
+        zk[k] += h
+        vk, dzk = controller.evaluate(t, zk, meas)
+        J[current, first + k] = gain * (np.asarray(vk) - v0) / h
+        J[first:, first + k] = (np.asarray(dzk) - dz0) / h
+
+
 class _Loop:
     """Plant + controller as one ODE, with recording and failure checks (internal)."""
 
@@ -375,19 +422,7 @@ class _Loop:
         gain = active / self.plant.inductance  # d(dI/dt)/dv
         self._current_columns(t, Y, meas, v0_cmd, dz0, gain, dxdd_dI, dFI_dI, J)
         if nz:
-            analytic = self.controller.state_jacobian(t, z, meas)
-            if analytic is not None:
-                dv_dz, dzdot_dz = analytic
-                J[CURRENT, N_STATES:] = gain[:, None] * dv_dz
-                J[N_STATES:, N_STATES:] = dzdot_dz
-                return J
-            for k in range(nz):
-                h = eps * max(abs(z[k]), 1e-3)
-                zk = z.copy()
-                zk[k] += h
-                vk, dzk = self.controller.evaluate(t, zk, meas)
-                J[CURRENT, N_STATES + k] = gain * (vk - v0_cmd) / h
-                J[N_STATES:, N_STATES + k] = (dzk - dz0) / h
+            controller_columns(self.controller, t, z, meas, v0_cmd, dz0, gain, J, CURRENT, eps)
         return J
 
     def _current_columns(

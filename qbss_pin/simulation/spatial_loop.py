@@ -46,6 +46,7 @@ from qbss_pin.errors import (
 )
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.simulation.loop import controller_columns
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.progress import _Progress
 from qbss_pin.simulation.result import SimulationResult
@@ -294,20 +295,7 @@ class _SpatialLoop:
             applied = plant.saturate(v0)
             active = active * (plant.drive_voltages(applied, mech.qd) == applied)
         gain = active / plant.inductance
-        CURRENT = plant.CURRENT
-        analytic = self.controller.state_jacobian(t, z, meas)
-        if analytic is not None:
-            dv_dz, dzdot_dz = analytic
-            J[CURRENT, ny:] = gain[:, None] * dv_dz
-            J[ny:, ny:] = dzdot_dz
-            return J
-        for k in range(nz):
-            h = eps * max(abs(z[k]), 1e-3)
-            zk = z.copy()
-            zk[k] += h
-            vk, dzk = self.controller.evaluate(t, zk, meas)
-            J[CURRENT, ny + k] = gain * (np.asarray(vk) - v0) / h
-            J[ny:, ny + k] = (np.asarray(dzk) - dz0) / h
+        controller_columns(self.controller, t, z, meas, v0, dz0, gain, J, plant.CURRENT, eps)
         return J
 
     # ------------------------------------------------------------------ recording

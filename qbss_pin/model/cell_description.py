@@ -67,6 +67,7 @@ import functools
 import math
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -306,20 +307,45 @@ def cell_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path
         CellDescriptionError: Neither a shipped name nor an existing file (lists the
             shipped cells).
     """
+    return shipped_or_file(
+        name_or_path, shipped_cells_directory(), shipped_cells, "cell", relative_to
+    )
+
+
+def shipped_or_file(
+    name_or_path: str | Path,
+    directory: Path,
+    names: Callable[[], list[str]],
+    kind: str,
+    relative_to: Path | None = None,
+) -> Path:
+    """A file path as it is (it must exist), else ``directory / NAME.toml`` of a shipped one.
+
+    Args:
+        name_or_path: A shipped name or a path (one ending in ``.toml``, with a folder, or
+            an existing file).
+        directory: The shipped files' folder.
+        names: The shipped names, for the message.
+        kind: What the file is (``"cell"``, ``"spatial cell"``), for the message.
+        relative_to: Folder a relative path is resolved against (default: the current one).
+
+    Raises:
+        CellDescriptionError: Neither a shipped name nor an existing file.
+    """
     text = str(name_or_path)
     candidate = Path(text)
     if relative_to is not None and not candidate.is_absolute():
         candidate = relative_to / candidate
     if text.endswith(".toml") or "/" in text or os.sep in text or candidate.is_file():
         if not candidate.is_file():
-            raise CellDescriptionError(f"cell file not found: {candidate}")
+            raise CellDescriptionError(f"{kind} file not found: {candidate}")
         return candidate
-    shipped = shipped_cells_directory() / f"{text}.toml"
+    shipped = directory / f"{text}.toml"
     if text and shipped.is_file():
         return shipped
     raise CellDescriptionError(
-        f"unknown cell {text!r}: not a file, and not one of the shipped cells: "
-        f"{', '.join(shipped_cells())}"
+        f"unknown {kind} {text!r}: not a file, and not one of the shipped {kind}s: "
+        f"{', '.join(names())}"
     )
 
 

@@ -44,7 +44,6 @@ sections or keys, wrong types and out-of-range values raise
 from __future__ import annotations
 
 import functools
-import os
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -54,7 +53,14 @@ import numpy as np
 import pinocchio as pin
 
 from qbss_pin.errors import CellDescriptionError, ModelError, ParameterError, UnknownRobotError
-from qbss_pin.model.cell_description import _number, _package_dirs, _string, _vector, resolve_urdf
+from qbss_pin.model.cell_description import (
+    _number,
+    _package_dirs,
+    _string,
+    _vector,
+    resolve_urdf,
+    shipped_or_file,
+)
 from qbss_pin.model.motor import DCMotor
 from qbss_pin.model.robot_registry import robot_files
 from qbss_pin.model.spatial_arm import SpatialArm
@@ -253,18 +259,8 @@ def spatial_cell_path(name_or_path: str | Path) -> Path:
     Raises:
         CellDescriptionError: Neither a shipped name nor an existing file.
     """
-    text = str(name_or_path)
-    candidate = Path(text)
-    if text.endswith(".toml") or "/" in text or os.sep in text or candidate.is_file():
-        if not candidate.is_file():
-            raise CellDescriptionError(f"spatial cell file not found: {candidate}")
-        return candidate
-    shipped = shipped_spatial_cells_directory() / f"{text}.toml"
-    if text and shipped.is_file():
-        return shipped
-    raise CellDescriptionError(
-        f"unknown spatial cell {text!r}: not a file, and not one of the shipped spatial cells: "
-        f"{', '.join(shipped_spatial_cells())}"
+    return shipped_or_file(
+        name_or_path, shipped_spatial_cells_directory(), shipped_spatial_cells, "spatial cell"
     )
 
 

@@ -332,7 +332,9 @@ def test_the_stability_tool_gives_the_spatial_internal_wrench_verdicts(tmp_path)
     """
 
     paper = qp.load_scenario("ur5-pair-spatial", ["gains.internal_force_law=paper"])
-    report = qp.stability_report(paper, tmp_path / "paper", controllers=["full-filtered"])
+    report = qp.stability_report(
+        paper, tmp_path / "paper", controllers=["full-filtered"], horizon=0.1
+    )
     verdict = report["controllers"]["full-filtered"]["sampled"]
     motor = qp.build_cell(paper).motors[0]
     rate = paper.simulation.rate
@@ -342,8 +344,17 @@ def test_the_stability_tool_gives_the_spatial_internal_wrench_verdicts(tmp_path)
     assert not verdict["stable"]  # K_I = 100 of (18) sampled at 1 kHz
     assert verdict["largest_stable_k_internal"] == pytest.approx(1.0 / ((1.0 - a) * b), rel=1e-2)
     digital = qp.load_scenario("ur5-pair-spatial")
-    report = qp.stability_report(digital, tmp_path / "digital", controllers=["observer"])
+    assert report["controllers"]["full-filtered"]["adaptation"]["not_found"].startswith(
+        "the internal-wrench loop is unstable"
+    )
+    report = qp.stability_report(
+        digital, tmp_path / "digital", controllers=["observer"], horizon=0.1
+    )
     verdict = report["controllers"]["observer"]["sampled"]
     assert verdict["stable"] and verdict["largest_stable_force_gain_scale"] > 2.0
+    adaptation = report["controllers"]["observer"]["adaptation"]
+    assert adaptation["short_run_horizon_s"] == 0.1 and adaptation["scenario_gain_within_limit"]
+    gain = report["task_input_gain_diagonal"]  # the rotation block answers u several times more
+    assert min(gain[3:]) > 2.0 * max(gain[:3])
     written = json.loads((tmp_path / "digital" / "stability.json").read_text())
     assert written["controllers"]["observer"]["sampled"]["law"] == "digital"

@@ -68,10 +68,11 @@ from qbss_pin.studies.builders import (
     build_controller,
     build_internal_force_law,
     build_plant,
+    build_trajectory,
     initial_plant_state,
     simulation_options,
 )
-from qbss_pin.studies.scenario import CONTROLLERS, Scenario, with_values
+from qbss_pin.studies.scenario import CONTROLLERS, Scenario, with_horizon, with_values
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
@@ -936,6 +937,128 @@ def spatial_largest_stable_force_gain_scale(
     return _log_bisect(stable, low, high, tol, f"spatial digital gain limit at {rate:g} Hz")
 
 
+def spatial_task_input_gain(cell: Any, pose: Any, q: ArrayLike | None = None) -> Array:
+    """``B`` (6 x 6): the steady response of the object's acceleration to the command ``u``.
+
+    The tracking command ``u`` of (11)/(36) goes through (17), ``v = J_e^T G^+ u``, to steady
+    torques ``tau = diag(b_j) v`` (``b_j = K_m / (r R)`` of joint ``j``, the currents settled,
+    the joints at rest) and through the closed chain to ``Vdot = dVdot/dtau tau``
+    (:meth:`~qbss_pin.model.spatial_cell.SpatialCell.torque_sensitivity`, exact). The paper's
+    laws treat ``u`` as the object's acceleration and leave the rest to the approximator; on a
+    real cell ``B`` is far from ``I``, and differently per block: on the UR5 pair the
+    translation axes' gains are 0.3-0.44, the rotation axes' 2.2-8.2, so the same gains on
+    both blocks make the rotation loop 5-20 times faster, which at a robot's rate (one sample
+    of delay, the motors' lag) it does not survive. Scale each block's gains by it.
+
+    Args:
+        cell: A :class:`~qbss_pin.model.spatial_cell.SpatialCell` with motors.
+        pose: Object pose (``pin.SE3`` or 4x4), e.g. the path's at ``t = 0``.
+        q: Joint angles (n,) [rad] closing the chain at ``pose`` (default: ``cell.ik(pose)``).
+
+    Returns:
+        ``dVdot/du`` [m/s^2 or rad/s^2 per unit of ``u``], rows and columns on the task axes
+        (translation, then rotation).
+    """
+    motors = getattr(cell, "motors", None)
+    if motors is None:
+        raise StabilityError("the task input gain is taken through the motors; the cell has none")
+    b = np.array([m.joint_torque_per_ampere / m.resistance for m in motors])
+    q = cell.ik(pose) if q is None else np.asarray(q, dtype=float)
+    dV, _ = cell.torque_sensitivity(pose, q)
+    return dV @ (b[:, None] * (cell.jacobian_ee_in_world(q).T @ cell.grasp_matrix_pinv(pose)))
+
+
+#: Horizon [s] of the short sampled runs that find a spatial loop's adaptation-gain limit.
+SPATIAL_RUN_HORIZON = 0.5
+
+
+def spatial_run_holds(
+    scenario: Scenario,
+    controller_name: str,
+    adaptation_gain: float | None = None,
+    horizon: float = SPATIAL_RUN_HORIZON,
+    current_bound: float = CURRENT_BOUND,
+) -> bool:
+    """A short run of a sampled spatial scenario stays in its linear regime.
+
+    The whole spatial loop (tracking, observer, adaptation and internal-wrench law under the
+    zero-order hold and the delay) at the adaptation gain ``Gamma_sigma^-1``: it holds when
+    the run of ``horizon`` seconds completes and, over its second half, no commanded voltage
+    reaches the plant's limit (without a limit: the peak current stays below
+    ``current_bound`` [A]). Sampled at a robot's rate, an adaptation or tracking loop that is
+    too fast for the rate grows into the voltage limit within tens of milliseconds and then
+    squeezes the object with hundreds of newtons (docs/digital-control.md, "The tracking
+    loop at the robot's rate"); a loop that holds stays far below it. (The one-sample map by
+    finite differences, the planar cells' :func:`largest_stable_sampled_adaptation_gain`, is
+    noise-limited through the spatial plant's IK; short runs are the spatial check.)
+
+    Args:
+        scenario: A spatial scenario (sampled; its regressor's ``T_f`` is kept).
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        adaptation_gain: ``Gamma_sigma^-1`` (default: the scenario's).
+        horizon: Simulated time [s].
+        current_bound: Peak current [A] of a bounded run without a voltage limit.
+    """
+    from qbss_pin.studies.study import simulate_scenario  # the study layer's run
+
+    _check_name(controller_name)
+    if not scenario.spatial or scenario.simulation.mode != "sampled":
+        raise StabilityError(
+            f"spatial_run_holds needs a sampled spatial scenario; {scenario.name!r} is "
+            f"{'spatial' if scenario.spatial else 'planar'} and {scenario.simulation.mode}"
+        )
+    if adaptation_gain is not None:
+        scenario = _set_learning_rate(scenario, controller_name, adaptation_gain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SampledDataWarning)
+        warnings.simplefilter("ignore", GainConditionWarning)
+        result = simulate_scenario(
+            with_horizon(scenario, horizon), controller_name, progress=False, check=False
+        )
+    if not result.completed:
+        return False
+    late = result.t >= 0.5 * horizon
+    limit = scenario.plant.voltage_limit
+    if limit is None:
+        return float(np.max(np.abs(result.currents[late]))) <= current_bound
+    return float(np.max(np.abs(result.voltage_commands[late]))) < limit
+
+
+def spatial_largest_stable_adaptation_gain(
+    scenario: Scenario,
+    controller_name: str,
+    low: float = 10.0,
+    high: float = 1e7,
+    horizon: float = SPATIAL_RUN_HORIZON,
+    tol: float = 0.1,
+) -> float:
+    """Largest adaptation gain ``Gamma_sigma^-1`` whose short sampled spatial run holds.
+
+    Bisection (log scale) on :func:`spatial_run_holds`; the scenario's gains, rate, delay and
+    internal-force law are kept. With the stacked regressor (``|Z|^2 = 3`` at the ends of the
+    horizon) and the rotation axes' larger input gain, this limit at a robot's rate is far
+    below the continuous loop's.
+
+    Args:
+        scenario: A sampled spatial scenario.
+        controller_name: ``full``, ``observer`` or ``full-filtered``.
+        low: Lower end of the bracket (must hold).
+        high: Upper end; returned when it still holds.
+        horizon: Length of each run [s].
+        tol: Relative width of the final bracket.
+
+    Returns:
+        The largest gain found to hold.
+    """
+    return _log_bisect(
+        lambda g: spatial_run_holds(scenario, controller_name, g, horizon),
+        low,
+        high,
+        tol,
+        f"spatial sampled adaptation-gain limit for {controller_name}",
+    )
+
+
 def _gain_grid(low: float, high: float, n: int = 41) -> Array:
     return np.geomspace(low, high, n)
 
@@ -1002,7 +1125,7 @@ def stability_report(
             raise StabilityError(f"{label} = {value!r}: give a finite number > 0")
     out = Path(out_dir)
     if scenario.spatial:
-        return _spatial_stability_report(scenario, out, controllers, rate, delay)
+        return _spatial_stability_report(scenario, out, controllers, rate, delay, horizon)
     sampled_scenario = scenario
     scenario = continuous_twin(scenario)  # the continuous-time questions
     report: dict[str, Any] = {
@@ -1183,15 +1306,18 @@ def _spatial_stability_report(
     controllers: Sequence[str],
     rate: float,
     delay: int | None,
+    horizon: float = SPATIAL_RUN_HORIZON,
 ) -> dict[str, Any]:
     """:func:`stability_report` of a spatial scenario: what is analysed on six axes.
 
-    Per controller: the proof conditions its gains break (both blocks), and the sampled-data
+    Per controller: the proof conditions its gains break (both blocks), the sampled-data
     verdict of its internal-wrench loop (:func:`spatial_sampled_verdict`) at the scenario's
-    rate and delay (a sampled scenario) or at ``rate`` and ``delay`` (a continuous one). The
-    frozen-time eigenvalues and the adaptation-gain limits are of the planar loop only (the
-    whole spatial loop's Jacobian is noise-limited through the plant's IK); the report says so.
-    Writes ``stability.json``.
+    rate and delay (a sampled scenario) or at ``rate`` and ``delay`` (a continuous one), and,
+    for a sampled scenario, the whole loop's adaptation-gain limit by short runs of
+    ``min(horizon, SPATIAL_RUN_HORIZON)`` seconds
+    (:func:`spatial_largest_stable_adaptation_gain`) beside the scenario's gain. The
+    frozen-time eigenvalues are of the planar loop only (the whole spatial loop's Jacobian is
+    noise-limited through the plant's IK); the report says so. Writes ``stability.json``.
     """
     cell = build_cell(scenario)
     sim = scenario.simulation
@@ -1204,9 +1330,14 @@ def _spatial_stability_report(
         "mode": sim.mode,
         "rate": at_rate,
         "delay": at_delay,
-        "not_analysed": "frozen-time eigenvalues and adaptation-gain limits (planar cells only)",
+        "not_analysed": "frozen-time eigenvalues (planar cells only)"
+        + ("" if sampled else "; adaptation-gain limits (sampled spatial scenarios only)"),
         "controllers": {},
     }
+    run_horizon = min(float(horizon), SPATIAL_RUN_HORIZON)
+    if cell.motors is not None:
+        gain = np.diag(spatial_task_input_gain(cell, _start_pose(scenario)))
+        report["task_input_gain_diagonal"] = gain.tolist()
     for name in controllers:
         _check_name(name)
         with warnings.catch_warnings():
@@ -1217,9 +1348,43 @@ def _spatial_stability_report(
         ]
         verdict = spatial_sampled_verdict(controller, at_rate, at_delay)
         report["controllers"][name] = {"proof_conditions_broken": broken, "sampled": verdict}
+        if sampled:
+            report["controllers"][name]["adaptation"] = _spatial_adaptation_entry(
+                scenario, name, verdict, run_horizon
+            )
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "stability.json", json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _start_pose(scenario: Scenario) -> Any:
+    """The desired pose of a spatial scenario's path at ``t = 0``."""
+    return pose_placement(build_trajectory(scenario).evaluate(0.0)[0])
+
+
+def _spatial_adaptation_entry(
+    scenario: Scenario, name: str, verdict: dict[str, Any], horizon: float
+) -> dict[str, Any]:
+    """The report's adaptation-gain limit of a sampled spatial loop, or why there is none."""
+    entry: dict[str, Any] = {
+        "scenario_gain": scenario_adaptation_gain(scenario, name),
+        "sampled_adaptation_gain_limit": None,
+        "short_run_horizon_s": horizon,
+        "scenario_gain_within_limit": None,
+    }
+    if not verdict["stable"]:
+        entry["not_found"] = (
+            "the internal-wrench loop is unstable at this rate and delay: no adaptation gain holds"
+        )
+        return entry
+    try:
+        limit = spatial_largest_stable_adaptation_gain(scenario, name, horizon=horizon)
+    except StabilityError as exc:
+        entry["not_found"] = str(exc)
+        return entry
+    entry["sampled_adaptation_gain_limit"] = limit
+    entry["scenario_gain_within_limit"] = bool(entry["scenario_gain"] <= limit)
+    return entry
 
 
 def _print_spatial_report(report: dict[str, Any]) -> None:
@@ -1228,6 +1393,13 @@ def _print_spatial_report(report: dict[str, Any]) -> None:
         f"at {report['rate']:g} Hz with {report['delay']} sample(s) of delay (not analysed on "
         f"six axes: {report['not_analysed']})"
     )
+    gain = report.get("task_input_gain_diagonal")
+    if gain is not None:
+        print(
+            f"  task input gain du -> dVdot (steady, at the path's start): translation "
+            f"{min(gain[:3]):.3g}-{max(gain[:3]):.3g}, rotation {min(gain[3:]):.3g}-"
+            f"{max(gain[3:]):.3g} (scale each block's gains by it)"
+        )
     for name, c in report["controllers"].items():
         v = c["sampled"]
         margin = (
@@ -1240,6 +1412,16 @@ def _print_spatial_report(report: dict[str, Any]) -> None:
             f"  {name}: {v['law']} law {verdict} (spectral radius {v['spectral_radius']:.3f}, "
             f"growth {v['growth_rate']:+.3g} 1/s), {margin}"
         )
+        adaptation = c.get("adaptation")
+        if adaptation is not None and adaptation["sampled_adaptation_gain_limit"] is None:
+            print(f"    adaptation-gain limit not found: {adaptation['not_found']}")
+        elif adaptation is not None:
+            within = "within" if adaptation["scenario_gain_within_limit"] else "ABOVE"
+            print(
+                f"    adaptation gain 1/Gamma_sigma {adaptation['scenario_gain']:.4g}: {within} "
+                f"the sampled loop's limit {adaptation['sampled_adaptation_gain_limit']:.4g} "
+                f"(short runs of {adaptation['short_run_horizon_s']:g} s)"
+            )
         for broken in c["proof_conditions_broken"]:
             print(f"    breaks the proof's condition {broken}")
 

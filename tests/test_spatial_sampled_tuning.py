@@ -78,5 +78,6 @@ def test_the_short_run_adaptation_limit_predicts_a_longer_runs_internal_wrench()
 
 
 def test_spatial_run_holds_refuses_a_planar_or_continuous_scenario():
-    with pytest.raises(qp.QbssPinError, match="needs a sampled spatial scenario; 'paper' is planar"):
+    message = "needs a sampled spatial scenario; 'paper' is planar"
+    with pytest.raises(qp.QbssPinError, match=message):
         spatial_run_holds(qp.load_scenario("paper"), "full")

@@ -107,6 +107,7 @@ def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) ->
         ``{"row": {column: text}, "wall_time_s": float, "worker": "host:pid"}``.
     """
     from qbss_pin.model.cell_description import load_cell_description
+    from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
     from qbss_pin.studies.metrics import run_metrics
     from qbss_pin.studies.scenario import with_values
     from qbss_pin.studies.study import run_controller
@@ -137,7 +138,8 @@ def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) ->
             plant_cell = None
             if cell_values:
                 variation = CellVariation.from_values(cell_values, seed=task.seed_key)
-                plant_cell = variation.build(load_cell_description(scenario.cell))
+                load = load_spatial_cell_description if scenario.spatial else load_cell_description
+                plant_cell = variation.build(load(scenario.cell))
             result = run_controller(
                 scenario, task.controller, progress=False, plant_cell=plant_cell
             )

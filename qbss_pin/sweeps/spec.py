@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from qbss_pin.errors import ParameterError, QbssPinError
-from qbss_pin.studies.metrics import METRIC_KEYS
+from qbss_pin.studies.metrics import METRIC_KEYS, SPATIAL_METRIC_KEYS
 from qbss_pin.studies.scenario import (
     CONTROLLERS,
     Scenario,
@@ -106,13 +106,24 @@ SWEEP_METRICS: tuple[str, ...] = tuple(
         "joints_within_limits",
         "joint_limit_violation",
     }
-)
+) + tuple(SPATIAL_METRIC_KEYS)
+#: The metrics of :data:`SWEEP_METRICS` that only a spatial run has (rotation error [rad],
+#: internal moment [N m], the path's extent [m]): a sweep on a planar scenario refuses them.
+SPATIAL_SWEEP_METRICS: tuple[str, ...] = tuple(SPATIAL_METRIC_KEYS)
+_PLANAR_SWEEP_METRICS = tuple(m for m in SWEEP_METRICS if m not in SPATIAL_SWEEP_METRICS)
 #: Recorded when the file has no ``metrics`` list.
 DEFAULT_METRICS: tuple[str, ...] = (
     "rms_position_error_last_half_m",
     "max_position_error_m",
     "peak_voltage_after_1s_V",
     "rms_internal_force_error_N",
+)
+#: Recorded when the file has no ``metrics`` list and its scenario is spatial: the planar
+#: defaults and the rotation error [rad] and internal moment [N m] of the six task axes.
+DEFAULT_SPATIAL_METRICS: tuple[str, ...] = (
+    *DEFAULT_METRICS,
+    "rms_rotation_error_last_half_rad",
+    "rms_internal_moment_error_Nm",
 )
 #: The metric the success criterion reads (always recorded).
 TRACKING_METRIC = "rms_position_error_last_half_m"
@@ -458,7 +469,8 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
     controllers = _controllers(table.get("controllers", list(CONTROLLERS)), where)
     seed = _integer(table, "seed", where, 0, minimum=0)
     samples = _integer(table, "samples", where, 1, minimum=1)
-    metrics = _metrics(table.get("metrics", list(DEFAULT_METRICS)), where)
+    defaults = DEFAULT_SPATIAL_METRICS if scenario.spatial else DEFAULT_METRICS
+    metrics = _metrics(table.get("metrics", list(defaults)), where, scenario)
     bound = table.get("tracking_bound", 0.02)
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0:
         raise SweepError(f"{where}: tracking_bound = {bound!r} must be a number > 0 [m]")
@@ -659,20 +671,27 @@ def _controllers(value: Any, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _metrics(value: Any, where: str) -> tuple[str, ...]:
+def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(m, str) for m in value):
         raise SweepError(f"{where}: metrics = {value!r} must be a list of metric names")
+    valid = SWEEP_METRICS if scenario.spatial else _PLANAR_SWEEP_METRICS
     for m in value:
-        if m not in SWEEP_METRICS:
+        if m in SPATIAL_SWEEP_METRICS and not scenario.spatial:
             raise SweepError(
-                f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(SWEEP_METRICS)}"
+                f"{where}: metrics: {m!r} is a metric of spatial runs (six task axes); the "
+                f"scenario's cell {scenario.cell!r} is planar (its rotation error is "
+                "rms_orientation_error_last_half_rad); a spatial scenario: ur5-pair-spatial, "
+                "panda-pair-spatial or a file naming a spatial cell"
             )
+        if m not in valid:
+            raise SweepError(f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(valid)}")
     ordered = [TRACKING_METRIC] + [m for m in value if m != TRACKING_METRIC]
     return tuple(dict.fromkeys(ordered))
 
 
 __all__ = [
-    "DEFAULT_METRICS", "DISTRIBUTIONS", "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
+    "DEFAULT_METRICS", "DEFAULT_SPATIAL_METRICS", "DISTRIBUTIONS", "SPATIAL_SWEEP_METRICS",
+    "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
     "RunTask", "SweepError", "SweepSpec", "SweepWarning", "load_sweep", "shipped_sweeps",
     "sweep_from_text", "sweep_path",
 ]  # fmt: skip

@@ -1,19 +1,23 @@
 """Perturbed copies of a cell: the true plant of a robustness study, the model left nominal.
 
 A sweep varies what the controller does not know: the object mass, the arms' link masses
-and lengths, the spread of the six motors' resistance, inductance and torque constant.
+and lengths, the spread of the motors' resistance, inductance and torque constant.
 :class:`CellVariation` holds those values and builds the perturbed
-:class:`~qbss_pin.model.cooperative_cell.CooperativeCell` from a cell description; the sweep gives
-it to the plant only, the controller keeps the nominal cell (its kinematic and motor model).
+:class:`~qbss_pin.model.cooperative_cell.CooperativeCell` from a planar cell description, or
+the perturbed :class:`~qbss_pin.model.spatial_cell.SpatialCell` from a spatial one; the sweep
+gives it to the plant only, the controller keeps the nominal cell (its kinematic and motor
+model).
 
-- ``object_mass`` [kg] replaces ``m_o``; ``I_zz`` scales with it (same radius of gyration).
+- ``object_mass`` [kg] replaces ``m_o``; ``I_zz`` (a spatial object: its 3x3 inertia) scales
+  with it (same radius of gyration).
 - ``link_mass_scale`` multiplies every link mass and inertia of both URDFs.
 - ``link_length_scale`` scales every length of both URDFs (joint and inertial origins, the
   end-effector frame, visual and collision geometry) about each link's own frame, with the
   inertias scaled by the square: the arms stay geometrically similar, the bases, grasp
   offsets and the path do not move (a long scale can make the path unreachable, which the
   workspace check reports).
-- ``*_spread`` is a relative half-width ``s`` in [0, 1): motor ``k`` gets ``R (1 + s u_k)``
+- ``*_spread`` is a relative half-width ``s`` in [0, 1): motor ``k`` (of six on a planar
+  cell, of every joint's on a spatial one) gets ``R (1 + s u_k)``
   with ``u_k`` uniform on [-1, 1), one independent draw per motor and per parameter from the
   run's seed. The torque-constant factor also multiplies the back-EMF constant (in SI units
   they are one physical constant).
@@ -24,13 +28,14 @@ from __future__ import annotations
 import math
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qbss_pin.errors import ParameterError
+from qbss_pin.errors import CellDescriptionError, ModelError, ParameterError
 from qbss_pin.model.motor import DCMotor
 
 #: Cell parameters a sweep can vary (``cell.NAME`` in a sweep file): name -> (unit, rule).
@@ -106,10 +111,25 @@ class CellVariation:
 
     def motors(self, nominal: DCMotor) -> list[DCMotor]:
         """The six motors (arm-major): ``nominal`` with this variation's spread factors."""
+        return self.spread_motors([nominal] * 6)
+
+    def spread_motors(self, nominals: Sequence[DCMotor]) -> list[DCMotor]:
+        """One motor per joint (arm-major): each nominal motor with its own spread factors.
+
+        Motor ``k`` gets ``R_k (1 + s u_k)`` (and the same for ``L``, ``K_m`` = ``K_b``), with
+        one draw ``u_k`` uniform on [-1, 1) per motor and per parameter from :attr:`seed`,
+        drawn in a fixed order (all resistance factors, then inductance, then torque constant),
+        so six nominal motors give the factors of :meth:`motors`.
+
+        Args:
+            nominals: The nominal motor of every joint (6 on a planar cell, ``n`` on a spatial
+                one, where an arm may override the motor of a joint).
+        """
+        n = len(nominals)
         rng = np.random.default_rng(np.random.SeedSequence(list(self.seed)))
-        factors = {name: rng.uniform(-1.0, 1.0, 6) for name in _SPREAD_FIELDS}  # fixed order
+        factors = {name: rng.uniform(-1.0, 1.0, n) for name in _SPREAD_FIELDS}  # fixed order
         motors = []
-        for k in range(6):
+        for k, nominal in enumerate(nominals):
             changes: dict[str, float] = {}
             for name, motor_fields in _SPREAD_FIELDS.items():
                 spread = getattr(self, name)
@@ -120,15 +140,24 @@ class CellVariation:
         return motors
 
     def build(self, description: Any, motors: bool = True) -> Any:
-        """The perturbed :class:`~qbss_pin.model.cooperative_cell.CooperativeCell` of a description.
+        """The perturbed cell of a planar or a spatial cell description.
 
         Args:
-            description: A :class:`~qbss_pin.model.cell_description.CellDescription`.
+            description: A :class:`~qbss_pin.model.cell_description.CellDescription` (gives a
+                :class:`~qbss_pin.model.cooperative_cell.CooperativeCell`) or a
+                :class:`~qbss_pin.model.spatial_cell_description.SpatialCellDescription`
+                (gives a :class:`~qbss_pin.model.spatial_cell.SpatialCell`, see
+                :meth:`build_spatial`).
             motors: Include the motors (with their spread).
 
         Raises:
-            ModelError: A scaled URDF is no longer a valid planar 3R arm.
+            ModelError: A scaled URDF is no longer a valid planar 3R arm (planar cell), or
+                cannot be loaded.
         """
+        from qbss_pin.model.spatial_cell_description import SpatialCellDescription
+
+        if isinstance(description, SpatialCellDescription):
+            return self.build_spatial(description, motors)
         obj = description.rigid_object
         if self.object_mass is not None:
             ratio = self.object_mass / obj.mass
@@ -152,6 +181,72 @@ class CellVariation:
             return description.assemble(
                 arms, motors=self.motors(description.motor) if motors else None, rigid_object=obj
             )
+
+    def build_spatial(self, description: Any, motors: bool = True) -> Any:
+        """The perturbed :class:`~qbss_pin.model.spatial_cell.SpatialCell` of a description.
+
+        The same perturbations as the planar cell's: ``object_mass`` replaces ``m_o`` and
+        scales the 3x3 inertia with it (same radii of gyration); the URDF scales act on every
+        link of both arms' URDFs (:func:`scaled_urdf`), the bases, grasps and nominal pose
+        unchanged; the spreads give every joint's motor (``n`` of them, each arm's per-joint
+        overrides kept as the nominal) its own factors (:meth:`spread_motors`). An arm given
+        by a registry name is loaded from its scaled URDF file, with the registry's
+        end-effector frame and ``package://`` folders (a registry robot whose placements are
+        snapped to right angles, such as the xArm7, is then loaded unsnapped).
+
+        Args:
+            description: A
+                :class:`~qbss_pin.model.spatial_cell_description.SpatialCellDescription`.
+            motors: Include the motors (with their spread).
+
+        Raises:
+            CellDescriptionError: A scaled arm cannot be built (names the arm).
+        """
+        from qbss_pin.model.robot_registry import robot_files
+        from qbss_pin.model.spatial_cell import SpatialCell
+
+        obj = description.rigid_object
+        if self.object_mass is not None:
+            ratio = self.object_mass / obj.mass
+            inertia = tuple(tuple(ratio * float(v) for v in row) for row in obj.inertia)
+            obj = replace(obj, mass=self.object_mass, inertia=inertia)
+        arms = description.arms
+        with tempfile.TemporaryDirectory(prefix="qbss_pin_cell_") as tmp:
+            if self.link_mass_scale is not None or self.link_length_scale is not None:
+                scaled = []
+                for i, arm in enumerate(arms):
+                    changes: dict[str, Any] = {}
+                    if arm.robot is not None:  # the file of a registry name
+                        files = robot_files(arm.robot)
+                        changes = {
+                            "robot": None,
+                            "ee_frame": arm.ee_frame or files.ee_frame,
+                            "package_dirs": (*arm.package_dirs, *files.package_dirs),
+                        }
+                    path = Path(tmp) / f"arm{i + 1}_{Path(arm.urdf_path).name}"
+                    path.write_text(
+                        scaled_urdf(
+                            Path(arm.urdf_path).read_text(encoding="utf-8"),
+                            mass_scale=self.link_mass_scale or 1.0,
+                            length_scale=self.link_length_scale or 1.0,
+                        ),
+                        encoding="utf-8",
+                    )
+                    scaled.append(replace(arm, urdf_path=path, **changes))
+                arms = (scaled[0], scaled[1])
+            perturbed = replace(description, arms=arms, rigid_object=obj)
+            built = perturbed.build_arms()  # reads the URDFs while they exist
+        try:
+            return SpatialCell(
+                built,
+                obj,
+                (arms[0].grasp, arms[1].grasp),
+                motors=self.spread_motors(perturbed.motors_per_joint(built)) if motors else None,
+                gravity=description.gravity,
+                self_motion_joints=(arms[0].self_motion_joint, arms[1].self_motion_joint),
+            )
+        except (ModelError, ParameterError) as exc:
+            raise CellDescriptionError(f"cell {description.source} (perturbed): {exc}") from exc
 
     @classmethod
     def from_values(cls, values: dict[str, float], seed: tuple[int, ...]) -> CellVariation:

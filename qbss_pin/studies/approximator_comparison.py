@@ -6,8 +6,11 @@ controller) and measures, per run:
 - ``rms_position_error_last_half_m``: RMS of the position-error norm over the last half of
   the horizon [m] (:func:`~qbss_pin.studies.metrics.run_metrics`);
 - ``peak_voltage_after_1s_V``: largest motor voltage after the first second [V];
-- ``regressor_size``: length of ``Z_sigma``, ``3 n_terms``;
-- ``weights_adapted``: entries of ``W_hat``, ``3 n_terms x 3``;
+- ``regressor_size``: length of ``Z_sigma``, ``3 n_terms`` (``6 n_terms`` on a spatial cell:
+  the basis on the three translation and the three rotation errors);
+- ``weights_adapted``: entries of ``W_hat``, ``3 n_terms x 3`` (spatial: ``6 n_terms x 6``);
+- ``rms_rotation_error_last_half_rad`` (spatial scenarios only): RMS rotation angle over the
+  last half [rad];
 - ``eval_time_us``: mean wall time of one ``controller.evaluate`` call [us], by ``timeit``
   in this process on a fixed measurement, at changing times so that the regressor cache
   never hits (the basis is evaluated on every call); ``basis_eval_time_us``: the same for
@@ -135,11 +138,12 @@ def _measure_run(scenario: Scenario, controller_name: str) -> tuple[dict[str, An
     m = run_metrics(result)
     eval_s, basis_s = _time_evaluation(scenario, controller_name)
     n_terms = int(approximator_from_settings(scenario.approximator).n_terms)
+    axes = 6 if scenario.spatial else 3  # task axes: (x, y, phi), or six on a spatial cell
     row = {
         "controller": controller_name,
         "terms_per_axis": n_terms,
-        "regressor_size": 3 * n_terms,
-        "weights_adapted": 3 * n_terms * 3,
+        "regressor_size": axes * n_terms,
+        "weights_adapted": axes * n_terms * axes,
         "rms_position_error_last_half_m": _finite(m["rms_position_error_last_half_m"]),
         "peak_voltage_after_1s_V": _finite(m["peak_voltage_after_1s_V"]),
         "diverged": bool(m["diverged"]),
@@ -148,6 +152,8 @@ def _measure_run(scenario: Scenario, controller_name: str) -> tuple[dict[str, An
         "eval_time_us": eval_s * 1e6,
         "basis_eval_time_us": basis_s * 1e6,
     }
+    if scenario.spatial:  # the rotation error of the six task axes [rad]
+        row["rms_rotation_error_last_half_rad"] = _finite(m["rms_rotation_error_last_half_rad"])
     return row, result
 
 
@@ -219,7 +225,7 @@ def compare_approximators(
         ('N=4, p=0, alpha=0, beta=0, q=0.9', 2.0)
     """
     from qbss_pin.studies.builders import build_cell
-    from qbss_pin.studies.workspace_check import check_workspace
+    from qbss_pin.studies.study import check_scenario_workspace
 
     for c in controllers:
         if c not in CONTROLLERS:
@@ -237,7 +243,7 @@ def compare_approximators(
     if out is not None:
         out = Path(out)
         _check_out(out, ("approximators.md", "approximators.json"), force)
-    check_workspace(scenario, build_cell(scenario))
+    check_scenario_workspace(scenario, build_cell(scenario))
     rows: list[dict[str, Any]] = []
     for name, _size, variant in variants:
         basis = approximator_from_settings(variant.approximator)
@@ -290,19 +296,25 @@ def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
 
 
 def comparison_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The comparison rows as a Markdown table."""
+    """The comparison rows as a Markdown table (with a rotation column for spatial rows)."""
+    rotation = any("rms_rotation_error_last_half_rad" in r for r in rows)
     lines = [
-        "| approximator | terms/axis | controller | RMS error last half [mm] | peak voltage "
-        "after 1 s [V] | regressor size | weights adapted | eval time [us] | basis eval "
-        "[us] | cond(Gram) | learning-rate scale | diverged |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| approximator | terms/axis | controller | RMS error last half [mm] | "
+        + ("RMS rotation error last half [deg] | " if rotation else "")
+        + "peak voltage after 1 s [V] | regressor size | weights adapted | eval time [us] | "
+        "basis eval [us] | cond(Gram) | learning-rate scale | diverged |",
+        "|---|---:|---|---:|"
+        + ("---:|" if rotation else "")
+        + "---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         diverged = f"yes, at {_fmt(r['diverged_at_s'], 1, '.2f')} s" if r["diverged"] else "no"
+        angle = r.get("rms_rotation_error_last_half_rad")
         lines.append(
             f"| {r['approximator']} | {r['terms_per_axis']} | {r['controller']} | "
             f"{_fmt(r['rms_position_error_last_half_m'], 1e3)} | "
-            f"{_fmt(r['peak_voltage_after_1s_V'], 1, '.1f')} | {r['regressor_size']} | "
+            + (f"{_fmt(angle, 180.0 / math.pi, '.3f')} | " if rotation else "")
+            + f"{_fmt(r['peak_voltage_after_1s_V'], 1, '.1f')} | {r['regressor_size']} | "
             f"{r['weights_adapted']} | {r['eval_time_us']:.1f} | "
             f"{r['basis_eval_time_us']:.1f} | {_fmt(r['gram_condition_number'], 1, '.3g')} | "
             f"{r.get('learning_rate_scale', 1.0):.3g} | {diverged} |"
@@ -407,13 +419,20 @@ def _run_gram(result: Any, scenario: Scenario) -> np.ndarray:
     """``mean_t xi xi^T`` of the x-axis block of ``Z`` over the recorded samples.
 
     One axis block (n_terms x n_terms): with the time input the three blocks of ``Z`` are the
-    same basis, so the full 3 n_terms Gram matrix is singular by construction.
+    same basis, so the full 3 n_terms Gram matrix is singular by construction. On a spatial
+    run the block is evaluated on the translation error (the rotation blocks are the same
+    basis).
     """
     from qbss_pin.studies.builders import build_regressor
 
+    from qbss_pin.studies.metrics import spatial_pose_error
+
     regressor = build_regressor(scenario)
     t = np.asarray(result.t, dtype=float)
-    error = np.asarray(result.x_o, dtype=float) - np.asarray(result.x_d, dtype=float)
+    if scenario.spatial:  # the translation block of [p - p_d; log3(R R_d^T)] [m]
+        error = spatial_pose_error(result)[:, :3]
+    else:
+        error = np.asarray(result.x_o, dtype=float) - np.asarray(result.x_d, dtype=float)
     keep = np.all(np.isfinite(error), axis=1)
     Z = np.array(
         [regressor.evaluate(float(ti), ei, np.zeros(3))[0] for ti, ei in zip(t[keep], error[keep],
@@ -461,7 +480,7 @@ def qbss_parameter_study(
         ComparisonOutputExistsError: The files exist and ``force`` is false.
     """
     from qbss_pin.studies.builders import build_cell
-    from qbss_pin.studies.workspace_check import check_workspace
+    from qbss_pin.studies.study import check_scenario_workspace
 
     if controller not in CONTROLLERS:
         raise ParameterError(
@@ -477,7 +496,7 @@ def qbss_parameter_study(
     if out is not None:
         out = Path(out)
         _check_out(out, ("qbss_parameters.md", "qbss_parameters.json"), force)
-    check_workspace(scenario, build_cell(scenario))
+    check_scenario_workspace(scenario, build_cell(scenario))
     rows = []
     for q, N, p, variant in variants:
         basis = approximator_from_settings(variant.approximator)

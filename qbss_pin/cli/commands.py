@@ -65,9 +65,80 @@ def _print_cell_report(report: dict[str, object], cell_name: str = "default") ->
     print(f"  holding currents = {np.array(report['holding_currents_A'])}  [A]")
 
 
+def _spatial_cell_report(pose: Sequence[float] | None, cell_name: str) -> dict[str, object]:
+    """Object-space quantities of a spatial cell at ``pose`` (default: its nominal pose).
+
+    Args:
+        pose: ``(x, y, z, roll, pitch, yaw)`` [m, rad] of the object frame (URDF's rpy,
+            ``R = Rz(yaw) Ry(pitch) Rx(roll)``, as in the cell files), or ``None``.
+        cell_name: A shipped spatial cell name or a spatial cell file.
+    """
+    import pinocchio as pin
+
+    from qbss_pin.model.spatial_cell_description import (
+        load_spatial_cell_description,
+        placement_from_xyz_rpy,
+    )
+
+    description = load_spatial_cell_description(cell_name)
+    cell = description.build()
+    if pose is None:
+        placement = description.nominal_pose
+    else:
+        placement = placement_from_xyz_rpy(pose[:3], pose[3:])
+    rpy = pin.rpy.matrixToRpy(placement.rotation)
+    q = cell.ik(placement)
+    M_c, C_c, G_c, _ = cell.object_space_dynamics(placement, np.zeros(cell.n_task), q)
+    tau = cell.holding_torques(placement, q)
+    return {
+        "object_pose_xyz_rpy_m_rad": [*placement.translation.tolist(), *rpy.tolist()],
+        "joint_names": [name for arm in cell.arms for name in arm.joint_names],
+        "joint_angles_rad": q.tolist(),
+        "closure_residual": cell.closure_residual(q, placement),
+        "jacobian_condition_numbers": [float(np.linalg.cond(J)) for J in cell.arm_jacobians(q)],
+        "M_c": M_c.tolist(),
+        "C_c_at_rest": C_c.tolist(),
+        "G_c_N_Nm": G_c.tolist(),
+        "holding_torques_Nm": tau.tolist(),
+        "holding_currents_A": [
+            t / m.joint_torque_per_ampere for t, m in zip(tau, cell.motors or (), strict=False)
+        ],
+    }
+
+
+def _print_spatial_cell_report(report: dict[str, object], cell_name: str) -> None:
+    np.set_printoptions(precision=5, suppress=True, linewidth=100)
+    pose = np.array(report["object_pose_xyz_rpy_m_rad"])
+    print(f"Spatial cell {cell_name!r} at object pose {pose.tolist()}")
+    print(f"  p, rpy = {pose[:3]}, {pose[3:]}  [m, rad]")
+    print(f"  q     = {np.array(report['joint_angles_rad'])}  [rad]")
+    print(f"  loop-closure residual = {report['closure_residual']:.2e}  [m or rad]")
+    print(f"  cond(J_1), cond(J_2)  = {np.array(report['jacobian_condition_numbers'])}")
+    print("  M_c [kg, kg m, kg m^2] (v_x, v_y, v_z, w_x, w_y, w_z) =")
+    print("   ", str(np.array(report["M_c"])).replace("\n", "\n    "))
+    print(f"  G_c   = {np.array(report['G_c_N_Nm'])}  [N, N, N, N m, N m, N m]")
+    print(f"  holding torques  = {np.array(report['holding_torques_Nm'])}  [N m]")
+    print(f"  holding currents = {np.array(report['holding_currents_A'])}  [A]")
+
+
 def _cmd_cell(args: argparse.Namespace) -> int:
-    report = _cell_report(args.pose, args.cell)
-    _print_cell_report(report, args.cell)
+    from qbss_pin.errors import ParameterError
+    from qbss_pin.studies.scenario import cell_kind
+
+    spatial = cell_kind(args.cell) == "spatial"
+    n, layout = (6, "X Y Z ROLL PITCH YAW [m, rad]") if spatial else (3, "X Y PHI [m, m, rad]")
+    if args.pose is not None and len(args.pose) != n:
+        kind = "spatial" if spatial else "planar"
+        raise ParameterError(
+            f"--pose takes {n} numbers on the {kind} cell {args.cell!r}: {layout}; got "
+            f"{len(args.pose)} ({' '.join(f'{v:g}' for v in args.pose)})"
+        )
+    if spatial:
+        report = _spatial_cell_report(args.pose, args.cell)
+        _print_spatial_cell_report(report, args.cell)
+    else:
+        report = _cell_report(PAPER_INITIAL_POSE if args.pose is None else args.pose, args.cell)
+        _print_cell_report(report, args.cell)
     if args.out:
         path = write_text_atomic(Path(args.out), json.dumps(report, indent=2) + "\n")
         print(f"wrote {path}")
@@ -370,15 +441,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cell.add_argument(
         "--pose",
-        nargs=3,
+        nargs="+",
         type=float,
-        default=PAPER_INITIAL_POSE,
-        metavar=("X", "Y", "PHI"),
-        help="object pose [m m rad] (default: the paper study's initial pose)",
+        default=None,
+        metavar="V",
+        help="object pose: X Y PHI [m m rad] on a planar cell (default: the paper study's "
+        "initial pose), X Y Z ROLL PITCH YAW [m, rad] on a spatial cell (default: its "
+        "nominal pose)",
     )
     cell.add_argument("--out", help="also write the numbers to this JSON file")
     cell.add_argument(
-        "--cell", default="default", help="shipped cell name or cell .toml path (default: default)"
+        "--cell",
+        default="default",
+        help="shipped cell name or cell .toml path, planar or spatial (default: default)",
     )
     cell.set_defaults(func=_cmd_cell)
 

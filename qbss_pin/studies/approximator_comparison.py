@@ -424,7 +424,6 @@ def _run_gram(result: Any, scenario: Scenario) -> np.ndarray:
     basis).
     """
     from qbss_pin.studies.builders import build_regressor
-
     from qbss_pin.studies.metrics import spatial_pose_error
 
     regressor = build_regressor(scenario)

@@ -679,9 +679,9 @@ def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
         if m in SPATIAL_SWEEP_METRICS and not scenario.spatial:
             raise SweepError(
                 f"{where}: metrics: {m!r} is a metric of spatial runs (six task axes); the "
-                f"scenario's cell {scenario.cell!r} is planar (its rotation error is "
-                "rms_orientation_error_last_half_rad); a spatial scenario: ur5-pair-spatial, "
-                "panda-pair-spatial or a file naming a spatial cell"
+                f"scenario {scenario.name!r} (cell {scenario.cell!r}) is planar (its "
+                "orientation error is rms_orientation_error_last_half_rad); a spatial "
+                "scenario: ur5-pair-spatial, panda-pair-spatial or a file naming a spatial cell"
             )
         if m not in valid:
             raise SweepError(f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(valid)}")

@@ -29,6 +29,7 @@ from hypothesis import strategies as st
 
 import qbss_pin as qp
 from qbss_pin.cli import resident_client
+from qbss_pin.sweeps.table import read_rows
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork on Linux")
 
@@ -129,6 +130,40 @@ def test_a_served_study_is_the_study_run_on_its_own(server, tmp_path):
         for run in m.values():
             run.pop("wall_time_s")
     assert metrics[0] == metrics[1]
+
+
+def test_a_served_spatial_run_and_sweep_are_those_run_on_their_own(server, tmp_path):
+    """A spatial scenario (issue 27) through the server: the same run bit for bit as on its
+    own; a served sweep of it records the run's spatial metrics; a spatial metric on a planar
+    sweep is refused (exit 2)."""
+    study = ["run", "ur5-pair-spatial", "--controller", "observer", "--outputs", "results",
+             "--set", "simulation.horizon=0.02", "--no-progress", "--out"]  # fmt: skip
+    served = _cli(server.env, *study, str(tmp_path / "served"))
+    server.wait_for(r"qbss-pin serve: run ur5-pair-spatial")
+    own = _cli(server.env, *study, str(tmp_path / "own"), own=True)
+    assert served.returncode == own.returncode == 0, served.stderr + own.stderr
+    a, b = (qp.load_result(tmp_path / way / "observer" / "result.npz") for way in ("served", "own"))
+    assert a.x_o.shape[1] == 7  # a spatial pose [p, quaternion]
+    for field in ("t", "x_o", "q", "voltages", "F_I", "controller_states"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    spec = tmp_path / "spatial.toml"  # one run: the same as the one above
+    spec.write_text(
+        'scenario = "ur5-pair-spatial"\ncontrollers = ["observer"]\nmetrics = '
+        '["rms_rotation_error_last_half_rad", "rms_internal_moment_error_Nm"]\n'
+        '[set]\n"simulation.horizon" = 0.02\n'
+    )
+    done = _cli(server.env, "sweep", str(spec), "--out", str(tmp_path / "sweep"), "--no-summary",
+                "--no-progress")  # fmt: skip
+    server.wait_for(r"qbss-pin serve: sweep ")
+    assert done.returncode == 0, done.stderr
+    (row,) = read_rows(tmp_path / "sweep" / "results.csv")
+    measured = qp.run_metrics(a)
+    for name in ("rms_position_error_last_half_m", "rms_rotation_error_last_half_rad",
+                 "rms_internal_moment_error_Nm"):  # fmt: skip
+        assert float(row[name]) == measured[name], name
+    spec.write_text('scenario = "paper"\nmetrics = ["rms_internal_moment_error_Nm"]\n')
+    refused = _cli(server.env, "sweep", str(spec))
+    assert refused.returncode == 2 and "is a metric of spatial runs" in refused.stderr
 
 
 def test_exit_statuses_and_messages_are_those_of_the_command(server):

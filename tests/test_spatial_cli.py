@@ -200,3 +200,26 @@ def test_cell_command_reports_a_spatial_cell(tmp_path, capsys):
     assert "--pose takes 6 numbers on the spatial cell" in capsys.readouterr().err
     assert main(["cell", "--pose", "0", "1.65", "0", "0"]) == 2
     assert "--pose takes 3 numbers on the planar cell" in capsys.readouterr().err
+
+
+def test_a_rotation_bound_adds_the_rotation_error_to_the_success_criterion(sweep, tmp_path):
+    from qbss_pin.sweeps.runner import execute_run
+    from qbss_pin.sweeps.spec import ROTATION_METRIC
+
+    spec, _, _, rows = sweep
+    text = SPEC.replace("tracking_bound = 0.05", "tracking_bound = 0.05\nrotation_bound = 0.01")
+    bounded = sweep_from_text(text, "bounded.toml")
+    assert bounded.rotation_bound == 0.01 and bounded.metrics[-1] == ROTATION_METRIC
+    assert bounded.fingerprint() != spec.fingerprint()
+    assert sweep_from_text(SPEC, "again.toml").fingerprint() == spec.fingerprint()
+    task = bounded.tasks()[0]  # the nominal run of the fixture: position within 0.05 m
+    angle = parse_float(rows[0]["rms_rotation_error_last_half_rad"])  # [rad]
+    assert 0.0 < angle and parse_float(rows[0]["rms_position_error_last_half_m"]) <= 0.05
+    for bound, success in ((angle * 0.99, "false"), (angle * 1.01, "true")):
+        row = execute_run(task, bounded.metrics, 0.05, rotation_bound=bound)["row"]
+        assert row["status"] == "completed" and row["success"] == success, bound
+        assert parse_float(row[ROTATION_METRIC]) == angle  # the same angle on a spatial run
+    for bad in ("0.0", "-1.0", '"1"', "inf"):
+        line = f"tracking_bound = 0.05\nrotation_bound = {bad}"
+        with pytest.raises(SweepError, match="rotation_bound"):
+            sweep_from_text(SPEC.replace("tracking_bound = 0.05", line))

@@ -57,7 +57,13 @@ from pathlib import Path
 from typing import Any
 
 from qbss_pin.sweeps.cell_variation import CellVariation
-from qbss_pin.sweeps.spec import TRACKING_METRIC, RunTask, SweepError, SweepSpec
+from qbss_pin.sweeps.spec import (
+    ROTATION_METRIC,
+    TRACKING_METRIC,
+    RunTask,
+    SweepError,
+    SweepSpec,
+)
 from qbss_pin.sweeps.table import AppendOnlyTable, format_value, read_rows
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import write_text_atomic
@@ -97,8 +103,17 @@ def table_columns(spec: SweepSpec) -> list[str]:
 
 
 # ---------------------------------------------------------------------- one run
-def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) -> dict[str, Any]:
+def execute_run(
+    task: RunTask,
+    metrics: Sequence[str],
+    tracking_bound: float,
+    rotation_bound: float | None = None,
+) -> dict[str, Any]:
     """Run one task and return its table row and timing (what every worker executes).
+
+    Success: the run completed with a finite :data:`~qbss_pin.sweeps.spec.TRACKING_METRIC`
+    at most ``tracking_bound`` [m] and, with a ``rotation_bound`` [rad], a
+    :data:`~qbss_pin.sweeps.spec.ROTATION_METRIC` at most that.
 
     Never raises for a failing run (except ``KeyboardInterrupt``): the error goes into the
     row as ``status = "failed"`` with the exception's class and message.
@@ -152,10 +167,14 @@ def execute_run(task: RunTask, metrics: Sequence[str], tracking_bound: float) ->
             status, error_kind, error_message = "failed", type(exc).__name__, str(exc)
     tracking = measured.get(TRACKING_METRIC)
     stable = status == "completed" and tracking is not None
+    success = bool(stable and tracking <= tracking_bound)
+    if rotation_bound is not None:
+        rotation = measured.get(ROTATION_METRIC)
+        success = success and rotation is not None and rotation <= rotation_bound
     row.update(
         status=status,
         stable=format_value(stable),
-        success=format_value(bool(stable and tracking <= tracking_bound)),
+        success=format_value(success),
         error_kind=error_kind,
         error_message=format_value(error_message),
         warnings=format_value(" | ".join(dict.fromkeys(str(w.message) for w in caught))),
@@ -186,6 +205,7 @@ class _Job:
     metrics: tuple[str, ...]
     tracking_bound: float
     factories: tuple[tuple[str, Callable[..., Any]], ...] = ()
+    rotation_bound: float | None = None
 
     def __call__(self, task: RunTask) -> Outcome:
         if self.factories:
@@ -193,7 +213,7 @@ class _Job:
 
             for name, factory in self.factories:
                 register_controller(name, factory, replace=True)
-        return execute_run(task, self.metrics, self.tracking_bound)
+        return execute_run(task, self.metrics, self.tracking_bound, self.rotation_bound)
 
 
 def _serial(tasks: Sequence[RunTask], job: RunFunction) -> Iterator[Outcome]:
@@ -605,7 +625,12 @@ def _run(
     _write_manifest(spec, out, columns, rows, "running", workers, scheduler)
     table = AppendOnlyTable(out / "results.csv", columns, rows)
     timing = AppendOnlyTable(out / "timing.csv", TIMING_COLUMNS, timings)
-    job = _Job(spec.metrics, spec.tracking_bound, _factories(spec, workers, scheduler))
+    job = _Job(
+        spec.metrics,
+        spec.tracking_bound,
+        _factories(spec, workers, scheduler),
+        rotation_bound=spec.rotation_bound,
+    )
     if scheduler is not None:
         outcomes = _dask(todo, job, scheduler, workers, spec.fingerprint())
     elif workers == 1 or len(todo) <= 1:
@@ -789,6 +814,11 @@ def _write_manifest(
         "metrics": list(spec.metrics),
         "tracking_metric": TRACKING_METRIC,
         "tracking_bound_m": spec.tracking_bound,
+        **(
+            {}
+            if spec.rotation_bound is None
+            else {"rotation_metric": ROTATION_METRIC, "rotation_bound_rad": spec.rotation_bound}
+        ),
         "seed": spec.seed,
         "samples": spec.samples,
         "columns": columns,

@@ -11,6 +11,7 @@ commented example)::
     samples = 16                        # random draws per grid point (default 1)
     metrics = ["rms_position_error_last_half_m", "peak_voltage_after_1s_V"]
     tracking_bound = 0.02               # [m] success: stable and last-half RMS error <= bound
+    rotation_bound = 0.0436             # optional [rad]: and last-half RMS rotation error <= it
 
     [set]                               # fixed for every run (scenario keys)
     "simulation.horizon" = 5.0
@@ -127,6 +128,9 @@ DEFAULT_SPATIAL_METRICS: tuple[str, ...] = (
 )
 #: The metric the success criterion reads (always recorded).
 TRACKING_METRIC = "rms_position_error_last_half_m"
+#: The metric an optional ``rotation_bound`` reads (recorded when the file sets one): the
+#: last-half RMS orientation error, the angle ``|log3(R_d^T R)|`` on a spatial cell [rad].
+ROTATION_METRIC = "rms_orientation_error_last_half_rad"
 #: Distributions of ``[random]`` and their arguments.
 DISTRIBUTIONS: dict[str, str] = {
     "uniform": "[low, high]",
@@ -149,6 +153,7 @@ _TOP_KEYS = {
     "samples": "an integer >= 1",
     "metrics": "a list of metric names",
     "tracking_bound": "a number > 0 [m]",
+    "rotation_bound": "a number > 0 [rad]",
     "set": "a table of scenario keys",
     "grid": "a table of parameter lists",
     "random": "a table of parameter distributions",
@@ -263,6 +268,8 @@ class SweepSpec:
         random: ``(name, distribution)`` per random parameter, in file order.
         metrics: Recorded metrics (always including :data:`TRACKING_METRIC`).
         tracking_bound: Success threshold on :data:`TRACKING_METRIC` [m].
+        rotation_bound: Success threshold on :data:`ROTATION_METRIC` [rad] as well, or
+            ``None`` (position only).
         source: The file it was read from.
         text: The file's text (copied next to the table).
 
@@ -297,6 +304,7 @@ class SweepSpec:
     source: str = "<text>"
     text: str = field(default="", compare=False)
     noise_seed_fixed: bool = False
+    rotation_bound: float | None = None
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -326,6 +334,8 @@ class SweepSpec:
             "tracking_bound": self.tracking_bound,
             "noise_seed_fixed": self.noise_seed_fixed,
         }
+        if self.rotation_bound is not None:  # only then: older sweeps keep their fingerprint
+            design["rotation_bound"] = self.rotation_bound
         return hashlib.sha256(json.dumps(design, sort_keys=True).encode()).hexdigest()
 
     def sample_values(self, sample: int) -> tuple[dict[str, Any], int]:
@@ -471,11 +481,10 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
     samples = _integer(table, "samples", where, 1, minimum=1)
     defaults = DEFAULT_SPATIAL_METRICS if scenario.spatial else DEFAULT_METRICS
     metrics = _metrics(table.get("metrics", list(defaults)), where, scenario)
-    bound = table.get("tracking_bound", 0.02)
-    if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0:
-        raise SweepError(f"{where}: tracking_bound = {bound!r} must be a number > 0 [m]")
-    if not math.isfinite(bound):
-        raise SweepError(f"{where}: tracking_bound = {bound!r} must be finite")
+    bound = _bound(table, "tracking_bound", where, 0.02, "m")
+    rotation_bound = _bound(table, "rotation_bound", where, None, "rad")
+    if rotation_bound is not None:
+        metrics = tuple(dict.fromkeys([*metrics, ROTATION_METRIC]))
     grid = tuple(_grid_entry(where, k, v, scenario) for k, v in _section(table, "grid", where))
     random = tuple(_random_entry(where, k, v) for k, v in _section(table, "random", where))
     names = [n for n, _ in grid] + [n for n, _ in random]
@@ -492,10 +501,11 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
         grid=grid,
         random=random,
         metrics=metrics,
-        tracking_bound=float(bound),
+        tracking_bound=bound,
         source=where,
         text=text,
         noise_seed_fixed="plant.noise.seed" in dict(_section(table, "set", where)),
+        rotation_bound=rotation_bound,
     )
     _warn_noise_in_continuous_time(spec)
     if spec.n_runs > MAX_RUNS:
@@ -511,6 +521,20 @@ def _string(table: dict[str, Any], key: str, where: str, default: str) -> str:
     if not isinstance(value, str):
         raise SweepError(f"{where}: {key} = {value!r} must be a string")
     return value
+
+
+def _bound(
+    table: dict[str, Any], key: str, where: str, default: float | None, unit: str
+) -> float | None:
+    """A success threshold: a finite number > 0 [unit], or ``default`` when absent."""
+    if key not in table:
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise SweepError(f"{where}: {key} = {value!r} must be a number > 0 [{unit}]")
+    if not math.isfinite(value):
+        raise SweepError(f"{where}: {key} = {value!r} must be finite")
+    return float(value)
 
 
 def _integer(table: dict[str, Any], key: str, where: str, default: int, minimum: int) -> int:
@@ -690,8 +714,8 @@ def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
 
 
 __all__ = [
-    "DEFAULT_METRICS", "DEFAULT_SPATIAL_METRICS", "DISTRIBUTIONS", "SPATIAL_SWEEP_METRICS",
-    "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
+    "DEFAULT_METRICS", "DEFAULT_SPATIAL_METRICS", "DISTRIBUTIONS", "ROTATION_METRIC",
+    "SPATIAL_SWEEP_METRICS", "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
     "RunTask", "SweepError", "SweepSpec", "SweepWarning", "load_sweep", "shipped_sweeps",
     "sweep_from_text", "sweep_path",
 ]  # fmt: skip

@@ -9,7 +9,8 @@ in ``OUT/summary/``:
   random choice), the number of runs, how many stayed stable (completed with a finite
   tracking metric), how many succeeded (stable and last-half RMS position error within the
   sweep's ``tracking_bound``), the success rate and the median tracking error of the stable
-  runs;
+  runs (with a ``rotation_bound`` in the sweep file, success also needs the last-half RMS
+  rotation error within it);
 - ``distributions.png``: a histogram of every recorded metric per controller (stable runs);
 - ``metric_vs_<parameter>.png``: every metric against one parameter, per controller;
   diverged and failed runs are drawn as crosses on the top edge of each panel.
@@ -115,7 +116,13 @@ def _markdown(manifest: dict[str, Any], table: Sequence[dict[str, Any]]) -> str:
         "",
         f"{manifest.get('recorded', '?')} of {manifest['n_runs']} runs recorded "
         f"({', '.join(f'{k} {v}' for k, v in counts.items())}). Success: the run completed "
-        f"(stable) and `{metric}` <= {manifest['tracking_bound_m']:g} m.",
+        f"(stable) and `{metric}` <= {manifest['tracking_bound_m']:g} m"
+        + (
+            f" and `{manifest['rotation_metric']}` <= {manifest['rotation_bound_rad']:g} rad "
+            f"({math.degrees(manifest['rotation_bound_rad']):.3g} deg)."
+            if manifest.get("rotation_bound_rad") is not None
+            else "."
+        ),
         "",
         f"| controller | parameter | level | runs | stable | successes | success rate | "
         f"median {metric} [mm] |",
@@ -222,6 +229,9 @@ def _figures(manifest: dict[str, Any], rows: Sequence[dict[str, str]], folder: P
             if metric == manifest["tracking_metric"]:
                 ax.axhline(manifest["tracking_bound_m"], color="k", ls="--", lw=0.8,
                            label="tracking bound")  # fmt: skip
+            if metric == manifest.get("rotation_metric"):
+                ax.axhline(manifest["rotation_bound_rad"], color="k", ls=":", lw=0.8,
+                           label="rotation bound")  # fmt: skip
             _log_if_wide(ax, [parse_float(r[metric]) for r in rows])
             ax.set_xlabel(name)
             ax.set_ylabel(metric)

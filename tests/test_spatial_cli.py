@@ -27,6 +27,7 @@ from qbss_pin.studies.metrics import SPATIAL_METRIC_KEYS, run_metrics
 from qbss_pin.studies.scenario import load_scenario, with_horizon
 from qbss_pin.studies.study import run_controller
 from qbss_pin.sweeps.cell_variation import CellVariation
+from qbss_pin.sweeps.frame import read_sweep_table
 from qbss_pin.sweeps.runner import run_sweep, table_columns
 from qbss_pin.sweeps.spec import DEFAULT_SPATIAL_METRICS, SweepError, sweep_from_text
 from qbss_pin.sweeps.summary import load_table, success_table
@@ -78,6 +79,10 @@ def test_a_sweep_over_a_spatial_scenario_records_the_spatial_metrics(sweep):
     table = success_table(manifest, table_rows)
     assert table[0]["runs"] == 2 and table[0]["successes"] == 2  # 0.05 m bound
     assert (out / "summary" / "metric_vs_cell.object_mass.png").stat().st_size > 10_000
+    frame = read_sweep_table(out)  # the Python API's typed table
+    assert frame["rms_rotation_error_last_half_rad"].tolist() == [
+        parse_float(r["rms_rotation_error_last_half_rad"]) for r in rows
+    ]
 
 
 def test_spatial_metrics_default_for_a_spatial_scenario_and_are_refused_on_a_planar_one():

@@ -34,6 +34,12 @@ Parameters are scenario keys (any key of ``qbss-pin show paper``, e.g. ``gains.k
 :mod:`qbss_pin.sweeps.cell_variation`). Cell keys perturb the plant only: the controller keeps
 the nominal cell, as a controller designed on a nominal model would.
 
+A spatial base scenario (``ur5-pair-spatial``, ...) takes its spatial keys too
+(``gains.rotation_k_v``, ``trajectory.turns``, ...), the cell keys perturb its spatial cell,
+and the spatial metrics (:data:`SPATIAL_SWEEP_METRICS`: rotation error [rad], internal moment
+[N m], path extent [m]) can be recorded; they are its default besides
+:data:`DEFAULT_METRICS` (:data:`DEFAULT_SPATIAL_METRICS`) and are refused on a planar one.
+
 Runs are numbered grid point (outer), sample, controller (inner). Sample ``s`` draws its
 random values from ``SeedSequence(seed, spawn_key=(s,))``: the same draws for every grid
 point and every controller (common random numbers, so controllers are compared on the same
@@ -695,6 +701,15 @@ def _controllers(value: Any, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _planar_counterpart(metric: str) -> str:
+    """What a planar sweep records instead of the spatial ``metric`` (for the message)."""
+    if "rotation" in metric:
+        return "its orientation error: rms_orientation_error_last_half_rad and the like"
+    if "moment" in metric:
+        return "its internal force has no moment part: rms_internal_force_error_N and the like"
+    return "its path's width: path_width_x_m, rms_position_error_last_half_per_path_width"
+
+
 def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(m, str) for m in value):
         raise SweepError(f"{where}: metrics = {value!r} must be a list of metric names")
@@ -703,9 +718,9 @@ def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
         if m in SPATIAL_SWEEP_METRICS and not scenario.spatial:
             raise SweepError(
                 f"{where}: metrics: {m!r} is a metric of spatial runs (six task axes); the "
-                f"scenario {scenario.name!r} (cell {scenario.cell!r}) is planar (its "
-                "orientation error is rms_orientation_error_last_half_rad); a spatial "
-                "scenario: ur5-pair-spatial, panda-pair-spatial or a file naming a spatial cell"
+                f"scenario {scenario.name!r} (cell {scenario.cell!r}) is planar "
+                f"({_planar_counterpart(m)}); a spatial scenario: ur5-pair-spatial, "
+                "panda-pair-spatial or a file naming a spatial cell"
             )
         if m not in valid:
             raise SweepError(f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(valid)}")

@@ -228,3 +228,13 @@ def test_a_rotation_bound_adds_the_rotation_error_to_the_success_criterion(sweep
         line = f"tracking_bound = 0.05\nrotation_bound = {bad}"
         with pytest.raises(SweepError, match="rotation_bound"):
             sweep_from_text(SPEC.replace("tracking_bound = 0.05", line))
+
+
+def test_a_random_spatial_key_or_value_on_a_planar_sweep_is_refused_before_any_run():
+    random = '[random]\n"gains.rotation_k_v" = { uniform = [10.0, 20.0] }\n'
+    with pytest.raises(SweepError, match=r"\[random\] gains.rotation_k_v: .*spatial cells only"):
+        sweep_from_text('scenario = "paper"\n' + random)
+    assert sweep_from_text('scenario = "ur5-pair-spatial"\n' + random).n_runs == 3
+    choice = '[random]\n"trajectory.name" = { choice = ["lemniscate", "spatial-lemniscate"] }\n'
+    with pytest.raises(SweepError, match="'spatial-lemniscate' is a spatial path"):
+        sweep_from_text('scenario = "paper"\n' + choice)

@@ -492,7 +492,9 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
     if rotation_bound is not None:
         metrics = tuple(dict.fromkeys([*metrics, ROTATION_METRIC]))
     grid = tuple(_grid_entry(where, k, v, scenario) for k, v in _section(table, "grid", where))
-    random = tuple(_random_entry(where, k, v) for k, v in _section(table, "random", where))
+    random = tuple(
+        _random_entry(where, k, v, scenario) for k, v in _section(table, "random", where)
+    )
     names = [n for n, _ in grid] + [n for n, _ in random]
     for n in set(names):
         if names.count(n) > 1:
@@ -630,7 +632,9 @@ def _grid_entry(
     return name, checked
 
 
-def _random_entry(where: str, name: str, value: Any) -> tuple[str, Distribution]:
+def _random_entry(
+    where: str, name: str, value: Any, scenario: Scenario
+) -> tuple[str, Distribution]:
     place = f"{where} [random] {name}"
     valid = "; ".join(f"{{ {k} = {v} }}" for k, v in DISTRIBUTIONS.items())
     if not isinstance(value, dict) or not _is_distribution(value):
@@ -673,6 +677,14 @@ def _random_entry(where: str, name: str, value: Any) -> tuple[str, Distribution]
         if not args:
             raise SweepError(f"{place}: choice needs at least one value")
         args = [_check_parameter(place, name, v) for v in args]
+    if not name.startswith("cell."):  # as a grid value: each end (or choice) must fit the
+        # scenario, e.g. a spatial-only key is refused on a planar one before anything runs
+        ends = args[:1] if kind == "normal" else args
+        for v in ends:
+            try:
+                with_values(scenario, {name: _check_parameter(place, name, v)}, place)
+            except ScenarioError as exc:
+                raise SweepError(str(exc)) from exc
     return name, Distribution(kind, tuple(args))
 
 

@@ -205,6 +205,8 @@ def test_cell_command_reports_a_spatial_cell(tmp_path, capsys):
     assert "--pose takes 6 numbers on the spatial cell" in capsys.readouterr().err
     assert main(["cell", "--pose", "0", "1.65", "0", "0"]) == 2
     assert "--pose takes 3 numbers on the planar cell" in capsys.readouterr().err
+    assert main(["cell", "--cell", "ur5-pair-spatia"]) == 2
+    assert "spatial cells (panda-pair-spatial, ur5-pair-spatial)" in capsys.readouterr().err
 
 
 def test_a_rotation_bound_adds_the_rotation_error_to_the_success_criterion(sweep, tmp_path):

@@ -121,10 +121,25 @@ def _print_spatial_cell_report(report: dict[str, object], cell_name: str) -> Non
     print(f"  holding currents = {np.array(report['holding_currents_A'])}  [A]")
 
 
+def _check_cell_name(name: str) -> None:
+    """Refuse a cell that is neither a file nor a shipped planar or spatial cell, naming both."""
+    from qbss_pin.errors import CellDescriptionError
+    from qbss_pin.model.cell_description import shipped_cells
+    from qbss_pin.model.spatial_cell_description import shipped_spatial_cells
+
+    planar, spatial = ["default", *shipped_cells()], shipped_spatial_cells()
+    if not Path(name).is_file() and name not in (*planar, *spatial):
+        raise CellDescriptionError(
+            f"unknown cell {name!r}: not a file, and not one of the shipped planar cells "
+            f"({', '.join(dict.fromkeys(planar))}) or spatial cells ({', '.join(spatial)})"
+        )
+
+
 def _cmd_cell(args: argparse.Namespace) -> int:
     from qbss_pin.errors import ParameterError
     from qbss_pin.studies.scenario import cell_kind
 
+    _check_cell_name(args.cell)
     spatial = cell_kind(args.cell) == "spatial"
     n, layout = (6, "X Y Z ROLL PITCH YAW [m, rad]") if spatial else (3, "X Y PHI [m, m, rad]")
     if args.pose is not None and len(args.pose) != n:

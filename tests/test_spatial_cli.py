@@ -240,3 +240,10 @@ def test_a_random_spatial_key_or_value_on_a_planar_sweep_is_refused_before_any_r
     choice = '[random]\n"trajectory.name" = { choice = ["lemniscate", "spatial-lemniscate"] }\n'
     with pytest.raises(SweepError, match="'spatial-lemniscate' is a spatial path"):
         sweep_from_text('scenario = "paper"\n' + choice)
+
+
+def test_a_spatial_sweep_gives_the_same_table_on_two_local_processes(sweep, tmp_path):
+    spec, out, _, _ = sweep  # the serial table of the fixture
+    outcome = run_sweep(spec, tmp_path / "two", workers=2, progress=False, summary=False)
+    assert outcome.executed == 2
+    assert (tmp_path / "two" / "results.csv").read_text() == (out / "results.csv").read_text()

@@ -11,6 +11,7 @@ commented example)::
     samples = 16                        # random draws per grid point (default 1)
     metrics = ["rms_position_error_last_half_m", "peak_voltage_after_1s_V"]
     tracking_bound = 0.02               # [m] success: stable and last-half RMS error <= bound
+    rotation_bound = 0.0436             # optional [rad]: and last-half RMS rotation error <= it
 
     [set]                               # fixed for every run (scenario keys)
     "simulation.horizon" = 5.0
@@ -32,6 +33,12 @@ Parameters are scenario keys (any key of ``qbss-pin show paper``, e.g. ``gains.k
 ``cell.motor_inductance_spread``, ``cell.motor_torque_constant_spread``; see
 :mod:`qbss_pin.sweeps.cell_variation`). Cell keys perturb the plant only: the controller keeps
 the nominal cell, as a controller designed on a nominal model would.
+
+A spatial base scenario (``ur5-pair-spatial``, ...) takes its spatial keys too
+(``gains.rotation_k_v``, ``trajectory.turns``, ...), the cell keys perturb its spatial cell,
+and the spatial metrics (:data:`SPATIAL_SWEEP_METRICS`: rotation error [rad], internal moment
+[N m], path extent [m]) can be recorded; they are its default besides
+:data:`DEFAULT_METRICS` (:data:`DEFAULT_SPATIAL_METRICS`) and are refused on a planar one.
 
 Runs are numbered grid point (outer), sample, controller (inner). Sample ``s`` draws its
 random values from ``SeedSequence(seed, spawn_key=(s,))``: the same draws for every grid
@@ -56,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from qbss_pin.errors import ParameterError, QbssPinError
-from qbss_pin.studies.metrics import METRIC_KEYS
+from qbss_pin.studies.metrics import METRIC_KEYS, SPATIAL_METRIC_KEYS
 from qbss_pin.studies.scenario import (
     CONTROLLERS,
     Scenario,
@@ -106,7 +113,11 @@ SWEEP_METRICS: tuple[str, ...] = tuple(
         "joints_within_limits",
         "joint_limit_violation",
     }
-)
+) + tuple(SPATIAL_METRIC_KEYS)
+#: The metrics of :data:`SWEEP_METRICS` that only a spatial run has (rotation error [rad],
+#: internal moment [N m], the path's extent [m]): a sweep on a planar scenario refuses them.
+SPATIAL_SWEEP_METRICS: tuple[str, ...] = tuple(SPATIAL_METRIC_KEYS)
+_PLANAR_SWEEP_METRICS = tuple(m for m in SWEEP_METRICS if m not in SPATIAL_SWEEP_METRICS)
 #: Recorded when the file has no ``metrics`` list.
 DEFAULT_METRICS: tuple[str, ...] = (
     "rms_position_error_last_half_m",
@@ -114,8 +125,18 @@ DEFAULT_METRICS: tuple[str, ...] = (
     "peak_voltage_after_1s_V",
     "rms_internal_force_error_N",
 )
+#: Recorded when the file has no ``metrics`` list and its scenario is spatial: the planar
+#: defaults and the rotation error [rad] and internal moment [N m] of the six task axes.
+DEFAULT_SPATIAL_METRICS: tuple[str, ...] = (
+    *DEFAULT_METRICS,
+    "rms_rotation_error_last_half_rad",
+    "rms_internal_moment_error_Nm",
+)
 #: The metric the success criterion reads (always recorded).
 TRACKING_METRIC = "rms_position_error_last_half_m"
+#: The metric an optional ``rotation_bound`` reads (recorded when the file sets one): the
+#: last-half RMS orientation error, the angle ``|log3(R_d^T R)|`` on a spatial cell [rad].
+ROTATION_METRIC = "rms_orientation_error_last_half_rad"
 #: Distributions of ``[random]`` and their arguments.
 DISTRIBUTIONS: dict[str, str] = {
     "uniform": "[low, high]",
@@ -138,6 +159,7 @@ _TOP_KEYS = {
     "samples": "an integer >= 1",
     "metrics": "a list of metric names",
     "tracking_bound": "a number > 0 [m]",
+    "rotation_bound": "a number > 0 [rad]",
     "set": "a table of scenario keys",
     "grid": "a table of parameter lists",
     "random": "a table of parameter distributions",
@@ -252,6 +274,8 @@ class SweepSpec:
         random: ``(name, distribution)`` per random parameter, in file order.
         metrics: Recorded metrics (always including :data:`TRACKING_METRIC`).
         tracking_bound: Success threshold on :data:`TRACKING_METRIC` [m].
+        rotation_bound: Success threshold on :data:`ROTATION_METRIC` [rad] as well, or
+            ``None`` (position only).
         source: The file it was read from.
         text: The file's text (copied next to the table).
 
@@ -286,6 +310,7 @@ class SweepSpec:
     source: str = "<text>"
     text: str = field(default="", compare=False)
     noise_seed_fixed: bool = False
+    rotation_bound: float | None = None
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -315,6 +340,8 @@ class SweepSpec:
             "tracking_bound": self.tracking_bound,
             "noise_seed_fixed": self.noise_seed_fixed,
         }
+        if self.rotation_bound is not None:  # only then: older sweeps keep their fingerprint
+            design["rotation_bound"] = self.rotation_bound
         return hashlib.sha256(json.dumps(design, sort_keys=True).encode()).hexdigest()
 
     def sample_values(self, sample: int) -> tuple[dict[str, Any], int]:
@@ -458,14 +485,16 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
     controllers = _controllers(table.get("controllers", list(CONTROLLERS)), where)
     seed = _integer(table, "seed", where, 0, minimum=0)
     samples = _integer(table, "samples", where, 1, minimum=1)
-    metrics = _metrics(table.get("metrics", list(DEFAULT_METRICS)), where)
-    bound = table.get("tracking_bound", 0.02)
-    if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0:
-        raise SweepError(f"{where}: tracking_bound = {bound!r} must be a number > 0 [m]")
-    if not math.isfinite(bound):
-        raise SweepError(f"{where}: tracking_bound = {bound!r} must be finite")
+    defaults = DEFAULT_SPATIAL_METRICS if scenario.spatial else DEFAULT_METRICS
+    metrics = _metrics(table.get("metrics", list(defaults)), where, scenario)
+    bound = _bound(table, "tracking_bound", where, 0.02, "m")
+    rotation_bound = _bound(table, "rotation_bound", where, None, "rad")
+    if rotation_bound is not None:
+        metrics = tuple(dict.fromkeys([*metrics, ROTATION_METRIC]))
     grid = tuple(_grid_entry(where, k, v, scenario) for k, v in _section(table, "grid", where))
-    random = tuple(_random_entry(where, k, v) for k, v in _section(table, "random", where))
+    random = tuple(
+        _random_entry(where, k, v, scenario) for k, v in _section(table, "random", where)
+    )
     names = [n for n, _ in grid] + [n for n, _ in random]
     for n in set(names):
         if names.count(n) > 1:
@@ -480,10 +509,11 @@ def sweep_from_text(text: str, where: str = "<text>", base_dir: str | Path = "."
         grid=grid,
         random=random,
         metrics=metrics,
-        tracking_bound=float(bound),
+        tracking_bound=bound,
         source=where,
         text=text,
         noise_seed_fixed="plant.noise.seed" in dict(_section(table, "set", where)),
+        rotation_bound=rotation_bound,
     )
     _warn_noise_in_continuous_time(spec)
     if spec.n_runs > MAX_RUNS:
@@ -499,6 +529,20 @@ def _string(table: dict[str, Any], key: str, where: str, default: str) -> str:
     if not isinstance(value, str):
         raise SweepError(f"{where}: {key} = {value!r} must be a string")
     return value
+
+
+def _bound(
+    table: dict[str, Any], key: str, where: str, default: float | None, unit: str
+) -> float | None:
+    """A success threshold: a finite number > 0 [unit], or ``default`` when absent."""
+    if key not in table:
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise SweepError(f"{where}: {key} = {value!r} must be a number > 0 [{unit}]")
+    if not math.isfinite(value):
+        raise SweepError(f"{where}: {key} = {value!r} must be finite")
+    return float(value)
 
 
 def _integer(table: dict[str, Any], key: str, where: str, default: int, minimum: int) -> int:
@@ -588,7 +632,9 @@ def _grid_entry(
     return name, checked
 
 
-def _random_entry(where: str, name: str, value: Any) -> tuple[str, Distribution]:
+def _random_entry(
+    where: str, name: str, value: Any, scenario: Scenario
+) -> tuple[str, Distribution]:
     place = f"{where} [random] {name}"
     valid = "; ".join(f"{{ {k} = {v} }}" for k, v in DISTRIBUTIONS.items())
     if not isinstance(value, dict) or not _is_distribution(value):
@@ -631,6 +677,14 @@ def _random_entry(where: str, name: str, value: Any) -> tuple[str, Distribution]
         if not args:
             raise SweepError(f"{place}: choice needs at least one value")
         args = [_check_parameter(place, name, v) for v in args]
+    if not name.startswith("cell."):  # as a grid value: each end (or choice) must fit the
+        # scenario, e.g. a spatial-only key is refused on a planar one before anything runs
+        ends = args[:1] if kind == "normal" else args
+        for v in ends:
+            try:
+                with_values(scenario, {name: _check_parameter(place, name, v)}, place)
+            except ScenarioError as exc:
+                raise SweepError(str(exc)) from exc
     return name, Distribution(kind, tuple(args))
 
 
@@ -659,20 +713,36 @@ def _controllers(value: Any, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _metrics(value: Any, where: str) -> tuple[str, ...]:
+def _planar_counterpart(metric: str) -> str:
+    """What a planar sweep records instead of the spatial ``metric`` (for the message)."""
+    if "rotation" in metric:
+        return "its orientation error: rms_orientation_error_last_half_rad and the like"
+    if "moment" in metric:
+        return "its internal force has no moment part: rms_internal_force_error_N and the like"
+    return "its path's width: path_width_x_m, rms_position_error_last_half_per_path_width"
+
+
+def _metrics(value: Any, where: str, scenario: Scenario) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(m, str) for m in value):
         raise SweepError(f"{where}: metrics = {value!r} must be a list of metric names")
+    valid = SWEEP_METRICS if scenario.spatial else _PLANAR_SWEEP_METRICS
     for m in value:
-        if m not in SWEEP_METRICS:
+        if m in SPATIAL_SWEEP_METRICS and not scenario.spatial:
             raise SweepError(
-                f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(SWEEP_METRICS)}"
+                f"{where}: metrics: {m!r} is a metric of spatial runs (six task axes); the "
+                f"scenario {scenario.name!r} (cell {scenario.cell!r}) is planar "
+                f"({_planar_counterpart(m)}); a spatial scenario: ur5-pair-spatial, "
+                "panda-pair-spatial or a file naming a spatial cell"
             )
+        if m not in valid:
+            raise SweepError(f"{where}: metrics: unknown metric {m!r}; valid: {', '.join(valid)}")
     ordered = [TRACKING_METRIC] + [m for m in value if m != TRACKING_METRIC]
     return tuple(dict.fromkeys(ordered))
 
 
 __all__ = [
-    "DEFAULT_METRICS", "DISTRIBUTIONS", "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
+    "DEFAULT_METRICS", "DEFAULT_SPATIAL_METRICS", "DISTRIBUTIONS", "ROTATION_METRIC",
+    "SPATIAL_SWEEP_METRICS", "SWEEP_METRICS", "TRACKING_METRIC", "Distribution",
     "RunTask", "SweepError", "SweepSpec", "SweepWarning", "load_sweep", "shipped_sweeps",
     "sweep_from_text", "sweep_path",
 ]  # fmt: skip

@@ -37,9 +37,11 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.errors import ParameterError
+from qbss_pin.model import spatial_kernels as sk
 from qbss_pin.model.grasp import cross3
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement, se3_placement
 from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.model.spatial_fast_path import SpatialFastPath, spatial_fast_path
 from qbss_pin.plant.disturbance import NoDisturbance
 from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
@@ -166,6 +168,24 @@ class SpatialPlant(MotorDrives):
         self._q_last: Array | None = None  # the IK's warm start
         self._noise_table: Array | None = None
         self._noise_rng = np.random.default_rng(self.sensor_noise.seed)
+        # the compiled evaluation (model/spatial_fast_path.py) where the cell qualifies and
+        # a subclass keeps the methods it reproduces; the Python path otherwise and for any
+        # state the kernels leave to it (_reference_mechanics: the same results)
+        cls = type(self)
+        self._fast: SpatialFastPath | None = (
+            spatial_fast_path(cell, self.TWIST.start)
+            if all(getattr(cls, name) is getattr(SpatialPlant, name) for name in ("pose",
+                   "mechanics", "disturbance_at"))
+            else None
+        )  # fmt: skip
+        self._fast_rate = all(
+            getattr(cls, name) is getattr(SpatialPlant, name)
+            for name in ("pose_rate", "current_derivative", "mechanics", "drive_voltages")
+        )
+        self._fast_motors = np.array([self.resistance, self.inductance, self.back_emf])
+        self._fast_mech: SpatialMechanicalState | None = None  # the last fast evaluation
+        self._noise_seen: SensorNoise | None = None
+        self._noise_enabled = True
 
     # ------------------------------------------------------------------ state
     def pose(self, y: Array) -> pin.SE3:
@@ -238,10 +258,50 @@ class SpatialPlant(MotorDrives):
     def mechanics(self, t: float, y: Array) -> SpatialMechanicalState:
         """Closed-chain mechanics at state ``y``: accelerations, grasp wrenches, joint states.
 
+        Compiled (:mod:`~qbss_pin.model.spatial_fast_path`) for cells on six task axes; the
+        same results as the Python formulation (:meth:`_reference_mechanics`) to rounding.
+
         Raises:
             UnreachablePoseError: The object pose left an arm's workspace.
             SingularConfigurationError: An arm Jacobian is singular.
         """
+        if self._fast is not None:
+            mech = self._fast_mechanics(t, y)
+            if mech is not None:
+                return mech
+        return self._reference_mechanics(t, y)
+
+    def _fast_mechanics(self, t: float, y: Array) -> SpatialMechanicalState | None:
+        """:meth:`mechanics` through the kernels, or ``None`` for the Python path."""
+        fast = self._fast
+        assert fast is not None
+        if not (
+            type(y) is np.ndarray
+            and y.dtype == np.float64
+            and y.shape == (self.n_states,)
+            and y.flags.c_contiguous
+        ):
+            return None
+        if fast.joint_state(y, self._q_last) != sk.OK:
+            return None
+        tau = self.torque_per_ampere * y[self.CURRENT]
+        tau_d = self.disturbance_at(t)
+        tau_net = tau - self.cell._q(tau_d, "tau_d")
+        if fast.chain_dynamics(y, tau_net) != sk.OK:
+            return None
+        q = fast.q.copy()
+        self._q_last = q
+        w, d = fast.work, fast.dynamics
+        pose = pin.SE3(w[sk.R_AT : sk.R_AT + 9].reshape(3, 3), w[sk.P_AT : sk.P_AT + 3])
+        mech = SpatialMechanicalState(
+            pose, q, fast.qd.copy(), d[sk.VDOT_AT : sk.F_AT].copy(), d[sk.QDD_AT :].copy(),
+            d[sk.F_AT : sk.F_I_AT].copy(), d[sk.F_I_AT : sk.QDD_AT].copy(), tau, tau_d,
+        )  # fmt: skip
+        self._fast_mech = mech
+        return mech
+
+    def _reference_mechanics(self, t: float, y: Array) -> SpatialMechanicalState:
+        """:meth:`mechanics` in Python (:meth:`SpatialCell._state_dynamics`): the reference."""
         oMo = self.pose(y)
         cell = self.cell
         q = cell.ik_at_self_motion(oMo, y[self.SELF_MOTION], seed=self._q_last)
@@ -274,6 +334,14 @@ class SpatialPlant(MotorDrives):
         """
         mech = self.mechanics(t, y)
         v = self.drive_voltages(v, mech.qd)
+        fast = self._fast
+        if self._fast_rate and mech is self._fast_mech and fast is not None:
+            v = np.asarray(v, dtype=float)
+            if v.shape == (self.cell.nq,):
+                dy = np.empty(self.n_states)
+                sk.spatial_state_rate(y, fast.dynamics, fast.qd, v, self._fast_motors,
+                                      self.self_motion_indices, fast.layout, dy)  # fmt: skip
+                return dy, mech
         dy = np.concatenate(
             [
                 self.pose_rate(y),
@@ -316,9 +384,21 @@ class SpatialPlant(MotorDrives):
         """
         cell = self.cell
         noise = self.sensor_noise
+        if noise is not self._noise_seen:  # SensorNoise is frozen: its answer once
+            self._noise_seen, self._noise_enabled = noise, noise.enabled
+        fast = self._fast
+        if not self._noise_enabled and fast is not None and mech.q.shape == (cell.nq,):
+            if mech is self._fast_mech:  # its quaternion, normalised, w >= 0
+                pose7 = fast.work[sk.P_AT : sk.QUAT_AT + 4].copy()
+            else:
+                pose7 = placement_pose(mech.pose)
+            return SpatialMeasurements(
+                t, pose7, np.array(y[self.TWIST]), mech.q, mech.qd, mech.F, mech.F_I,
+                y[self.CURRENT], fast.arm_jacobians(mech.q),
+            )  # fmt: skip
         q, twist, F, F_I = mech.q, y[self.TWIST], mech.F, mech.F_I
         pose = mech.pose
-        if noise.enabled:
+        if self._noise_enabled:
             if noise.random:
                 sample = self._noise_sample(t)
                 n, k = cell.nq, cell.n_task

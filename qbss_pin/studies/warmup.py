@@ -30,7 +30,9 @@ from numpy.typing import NDArray
 
 from qbss_pin.approximation.qbss import QBSSBasis
 from qbss_pin.control.pd_controller import TaskSpacePID
+from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
 from qbss_pin.plant.measurements import Measurements
+from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.simulation.engine import simulate
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.sampled import _rk4_plant
@@ -180,6 +182,16 @@ def _workload() -> None:
     basis = QBSSBasis()
     basis.values_and_derivatives(np.linspace(0.0, 1.0, 5))
     basis.values_and_derivatives_at(0.25)
+    _spatial_workload()
+
+
+def _spatial_workload() -> None:
+    """The spatial plant's compiled evaluation (model/spatial_kernels.py) on a shipped cell."""
+    described = load_spatial_cell_description("ur5-pair-spatial")
+    plant = SpatialPlant(described.build())
+    y = plant.initial_state(described.nominal_pose)
+    y[plant.TWIST] = 0.01  # a moving state
+    plant.derivatives(0.0, y, plant.holding_voltages(y))
 
 
 def warm_up(announce: bool = True) -> WarmupReport:

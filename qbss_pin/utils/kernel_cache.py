@@ -29,6 +29,7 @@ from pathlib import Path
 KERNEL_MODULES = (
     "approximation/kernels.py",
     "model/kernels.py",
+    "model/spatial_kernels.py",
     "plant/kernels.py",
     "control/kernels.py",
     "simulation/kernels/bdf.py",

@@ -1,0 +1,152 @@
+"""The spatial plant's compiled evaluation against its Python formulation (issue 27, "Speed").
+
+- the kernels' kinematics (frame Jacobians and ``Jdot qd``) against Pinocchio's;
+- ``mechanics`` and ``derivatives`` through the kernels against the Python path
+  (:meth:`SpatialPlant._reference_mechanics`, the cell's ``_state_dynamics``) at 30 random
+  states of both shipped cells, to 1e-10 relative, and the measurements;
+- states the kernels leave to the Python path (a far warm start, an unreachable pose) give
+  the same answer or the same error;
+- a 0.1 s sampled run of ``ur5-pair-spatial`` (observer) gives the same object poses as the
+  same run on the Python path, to 1e-9 m.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from test_spatial_model import _planar_and_spatial
+
+import qbss_pin.plant.spatial_plant as spatial_plant_module
+from qbss_pin.errors import UnreachablePoseError
+from qbss_pin.model import spatial_kernels as sk
+from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
+from qbss_pin.model.spatial_fast_path import spatial_fast_path
+from qbss_pin.plant.disturbance import PaperDisturbance
+from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.studies.study import simulate_scenario
+
+SHIPPED = ("ur5-pair-spatial", "panda-pair-spatial")
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@pytest.fixture(scope="module", params=SHIPPED)
+def plants(request):
+    """A plant on the compiled path, one on the Python path, of the same cell; the nominal pose."""
+    described = load_spatial_cell_description(request.param)
+    cell = described.build()
+    fast = SpatialPlant(cell, PaperDisturbance(1.0, arm_joints=cell.arm_sizes), voltage_limit=48.0)
+    slow = SpatialPlant(cell, PaperDisturbance(1.0, arm_joints=cell.arm_sizes), voltage_limit=48.0)
+    slow._fast = None
+    assert fast._fast is not None
+    return fast, slow, described.nominal_pose
+
+
+def _random_state(plant: SpatialPlant, nominal: pin.SE3, rng: np.random.Generator) -> np.ndarray:
+    delta = np.concatenate([rng.uniform(-0.08, 0.08, 3), rng.uniform(-0.2, 0.2, 3)])
+    pose = pin.SE3(pin.exp3(delta[3:]) @ nominal.rotation, nominal.translation + delta[:3])
+    y = plant.initial_state(pose, twist=rng.normal(0.0, 0.3, 6))
+    r = plant.n_self_motion
+    y[plant.SELF_MOTION] += rng.uniform(-0.05, 0.05, r)
+    y[plant.SELF_MOTION_RATE] = rng.normal(0.0, 0.5, r)
+    y[plant.CURRENT] += rng.normal(0.0, 0.3, plant.cell.nq)  # [A]: not holding currents
+    y[:3] += rng.normal(0.0, 1e-4, 3)  # off the initial pose: the IK takes Newton steps
+    return y
+
+
+def _close(a: np.ndarray, b: np.ndarray, rtol: float = 1e-10) -> bool:
+    return bool(np.abs(np.asarray(a) - np.asarray(b)).max() <= rtol * max(1.0, np.abs(b).max()))
+
+
+def test_the_fast_path_covers_cells_on_six_axes_only(plants):
+    fast, _, _ = plants
+    assert spatial_fast_path(fast.cell) is not None
+    _, in_plane_cell, _ = _planar_and_spatial()  # three task axes: the Python path
+    assert spatial_fast_path(in_plane_cell) is None
+
+
+def test_the_kernels_kinematics_match_pinocchio(plants):
+    fast, _, nominal = plants
+    cell, path = fast.cell, fast._fast
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        y = _random_state(fast, nominal, rng)
+        assert path.joint_state(y, fast._q_last) == sk.OK
+        q, qd = path.q, path.qd
+        pin.computeJointJacobians(cell.model, cell.data, q)
+        pin.computeJointJacobiansTimeVariation(cell.model, cell.data, q, qd)
+        J = path.work[sk.J_AT : sk.J_AT + 84].reshape(2, 6, 7)
+        for i, (fid, s) in enumerate(zip(cell.ee_frame_ids, cell.arm_slices, strict=True)):
+            J_ref = pin.getFrameJacobian(cell.model, cell.data, fid, _LWA)[:, s]
+            Jdot = pin.getFrameJacobianTimeVariation(cell.model, cell.data, fid, _LWA)[:, s]
+            assert np.allclose(J[i, :, : s.stop - s.start], J_ref, rtol=0.0, atol=1e-13)
+            drift = path.work[sk.JDQD_AT + 6 * i : sk.JDQD_AT + 6 * i + 6]
+            assert np.allclose(drift, Jdot @ qd[s], rtol=0.0, atol=1e-12)
+        assert cell.closure_residual(q, fast.pose(y)) < 1e-11
+
+
+def test_compiled_mechanics_and_derivatives_agree_with_the_python_formulation(plants):
+    fast, slow, nominal = plants
+    rng = np.random.default_rng(11)
+    compiled = 0
+    for _ in range(30):
+        y = _random_state(fast, nominal, rng)
+        t = float(rng.uniform(0.0, 10.0))
+        v = rng.normal(0.0, 5.0, fast.cell.nq)  # [V]
+        seed = fast._q_last.copy()
+        dy, mech = fast.derivatives(t, y, v)
+        compiled += mech is fast._fast_mech
+        slow._q_last = seed  # the same warm start
+        ref = slow._reference_mechanics(t, y)
+        dy_ref, _ = slow.derivatives(t, y, v)
+        assert _close(mech.q, ref.q, 1e-10)
+        for got, want in zip(mech[1:], ref[1:], strict=True):
+            assert _close(got, want), (got, want)
+        assert _close(mech.pose.homogeneous, ref.pose.homogeneous, 1e-14)
+        assert _close(dy, dy_ref)
+        meas, meas_ref = fast.measure(t, y, mech), slow.measure(t, y, ref)
+        assert _close(meas.pose, meas_ref.pose, 1e-14)
+        for got, want in zip(meas.J, meas_ref.J, strict=True):
+            assert _close(got, want)
+        assert _close(meas.F_I, meas_ref.F_I) and _close(meas.qd, meas_ref.qd)
+    assert compiled == 30  # every state went through the kernels
+
+
+def test_states_the_kernels_leave_get_the_python_paths_answer_or_error(plants):
+    fast, slow, nominal = plants
+    cell = fast.cell
+    y = fast.initial_state(nominal)
+    homes = np.concatenate([a.home for a in cell.arms])
+    far = homes + 0.6  # a warm start the Newton steps do not take: arm_ik's iteration does
+    fast._q_last, slow._q_last = far.copy(), far.copy()
+    assert fast._fast.joint_state(y, far) != sk.OK
+    mech, ref = fast.mechanics(0.0, y), slow.mechanics(0.0, y)
+    assert mech is not fast._fast_mech
+    assert np.array_equal(mech.q, ref.q) and np.array_equal(mech.twist_dot, ref.twist_dot)
+    away = y.copy()
+    away[:3] += np.array([0.0, 0.0, 3.0])  # 3 m up: out of both arms' reach
+    for plant in (fast, slow):
+        with pytest.raises(UnreachablePoseError, match="arm 1"):
+            plant.mechanics(0.0, away)
+
+
+def _object_poses(monkeypatch, compiled: bool) -> np.ndarray:
+    with monkeypatch.context() as patch:
+        if not compiled:
+            patch.setattr(spatial_plant_module, "spatial_fast_path", lambda cell, at: None)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = simulate_scenario("ur5-pair-spatial", "observer", horizon=0.1,
+                                       progress=False)  # fmt: skip
+    assert result.completed
+    return np.asarray(result.x_o)
+
+
+def test_a_sampled_run_gives_the_python_paths_object_poses(monkeypatch):
+    compiled = _object_poses(monkeypatch, True)
+    python = _object_poses(monkeypatch, False)
+    assert compiled.shape == python.shape and len(compiled) > 10
+    assert np.abs(compiled[:, :3] - python[:, :3]).max() < 1e-9  # [m]
+    assert np.abs(compiled[:, 3:] - python[:, 3:]).max() < 1e-9  # quaternion

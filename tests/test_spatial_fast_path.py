@@ -114,6 +114,22 @@ def test_compiled_mechanics_and_derivatives_agree_with_the_python_formulation(pl
     assert compiled == 30  # every state went through the kernels
 
 
+def test_measure_and_joint_state_after_other_evaluations(plants):
+    fast, slow, nominal = plants
+    rng = np.random.default_rng(2)
+    y1, y2 = _random_state(fast, nominal, rng), _random_state(fast, nominal, rng)
+    mech1 = fast.mechanics(0.0, y1)
+    pose, q, qd = fast.joint_state(y2)  # the kernels' buffers now hold y2
+    slow._q_last = q.copy()
+    pose_ref, q_ref, qd_ref = slow.joint_state(y2)
+    assert _close(q, q_ref) and _close(qd, qd_ref)
+    assert _close(pose.homogeneous, pose_ref.homogeneous, 1e-14)
+    meas, meas_ref = fast.measure(0.0, y1, mech1), slow.measure(0.0, y1, mech1)
+    assert _close(meas.pose, meas_ref.pose, 1e-14) and _close(meas.pose, y1[:7], 1e-14)
+    for got, want in zip(meas.J, meas_ref.J, strict=True):
+        assert np.array_equal(got, want)
+
+
 def test_states_the_kernels_leave_get_the_python_paths_answer_or_error(plants):
     fast, slow, nominal = plants
     cell = fast.cell

@@ -248,12 +248,29 @@ class SpatialPlant(MotorDrives):
             SingularConfigurationError: An arm's Jacobian without its self-motion column is
                 singular.
         """
+        fast = self._fast
+        self._fast_mech = None  # the kernels' buffers are about to change
+        if fast is not None and self._fast_input(y) and fast.joint_state(y, self._q_last) == sk.OK:
+            q = fast.q.copy()
+            self._q_last = q
+            w = fast.work
+            oMo = pin.SE3(w[sk.R_AT : sk.R_AT + 9].reshape(3, 3), w[sk.P_AT : sk.P_AT + 3])
+            return oMo, q, fast.qd.copy()
         oMo = self.pose(y)
         cell = self.cell
         q = cell.ik_at_self_motion(oMo, y[self.SELF_MOTION], seed=self._q_last)
         self._q_last = q
         qd = cell.joint_rates_at_self_motion(q, oMo, y[self.TWIST], y[self.SELF_MOTION_RATE])
         return oMo, q, qd
+
+    def _fast_input(self, y: object) -> bool:
+        """Whether ``y`` is a state the kernels take as it is: float64, contiguous, (n_states,)."""
+        return (
+            type(y) is np.ndarray
+            and y.dtype == np.float64
+            and y.shape == (self.n_states,)
+            and y.flags.c_contiguous
+        )
 
     def mechanics(self, t: float, y: Array) -> SpatialMechanicalState:
         """Closed-chain mechanics at state ``y``: accelerations, grasp wrenches, joint states.
@@ -275,14 +292,8 @@ class SpatialPlant(MotorDrives):
         """:meth:`mechanics` through the kernels, or ``None`` for the Python path."""
         fast = self._fast
         assert fast is not None
-        if not (
-            type(y) is np.ndarray
-            and y.dtype == np.float64
-            and y.shape == (self.n_states,)
-            and y.flags.c_contiguous
-        ):
-            return None
-        if fast.joint_state(y, self._q_last) != sk.OK:
+        self._fast_mech = None  # the kernels' buffers are about to change
+        if not self._fast_input(y) or fast.joint_state(y, self._q_last) != sk.OK:
             return None
         tau = self.torque_per_ampere * y[self.CURRENT]
         tau_d = self.disturbance_at(t)

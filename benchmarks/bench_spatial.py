@@ -108,6 +108,7 @@ def _parts_us(plant, law, y0) -> tuple[float, float]:
 
     def derivatives():
         plant._q_last = mech.q  # the warm start a run gives (the IK converges at once)
+        plant._fast_mech = None  # one evaluation, not the reuse of the last one's result
         plant.derivatives(0.0, y0, v)
 
     def evaluate():

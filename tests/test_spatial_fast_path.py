@@ -148,6 +148,22 @@ def test_states_the_kernels_leave_get_the_python_paths_answer_or_error(plants):
             plant.mechanics(0.0, away)
 
 
+def test_the_state_just_evaluated_gives_its_result_again_bit_for_bit(plants):
+    fast, _, nominal = plants
+    y = _random_state(fast, nominal, np.random.default_rng(8))
+    first = fast.mechanics(0.5, y)
+    assert fast.mechanics(0.5, y) is first  # reused: the loop's evaluation and its RK4 stage
+    fast._fast_mech = None  # evaluated again, from the solution of the first
+    again = fast.mechanics(0.5, y)
+    assert again is not first
+    for got, want in zip(again[1:], first[1:], strict=True):
+        assert np.array_equal(got, want)
+    moved = y.copy()
+    moved[7] += 1e-3
+    assert fast.mechanics(0.5, moved).twist_dot[0] != first.twist_dot[0]
+    assert fast.mechanics(0.6, moved) is not fast.mechanics(0.5, moved)  # another time
+
+
 def _object_poses(monkeypatch, compiled: bool) -> np.ndarray:
     with monkeypatch.context() as patch:
         if not compiled:

@@ -184,6 +184,8 @@ class SpatialPlant(MotorDrives):
         )
         self._fast_motors = np.array([self.resistance, self.inductance, self.back_emf])
         self._fast_mech: SpatialMechanicalState | None = None  # the last fast evaluation
+        self._fast_t = math.nan
+        self._fast_y = np.zeros(self.n_states)  # ... and its state
         self._noise_seen: SensorNoise | None = None
         self._noise_enabled = True
 
@@ -237,6 +239,7 @@ class SpatialPlant(MotorDrives):
             self.holding_currents(oMo, q) if currents is None else np.asarray(currents, dtype=float)
         )
         self._q_last = q
+        self._fast_mech = None
         return y
 
     # ------------------------------------------------------------------ dynamics
@@ -292,6 +295,17 @@ class SpatialPlant(MotorDrives):
         """:meth:`mechanics` through the kernels, or ``None`` for the Python path."""
         fast = self._fast
         assert fast is not None
+        last = self._fast_mech
+        if (
+            last is not None
+            and t == self._fast_t
+            and self._q_last is last.q
+            and self._fast_input(y)
+            and bool((y == self._fast_y).all())
+        ):  # the state just evaluated, from its own solution: the same numbers (the IK
+            # returns its warm start unchanged), so the same result (the sampled loop's
+            # controller evaluation and first RK4 stage)
+            return last
         self._fast_mech = None  # the kernels' buffers are about to change
         if not self._fast_input(y) or fast.joint_state(y, self._q_last) != sk.OK:
             return None
@@ -308,7 +322,8 @@ class SpatialPlant(MotorDrives):
             pose, q, fast.qd.copy(), d[sk.VDOT_AT : sk.F_AT].copy(), d[sk.QDD_AT :].copy(),
             d[sk.F_AT : sk.F_I_AT].copy(), d[sk.F_I_AT : sk.QDD_AT].copy(), tau, tau_d,
         )  # fmt: skip
-        self._fast_mech = mech
+        self._fast_mech, self._fast_t = mech, t
+        self._fast_y[:] = y
         return mech
 
     def _reference_mechanics(self, t: float, y: Array) -> SpatialMechanicalState:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_object import skew
 
 Array = NDArray[np.float64]
@@ -52,11 +53,19 @@ def grasp_jacobian(rhos: ArrayLike, task_axes: tuple[int, ...] = ALL_AXES) -> Ar
         task_axes: World-aligned axes kept (indices into ``(v_x, v_y, v_z, w_x, w_y, w_z)``).
     """
     rhos = np.asarray(rhos, dtype=float)
-    out = np.zeros((12, 6))
-    for i in range(2):  # grasp_jacobian_block of each grasp point, stacked
-        block = out[6 * i : 6 * i + 6]
-        block[_DIAGONAL, _DIAGONAL] = 1.0
-        block[:3, 3:] = -skew(rhos[i])
+    rows: list[list[float]] = []
+    for a0, a1, a2 in rhos.tolist():  # grasp_jacobian_block of each grasp point, stacked
+        rows += (  # [[I, -[rho]x], [0, I]]: -skew(rho)'s entries (their -0.0 too)
+            [1.0, 0.0, 0.0, -0.0, a2, -a1],
+            [0.0, 1.0, 0.0, -a2, -0.0, a0],
+            [0.0, 0.0, 1.0, a1, -a0, -0.0],
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        )
+    if len(rows) != 12:
+        raise ParameterError(f"rhos must be two grasp points (2, 3) [m], got shape {rhos.shape}")
+    out = np.array(rows)
     return out if tuple(task_axes) == ALL_AXES else _restricted(out, task_axes)
 
 
@@ -87,7 +96,8 @@ def grasp_jacobian_dot(
     w = np.asarray(angular_velocity, dtype=float)
     out = np.zeros((12, 6))
     for i, rho in enumerate(np.asarray(rhos, dtype=float)):
-        out[6 * i : 6 * i + 3, 3:] = -skew(cross3(w, rho))
+        a0, a1, a2 = cross3(w, rho).tolist()
+        out[6 * i : 6 * i + 3, 3:] = ((-0.0, a2, -a1), (-a2, -0.0, a0), (a1, -a0, -0.0))
     return out if tuple(task_axes) == ALL_AXES else _restricted(out, task_axes)
 
 
@@ -98,7 +108,6 @@ def cross3(a: Array, b: Array) -> Array:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
-_DIAGONAL = np.arange(6)
 _ROWS_AND_COLUMNS: dict[tuple[int, ...], tuple[Array, Array]] = {}
 
 

@@ -29,6 +29,7 @@ from qbss_pin.utils.arguments import checked_arguments
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _IDENTITY = pin.SE3.Identity()
+_XYZQUAT_TO_SE3, _SE3_TO_XYZQUAT = pin.XYZQUATToSE3, pin.SE3ToXYZQUAT
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
@@ -67,25 +68,28 @@ def pose_placement(pose: ArrayLike) -> pin.SE3:
         ParameterError: Not seven finite numbers, or a zero quaternion.
     """
     x = np.asarray(pose, dtype=float)
-    if x.shape != (7,) or not np.all(np.isfinite(x)):
+    if x.shape != (7,) or not np.isfinite(x).all():
         raise ParameterError(
             f"a spatial pose must be seven finite numbers [p (3), quaternion (x, y, z, w)], "
             f"got shape {x.shape}"
         )
-    norm = float(np.linalg.norm(x[3:]))
+    quat = x[3:]
+    norm = math.sqrt(quat.dot(quat))  # numpy.linalg.norm's arithmetic for a vector
     if norm < 1e-12:
         raise ParameterError("a spatial pose's quaternion must not be zero")
-    quat = pin.Quaternion(x[6] / norm, x[3] / norm, x[4] / norm, x[5] / norm)
-    return pin.SE3(quat.toRotationMatrix(), x[:3].copy())
+    unit = x.copy()
+    unit[3:] /= norm
+    # Eigen's toRotationMatrix of the unit quaternion, as pin.Quaternion(...) gives it
+    return _XYZQUAT_TO_SE3(unit)
 
 
 def placement_pose(placement: pin.SE3 | ArrayLike) -> Array:
     """The pose ``[p (3), quaternion (x, y, z, w)]`` (7,) of a placement (``w >= 0``)."""
-    M = se3_placement(placement)
-    quat = pin.Quaternion(M.rotation).coeffs()
-    if quat[3] < 0:
-        quat = -quat
-    return np.concatenate([M.translation, quat])
+    M = placement if isinstance(placement, pin.SE3) else se3_placement(placement)
+    pose = _SE3_TO_XYZQUAT(M)  # pin.Quaternion(M.rotation)'s coefficients
+    if pose[6] < 0:
+        pose[3:] = -pose[3:]
+    return pose
 
 
 @checked_arguments

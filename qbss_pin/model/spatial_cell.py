@@ -226,12 +226,12 @@ class SpatialCell:
     # ------------------------------------------------------------------ poses
     def grasp_points(self, pose: pin.SE3 | ArrayLike) -> Array:
         """``rho_i = R r_i`` (2, 3) [m]: grasp points relative to the object origin, world axes."""
-        R = se3_placement(pose).rotation
+        R = _as_se3(pose).rotation
         return np.array([R @ r for r in self._grasp_offsets])
 
     def grasp_placements(self, pose: pin.SE3 | ArrayLike) -> tuple[pin.SE3, pin.SE3]:
         """``world_M_grasp_i = world_M_object object_M_grasp_i``: the end effectors' targets."""
-        oMo = se3_placement(pose)
+        oMo = _as_se3(pose)
         return (oMo * self.grasps[0], oMo * self.grasps[1])
 
     def end_effector_placements(self, q: ArrayLike) -> tuple[pin.SE3, pin.SE3]:
@@ -261,10 +261,10 @@ class SpatialCell:
         The rotation error is the rotation vector that carries ``R_d`` onto ``R``, in world
         axes (``R_d log3(R_d^T R)``, DESIGN section 12); its rate is ``w - w_d`` at zero error.
         """
-        oMo, oMd = se3_placement(pose), se3_placement(pose_d)
+        oMo, oMd = _as_se3(pose), _as_se3(pose_d)
         e = np.concatenate([oMo.translation - oMd.translation,
                             pin.log3(oMo.rotation @ oMd.rotation.T)])  # fmt: skip
-        return e[list(self.task_axes)]
+        return e if self.task_axes == ALL_AXES else e[list(self.task_axes)]
 
     def twist_error(self, twist: ArrayLike, twist_d: ArrayLike) -> Array:
         """The laws' error rate ``e_dot = [v - v_d; w - w_d]`` (k,) [m/s, rad/s].
@@ -502,7 +502,7 @@ class SpatialCell:
             qd: Joint rates (n,) [rad/s] with ``J_e qd = J_o V``; default ``Jbar_e J_o V``
                 (no self-motion; the only choice for 6-joint arms).
         """
-        oMo = se3_placement(pose)
+        oMo = _as_se3(pose)
         V = self._twist(twist)
         q = self._q(q)
         J_o = self.grasp_jacobian(oMo)
@@ -538,7 +538,7 @@ class SpatialCell:
         Raises:
             SingularConfigurationError: An arm's Jacobian is singular on the task axes.
         """
-        oMo = se3_placement(pose)
+        oMo = _as_se3(pose)
         V = self._twist(twist)
         q = self._q(q)
         J_o = self.grasp_jacobian(oMo)
@@ -604,7 +604,7 @@ class SpatialCell:
         of the velocities): ``dVdot/dtau = M_c^-1 J_o^T Jbar_e^T`` and
         ``dF/dtau = Lambda_e (J_e Mbar^-1 - J_o dVdot/dtau)`` [1/(kg m), N/(N m), ...].
         """
-        oMo = se3_placement(pose)
+        oMo = _as_se3(pose)
         q = self._q(q)
         t = self._terms(q, np.zeros(self.nq))
         J_o = self.grasp_jacobian(oMo)
@@ -634,7 +634,7 @@ class SpatialCell:
     ) -> float:
         """Kinetic plus gravitational energy of arms, rotors and object [J]."""
         q, qd = self._q(q), self._q(qd, "qd")
-        oMo = se3_placement(pose)
+        oMo = _as_se3(pose)
         V = self._S.T @ self._twist(twist)
         M = pin.crba(self.model, self.data, q) + np.diag(self.reflected_inertia)
         arms = 0.5 * qd @ M @ qd + pin.computePotentialEnergy(self.model, self.data, q)
@@ -761,6 +761,11 @@ class SpatialCell:
                     f"axes {others} outside task_axes {self.task_axes} (|J| up to {leak:.3g}); "
                     "mount it so its motion stays in the task axes or use all six"
                 )
+
+
+def _as_se3(pose: pin.SE3 | ArrayLike) -> pin.SE3:
+    """``pose`` itself when it is a ``pin.SE3`` (read, not kept), else :func:`se3_placement`'s."""
+    return pose if isinstance(pose, pin.SE3) else se3_placement(pose)
 
 
 def _condition_number(a: Array) -> float:

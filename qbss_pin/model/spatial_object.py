@@ -32,8 +32,8 @@ Array = NDArray[np.float64]
 
 def skew(vector: ArrayLike) -> Array:
     """The cross-product matrix ``[a]x`` (3x3) of a 3-vector: ``[a]x b = a x b``."""
-    a = np.asarray(vector, dtype=float)
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    a0, a1, a2 = np.asarray(vector, dtype=float).reshape(3).tolist()
+    return np.array([[0.0, -a2, a1], [a2, 0.0, -a0], [-a1, a0, 0.0]])
 
 
 @checked_arguments

@@ -22,6 +22,7 @@ from test_spatial_model import _planar_and_spatial
 import qbss_pin.plant.spatial_plant as spatial_plant_module
 from qbss_pin.errors import UnreachablePoseError
 from qbss_pin.model import spatial_kernels as sk
+from qbss_pin.model.grasp import grasp_jacobian
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
 from qbss_pin.model.spatial_fast_path import spatial_fast_path
 from qbss_pin.plant.disturbance import PaperDisturbance
@@ -162,6 +163,18 @@ def test_the_state_just_evaluated_gives_its_result_again_bit_for_bit(plants):
     moved[7] += 1e-3
     assert fast.mechanics(0.5, moved).twist_dot[0] != first.twist_dot[0]
     assert fast.mechanics(0.6, moved) is not fast.mechanics(0.5, moved)  # another time
+
+
+def test_the_grasp_jacobian_kept_for_the_last_rotation_is_that_rotations(plants):
+    cell = plants[0].cell
+    rng = np.random.default_rng(4)
+    poses = [pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3)) for _ in range(3)]
+    for pose in (*poses, poses[0], poses[0], poses[2]):
+        J_o = cell.grasp_jacobian(pose)
+        assert np.array_equal(J_o, grasp_jacobian(cell.grasp_points(pose)))
+        J_o[:] = 0.0  # the caller's copy
+    assert np.array_equal(cell.grasp_jacobian(poses[2].homogeneous),
+                          grasp_jacobian(cell.grasp_points(poses[2])))  # fmt: skip
 
 
 def _object_poses(monkeypatch, compiled: bool) -> np.ndarray:

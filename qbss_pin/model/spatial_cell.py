@@ -200,6 +200,7 @@ class SpatialCell:
         self.grasps: tuple[pin.SE3, pin.SE3] = (se3_placement(grasps[0]), se3_placement(grasps[1]))
         self._grasp_offsets = (self.grasps[0].translation, self.grasps[1].translation)  # r_i [m]
         self._rate_columns: dict[bytes, list[list[int]]] = {}  # _joint_rates' columns
+        self._grasp_jacobian_cache: tuple[bytes, Array] | None = None  # grasp_jacobian's last
         self.gravity = float(gravity)
         self.arm_sizes = (arms[0].nq, arms[1].nq)
         self.nq = arms[0].nq + arms[1].nq
@@ -226,7 +227,10 @@ class SpatialCell:
     # ------------------------------------------------------------------ poses
     def grasp_points(self, pose: pin.SE3 | ArrayLike) -> Array:
         """``rho_i = R r_i`` (2, 3) [m]: grasp points relative to the object origin, world axes."""
-        R = _as_se3(pose).rotation
+        return self._points(_as_se3(pose).rotation)
+
+    def _points(self, R: Array) -> Array:
+        """:meth:`grasp_points` at the object rotation ``R`` (3, 3)."""
         return np.array([R @ r for r in self._grasp_offsets])
 
     def grasp_placements(self, pose: pin.SE3 | ArrayLike) -> tuple[pin.SE3, pin.SE3]:
@@ -408,7 +412,15 @@ class SpatialCell:
 
     def grasp_jacobian(self, pose: pin.SE3 | ArrayLike) -> Array:
         """``J_o`` (2k x k): object twist to the two end-effector twists (the planar ``J_o``)."""
-        return grasp_jacobian(self.grasp_points(pose), self.task_axes)
+        # J_o depends on the rotation only; the last one is kept (a controller asks for it,
+        # through the grasp matrix's maps, twice per sample at one pose)
+        R = _as_se3(pose).rotation
+        key = R.tobytes()
+        cached = self._grasp_jacobian_cache
+        if cached is None or cached[0] != key:
+            cached = (key, grasp_jacobian(self._points(R), self.task_axes))
+            self._grasp_jacobian_cache = cached
+        return cached[1].copy()
 
     def grasp_matrix(self, pose: pin.SE3 | ArrayLike) -> Array:
         """``G = J_o^T`` (k x 2k): the grasp wrenches to the object wrench at its origin."""

@@ -56,7 +56,9 @@ PARAMETERS = 14
 
 
 @njit(cache=True)
-def _cross(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+def _cross(
+    a0: float, a1: float, a2: float, b0: float, b1: float, b2: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """``a x b`` of two 3-vectors given by components."""
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 

@@ -48,6 +48,8 @@ from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
 from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
+#: The pose of the kernels' ``[p, unit quaternion]`` (Eigen's rotation of the quaternion).
+_XYZQUAT_TO_SE3 = pin.XYZQUATToSE3
 
 
 class SpatialMechanicalState(NamedTuple):
@@ -257,7 +259,7 @@ class SpatialPlant(MotorDrives):
             q = fast.q.copy()
             self._q_last = q
             w = fast.work
-            oMo = pin.SE3(w[sk.R_AT : sk.R_AT + 9].reshape(3, 3), w[sk.P_AT : sk.P_AT + 3])
+            oMo = _XYZQUAT_TO_SE3(w[sk.P_AT : sk.QUAT_AT + 4])
             return oMo, q, fast.qd.copy()
         oMo = self.pose(y)
         cell = self.cell
@@ -317,7 +319,7 @@ class SpatialPlant(MotorDrives):
         q = fast.q.copy()
         self._q_last = q
         w, d = fast.work, fast.dynamics
-        pose = pin.SE3(w[sk.R_AT : sk.R_AT + 9].reshape(3, 3), w[sk.P_AT : sk.P_AT + 3])
+        pose = _XYZQUAT_TO_SE3(w[sk.P_AT : sk.QUAT_AT + 4])
         mech = SpatialMechanicalState(
             pose, q, fast.qd.copy(), d[sk.VDOT_AT : sk.F_AT].copy(), d[sk.QDD_AT :].copy(),
             d[sk.F_AT : sk.F_I_AT].copy(), d[sk.F_I_AT : sk.QDD_AT].copy(), tau, tau_d,

@@ -39,8 +39,10 @@ KERNEL_MODULES = (
 )
 
 #: Wall time [s] of compiling every kernel on the 2-core machine of the documented figures
-#: (``qbss-pin warmup`` on a fresh clone: 33 s, idle); the cold-cache message quotes it.
-COMPILE_ESTIMATE_S = 40.0
+#: (``qbss-pin warmup`` on a fresh clone: 33 s, idle, before the spatial plant's kernels,
+#: which add about 30 %: 45.7 -> 59.9 s of CPU on a busy host); the cold-cache message
+#: quotes it.
+COMPILE_ESTIMATE_S = 50.0
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _announced = False

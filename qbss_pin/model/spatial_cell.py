@@ -250,13 +250,15 @@ class SpatialCell:
 
     def closure_residual(self, q: ArrayLike, pose: pin.SE3 | ArrayLike) -> float:
         """Largest grasp error: ``max_i max(|dp_i| [m], |log3(dR_i)| [rad])``."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, self._q(q))  # then only the two frames' placements
+        oMo = _as_se3(pose)
         worst = 0.0
-        for ee, grasp in zip(
-            self.end_effector_placements(q), self.grasp_placements(pose), strict=True
-        ):
-            error = ee.actInv(grasp)
-            worst = max(worst, float(np.linalg.norm(error.translation)),
-                        float(np.linalg.norm(pin.log3(error.rotation))))  # fmt: skip
+        for fid, grasp in zip(self.ee_frame_ids, self.grasps, strict=True):
+            error = pin.updateFramePlacement(model, data, fid).actInv(oMo * grasp)
+            dp, dR = error.translation, pin.log3(error.rotation)
+            # numpy.linalg.norm's arithmetic for a vector
+            worst = max(worst, math.sqrt(dp.dot(dp)), math.sqrt(dR.dot(dR)))
         return worst
 
     def pose_error(self, pose: pin.SE3 | ArrayLike, pose_d: pin.SE3 | ArrayLike) -> Array:

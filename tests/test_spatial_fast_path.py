@@ -19,8 +19,9 @@ import pinocchio as pin
 import pytest
 from test_spatial_model import _planar_and_spatial
 
+import qbss_pin.model.spatial_cell as spatial_cell_module
 import qbss_pin.plant.spatial_plant as spatial_plant_module
-from qbss_pin.errors import UnreachablePoseError
+from qbss_pin.errors import SingularConfigurationError, UnreachablePoseError
 from qbss_pin.model import spatial_kernels as sk
 from qbss_pin.model.grasp import grasp_jacobian
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
@@ -147,6 +148,28 @@ def test_states_the_kernels_leave_get_the_python_paths_answer_or_error(plants):
     for plant in (fast, slow):
         with pytest.raises(UnreachablePoseError, match="arm 1"):
             plant.mechanics(0.0, away)
+
+
+def test_a_jacobian_the_kernels_find_near_singular_goes_to_the_python_paths_check(
+    plants, monkeypatch
+):
+    fast, slow, nominal = plants
+    y = fast.initial_state(nominal)
+    seed = fast._q_last.copy()
+    parameters = fast._fast.parameters.copy()
+    parameters[sk.SINGULAR_COND] = 1.0  # every Jacobian "may be singular" to the kernels
+    monkeypatch.setattr(fast._fast, "parameters", parameters)
+    assert fast._fast.joint_state(y, seed) == sk.SINGULAR
+    fast._q_last, slow._q_last = seed.copy(), seed.copy()
+    mech, ref = fast.mechanics(0.0, y), slow.mechanics(0.0, y)
+    assert mech is not fast._fast_mech  # the Python path's answer: its test passes
+    assert np.array_equal(mech.q, ref.q) and np.array_equal(mech.F, ref.F)
+    monkeypatch.setattr(spatial_cell_module, "_SINGULAR_CONDITION", 1.0)  # and now fails
+    for plant in (fast, slow):
+        with pytest.raises(SingularConfigurationError, match="arm 1"):
+            plant.mechanics(0.0, y)
+        with pytest.raises(SingularConfigurationError, match="arm 1"):
+            plant.joint_state(y)
 
 
 def test_the_state_just_evaluated_gives_its_result_again_bit_for_bit(plants):

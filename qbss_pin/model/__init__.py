@@ -9,7 +9,9 @@ object, the DC motor record, the cell with its closed-chain kinematics, grasp ma
 internal forces, object-space and forward dynamics (:mod:`~qbss_pin.model.cooperative_cell`),
 the second formulation used to test it (:mod:`~qbss_pin.model.full_model`), the cell files and
 the shipped URDF and cell files.
-Compiled kernels and the velocity-block layout: :mod:`~qbss_pin.model.kernels`.
+Compiled kernels and the velocity-block layout: :mod:`~qbss_pin.model.kernels`; the spatial
+plant's (warm-started IK, joint rates, closed-chain dynamics):
+:mod:`~qbss_pin.model.spatial_kernels`, driven by :mod:`~qbss_pin.model.spatial_fast_path`.
 Spatial cells (SE(3), issue 27; docs/spatial-cells-design.md): one serial arm of six or more
 revolute joints (:mod:`~qbss_pin.model.spatial_arm`) and its numerical IK
 (:mod:`~qbss_pin.model.spatial_ik`), the object with its full inertia

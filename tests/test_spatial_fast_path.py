@@ -25,7 +25,7 @@ from qbss_pin.errors import SingularConfigurationError, UnreachablePoseError
 from qbss_pin.model import spatial_kernels as sk
 from qbss_pin.model.grasp import grasp_jacobian
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
-from qbss_pin.model.spatial_fast_path import spatial_fast_path
+from qbss_pin.model.spatial_fast_path import chain_table, spatial_fast_path
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.studies.study import simulate_scenario
@@ -87,6 +87,39 @@ def test_the_kernels_kinematics_match_pinocchio(plants):
             drift = path.work[sk.JDQD_AT + 6 * i : sk.JDQD_AT + 6 * i + 6]
             assert np.allclose(drift, Jdot @ qd[s], rtol=0.0, atol=1e-12)
         assert cell.closure_residual(q, fast.pose(y)) < 1e-11
+
+
+def test_the_chain_kinematics_of_unaligned_axes_match_pinocchio():
+    rng = np.random.default_rng(9)
+    model = pin.Model()
+    parent = 0
+    for j in range(7):  # a serial chain of revolute joints about random axes
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        joint = pin.JointModelRevoluteUnaligned(axis) if j % 2 else pin.JointModelRY()
+        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(0.0, 0.3, 3))
+        parent = model.addJoint(parent, joint, placement, f"j{j}")
+    tip = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(0.0, 0.1, 3))
+    fid = model.addFrame(pin.Frame("tip", parent, 0, tip, pin.FrameType.OP_FRAME))
+    data = model.createData()
+    chain = chain_table(model)
+    frame = np.concatenate([tip.rotation.reshape(-1), tip.translation])
+    R, p = np.empty((3, 3)), np.empty(3)
+    axes, origins, J = np.empty((7, 3)), np.empty((7, 3)), np.empty((6, 7))
+    for _ in range(5):
+        q, qd = rng.uniform(-3.0, 3.0, 7), rng.normal(0.0, 1.0, 7)
+        sk.chain_kinematics(q, 0, 7, chain, frame, R, p, axes, origins, J)
+        pin.computeJointJacobians(model, data, q)
+        oMf = pin.updateFramePlacement(model, data, fid)
+        assert np.allclose(R, oMf.rotation, atol=1e-14) and np.allclose(
+            p, oMf.translation, atol=1e-14
+        )
+        assert np.allclose(J, pin.getFrameJacobian(model, data, fid, _LWA), atol=1e-13)
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)
+        drift = np.empty(6)
+        sk._classical_drift(qd, 0, 7, p, axes, origins, drift)
+        Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
+        assert np.allclose(drift, Jdot @ qd, atol=1e-12)
 
 
 def test_compiled_mechanics_and_derivatives_agree_with_the_python_formulation(plants):

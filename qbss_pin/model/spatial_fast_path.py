@@ -18,6 +18,8 @@ comes back with a nonzero status for the Python path, which answers or raises as
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -25,13 +27,16 @@ from numpy.typing import NDArray
 from qbss_pin.model import spatial_kernels as sk
 from qbss_pin.model.grasp import ALL_AXES
 from qbss_pin.model.spatial_cell import _SINGULAR_CONDITION, SpatialCell
+from qbss_pin.model.spatial_ik import arm_ik
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
          "JointModelRZ": (0.0, 0.0, 1.0)}  # fmt: skip
-#: The IK's parameters of the plant (those of :func:`~qbss_pin.model.spatial_ik.arm_ik`).
-_IK_TOLERANCE, _IK_MAX_STEP = 1e-12, 0.5
+#: The IK's parameters of the plant: :func:`~qbss_pin.model.spatial_ik.arm_ik`'s defaults.
+_IK_DEFAULTS = inspect.signature(arm_ik).parameters
+_IK_TOLERANCE = float(_IK_DEFAULTS["tolerance"].default)
+_IK_MAX_STEP = float(_IK_DEFAULTS["max_step"].default)
 
 
 def _placement_row(placement: pin.SE3) -> Array:
@@ -59,16 +64,7 @@ class SpatialFastPath:
         n = cell.nq
         self.cell = cell
         self.model, self.data = model, model.createData()
-        chain = np.zeros((n, 15))
-        for j in range(1, model.njoints):
-            joint = model.joints[j]
-            kind = joint.shortname()
-            axis = _AXES.get(kind)
-            if axis is None:
-                axis = tuple(np.asarray(joint.extract().axis, dtype=float))
-            chain[joint.idx_q, :12] = _placement_row(model.jointPlacements[j])
-            chain[joint.idx_q, 12:] = axis
-        self.chain = chain
+        self.chain = chain_table(model)
         self.frames = np.array(
             [_placement_row(model.frames[f].placement) for f in cell.ee_frame_ids]
         )
@@ -144,6 +140,24 @@ class SpatialFastPath:
             pin.getFrameJacobian(model, data, f1, _LWA)[:, s1].copy(),
             pin.getFrameJacobian(model, data, f2, _LWA)[:, s2].copy(),
         )
+
+
+def chain_table(model: pin.Model) -> Array:
+    """The joints' rows (nq, 15) of :func:`~qbss_pin.model.spatial_kernels.chain_kinematics`.
+
+    Row ``idx_q`` of each joint: its placement in its parent's frame (rotation row-major,
+    translation [m]) and its unit axis; the model's joints must be one-degree-of-freedom
+    revolute joints (RX, RY, RZ or unaligned).
+    """
+    chain = np.zeros((model.nq, 15))
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        axis = _AXES.get(joint.shortname())
+        if axis is None:  # JointModelRevoluteUnaligned
+            axis = tuple(np.asarray(joint.extract().axis, dtype=float))
+        chain[joint.idx_q, :12] = _placement_row(model.jointPlacements[j])
+        chain[joint.idx_q, 12:] = axis
+    return chain
 
 
 def spatial_fast_path(cell: SpatialCell, twist_at: int = 7) -> SpatialFastPath | None:

@@ -25,7 +25,7 @@ from qbss_pin.errors import SingularConfigurationError, UnreachablePoseError
 from qbss_pin.model import spatial_kernels as sk
 from qbss_pin.model.grasp import grasp_jacobian
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
-from qbss_pin.model.spatial_fast_path import chain_table, spatial_fast_path
+from qbss_pin.model.spatial_fast_path import chain_table, inertia_table, spatial_fast_path
 from qbss_pin.plant.disturbance import PaperDisturbance
 from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.studies.study import simulate_scenario
@@ -106,9 +106,10 @@ def test_the_chain_kinematics_of_unaligned_axes_match_pinocchio():
     frame = np.concatenate([tip.rotation.reshape(-1), tip.translation])
     R, p = np.empty((3, 3)), np.empty(3)
     axes, origins, J = np.empty((7, 3)), np.empty((7, 3)), np.empty((6, 7))
+    rotations = np.empty((7, 3, 3))
     for _ in range(5):
         q, qd = rng.uniform(-3.0, 3.0, 7), rng.normal(0.0, 1.0, 7)
-        sk.chain_kinematics(q, 0, 7, chain, frame, R, p, axes, origins, J)
+        sk.chain_kinematics(q, 0, 7, chain, frame, R, p, axes, origins, J, rotations)
         pin.computeJointJacobians(model, data, q)
         oMf = pin.updateFramePlacement(model, data, fid)
         assert np.allclose(R, oMf.rotation, atol=1e-14) and np.allclose(
@@ -120,6 +121,52 @@ def test_the_chain_kinematics_of_unaligned_axes_match_pinocchio():
         sk._classical_drift(qd, 0, 7, p, axes, origins, drift)
         Jdot = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
         assert np.allclose(drift, Jdot @ qd, atol=1e-12)
+
+
+def _random_chain(rng: np.random.Generator) -> pin.Model:
+    """Seven revolute joints about random axes, random bodies, gravity along -z."""
+    model = pin.Model()
+    parent = 0
+    for j in range(7):
+        axis = rng.normal(size=3)
+        joint = pin.JointModelRevoluteUnaligned(axis / np.linalg.norm(axis))
+        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(0.0, 0.3, 3))
+        parent = model.addJoint(parent, joint, placement, f"j{j}")
+        body = pin.Inertia.Random()
+        model.appendBodyToJoint(parent, body, pin.SE3.Identity())
+    model.gravity.linear = np.array([0.0, 0.0, -9.81])
+    model.armature = rng.uniform(0.0, 0.1, 7)
+    return model
+
+
+def test_the_kernels_inertia_and_bias_match_crba_and_nonlinear_effects(plants):
+    rng = np.random.default_rng(12)
+    cell = plants[0].cell
+    models = [(cell.model, cell.arm_slices, cell.ee_frame_ids), *(
+        (m, (slice(0, 7),), (m.addFrame(pin.Frame("tip", 7, 0, pin.SE3.Identity(),
+                                                  pin.FrameType.OP_FRAME)),))
+        for m in (_random_chain(rng) for _ in range(2))
+    )]  # fmt: skip
+    for model, slices, frames in models:
+        data = model.createData()
+        chain, inertias = chain_table(model), inertia_table(model)
+        R, p = np.empty((3, 3)), np.empty(3)
+        axes, origins, J = np.empty((7, 3)), np.empty((7, 3)), np.empty((6, 7))
+        rotations = np.empty((7, 3, 3))
+        for _ in range(3):
+            q, qd = rng.uniform(-3.0, 3.0, model.nq), rng.normal(0.0, 1.0, model.nq)
+            M_ref = pin.crba(model, data, q)
+            nle_ref = pin.nonLinearEffects(model, data, q, qd)
+            for s, fid in zip(slices, frames, strict=True):
+                n = s.stop - s.start
+                frame = np.concatenate([model.frames[fid].placement.rotation.reshape(-1),
+                                        model.frames[fid].placement.translation])  # fmt: skip
+                sk.chain_kinematics(q, s.start, n, chain, frame, R, p, axes, origins, J, rotations)
+                M, nle = np.empty((n, n)), np.empty(n)
+                sk.arm_inertia_and_bias(qd, s.start, n, axes, origins, rotations, inertias,
+                                        -float(model.gravity.linear[2]), M, nle)  # fmt: skip
+                assert np.allclose(M, M_ref[s, s], rtol=0.0, atol=1e-12 * np.abs(M_ref).max())
+                assert np.allclose(nle, nle_ref[s], rtol=0.0, atol=1e-11 * np.abs(nle_ref).max())
 
 
 def test_compiled_mechanics_and_derivatives_agree_with_the_python_formulation(plants):

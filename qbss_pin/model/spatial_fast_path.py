@@ -65,6 +65,7 @@ class SpatialFastPath:
         self.cell = cell
         self.model, self.data = model, model.createData()
         self.chain = chain_table(model)
+        self.inertias = inertia_table(model)
         self.frames = np.array(
             [_placement_row(model.frames[f].placement) for f in cell.ee_frame_ids]
         )
@@ -105,6 +106,26 @@ class SpatialFastPath:
         return sk.spatial_joint_state(
             y, self.homes if seed is None else seed, self.chain, self.frames, self.grasps,
             self.limits, self.layout, self.parameters, self.q, self.qd, self.work,
+        )  # fmt: skip
+
+    def mechanics(self, y: Array, seed: Array | None, tau_net: Array) -> int:
+        """:meth:`joint_state` and the dynamics in one compiled call (the plant's hot path).
+
+        The arms' ``M`` and ``C qd + G`` come from the kernel
+        (:func:`~qbss_pin.model.spatial_kernels.arm_inertia_and_bias`), not Pinocchio.
+
+        Args:
+            y: The plant state (float64, contiguous).
+            seed: The IK's warm start (n,) [rad], or ``None`` (the arms' homes).
+            tau_net: ``tau - tau_d`` (n,) [N m].
+
+        Returns:
+            0, or the kernels' status for the Python path.
+        """
+        return sk.spatial_mechanics(
+            y, self.homes if seed is None else seed, tau_net, self.chain, self.frames,
+            self.grasps, self.limits, self.inertias, self.reflected, self.layout,
+            self.parameters, self.q, self.qd, self.work, self.dynamics,
         )  # fmt: skip
 
     def chain_dynamics(self, y: Array, tau_net: Array) -> int:
@@ -158,6 +179,23 @@ def chain_table(model: pin.Model) -> Array:
         chain[joint.idx_q, :12] = _placement_row(model.jointPlacements[j])
         chain[joint.idx_q, 12:] = axis
     return chain
+
+
+def inertia_table(model: pin.Model) -> Array:
+    """The bodies' rows (nq, 14) of :func:`~qbss_pin.model.spatial_kernels.arm_inertia_and_bias`.
+
+    Row ``idx_q`` of each joint: its body's mass [kg], centre of mass in the joint frame [m],
+    rotational inertia about it (row-major) [kg m^2], and the joint's armature [kg m^2].
+    """
+    table = np.zeros((model.nq, 14))
+    for j in range(1, model.njoints):
+        joint, inertia = model.joints[j], model.inertias[j]
+        row = table[joint.idx_q]
+        row[0] = inertia.mass
+        row[1:4] = inertia.lever
+        row[4:13] = np.asarray(inertia.inertia).reshape(-1)
+        row[13] = model.armature[joint.idx_v]
+    return table
 
 
 def spatial_fast_path(cell: SpatialCell, twist_at: int = 7) -> SpatialFastPath | None:

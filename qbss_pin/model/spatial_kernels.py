@@ -214,6 +214,7 @@ def chain_kinematics(
     axes: np.ndarray,
     origins: np.ndarray,
     J: np.ndarray,
+    rotations: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Forward kinematics and the ``LOCAL_WORLD_ALIGNED`` frame Jacobian of one serial arm.
 
@@ -230,6 +231,7 @@ def chain_kinematics(
         axes: Out: the joints' axes in world axes (n, 3).
         origins: Out: the joints' origins (n, 3) [m].
         J: Out: the frame Jacobian (6, n) [m/rad, 1]: ``[a_j x (p_f - p_j); a_j]``.
+        rotations: Out: the joints' (bodies') rotations (n, 3, 3), world axes.
     """
     Rw = np.eye(3)
     pw = np.zeros(3)
@@ -265,6 +267,7 @@ def chain_kinematics(
             pw[r] = origins[j, r]
             for c in range(3):
                 Rw[r, c] = Rn[r, 0] * Rot[0, c] + Rn[r, 1] * Rot[1, c] + Rn[r, 2] * Rot[2, c]
+                rotations[j, r, c] = Rw[r, c]
     for r in range(3):
         pn = pw[r]
         for c in range(3):
@@ -416,6 +419,7 @@ def spatial_joint_state(
     axes = np.empty((7, 3))
     origins = np.empty((7, 3))
     J = np.empty((6, 7))
+    rotations = np.empty((7, 3, 3))
     A = np.empty((6, 6))
     lu = np.empty((6, 6))
     piv = np.empty(6, dtype=np.int64)
@@ -449,7 +453,8 @@ def spatial_joint_state(
             q[start + j] = min(max(value, limits[0, start + j]), limits[1, start + j])
         converged = False
         for _ in range(FAST_ITERATIONS):
-            chain_kinematics(q, start, n, chain, frames[arm], R_f, p_f, axes, origins, J)
+            chain_kinematics(q, start, n, chain, frames[arm], R_f, p_f, axes, origins, J,
+                             rotations)  # fmt: skip
             # iMd = oMf^-1 oMd
             for r in range(3):
                 t = 0.0
@@ -534,6 +539,184 @@ def spatial_joint_state(
         _classical_drift(qd, start, n, p_f, axes, origins,
                          work[JDQD_AT + 6 * arm : JDQD_AT + 6 * arm + 6])  # fmt: skip
     return OK
+
+
+@njit(cache=True)
+def arm_inertia_and_bias(
+    qd: np.ndarray,
+    start: int,
+    n: int,
+    axes: np.ndarray,
+    origins: np.ndarray,
+    rotations: np.ndarray,
+    inertias: np.ndarray,
+    gravity: float,
+    M: np.ndarray,
+    nle: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """One arm's joint-space inertia and ``C qd + G`` (Pinocchio's ``crba``, ``nonLinearEffects``).
+
+    Newton-Euler through the bodies' Jacobians (the chain's own dynamics, as Lagrange's
+    equations give them): with body ``b``'s centre of mass ``x_b``, its Jacobian columns
+    ``[a_i x (x_b - p_i); a_i]`` (``i <= b``), world inertia ``I_w = R_b I_c R_b^T`` and its
+    accelerations at ``qdd = 0`` (``a_b``, ``alpha_b``; :func:`_classical_drift`'s sums)::
+
+        M = sum_b m_b Jv_b^T Jv_b + Jw_b^T I_w Jw_b (+ the armature)
+        C qd + G = sum_b Jv_b^T m_b (a_b - g) + Jw_b^T (I_w alpha_b + w_b x I_w w_b)
+
+    Args:
+        qd: Joint rates (n_total,) [rad/s].
+        start: The arm's first joint in ``q``.
+        n: Its joint count.
+        axes: Joint axes (n, 3), world axes (:func:`chain_kinematics`).
+        origins: Joint origins (n, 3) [m].
+        rotations: Body rotations (n, 3, 3).
+        inertias: Per joint of the cell (n_total, 14): mass [kg], centre of mass in the
+            joint frame (3) [m], inertia about it in the joint frame row-major (9) [kg m^2],
+            armature [kg m^2].
+        gravity: ``g`` [m/s^2] along world ``-z``.
+        M: Out: the arm's block (n, n) [kg m^2].
+        nle: Out: its ``C qd + G`` (n,) [N m].
+    """
+    wprev = np.zeros((n, 3))  # w_{i-1}, the angular velocity before joint i
+    vp = np.zeros((n, 3))  # the velocity of joint i's origin
+    w0 = w1 = w2 = 0.0
+    for i in range(n):
+        wprev[i, 0], wprev[i, 1], wprev[i, 2] = w0, w1, w2
+        r = qd[start + i]
+        w0 += axes[i, 0] * r
+        w1 += axes[i, 1] * r
+        w2 += axes[i, 2] * r
+        for l in range(i):
+            c0, c1, c2 = _cross(axes[l, 0], axes[l, 1], axes[l, 2],
+                                origins[i, 0] - origins[l, 0], origins[i, 1] - origins[l, 1],
+                                origins[i, 2] - origins[l, 2])  # fmt: skip
+            rl = qd[start + l]
+            vp[i, 0] += c0 * rl
+            vp[i, 1] += c1 * rl
+            vp[i, 2] += c2 * rl
+    for i in range(n):
+        nle[i] = 0.0
+        for k in range(n):
+            M[i, k] = 0.0
+        M[i, i] = inertias[start + i, 13]
+    Jv = np.empty((n, 3))
+    Iw = np.empty((3, 3))
+    for b in range(n):
+        row = inertias[start + b]
+        m = row[0]
+        Rb = rotations[b]
+        x = np.empty(3)
+        for r in range(3):
+            x[r] = origins[b, r] + Rb[r, 0] * row[1] + Rb[r, 1] * row[2] + Rb[r, 2] * row[3]
+        for r in range(3):
+            for c in range(3):
+                s = 0.0
+                for a in range(3):
+                    for d in range(3):
+                        s += Rb[r, a] * row[4 + 3 * a + d] * Rb[c, d]
+                Iw[r, c] = s
+        vx0 = vx1 = vx2 = 0.0
+        ob0 = ob1 = ob2 = 0.0
+        for i in range(b + 1):
+            c0, c1, c2 = _cross(axes[i, 0], axes[i, 1], axes[i, 2], x[0] - origins[i, 0],
+                                x[1] - origins[i, 1], x[2] - origins[i, 2])  # fmt: skip
+            Jv[i, 0], Jv[i, 1], Jv[i, 2] = c0, c1, c2
+            r = qd[start + i]
+            vx0 += c0 * r
+            vx1 += c1 * r
+            vx2 += c2 * r
+            ob0 += axes[i, 0] * r
+            ob1 += axes[i, 1] * r
+            ob2 += axes[i, 2] * r
+        ax0 = ax1 = ax2 = 0.0  # the centre of mass' acceleration at qdd = 0
+        al0 = al1 = al2 = 0.0  # the body's angular acceleration at qdd = 0
+        for i in range(b + 1):
+            r = qd[start + i]
+            a0, a1, a2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            d0, d1, d2 = _cross(wprev[i, 0], wprev[i, 1], wprev[i, 2], a0, a1, a2)
+            e0, e1, e2 = _cross(d0, d1, d2, x[0] - origins[i, 0], x[1] - origins[i, 1],
+                                x[2] - origins[i, 2])  # fmt: skip
+            g0, g1, g2 = _cross(a0, a1, a2, vx0 - vp[i, 0], vx1 - vp[i, 1], vx2 - vp[i, 2])
+            ax0 += (e0 + g0) * r
+            ax1 += (e1 + g1) * r
+            ax2 += (e2 + g2) * r
+            al0 += d0 * r
+            al1 += d1 * r
+            al2 += d2 * r
+        f0, f1, f2 = m * ax0, m * ax1, m * (ax2 + gravity)
+        h0 = Iw[0, 0] * ob0 + Iw[0, 1] * ob1 + Iw[0, 2] * ob2
+        h1 = Iw[1, 0] * ob0 + Iw[1, 1] * ob1 + Iw[1, 2] * ob2
+        h2 = Iw[2, 0] * ob0 + Iw[2, 1] * ob1 + Iw[2, 2] * ob2
+        k0, k1, k2 = _cross(ob0, ob1, ob2, h0, h1, h2)
+        t0 = Iw[0, 0] * al0 + Iw[0, 1] * al1 + Iw[0, 2] * al2 + k0
+        t1 = Iw[1, 0] * al0 + Iw[1, 1] * al1 + Iw[1, 2] * al2 + k1
+        t2 = Iw[2, 0] * al0 + Iw[2, 1] * al1 + Iw[2, 2] * al2 + k2
+        for i in range(b + 1):
+            a0, a1, a2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            nle[i] += Jv[i, 0] * f0 + Jv[i, 1] * f1 + Jv[i, 2] * f2 + a0 * t0 + a1 * t1 + a2 * t2
+            # I_w a_i
+            u0 = Iw[0, 0] * a0 + Iw[0, 1] * a1 + Iw[0, 2] * a2
+            u1 = Iw[1, 0] * a0 + Iw[1, 1] * a1 + Iw[1, 2] * a2
+            u2 = Iw[2, 0] * a0 + Iw[2, 1] * a1 + Iw[2, 2] * a2
+            for k in range(i + 1):
+                value = m * (Jv[i, 0] * Jv[k, 0] + Jv[i, 1] * Jv[k, 1] + Jv[i, 2] * Jv[k, 2])
+                value += axes[k, 0] * u0 + axes[k, 1] * u1 + axes[k, 2] * u2
+                M[i, k] += value
+                if k != i:
+                    M[k, i] += value
+
+
+@njit(cache=True)
+def spatial_mechanics(
+    y: np.ndarray,
+    seed: np.ndarray,
+    tau_net: np.ndarray,
+    chain: np.ndarray,
+    frames: np.ndarray,
+    grasps: np.ndarray,
+    limits: np.ndarray,
+    inertias: np.ndarray,
+    reflected: np.ndarray,
+    layout: np.ndarray,
+    parameters: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    work: np.ndarray,
+    dynamics: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The whole mechanics of a state in one call.
+
+    :func:`spatial_joint_state`, the arms' ``M`` and ``C qd + G``
+    (:func:`arm_inertia_and_bias`) and :func:`spatial_chain_dynamics`; the arguments are
+    theirs.
+
+    Returns:
+        :data:`OK`, or the first kernel's status for the Python path.
+    """
+    status = spatial_joint_state(y, seed, chain, frames, grasps, limits, layout, parameters,
+                                 q, qd, work)  # fmt: skip
+    if status != OK:
+        return status
+    n_total = q.shape[0]
+    M = np.zeros((n_total, n_total))
+    nle = np.empty(n_total)
+    R_f = np.empty((3, 3))
+    p_f = np.empty(3)
+    axes = np.empty((7, 3))
+    origins = np.empty((7, 3))
+    J = np.empty((6, 7))
+    rotations = np.empty((7, 3, 3))
+    n1 = layout[N1]
+    for arm in range(2):
+        start = 0 if arm == 0 else n1
+        n = n1 if arm == 0 else layout[N2]
+        chain_kinematics(q, start, n, chain, frames[arm], R_f, p_f, axes, origins, J, rotations)
+        arm_inertia_and_bias(qd, start, n, axes, origins, rotations, inertias,
+                             parameters[GRAVITY], M[start : start + n, start : start + n],
+                             nle[start : start + n])  # fmt: skip
+    return spatial_chain_dynamics(M, nle, qd, tau_net, y, work, reflected, layout, parameters,
+                                  dynamics)  # fmt: skip
 
 
 @njit(cache=True)

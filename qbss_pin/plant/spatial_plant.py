@@ -309,12 +309,12 @@ class SpatialPlant(MotorDrives):
             # controller evaluation and first RK4 stage)
             return last
         self._fast_mech = None  # the kernels' buffers are about to change
-        if not self._fast_input(y) or fast.joint_state(y, self._q_last) != sk.OK:
+        if not self._fast_input(y):
             return None
         tau = self.torque_per_ampere * y[self.CURRENT]
         tau_d = self.disturbance_at(t)
         tau_net = tau - self.cell._q(tau_d, "tau_d")
-        if fast.chain_dynamics(y, tau_net) != sk.OK:
+        if fast.mechanics(y, self._q_last, tau_net) != sk.OK:
             return None
         q = fast.q.copy()
         self._q_last = q

@@ -1,11 +1,13 @@
 """The compiled fast path of a spatial cell's state evaluation (the plant's hot path).
 
 :class:`SpatialFastPath` holds the tables the kernels of :mod:`~qbss_pin.model.spatial_kernels`
-read (the arms' joint placements and axes from the cell's Pinocchio model, the grasps, the
-limits, the object) and their preallocated outputs, and runs one state in three calls:
-:func:`~qbss_pin.model.spatial_kernels.spatial_joint_state` (warm-started IK, joint rates,
-Jacobians, ``Jdot_e qd``), Pinocchio's ``crba`` and ``nonLinearEffects`` on the cell's model,
-and :func:`~qbss_pin.model.spatial_kernels.spatial_chain_dynamics`. The formulas are those of
+read (the arms' joint placements, axes and bodies from the cell's Pinocchio model, the grasps,
+the limits, the object) and their preallocated outputs, and runs one state in one call
+(:meth:`SpatialFastPath.mechanics`: warm-started IK, joint rates, Jacobians, ``Jdot_e qd``,
+the arms' ``M`` and ``C qd + G``, the closed-chain dynamics), or its kinematic part alone
+(:meth:`SpatialFastPath.joint_state`); :meth:`SpatialFastPath.chain_dynamics` takes ``M`` and
+``C qd + G`` from Pinocchio's ``crba`` and ``nonLinearEffects`` instead (the tests compare
+the two). The formulas are those of
 :meth:`SpatialCell._state_dynamics <qbss_pin.model.spatial_cell.SpatialCell>`, the readable
 reference that the tests hold the fast path to.
 

@@ -4,8 +4,8 @@ The spatial plant evaluates, at every right-hand side, the closed-chain IK with 
 self-motion joints held (:meth:`~qbss_pin.model.spatial_cell.SpatialCell.ik_at_self_motion`),
 the joint rates ``J_e qd = J_o V`` and the forward dynamics of
 :mod:`~qbss_pin.model.spatial_cell`. In Python that is about a hundred NumPy and Pinocchio
-calls on 6x6 and 12x12 blocks. These kernels do it in two calls around Pinocchio's ``crba``
-and ``nonLinearEffects`` (:mod:`~qbss_pin.model.spatial_fast_path` drives them):
+calls on 6x6 and 12x12 blocks. These kernels do it in one call, :func:`spatial_mechanics`
+(:mod:`~qbss_pin.model.spatial_fast_path` drives them), made of:
 
 - :func:`spatial_joint_state`: the object pose from the state's quaternion, the serial
   chains' forward kinematics and ``LOCAL_WORLD_ALIGNED`` frame Jacobians (from the joint
@@ -17,6 +17,9 @@ and ``nonLinearEffects`` (:mod:`~qbss_pin.model.spatial_fast_path` drives them):
   or out of the joint limits, a Jacobian whose condition number may exceed the singular
   threshold. The caller then runs the Python path, which gives the same answer or raises the
   same error.
+- :func:`arm_inertia_and_bias`: each arm's joint-space inertia and ``C qd + G`` (what
+  Pinocchio's ``crba`` and ``nonLinearEffects`` give; tested against them), from the same
+  kinematics and the bodies' inertias.
 - :func:`spatial_chain_dynamics`: the forward dynamics of the module docstring of
   :mod:`~qbss_pin.model.spatial_cell` for six task axes, with Cholesky factors per arm
   (``Mbar`` is block diagonal, ``Lambda_e^-1 = J_e Mbar^-1 J_e^T`` symmetric positive

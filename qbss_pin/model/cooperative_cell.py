@@ -47,9 +47,11 @@ from qbss_pin.model.kernels import (
     closed_chain_acceleration,
     closed_chain_ik,
     closed_chain_ik_rows,
+    closed_chain_velocity_bias_block,
     closed_chain_velocity_block,
     closure_errors,
     frame_condition_numbers,
+    is_planar_z_chain,
     object_space_terms,
     task_space_voltages_from_jacobians,
     velocity_buffers,
@@ -236,6 +238,15 @@ class CooperativeCell:
         self.M_o: Array = rigid_object.mass_matrix()
         self.G_o: Array = rigid_object.gravity_vector(self.gravity)
         self._zeros6 = np.zeros(6)
+        # every arm joint revolute about +-z: the end effectors' drifts in closed form
+        # (kernels.planar_chain_bias_into) instead of three Pinocchio calls
+        q0 = pin.neutral(self.model)
+        _joint_jacobians(self.model, self.data, q0)
+        #: Whether the arms' joints are all revolute about the world z axis (the hot path's
+        #: closed-form end-effector drift, :func:`~qbss_pin.model.kernels.planar_chain_bias_into`).
+        self.planar_z_chain: bool = is_planar_z_chain(
+            *(_frame_jacobian(self.model, self.data, f, _LWA) for f in self.ee_frame_ids)
+        )
         # scratch of the public calls whose buffers do not escape (forward and object-space
         # dynamics): the velocity block and the state it is computed at
         self._scratch_velocity = velocity_buffers()
@@ -641,17 +652,25 @@ class CooperativeCell:
         model, data = self.model, self.data
         f1, f2 = self.ee_frame_ids
         _joint_jacobians(model, data, q)
-        singular = closed_chain_velocity_block(
-            _frame_jacobian(model, data, f1, _LWA),
-            _frame_jacobian(model, data, f2, _LWA),
-            state, self.grasp_offsets, velocity.block,
-        )  # fmt: skip
-        if singular:
-            _raise_singular(velocity.J, singular, q)
+        J1, J2 = _frame_jacobian(model, data, f1, _LWA), _frame_jacobian(model, data, f2, _LWA)
         qd = velocity.qd
-        _forward_kinematics(model, data, q, qd, self._zeros6)
-        bias1 = _classical_acceleration(model, data, f1, _LWA).vector
-        bias2 = _classical_acceleration(model, data, f2, _LWA).vector
+        if self.planar_z_chain:  # the drifts in closed form, in the same compiled call
+            bias = np.empty((2, 6))
+            singular = closed_chain_velocity_bias_block(
+                J1, J2, state, self.grasp_offsets, velocity.block, bias
+            )
+            if singular:
+                _raise_singular(velocity.J, singular, q)
+            bias1, bias2 = bias[0], bias[1]
+        else:
+            singular = closed_chain_velocity_block(
+                J1, J2, state, self.grasp_offsets, velocity.block
+            )
+            if singular:
+                _raise_singular(velocity.J, singular, q)
+            _forward_kinematics(model, data, q, qd, self._zeros6)
+            bias1 = _classical_acceleration(model, data, f1, _LWA).vector
+            bias2 = _classical_acceleration(model, data, f2, _LWA).vector
         return (
             _crba(model, data, q),
             _nonlinear_effects(model, data, q, qd),

@@ -719,6 +719,71 @@ def task_space_voltages_from_jacobians(
     return v
 
 
+#: Largest deviation from a revolute joint about the world z axis that
+#: :func:`is_planar_z_chain` accepts (its Jacobian column's z-linear, x- and y-angular rows,
+#: and ``1 - |z-angular|``).
+PLANAR_Z_TOLERANCE = 1e-12
+
+
+@njit(cache=True)
+def planar_chain_bias_into(
+    J1_full: np.ndarray, J2_full: np.ndarray, qd: np.ndarray, bias: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Both end effectors' classical accelerations at ``qdd = 0``, in closed form, in place.
+
+    For a chain of revolute joints about the world z axis (the planar cells' arms), the drift
+    ``Jdot qd`` of the end point is centripetal only: with ``d_k = p_e - p_k`` the lever of
+    joint ``k`` (read from its Jacobian column, ``v_k = s_k z x d_k``, ``s_k = +-1`` the axis'
+    sign) and ``Omega_k = sum_{m <= k} s_m qd_m`` the rate of the link after it,
+    ``a = -sum_k Omega_k^2 (d_k - d_{k+1})`` (``d_4 = 0``); the angular drift is zero (parallel
+    axes). The same numbers as Pinocchio's ``getFrameClassicalAcceleration`` after
+    ``forwardKinematics(q, qd, 0)`` (a test checks it to roundoff on every shipped planar cell),
+    without those three calls.
+
+    Args:
+        J1_full: 6x6 ``LOCAL_WORLD_ALIGNED`` frame Jacobian of end effector 1 (all joints).
+        J2_full: Same for end effector 2.
+        qd: Joint rates (6,) [rad/s].
+        bias: Output (2, 6): each end effector's classical acceleration
+            ``[linear (3) [m/s^2], angular (3) [rad/s^2]]``, world axes.
+    """
+    for i in range(2):
+        Jf = J1_full if i == 0 else J2_full
+        rate_sq_before = 0.0
+        rate = 0.0
+        ax = 0.0
+        ay = 0.0
+        for k in range(3):
+            col = 3 * i + k
+            sign = Jf[5, col]
+            rate += sign * qd[col]
+            rate_sq = rate * rate
+            # -sum_k Omega_k^2 (d_k - d_{k+1}) = -sum_k (Omega_k^2 - Omega_{k-1}^2) d_k
+            weight = rate_sq - rate_sq_before
+            ax -= weight * (sign * Jf[1, col])  # d_x = s v_y
+            ay -= weight * (-sign * Jf[0, col])  # d_y = -s v_x
+            rate_sq_before = rate_sq
+        bias[i, 0] = ax
+        bias[i, 1] = ay
+        for r in range(2, 6):
+            bias[i, r] = 0.0
+
+
+def is_planar_z_chain(J1_full: np.ndarray, J2_full: np.ndarray) -> bool:
+    """Each arm's three joints are revolute about +-z at this configuration (see above).
+
+    Parallel revolute axes stay parallel in every configuration, so one check at any ``q``
+    decides whether :func:`planar_chain_bias_into` applies to a cell.
+    """
+    for i, Jf in enumerate((J1_full, J2_full)):
+        cols = Jf[:, 3 * i : 3 * i + 3]
+        if np.abs(cols[2:5]).max() > PLANAR_Z_TOLERANCE:
+            return False
+        if np.abs(np.abs(cols[5]) - 1.0).max() > PLANAR_Z_TOLERANCE:
+            return False
+    return True
+
+
 # ---------------------------------------------------------------------- packed hot path
 # Numba unboxes every array argument of a call (about 80 ns each); the hot path passes the
 # velocity-level outputs and the mechanics outputs as one flat block each, whose named
@@ -770,3 +835,24 @@ def closed_chain_velocity_block(
         block[18:36].reshape(2, 3, 3), block[36:54].reshape(2, 3, 3), block[54:60],
         block[60:64].reshape(2, 2),
     )  # fmt: skip
+
+
+@njit(cache=True)
+def closed_chain_velocity_bias_block(
+    J1_full: np.ndarray,
+    J2_full: np.ndarray,
+    state: np.ndarray,
+    grasp_offsets: np.ndarray,
+    block: np.ndarray,
+    bias: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`closed_chain_velocity_block`, then :func:`planar_chain_bias_into` at its ``qd``.
+
+    One compiled call for the velocity level and both end effectors' drifts (``bias`` (2, 6));
+    for chains :func:`is_planar_z_chain` accepts. ``bias`` is not written when an arm is
+    singular (the returned arm, as :func:`closed_chain_velocity_into`).
+    """
+    singular = closed_chain_velocity_block(J1_full, J2_full, state, grasp_offsets, block)
+    if singular == 0:
+        planar_chain_bias_into(J1_full, J2_full, block[54:60], bias)
+    return singular

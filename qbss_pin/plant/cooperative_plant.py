@@ -32,6 +32,7 @@ from qbss_pin.model.cooperative_cell import CooperativeCell, _raise_singular
 from qbss_pin.model.kernels import (
     VelocityBuffers,
     closed_chain_ik_into,
+    closed_chain_velocity_bias_block,
     closed_chain_velocity_block,
     internal_force,
     velocity_buffers,
@@ -385,9 +386,12 @@ def lean_chain_terms(
 ) -> Callable[[Array, Array], tuple[Array, Array, Array, Array]]:
     """``terms(q, state)``: ``cell._chain_terms(q, state, velocity)`` with its handles bound.
 
-    The same nine Pinocchio calls and the same compiled velocity block, in the same order
-    (bitwise the same terms); the model, data, frame ids, grasp offsets and buffers are looked
-    up once instead of at every call. A cell whose class changes ``_chain_terms`` gets its own
+    The same Pinocchio calls and the same compiled kernels, in the same order (bitwise the
+    same terms): for a cell whose arms' joints are all revolute about z
+    (``cell.planar_z_chain``, every planar cell shipped) six calls, the end effectors' drifts
+    in the velocity block's compiled call; otherwise nine, the drifts from Pinocchio. The
+    model, data, frame ids, grasp offsets and buffers are looked up once instead of at every
+    call. A cell whose class changes ``_chain_terms`` gets its own
     method. ``cell.grasp_offsets`` is read now: the engine's hot paths assume a cell does not
     change during a run.
     """
@@ -404,6 +408,20 @@ def lean_chain_terms(
     classical_acceleration = pin.getFrameClassicalAcceleration
     crba, nonlinear_effects = pin.crba, pin.nonLinearEffects
     velocity_block = closed_chain_velocity_block
+    if cell.planar_z_chain:  # the drifts in the velocity block's compiled call
+        bias = np.empty((2, 6))
+        bias1, bias2 = bias[0], bias[1]
+        velocity_bias_block = closed_chain_velocity_bias_block
+
+        def planar_terms(q: Array, state: Array) -> tuple[Array, Array, Array, Array]:
+            joint_jacobians(model, data, q)
+            J1, J2 = frame_jacobian(model, data, f1, lwa), frame_jacobian(model, data, f2, lwa)
+            singular = velocity_bias_block(J1, J2, state, offsets, block, bias)
+            if singular:
+                _raise_singular(J, singular, q)
+            return crba(model, data, q), nonlinear_effects(model, data, q, qd), bias1, bias2
+
+        return planar_terms
 
     def terms(q: Array, state: Array) -> tuple[Array, Array, Array, Array]:
         joint_jacobians(model, data, q)

@@ -7,11 +7,13 @@ none``): the wall time of the whole call (building the cell, the plant and the c
 the sampled-data stability check, the run), its real-time factor against the target of
 issue 26 (at least 15x on this 2-core machine), the engine's own wall time, and the cost in
 **floor calls per simulated second**: the wall time per simulated second divided by the
-host's Pinocchio-call floor (:mod:`pinocchio_floor`, the nine Pinocchio calls of one plant
-evaluation), timed just before each run. Each 1 kHz sample needs four plant evaluations
-(one RK4 step of 1 ms), so 4000 floor calls per simulated second is what the Pinocchio calls
-alone cost; the rest is the controller's law, the RK4 arithmetic, the recording at 200 Hz
-and the Python between them. Unlike the wall time, that cost does not move with the host's
+host's Pinocchio-call floor (:mod:`pinocchio_floor`, the nine Pinocchio calls a plant
+evaluation made before round 14), timed just before each run. Each 1 kHz sample needs four
+plant evaluations (one RK4 step of 1 ms); on the planar cells an evaluation now makes six of
+those nine calls (the end effectors' drifts are in closed form, docs/performance.md round 14),
+so the Pinocchio calls alone cost about 2600 floor calls per simulated second (4000 before); the
+rest is the controller's law, the RK4 arithmetic, the recording at 200 Hz and the Python
+between them. Unlike the wall time, that cost does not move with the host's
 speed. The target in the same units is 15x at the 5 us floor of docs/performance.md's
 reference figures: ``1 / (15 x 5 us) = 13 333`` floor calls per simulated second.
 
@@ -69,7 +71,7 @@ def main(controller: str = "observer") -> dict[str, float]:
         f"  cost {floor_calls:7.0f} floor calls per simulated second (best floor {floor:.2f} us; "
         f"target <= {target_floor_calls:.0f}, i.e. {TARGET_REAL_TIME_FACTOR:g}x at the "
         f"{REFERENCE_FLOOR_US:g} us floor: {met_floor}); "
-        f"the Pinocchio calls alone are {PLANT_EVALUATIONS_PER_SECOND}"
+        f"{PLANT_EVALUATIONS_PER_SECOND} plant evaluations of six Pinocchio calls each"
     )
     print(
         f"  ({rtf * floor / REFERENCE_FLOOR_US:5.1f}x at the {REFERENCE_FLOOR_US:g} us floor; "

@@ -1,8 +1,11 @@
 """The Pinocchio-call floor of the closed-chain dynamics, shared by the benchmarks.
 
-The nine bare Pinocchio calls :meth:`CooperativeCell.chain_terms` makes per evaluation, at one
-state; a benchmark times them in the same run as the code it compares with them, interleaved
-(:func:`interleaved_best_times`), so that a slow spell of the shared host hits both.
+The nine bare Pinocchio calls :meth:`CooperativeCell.chain_terms` made per evaluation before
+round 14 of docs/performance.md (it makes six on the planar cells now: the end effectors'
+drifts are in closed form), at one state; the unit stays these nine calls, so that figures of
+every round compare. A benchmark times them in the same run as the code it compares with
+them, interleaved (:func:`interleaved_best_times`), so that a slow spell of the shared host
+hits both.
 """
 
 from __future__ import annotations

@@ -214,6 +214,15 @@ class _SpatialLoop:
         self._rows: dict[str, list[Array]] = {name: [] for name in ("t", *_FIELDS)}
         self._states: list[Array] = []
         self._signals: dict[str, list[Array]] = {}
+        #: The state's parts, named for the non-finite message (they cover the whole state).
+        self._state_parts = (
+            ("object pose", slice(0, 7)),
+            ("object twist", plant.TWIST),
+            ("self-motion joints", slice(plant.SELF_MOTION.start, plant.CURRENT.start)),
+            ("currents", plant.CURRENT),
+            ("controller state", slice(self.ny, self.n)),
+        )
+        self._twist_axes = np.ascontiguousarray(plant.cell._S.T)  # (6, k): the twist on all axes
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array):
@@ -221,6 +230,11 @@ class _SpatialLoop:
         mech = self.plant.mechanics(t, y)
         meas = self.plant.measure(t, y, mech)
         v_cmd, dz = self.controller.evaluate(t, z, meas)
+        v_cmd = self._checked_voltages(v_cmd)
+        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float)
+
+    def _checked_voltages(self, v_cmd: Array) -> Array:
+        """The controller's voltages as an array of this plant's joints (n,) [V]."""
         v_cmd = np.asarray(v_cmd, dtype=float)
         if v_cmd.shape != (self.n_joints,):
             from qbss_pin.errors import ParameterError
@@ -229,7 +243,7 @@ class _SpatialLoop:
                 f"controller {self.controller.name!r} returned voltages of shape "
                 f"{v_cmd.shape}; this plant has {self.n_joints} joints"
             )
-        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float)
+        return v_cmd
 
     def _plant_rate(self, y: Array, mech, v: Array) -> Array:
         plant = self.plant
@@ -303,14 +317,44 @@ class _SpatialLoop:
         """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
         self.check_state(t, Y)
         y, z = Y[: self.ny], Y[self.ny :]
-        plant, cell = self.plant, self.plant.cell
         try:
-            mech = plant.mechanics(t, y)
-            meas = plant.measure(t, y, mech)
-            v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
+            mech, meas, v_cmd, _, _, signals = self.sample(t, y, z, recorded=True)
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _failure(t, exc) from exc
-        v_cmd = np.asarray(v_cmd, dtype=float)
+        self.store(t, y, z, mech, meas, v_cmd, signals, held)
+
+    def sample(self, t: float, y: Array, z: Array, recorded: bool = False):
+        """:meth:`evaluate` at (t, y, z), with the controller's signals when ``recorded``.
+
+        Returns ``(mech, meas, v_cmd, v, dz, signals)``: the controller evaluated once
+        (``evaluate_recorded`` at a recorded sample, so its voltages and signals come out of
+        one computation; ``signals`` is ``None`` otherwise).
+        """
+        if not recorded:
+            return (*self.evaluate(t, y, z), None)
+        mech = self.plant.mechanics(t, y)
+        meas = self.plant.measure(t, y, mech)
+        v_cmd, dz, signals = self.controller.evaluate_recorded(t, z, meas)
+        v_cmd = self._checked_voltages(v_cmd)
+        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float), signals
+
+    def store(
+        self,
+        t: float,
+        y: Array,
+        z: Array,
+        mech: Any,
+        meas: Any,
+        v_cmd: Array,
+        signals: dict[str, Array],
+        held: Array | None = None,
+    ) -> None:
+        """Check the closure and the arms' conditioning at (t, y) and store one recorded row.
+
+        From the evaluation of that sample (:meth:`sample` with ``recorded=True``): what
+        :meth:`record` stores, without evaluating the plant and the controller again.
+        """
+        plant, cell = self.plant, self.plant.cell
         v = plant.saturate(v_cmd) if held is None else held
         v = plant.drive_voltages(v, mech.qd)
         closure = cell.closure_residual(mech.q, mech.pose)
@@ -351,8 +395,9 @@ class _SpatialLoop:
             mech.F_I,
             closure,
         )
+        rows = self._rows
         for name, value in zip(("t", *_FIELDS), values, strict=True):
-            self._rows[name].append(np.array(value, dtype=float))
+            rows[name].append(np.array(value, dtype=float))
         self._states.append(np.array(z, dtype=float))
         signals = {**signals, "pose_error": error}
         for name, value in signals.items():
@@ -387,40 +432,28 @@ class _SpatialLoop:
             raise _failure(t, exc) from exc
 
     def check_state(self, t: float, Y: Array) -> None:
-        """Raise if the state is non-finite or outside the divergence limits."""
+        """Raise if the state is non-finite or outside the divergence limits.
+
+        Called at every sample: one finiteness test of the whole state (the parts are named
+        only when it fails) and the four bounds, each value computed as the message gives it.
+        """
         plant, limits = self.plant, self.options.limits
-        names = (
-            ("object pose", slice(0, 7)),
-            ("object twist", plant.TWIST),
-            ("self-motion joints", slice(plant.SELF_MOTION.start, plant.CURRENT.start)),
-            ("currents", plant.CURRENT),
-            ("controller state", slice(self.ny, self.n)),
-        )
-        for name, sl in names:
-            if not np.all(np.isfinite(Y[sl])):
-                raise NonFiniteStateError(f"the {name} became non-finite at t = {t:.6g} s", t, name)
-        twist = plant.cell._S.T @ Y[plant.TWIST]
+        if not np.isfinite(Y).all():
+            for name, sl in self._state_parts:
+                if not np.all(np.isfinite(Y[sl])):
+                    raise NonFiniteStateError(
+                        f"the {name} became non-finite at t = {t:.6g} s", t, name
+                    )
+        twist = self._twist_axes @ Y[plant.TWIST]
+        linear, angular = twist[:3], twist[3:]
+        currents, states = Y[plant.CURRENT], Y[self.ny :]
         checks = (
-            (float(np.linalg.norm(twist[:3])), limits.max_object_speed, "object speed", "m/s"),
-            (
-                float(np.linalg.norm(twist[3:])),
-                limits.max_angular_rate,
-                "object angular rate",
-                "rad/s",
-            ),
-            (
-                float(np.max(np.abs(Y[plant.CURRENT]), initial=0.0)),
-                limits.max_current,
-                "currents",
-                "A",
-            ),
-            (
-                float(np.max(np.abs(Y[self.ny :]), initial=0.0)),
-                limits.max_controller_state,
-                "controller state",
-                "",
-            ),
-        )
+            (math.sqrt(linear @ linear), limits.max_object_speed, "object speed", "m/s"),
+            (math.sqrt(angular @ angular), limits.max_angular_rate, "object angular rate",
+             "rad/s"),
+            (_largest_magnitude(currents), limits.max_current, "currents", "A"),
+            (_largest_magnitude(states), limits.max_controller_state, "controller state", ""),
+        )  # fmt: skip
         for value, bound, name, unit in checks:
             if value > bound:
                 raise DivergenceError(
@@ -467,6 +500,13 @@ def run_spatial_sampled(
 
     As :func:`~qbss_pin.simulation.sampled._run_sampled` (the same periods, substeps, output
     decimation and computation delay), through the plant's and the controller's methods.
+    Each sample evaluates the plant's mechanics once for the measurements, the controller
+    and the first RK4 stage of its first substep (the plant's ``derivatives`` at the same
+    state, the same expressions), and at a recorded sample the controller once for the
+    voltages and the recorded signals (``evaluate_recorded``); the recorded quantities (the
+    closure residual, the condition numbers, the reference and the pose error) are computed
+    at recorded samples only. The results are those of evaluating each part on its own, bit
+    for bit: the IK, warm-started from its own solution at the same state, returns it.
     """
     assert options.rate is not None
     plant, ny = loop.plant, loop.ny
@@ -477,19 +517,26 @@ def run_spatial_sampled(
     every = max(1, round(options.rate / options.output_rate))
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
+    f = plant.state_derivative
+    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
         held = queue[0] if queue else None
-        if step % every == 0 or step == n_samples:
-            loop.record(t, Y, held)
-        else:
-            loop.check_state(t, Y)
-        if step == n_samples:
-            break
+        recorded = step % every == 0 or step == n_samples
+        loop.check_state(t, Y)
         y, z = Y[:ny], Y[ny:]
+        if recorded:  # the evaluation of this sample, recorded first (failing "at t")
+            try:
+                mech, meas, v_cmd, v, dz, signals = loop.sample(t, y, z, recorded=True)
+            except (UnreachablePoseError, SingularConfigurationError) as exc:
+                raise _failure(t, exc) from exc
+            loop.store(t, y, z, mech, meas, v_cmd, signals, held)
+            if step == n_samples:
+                break
         try:
-            _, _, _, v, dz = loop.evaluate(t, y, z)
+            if not recorded:
+                mech, _, _, v, dz = loop.evaluate(t, y, z)
             if not np.all(np.isfinite(v)) or not np.all(np.isfinite(dz)):
                 quantity = (
                     "voltages (controller output)"
@@ -500,10 +547,12 @@ def run_spatial_sampled(
                     f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity
                 )
             v_plant = v if held is None else held
-            f = plant.state_derivative
             s = t
-            for _ in range(substeps):  # RK4 of the plant under held voltages
-                k1 = f(s, y, v_plant)
+            for substep in range(substeps):  # RK4 of the plant under held voltages
+                if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
+                    k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
+                else:
+                    k1 = f(s, y, v_plant)
                 k2 = f(s + 0.5 * h, y + 0.5 * h * k1, v_plant)
                 k3 = f(s + 0.5 * h, y + 0.5 * h * k2, v_plant)
                 k4 = f(s + h, y + h * k3, v_plant)
@@ -529,6 +578,13 @@ def _failure(
         t,
         f"arm {exc.arm} Jacobian",
     )
+
+
+def _largest_magnitude(values: Array) -> float:
+    """``max |values|`` (0 for none): what ``np.max(np.abs(values), initial=0.0)`` gives."""
+    if not len(values):
+        return 0.0
+    return float(max(values.max(), -values.min(), 0.0))
 
 
 def _nonfinite_quantity(v: Array, dz: Array, twist_dot: Array) -> str:

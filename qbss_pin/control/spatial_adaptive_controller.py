@@ -26,7 +26,11 @@ rotation gains on the angular ones. The posture term of a redundant arm,
 They read :class:`~qbss_pin.plant.measurements.SpatialMeasurements` only and declare
 ``task_dimensions = (6,)``. The engine runs them on a
 :class:`~qbss_pin.plant.spatial_plant.SpatialPlant` through the general path
-(:mod:`qbss_pin.simulation.spatial_loop`); they are not compiled yet (step 7 of the design).
+(:mod:`qbss_pin.simulation.spatial_loop`). Their ``evaluate`` is compiled: the errors, the
+law, the internal wrench and the voltage map in two Numba calls
+(:mod:`~qbss_pin.control.spatial_kernels`), the same equations as the NumPy formulation of
+``law`` (the general path, which a subclass that overrides one of the pieces takes; equal
+to roundoff, tested).
 """
 
 from __future__ import annotations
@@ -46,14 +50,50 @@ from qbss_pin.control.internal_force import (
     internal_wrench_sample_matrix,
     spectral_radius,
 )
+from qbss_pin.control.spatial_kernels import (
+    N_SIGNALS,
+    spatial_errors_into,
+    spatial_observer_law,
+    spatial_weight_state_law,
+)
 from qbss_pin.control.spatial_trajectories import SpatialTrajectory
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.measurements import SpatialMeasurements
 from qbss_pin.utils.arguments import checked_arguments
+from qbss_pin.utils.overrides import uses_definitions_of
 
 Array = NDArray[np.float64]
+
+#: What the compiled laws reproduce of a controller (:mod:`~qbss_pin.control.spatial_kernels`):
+#: a subclass that overrides one of these methods runs through them (the general path).
+_COMPILED_METHODS = (
+    "evaluate",
+    "evaluate_recorded",
+    "law",
+    "_general_law",
+    "signals",
+    "reference",
+    "regressor_values",
+    "internal_wrench_command",
+    "_internal_wrench",
+    "_with_force_rates",
+    "voltages",
+    "posture_voltages",
+)
+#: ... and of the cell and of the digital law.
+_CELL_METHODS = (
+    "pose_error",
+    "twist_error",
+    "grasp_points",
+    "grasp_jacobian",
+    "grasp_matrix",
+    "grasp_matrix_pinv",
+    "internal_wrench_projector",
+)
+_LAW_METHODS = ("command", "hold_if_saturated")
+_NO_DIGITAL_GAINS = np.zeros((6, 3))
 
 
 @checked_arguments
@@ -182,6 +222,9 @@ class SpatialAdaptiveController(Controller):
                     f"object wrench is {np.round(external, 6).tolist()} [N, N m]"
                 )
         self._home = np.concatenate([a.home for a in cell.arms])
+        #: The grasps' positions ``r_i`` in the object frame (2, 3) [m] (the compiled law's).
+        self._grasp_offsets = np.array([g.translation for g in cell.grasps], dtype=float)
+        self._compiled_verdict: tuple[tuple[type, type], bool] | None = None
 
     def reference(self, t: float) -> tuple[Array, Array, Array]:
         """Desired pose (7,), twist (6,) and its rate (6,) at ``t`` [s]."""
@@ -314,6 +357,89 @@ class SpatialAdaptiveController(Controller):
                 out[s] = N.T @ v0[s]
         return out
 
+    # ------------------------------------------------------------------ the compiled path
+    #: The class whose methods the compiled law reproduces (each shipped law sets its own).
+    _compiled_owner: type | None = None
+
+    def _runs_compiled(self) -> bool:
+        """Whether :meth:`evaluate` takes the compiled law: no override of what it reproduces.
+
+        The controller's methods (``_COMPILED_METHODS``), the cell's error and grasp maps
+        and the digital law's must be the shipped ones; otherwise the general path runs
+        through them.
+        """
+        law = self.internal_force_law
+        key = (type(self.cell), type(law))
+        verdict = self._compiled_verdict
+        if verdict is not None and verdict[0] == key:
+            return verdict[1]
+        owner = self._compiled_owner
+        compiled = (
+            owner is not None
+            and uses_definitions_of(self, owner, _COMPILED_METHODS + self._owner_methods)
+            and uses_definitions_of(self.cell, SpatialCell, _CELL_METHODS)
+            and (law is None or uses_definitions_of(law, DigitalInternalWrenchLaw, _LAW_METHODS))
+        )
+        self._compiled_verdict = (key, compiled)
+        return compiled
+
+    #: Methods of the subclass the compiled law also reproduces.
+    _owner_methods: tuple[str, ...] = ()
+
+    def _compiled_errors(
+        self, t: float, z: Array, meas: SpatialMeasurements, observer: bool
+    ) -> tuple[Array, Array, Array, Array, tuple[Array, Array], tuple[Array, Array]]:
+        """``(Vdot_d, R, e, rate, (Z, Z_dot) translation, (Z, Z_dot) rotation)`` at ``t``.
+
+        :func:`~qbss_pin.control.spatial_kernels.spatial_errors_into` (``rate``: ``e_dot``,
+        or the observer's ``e_hat_dot``), then the regressor on both halves.
+
+        Raises:
+            ParameterError: ``z`` or a measurement is not of its shape.
+        """
+        pose_d, V_d, Vdot_d = self.reference(t)
+        if not all(type(r) is np.ndarray for r in (pose_d, V_d, Vdot_d)):  # a user's path
+            pose_d, V_d, Vdot_d = (np.asarray(r, dtype=float) for r in (pose_d, V_d, Vdot_d))
+        shapes = (z.shape, meas.pose.shape, meas.twist.shape, meas.F_I.shape, pose_d.shape,
+                  V_d.shape, Vdot_d.shape)  # fmt: skip
+        expected = ((self.n_states,), (7,), (6,), (12,), (7,), (6,), (6,))
+        if shapes != expected:
+            raise ParameterError(
+                f"{type(self).__name__}: z, the measured pose, twist and internal wrench, and "
+                f"the reference pose, twist and rate have shapes {shapes}; expected {expected}"
+            )
+        R, e, rate = np.empty((3, 3)), np.empty(6), np.empty(6)
+        spatial_errors_into(meas.pose, pose_d, meas.twist, V_d, z, self.L_v, observer, R, e,
+                            rate)  # fmt: skip
+        regressor = self.regressor
+        first = regressor.evaluate(t, e[:3], rate[:3])
+        second = regressor.evaluate(t, e[3:], rate[3:])
+        if first[0].shape[0] + second[0].shape[0] != self.n_z:
+            raise ParameterError(
+                f"the regressor gives {first[0].shape[0]} + {second[0].shape[0]} entries; "
+                f"this controller's Z has {self.n_z}"
+            )
+        return Vdot_d, R, e, rate, first, second
+
+    def _kernel_constants(self, meas: SpatialMeasurements) -> tuple[Array, Array, Array, Array]:
+        """``(scalars (5,), K_digital (6, 3), J_1, J_2)`` of the law kernels (module docstring)."""
+        law = self.internal_force_law
+        if law is None:
+            K, limit = _NO_DIGITAL_GAINS, -1.0
+        else:
+            K = law._K
+            limit = -1.0 if law.voltage_limit is None else float(law.voltage_limit)
+        scalars = np.array([self.kappa, 0.0 if law is None else 1.0, limit, self.posture_gain,
+                            self.posture_damping])  # fmt: skip
+        J1, J2 = (np.ascontiguousarray(J, dtype=float) for J in meas.J)
+        n1, n2 = self.cell.arm_sizes
+        if J1.shape != (6, n1) or J2.shape != (6, n2):
+            raise ParameterError(
+                f"the measured Jacobians have shapes {J1.shape}, {J2.shape}; the arms need "
+                f"(6, {n1}) and (6, {n2})"
+            )
+        return scalars, K, J1, J2
+
     def signals(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
         """``u``, ``sigma_hat`` (6,) and ``F_Ic`` (12,) to record."""
         signals = self.law(t, z, meas)
@@ -337,6 +463,14 @@ class SpatialWeightStateController(SpatialAdaptiveController):
         ``e``, ``e_dot`` (6,) [m, rad, m/s, rad/s], ``u``, ``sigma_hat`` (6,), ``F_Ic`` (12,)
         [N, N m], ``W_dot`` (flattened like ``z``) and the voltages ``v`` (n,) [V].
         """
+        if not self._runs_compiled():
+            return self._general_law(t, z, meas)
+        v, dz, signals, e, e_dot = self._compiled_law(t, z, meas)
+        return {"e": e, "e_dot": e_dot, "u": signals[:6], "sigma_hat": signals[6:12],
+                "F_Ic": signals[12:], "W_dot": dz, "v": v}  # fmt: skip
+
+    def _general_law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """:meth:`law` through the controller's methods, with NumPy (the general path)."""
         e, e_dot, Vdot_d = self.errors(t, meas)
         Z = self.regressor_values(t, e, e_dot)
         W = z[: self.n_weights].reshape(self.n_z, self.cell.n_task)
@@ -351,10 +485,41 @@ class SpatialWeightStateController(SpatialAdaptiveController):
         return {"e": e, "e_dot": e_dot, "u": u, "sigma_hat": sigma_hat, "F_Ic": F_Ic,
                 "W_dot": dz, "v": v}  # fmt: skip
 
+    def _compiled_law(
+        self, t: float, z: Array, meas: SpatialMeasurements
+    ) -> tuple[Array, Array, Array, Array, Array]:
+        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_dot)``: the law in two compiled calls."""
+        Vdot_d, R, e, e_dot, first, second = self._compiled_errors(t, z, meas, False)
+        scalars, K, J1, J2 = self._kernel_constants(meas)
+        c_e, c_ed = self._weights()
+        v, dz, signals = np.empty(self.cell.nq), np.empty(self.n_states), np.empty(N_SIGNALS)
+        spatial_weight_state_law(
+            e, e_dot, Vdot_d, first[0], second[0], z, R, meas.F_I, J1, J2, meas.q, meas.qd,
+            self.K_v, self.K_p, np.asarray(c_e, dtype=float), np.asarray(c_ed, dtype=float),
+            self.k_internal, self.adaptation_gain, scalars, self.F_Id, K, self._grasp_offsets,
+            self._home, v, dz, signals,
+        )  # fmt: skip
+        return v, dz, signals, e, e_dot
+
     def evaluate(self, t: float, z: Array, meas: SpatialMeasurements) -> tuple[Array, Array]:
         """``(v (n,) [V], [W_hat_dot, digital law's integrator rates])`` at ``t``."""
+        if self._runs_compiled():
+            v, dz, *_ = self._compiled_law(t, z, meas)
+            return v, dz
         signals = self.law(t, z, meas)
         return signals["v"], signals["W_dot"]
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: SpatialMeasurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """``(v, dz, {u, sigma_hat, F_Ic})`` from one evaluation of the law."""
+        if not self._runs_compiled():
+            return super().evaluate_recorded(t, z, meas)
+        v, dz, signals, _, _ = self._compiled_law(t, z, meas)
+        return v, dz, {"u": signals[:6], "sigma_hat": signals[6:12], "F_Ic": signals[12:]}
+
+
+SpatialWeightStateController._compiled_owner = SpatialWeightStateController
 
 
 class SpatialFullStateController(SpatialWeightStateController):
@@ -474,6 +639,14 @@ class SpatialObserverController(SpatialAdaptiveController):
         ``e``, ``e_hat_dot`` (the velocity estimate), ``u``, ``sigma_hat`` (6,), ``F_Ic``
         (12,), ``dz`` (the state rate) and the voltages ``v`` (n,) [V].
         """
+        if not self._runs_compiled():
+            return self._general_law(t, z, meas)
+        v, dz, signals, e, e_hat_dot = self._compiled_law(t, z, meas)
+        return {"e": e, "e_hat_dot": e_hat_dot, "u": signals[:6], "sigma_hat": signals[6:12],
+                "F_Ic": signals[12:], "dz": dz, "v": v}  # fmt: skip
+
+    def _general_law(self, t: float, z: Array, meas: SpatialMeasurements) -> dict[str, Array]:
+        """:meth:`law` through the controller's methods, with NumPy (the general path)."""
         pose_d, _, Vdot_d = self.reference(t)
         e = self.cell.pose_error(pose_placement(meas.pose), pose_placement(pose_d))
         e_hat, rho = z[:6], z[6:12]
@@ -497,7 +670,38 @@ class SpatialObserverController(SpatialAdaptiveController):
         return {"e": e, "e_hat_dot": e_hat_dot, "u": u, "sigma_hat": sigma_hat,
                 "F_Ic": F_Ic, "dz": dz, "v": v}  # fmt: skip
 
+    def _compiled_law(
+        self, t: float, z: Array, meas: SpatialMeasurements
+    ) -> tuple[Array, Array, Array, Array, Array]:
+        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_hat_dot)``: two compiled calls."""
+        Vdot_d, R, e, e_hat_dot, first, second = self._compiled_errors(t, z, meas, True)
+        scalars, K, J1, J2 = self._kernel_constants(meas)
+        v, dz, signals = np.empty(self.cell.nq), np.empty(self.n_states), np.empty(N_SIGNALS)
+        spatial_observer_law(
+            e, e_hat_dot, Vdot_d, first[0], second[0], first[1], second[1], z, R, meas.F_I,
+            J1, J2, meas.q, meas.qd, self.K_v, self.K_p, self.mu, self.L_p, self.k_internal,
+            self.adaptation_gain, scalars, self.F_Id, K, self._grasp_offsets, self._home, v,
+            dz, signals,
+        )  # fmt: skip
+        return v, dz, signals, e, e_hat_dot
+
     def evaluate(self, t: float, z: Array, meas: SpatialMeasurements) -> tuple[Array, Array]:
         """``(v (n,) [V], [e_hat_dot, rho_dot, W_2_dot])`` from the measurements."""
+        if self._runs_compiled():
+            v, dz, *_ = self._compiled_law(t, z, meas)
+            return v, dz
         signals = self.law(t, z, meas)
         return signals["v"], signals["dz"]
+
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: SpatialMeasurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """``(v, dz, {u, sigma_hat, F_Ic})`` from one evaluation of the law."""
+        if not self._runs_compiled():
+            return super().evaluate_recorded(t, z, meas)
+        v, dz, signals, _, _ = self._compiled_law(t, z, meas)
+        return v, dz, {"u": signals[:6], "sigma_hat": signals[6:12], "F_Ic": signals[12:]}
+
+
+SpatialObserverController._compiled_owner = SpatialObserverController
+SpatialObserverController._owner_methods = ("_regressor_and_rate",)

@@ -30,6 +30,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.control.kernels import figure_eight_into
+from qbss_pin.control.spatial_kernels import spatial_lemniscate_into
 from qbss_pin.errors import ParameterError
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement
 from qbss_pin.utils.arguments import checked_arguments
@@ -131,6 +132,8 @@ class SpatialLemniscate:
         object.__setattr__(self, "_alpha", al)
         object.__setattr__(self, "_P", _rotation(self.plane_rotation, "plane_rotation"))
         object.__setattr__(self, "_R0", _rotation(self.rotation, "rotation"))
+        in_plane = np.ascontiguousarray(self._P[:, :2] * a)  # type: ignore[attr-defined]
+        object.__setattr__(self, "_in_plane", in_plane)
 
     def placement(self, t: float) -> pin.SE3:
         """The desired pose ``(R_d, p_d)`` at ``t`` [s] as ``pin.SE3``."""
@@ -143,11 +146,19 @@ class SpatialLemniscate:
         The pose is ``[p_d; quaternion (x, y, z, w)]`` [m, 1]; the twist ``[v; w]`` [m/s,
         rad/s] and its rate [m/s^2, rad/s^2], world axes.
         """
-        R, p, v, a, w, wdot = self._terms(t)
-        pose = np.concatenate([p, pin.Quaternion(R).coeffs()])
-        return pose, np.concatenate([v, w]), np.concatenate([a, wdot])
+        pose, twist, twist_dot = np.empty(7), np.empty(6), np.empty(6)
+        spatial_lemniscate_into(
+            float(t), float(self.phase), self._c, self._in_plane,  # type: ignore[attr-defined]
+            self._alpha, self._R0, pose, twist, twist_dot, np.empty((3, 3)),  # type: ignore[attr-defined]
+        )  # fmt: skip
+        return pose, twist, twist_dot
 
     def _terms(self, t: float) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """``(R_d, p_d, v_d, a_d, w_d, wdot_d)`` at ``t`` [s], with NumPy and Pinocchio.
+
+        The reference formulation of :meth:`evaluate`, which is one compiled call
+        (:func:`~qbss_pin.control.spatial_kernels.spatial_lemniscate_into`).
+        """
         t = float(t)
         rows = np.empty((3, 3))
         figure_eight_into(t, float(self.phase), False, 0.0, 0.0, 1.0, 1.0, rows)

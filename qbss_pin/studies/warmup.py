@@ -11,7 +11,8 @@ file lookup when it is warm.
 
 The workload is short runs that take every compiled path the package has: each paper
 controller and the PID in continuous time (compiled BDF, the fused plant + law rates, the
-recorded rows) and as a sampled-data loop at 1 kHz (RK4 stages, the Euler update), and the
+recorded rows) and as a sampled-data loop at 1 kHz (RK4 stages, the Euler update), two
+milliseconds of the spatial study with ``full`` and ``observer`` (the spatial laws), and the
 cell's public calls (inverse kinematics, forward and object-space dynamics, Jacobians,
 condition numbers, the internal force). Afterwards every kernel of the kernel modules must
 have been compiled (or loaded from the cache); :class:`WarmupReport` says how many of each.
@@ -180,6 +181,10 @@ def _workload() -> None:
     basis = QBSSBasis()
     basis.values_and_derivatives(np.linspace(0.0, 1.0, 5))
     basis.values_and_derivatives_at(0.25)
+    # the spatial laws' kernels (control/spatial_kernels.py): full's serves full-filtered
+    spatial = with_horizon(load_scenario("ur5-pair-spatial"), 0.002)
+    for name in ("full", "observer"):
+        run_controller(spatial, name, progress=False)
 
 
 def warm_up(announce: bool = True) -> WarmupReport:

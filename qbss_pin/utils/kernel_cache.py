@@ -31,6 +31,7 @@ KERNEL_MODULES = (
     "model/kernels.py",
     "plant/kernels.py",
     "control/kernels.py",
+    "control/spatial_kernels.py",
     "simulation/kernels/bdf.py",
     "simulation/kernels/loop.py",
     "simulation/kernels/record.py",

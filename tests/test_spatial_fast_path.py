@@ -8,7 +8,8 @@
   states: (18) and the digital law (anti-windup on and off), ``kappa > 0``, the error input of
   the regressor, the posture term of the redundant Panda pair; to 1e-10 relative;
 - a subclass that overrides a piece is run through its methods;
-- the sampled loop's first RK4 stage from the sample's own mechanics is the plant's
+- the sampled loop's compiled checks (condition numbers, closure residual, bounds) are the
+  NumPy ones; its first RK4 stage from the sample's own mechanics is the plant's
   ``derivatives`` bit for bit, and 0.1 s sampled runs of the ``ur5-pair-spatial`` study end at
   the object poses that the straightforward code (before the fast paths) gave, to 1e-9.
 """
@@ -37,6 +38,7 @@ from qbss_pin.control.spatial_trajectories import SpatialLemniscate
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
 from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.simulation.kernels.spatial import condition_numbers_into
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.spatial_loop import _SpatialLoop
 from qbss_pin.studies.scenario import load_scenario, with_horizon
@@ -229,3 +231,47 @@ def test_a_sampled_study_run_ends_where_the_straightforward_code_did(name):
         result = simulate_scenario(scenario, name, progress=False)
     assert result.completed and result.t[-1] == pytest.approx(0.1)
     assert np.abs(result.x_o[-1] - _POSES_BEFORE[name]).max() <= 1e-9
+
+
+def test_the_loops_compiled_checks_are_the_numpy_ones():
+    described, cell, plant = _cell_and_plant("panda-pair-spatial")
+    options = SimulationOptions(t_final=0.01, mode="sampled", rate=1000.0, progress=False)
+    regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)
+    controller = SpatialFullStateController(
+        cell, SpatialLemniscate(center=tuple(described.nominal_pose.translation)), regressor
+    )
+    loop = _SpatialLoop(plant, controller, options)
+    rng = np.random.default_rng(4)
+    # the condition numbers: numpy.linalg.cond, also near a singularity and of 6 x 6 and 6 x 7
+    for decade in range(0, 8):
+        Js = []
+        for n in (6, 7):
+            U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+            V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            S = np.zeros((6, n))
+            S[:, :6] = np.diag(np.logspace(0, -decade, 6))
+            Js.append(U @ S @ V.T)
+        out = np.empty(2)
+        condition_numbers_into(Js[0], Js[1], out)
+        assert np.allclose(out, [np.linalg.cond(J) for J in Js], rtol=1e-7)
+    # the closure residual: SpatialCell.closure_residual, closed and opened by a joint offset
+    q = cell.ik(described.nominal_pose)
+    for scale in (0.0, 1e-6, 1e-2):
+        q_off = q + rng.normal(0.0, scale, cell.nq)
+        pose = described.nominal_pose
+        assert loop._closure_residual(q_off, pose) == pytest.approx(
+            cell.closure_residual(q_off, pose), rel=1e-9, abs=1e-15
+        )
+    # the bounds: a state past each one fails as the NumPy check says
+    y = plant.initial_state(described.nominal_pose)
+    Y = np.concatenate([y, np.zeros(controller.n_states)])
+    loop.check_state(0.0, Y)
+    cases = ((plant.TWIST.start, "object speed"), (plant.TWIST.start + 4, "object angular rate"),
+             (plant.CURRENT.start + 3, "currents"), (loop.ny + 7, "controller state"),
+             (2, "object pose"))  # fmt: skip
+    for index, quantity in cases:
+        bad = Y.copy()
+        bad[index] = np.nan if quantity == "object pose" else 1e12
+        with pytest.raises(qp.SimulationError) as caught:
+            loop.check_state(0.5, bad)
+        assert caught.value.quantity == quantity and caught.value.time == 0.5

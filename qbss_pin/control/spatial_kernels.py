@@ -19,7 +19,8 @@ computes, to roundoff:
   and :func:`spatial_observer_law` (``observer``: (36), (37), (68)-(69)), each followed by
   the internal wrench ((18) with ``K_I`` per axis, or the 6-D digital law of
   :class:`~qbss_pin.control.internal_force.DigitalInternalWrenchLaw`) and the voltage map
-  (17) with the posture term of redundant arms (:func:`_wrench_and_voltages`).
+  (17) with the posture term of redundant arms (:func:`_wrench_and_voltages`);
+- :func:`pose_error_into`: the pose error alone (what the engine records as ``pose_error``).
 
 The law kernels take the controller's per-axis gain vectors (6,) as they are (``K_v``,
 ``K_p``, ``c_e``, ``c_ed``, ``mu``, ``L_p``, ``K_I``, in the task axes' order ``(v_x, v_y,
@@ -245,15 +246,7 @@ def spatial_errors_into(
     observer's states ``z = [e_hat (6), rho (6), ...]``.
     """
     quaternion_rotation_into(pose, R)
-    R_d = np.empty((3, 3))
-    quaternion_rotation_into(pose_d, R_d)
-    relative = np.empty((3, 3))  # R R_d^T
-    for r in range(3):
-        for c in range(3):
-            relative[r, c] = R[r, 0] * R_d[c, 0] + R[r, 1] * R_d[c, 1] + R[r, 2] * R_d[c, 2]
-    for k in range(3):
-        e[k] = pose[k] - pose_d[k]
-    log3_into(relative, e[3:])
+    pose_error_into(pose, pose_d, e)
     if observer:
         for k in range(6):
             rate[k] = z[6 + k] + L_v[k] * (e[k] - z[k])
@@ -443,3 +436,23 @@ def spatial_observer_law(
     n_w = 6 * n_z
     _wrench_and_voltages(z, R, F_I, J1, J2, q, qd, u, k_internal, scalars, F_Id, K_digital,
                          offsets, home, F_Ic, v, dz[12 + n_w :])  # fmt: skip
+
+
+@njit(cache=True)
+def pose_error_into(pose: Array, pose_d: Array, e: Array) -> None:  # pragma: no cover
+    """``e = [p - p_d; log3(R R_d^T)]`` (6,) [m, rad] of two poses ``[p, quaternion]`` (7,).
+
+    What ``SpatialCell.pose_error(pose_placement(pose), pose_placement(pose_d))`` gives on
+    all six axes (the error of :func:`spatial_errors_into`).
+    """
+    R = np.empty((3, 3))
+    R_d = np.empty((3, 3))
+    quaternion_rotation_into(pose, R)
+    quaternion_rotation_into(pose_d, R_d)
+    relative = np.empty((3, 3))  # R R_d^T
+    for r in range(3):
+        for c in range(3):
+            relative[r, c] = R[r, 0] * R_d[c, 0] + R[r, 1] * R_d[c, 1] + R[r, 2] * R_d[c, 2]
+    for k in range(3):
+        e[k] = pose[k] - pose_d[k]
+    log3_into(relative, e[3:])

@@ -31,10 +31,12 @@ import math
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.internal_force import DigitalInternalWrenchLaw, spectral_radius
+from qbss_pin.control.spatial_kernels import pose_error_into
 from qbss_pin.errors import (
     DivergenceError,
     LoopClosureError,
@@ -45,7 +47,14 @@ from qbss_pin.errors import (
     UnreachablePoseError,
 )
 from qbss_pin.model.spatial_arm import pose_placement
+from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.simulation.kernels.spatial import (
+    closure_residual_of,
+    condition_numbers_into,
+    spatial_state_within,
+)
+from qbss_pin.simulation.kernels.stepping import all_finite, axpy, euler_state, rk4_combine
 from qbss_pin.simulation.loop import controller_columns
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.progress import _Progress
@@ -211,7 +220,17 @@ class _SpatialLoop:
         self.smallest_step = math.inf
         self.n_rhs = 0
         self.n_jac = 0
-        self._rows: dict[str, list[Array]] = {name: [] for name in ("t", *_FIELDS)}
+        k, n = plant.n_task, plant.cell.nq
+        widths = {"t": 1, "x_o": 7, "xd_o": k, "xdd_o": k, "x_d": 7, "xd_d": k, "xdd_d": k,
+                  "F": 2 * k, "F_I": 2 * k, "closure_residual": 1}  # fmt: skip
+        #: Each recorded row, flat: the fields of ``_FIELDS`` after ``t``, at ``_columns``.
+        self._table: list[Array] = []
+        self._columns: dict[str, slice] = {}
+        start = 0
+        for name in ("t", *_FIELDS):
+            width = widths.get(name, n)
+            self._columns[name] = slice(start, start + width)
+            start += width
         self._states: list[Array] = []
         self._signals: dict[str, list[Array]] = {}
         #: The state's parts, named for the non-finite message (they cover the whole state).
@@ -223,6 +242,25 @@ class _SpatialLoop:
             ("controller state", slice(self.ny, self.n)),
         )
         self._twist_axes = np.ascontiguousarray(plant.cell._S.T)  # (6, k): the twist on all axes
+        limits = options.limits
+        self._bounds = np.array(
+            [
+                limits.max_object_speed,
+                limits.max_angular_rate,
+                limits.max_current,
+                limits.max_controller_state,
+            ]
+        )
+        self._error_axes = list(plant.cell.task_axes)
+        cell = plant.cell
+        #: The closure residual from the end effectors' placements, compiled, unless the
+        #: cell's own maps are overridden.
+        self._compiled_closure = isinstance(cell, SpatialCell) and all(
+            getattr(type(cell), name) is getattr(SpatialCell, name)
+            for name in ("closure_residual", "end_effector_placements", "grasp_placements")
+        )
+        self._grasp_rotations = np.array([g.rotation for g in cell.grasps], dtype=float)
+        self._grasp_positions = np.array([g.translation for g in cell.grasps], dtype=float)
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array):
@@ -354,10 +392,10 @@ class _SpatialLoop:
         From the evaluation of that sample (:meth:`sample` with ``recorded=True``): what
         :meth:`record` stores, without evaluating the plant and the controller again.
         """
-        plant, cell = self.plant, self.plant.cell
+        plant = self.plant
         v = plant.saturate(v_cmd) if held is None else held
         v = plant.drive_voltages(v, mech.qd)
-        closure = cell.closure_residual(mech.q, mech.pose)
+        closure = self._closure_residual(mech.q, mech.pose)
         bound = self.options.limits.max_closure_residual
         if not closure <= bound:
             raise LoopClosureError(
@@ -373,7 +411,12 @@ class _SpatialLoop:
             error = np.full(k, np.nan)
         else:
             x_d, xd_d, xdd_d = (np.asarray(r, dtype=float).copy() for r in reference)
-            error = cell.pose_error(mech.pose, pose_placement(x_d))
+            if x_d.shape != (7,) or not np.isfinite(x_d).all() or x_d[3:] @ x_d[3:] < 1e-24:
+                pose_placement(x_d)  # not a pose: its ParameterError
+            error = np.empty(6)  # cell.pose_error(mech.pose, pose_placement(x_d)), compiled
+            pose_error_into(y[:7], x_d, error)
+            if k < 6:
+                error = error[self._error_axes]
         pose = y[:7].copy()
         pose[3:7] /= np.linalg.norm(pose[3:7])
         values = (
@@ -395,18 +438,37 @@ class _SpatialLoop:
             mech.F_I,
             closure,
         )
-        rows = self._rows
-        for name, value in zip(("t", *_FIELDS), values, strict=True):
-            rows[name].append(np.array(value, dtype=float))
+        self._table.append(np.concatenate([np.ravel(np.asarray(value, dtype=float))
+                                           for value in values]))  # fmt: skip
         self._states.append(np.array(z, dtype=float))
         signals = {**signals, "pose_error": error}
         for name, value in signals.items():
             self._signals.setdefault(name, []).append(np.array(value, dtype=float))
 
+    def _closure_residual(self, q: Array, pose: pin.SE3) -> float:
+        """``SpatialCell.closure_residual(q, pose)`` [m | rad], the grasp errors compiled.
+
+        Pinocchio's forward kinematics, then
+        :func:`~qbss_pin.simulation.kernels.spatial.closure_residual_of`.
+        """
+        cell = self.plant.cell
+        if not self._compiled_closure:
+            return float(cell.closure_residual(q, pose))
+        pin.framesForwardKinematics(cell.model, cell.data, cell._q(q))
+        f1, f2 = cell.ee_frame_ids
+        M1, M2 = cell.data.oMf[f1], cell.data.oMf[f2]
+        parts = (pose.rotation, pose.translation, M1.rotation, M1.translation, M2.rotation,
+                 M2.translation)  # fmt: skip
+        R_o, p_o, R1, p1, R2, p2 = (np.ascontiguousarray(a, dtype=float) for a in parts)
+        return closure_residual_of(R_o, p_o, self._grasp_rotations, self._grasp_positions, R1,
+                                   p1, R2, p2)  # fmt: skip
+
     def _check_condition(self, t: float, jacobians: tuple[Array, Array]) -> None:
         """Raise SingularityError if an arm's Jacobian's condition number is beyond the limit."""
         bound = self.options.limits.max_condition_number
-        cond = np.array([np.linalg.cond(J) for J in jacobians])
+        cond = np.empty(2)
+        J1, J2 = (np.ascontiguousarray(J, dtype=float) for J in jacobians)
+        condition_numbers_into(J1, J2, cond)  # numpy.linalg.cond of each, compiled
         if not np.all(cond <= bound):
             arm = int(np.argmax(cond)) + 1
             raise SingularityError(
@@ -434,10 +496,15 @@ class _SpatialLoop:
     def check_state(self, t: float, Y: Array) -> None:
         """Raise if the state is non-finite or outside the divergence limits.
 
-        Called at every sample: one finiteness test of the whole state (the parts are named
-        only when it fails) and the four bounds, each value computed as the message gives it.
+        Called at every sample: one compiled pass (:func:`~qbss_pin.simulation.kernels.
+        spatial.spatial_state_within`); a state it does not pass is checked here, with the
+        parts named and each value computed as the message gives it.
         """
         plant, limits = self.plant, self.options.limits
+        bounds = self._bounds
+        if spatial_state_within(Y, self._twist_axes, plant.TWIST.start, plant.CURRENT.start,
+                                plant.CURRENT.stop, self.ny, bounds):  # fmt: skip
+            return
         if not np.isfinite(Y).all():
             for name, sl in self._state_parts:
                 if not np.all(np.isfinite(Y[sl])):
@@ -479,10 +546,13 @@ class _SpatialLoop:
             "F_I": (2 * k,),
             "closure_residual": (),
         }
+        m = len(self._table)
+        width = sum(sl.stop - sl.start for sl in self._columns.values())
+        table = np.array(self._table, dtype=float).reshape(m, width)
         arrays = {}
-        for name, rows in self._rows.items():
+        for name, columns in self._columns.items():
             shape = shapes.get(name, (n,))
-            arrays[name] = np.array(rows, dtype=float).reshape((len(rows), *shape))
+            arrays[name] = np.ascontiguousarray(table[:, columns]).reshape((m, *shape))
         if len(arrays["t"]):
             arrays["q"] = np.unwrap(arrays["q"], axis=0)
         states = np.array(self._states, dtype=float).reshape(len(self._states), self.nz)
@@ -537,7 +607,7 @@ def run_spatial_sampled(
         try:
             if not recorded:
                 mech, _, _, v, dz = loop.evaluate(t, y, z)
-            if not np.all(np.isfinite(v)) or not np.all(np.isfinite(dz)):
+            if not all_finite(v, dz):
                 quantity = (
                     "voltages (controller output)"
                     if not np.all(np.isfinite(v))
@@ -553,15 +623,15 @@ def run_spatial_sampled(
                     k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
                 else:
                     k1 = f(s, y, v_plant)
-                k2 = f(s + 0.5 * h, y + 0.5 * h * k1, v_plant)
-                k3 = f(s + 0.5 * h, y + 0.5 * h * k2, v_plant)
-                k4 = f(s + h, y + h * k3, v_plant)
-                y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                k2 = f(s + 0.5 * h, axpy(0.5 * h, k1, y), v_plant)  # y + 0.5 h k1, bitwise
+                k3 = f(s + 0.5 * h, axpy(0.5 * h, k2, y), v_plant)
+                k4 = f(s + h, axpy(h, k3, y), v_plant)
+                y = rk4_combine(y, h, k1, k2, k3, k4)  # y + h / 6 (k1 + 2 k2 + 2 k3 + k4)
                 s += h
             loop.n_rhs += 4 * substeps
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _failure(t, exc, t + period) from exc
-        Y = np.concatenate([y, z + period * dz])
+        Y = euler_state(y, z, period, dz)  # [y, z + period dz], bitwise
         if queue:
             queue = [*queue[1:], np.array(v, dtype=float)]
         progress.update(t + period)

@@ -35,6 +35,7 @@ KERNEL_MODULES = (
     "simulation/kernels/bdf.py",
     "simulation/kernels/loop.py",
     "simulation/kernels/record.py",
+    "simulation/kernels/spatial.py",
     "simulation/kernels/stepping.py",
 )
 

@@ -410,7 +410,9 @@ class _SpatialLoop:
             x_d, xd_d, xdd_d = np.full(7, np.nan), np.full(k, np.nan), np.full(k, np.nan)
             error = np.full(k, np.nan)
         else:
-            x_d, xd_d, xdd_d = (np.asarray(r, dtype=float).copy() for r in reference)
+            x_d, xd_d, xdd_d = reference
+            if not all(type(r) is np.ndarray for r in reference):
+                x_d, xd_d, xdd_d = (np.asarray(r, dtype=float) for r in reference)
             if x_d.shape != (7,) or not np.isfinite(x_d).all() or x_d[3:] @ x_d[3:] < 1e-24:
                 pose_placement(x_d)  # not a pose: its ParameterError
             error = np.empty(6)  # cell.pose_error(mech.pose, pose_placement(x_d)), compiled
@@ -418,28 +420,32 @@ class _SpatialLoop:
             if k < 6:
                 error = error[self._error_axes]
         pose = y[:7].copy()
-        pose[3:7] /= np.linalg.norm(pose[3:7])
-        values = (
-            t,
-            pose,
-            y[plant.TWIST],
-            mech.twist_dot,
-            x_d,
-            xd_d,
-            xdd_d,
-            mech.q,
-            mech.qd,
-            y[plant.CURRENT],
-            v,
-            v_cmd,
-            mech.tau,
-            mech.tau_d,
-            mech.F,
-            mech.F_I,
-            closure,
-        )
-        self._table.append(np.concatenate([np.ravel(np.asarray(value, dtype=float))
-                                           for value in values]))  # fmt: skip
+        quat = pose[3:7]
+        quat /= math.sqrt(quat @ quat)  # np.linalg.norm's value
+        self._table.append(
+            np.concatenate(
+                (
+                    (t,),
+                    pose,
+                    y[plant.TWIST],
+                    mech.twist_dot,
+                    x_d,
+                    xd_d,
+                    xdd_d,
+                    mech.q,
+                    mech.qd,
+                    y[plant.CURRENT],
+                    v,
+                    v_cmd,
+                    mech.tau,
+                    mech.tau_d,
+                    mech.F,
+                    mech.F_I,
+                    (closure,),
+                ),
+                dtype=float,
+            )
+        )  # one row, in the order of ("t", *_FIELDS)
         self._states.append(np.array(z, dtype=float))
         signals = {**signals, "pose_error": error}
         for name, value in signals.items():

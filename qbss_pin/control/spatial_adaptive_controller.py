@@ -225,10 +225,20 @@ class SpatialAdaptiveController(Controller):
         #: The grasps' positions ``r_i`` in the object frame (2, 3) [m] (the compiled law's).
         self._grasp_offsets = np.array([g.translation for g in cell.grasps], dtype=float)
         self._compiled_verdict: tuple[tuple[type, type], bool] | None = None
+        self._reference_cache: tuple[float, object, tuple[Array, Array, Array]] | None = None
 
     def reference(self, t: float) -> tuple[Array, Array, Array]:
-        """Desired pose (7,), twist (6,) and its rate (6,) at ``t`` [s]."""
-        return self.trajectory.evaluate(t)
+        """Desired pose (7,), twist (6,) and its rate (6,) at ``t`` [s].
+
+        The last value is reused while ``t`` (and the trajectory) repeat: treat the arrays
+        as read-only.
+        """
+        cached = self._reference_cache
+        if cached is not None and cached[0] == t and cached[1] is self.trajectory:
+            return cached[2]
+        value = self.trajectory.evaluate(t)
+        self._reference_cache = (t, self.trajectory, value)
+        return value
 
     def regressor_values(self, t: float, e: Array, e_dot: Array) -> Array:
         """``Z`` (2 regressor.size,): the regressor on the translation, then the rotation axes."""
@@ -409,8 +419,10 @@ class SpatialAdaptiveController(Controller):
                 f"the reference pose, twist and rate have shapes {shapes}; expected {expected}"
             )
         R, e, rate = np.empty((3, 3)), np.empty(6), np.empty(6)
-        spatial_errors_into(meas.pose, pose_d, meas.twist, V_d, z, self.L_v, observer, R, e,
-                            rate)  # fmt: skip
+        if not spatial_errors_into(meas.pose, pose_d, meas.twist, V_d, z, self.L_v, observer, R,
+                                   e, rate):  # fmt: skip
+            pose_placement(pose_d)  # the reference is not a pose: its ParameterError
+            raise ParameterError(f"the reference pose {pose_d.tolist()} is not a pose")
         regressor = self.regressor
         first = regressor.evaluate(t, e[:3], rate[:3])
         second = regressor.evaluate(t, e[3:], rate[3:])

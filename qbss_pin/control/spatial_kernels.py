@@ -237,22 +237,28 @@ def spatial_lemniscate_into(
 def spatial_errors_into(
     pose: Array, pose_d: Array, twist: Array, V_d: Array, z: Array, L_v: Array,
     observer: bool, R: Array, e: Array, rate: Array,
-) -> None:  # fmt: skip  # pragma: no cover - compiled
+) -> bool:  # fmt: skip  # pragma: no cover - compiled
     """The pose error ``e`` (6,) [m, rad] and the rate a law feeds back (6,), into the outputs.
 
     ``e = [p - p_d; log3(R R_d^T)]`` (``R``, ``R_d`` from the normalised quaternions; ``R``
     is written to ``R`` (3, 3) for the grasp maps). ``rate``: ``V - V_d`` (the measured
     error rate), or with ``observer`` the estimate ``rho + L_v (e - e_hat)`` (37) from the
     observer's states ``z = [e_hat (6), rho (6), ...]``.
+
+    Returns:
+        Whether ``pose_d`` is a pose (:func:`pose_error_into`); nothing is written to ``e``
+        and ``rate`` otherwise.
     """
     quaternion_rotation_into(pose, R)
-    pose_error_into(pose, pose_d, e)
+    if not pose_error_into(pose, pose_d, e):
+        return False
     if observer:
         for k in range(6):
             rate[k] = z[6 + k] + L_v[k] * (e[k] - z[k])
     else:
         for k in range(6):
             rate[k] = twist[k] - V_d[k]
+    return True
 
 
 @njit(cache=True)
@@ -439,12 +445,24 @@ def spatial_observer_law(
 
 
 @njit(cache=True)
-def pose_error_into(pose: Array, pose_d: Array, e: Array) -> None:  # pragma: no cover
+def pose_error_into(pose: Array, pose_d: Array, e: Array) -> bool:  # pragma: no cover
     """``e = [p - p_d; log3(R R_d^T)]`` (6,) [m, rad] of two poses ``[p, quaternion]`` (7,).
 
     What ``SpatialCell.pose_error(pose_placement(pose), pose_placement(pose_d))`` gives on
     all six axes (the error of :func:`spatial_errors_into`).
+
+    Returns:
+        Whether ``pose_d`` is a pose ``pose_placement`` takes (finite, a quaternion of norm
+        at least 1e-12); ``e`` is not written otherwise.
     """
+    squared = 0.0
+    for k in range(7):
+        if not np.isfinite(pose_d[k]):
+            return False
+        if k >= 3:
+            squared += pose_d[k] * pose_d[k]
+    if not math.sqrt(squared) >= 1e-12:
+        return False
     R = np.empty((3, 3))
     R_d = np.empty((3, 3))
     quaternion_rotation_into(pose, R)
@@ -456,3 +474,4 @@ def pose_error_into(pose: Array, pose_d: Array, e: Array) -> None:  # pragma: no
     for k in range(3):
         e[k] = pose[k] - pose_d[k]
     log3_into(relative, e[3:])
+    return True

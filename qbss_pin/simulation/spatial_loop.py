@@ -356,10 +356,10 @@ class _SpatialLoop:
         self.check_state(t, Y)
         y, z = Y[: self.ny], Y[self.ny :]
         try:
-            mech, meas, v_cmd, _, _, signals = self.sample(t, y, z, recorded=True)
+            mech, meas, v_cmd, v, _, signals = self.sample(t, y, z, recorded=True)
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _failure(t, exc) from exc
-        self.store(t, y, z, mech, meas, v_cmd, signals, held)
+        self.store(t, y, z, mech, meas, v_cmd, signals, held, v)
 
     def sample(self, t: float, y: Array, z: Array, recorded: bool = False):
         """:meth:`evaluate` at (t, y, z), with the controller's signals when ``recorded``.
@@ -386,14 +386,19 @@ class _SpatialLoop:
         v_cmd: Array,
         signals: dict[str, Array],
         held: Array | None = None,
+        v_limited: Array | None = None,
     ) -> None:
         """Check the closure and the arms' conditioning at (t, y) and store one recorded row.
 
         From the evaluation of that sample (:meth:`sample` with ``recorded=True``): what
-        :meth:`record` stores, without evaluating the plant and the controller again.
+        :meth:`record` stores, without evaluating the plant and the controller again
+        (``v_limited``: ``plant.saturate(v_cmd)`` when the caller has it).
         """
         plant = self.plant
-        v = plant.saturate(v_cmd) if held is None else held
+        if held is not None:
+            v = held
+        else:
+            v = plant.saturate(v_cmd) if v_limited is None else v_limited
         v = plant.drive_voltages(v, mech.qd)
         closure = self._closure_residual(mech.q, mech.pose)
         bound = self.options.limits.max_closure_residual
@@ -413,10 +418,9 @@ class _SpatialLoop:
             x_d, xd_d, xdd_d = reference
             if not all(type(r) is np.ndarray for r in reference):
                 x_d, xd_d, xdd_d = (np.asarray(r, dtype=float) for r in reference)
-            if x_d.shape != (7,) or not np.isfinite(x_d).all() or x_d[3:] @ x_d[3:] < 1e-24:
-                pose_placement(x_d)  # not a pose: its ParameterError
             error = np.empty(6)  # cell.pose_error(mech.pose, pose_placement(x_d)), compiled
-            pose_error_into(y[:7], x_d, error)
+            if x_d.shape != (7,) or not pose_error_into(y[:7], x_d, error):
+                pose_placement(x_d)  # not a pose: its ParameterError
             if k < 6:
                 error = error[self._error_axes]
         pose = y[:7].copy()
@@ -463,19 +467,20 @@ class _SpatialLoop:
         pin.framesForwardKinematics(cell.model, cell.data, cell._q(q))
         f1, f2 = cell.ee_frame_ids
         M1, M2 = cell.data.oMf[f1], cell.data.oMf[f2]
-        parts = (pose.rotation, pose.translation, M1.rotation, M1.translation, M2.rotation,
-                 M2.translation)  # fmt: skip
-        R_o, p_o, R1, p1, R2, p2 = (np.ascontiguousarray(a, dtype=float) for a in parts)
-        return closure_residual_of(R_o, p_o, self._grasp_rotations, self._grasp_positions, R1,
-                                   p1, R2, p2)  # fmt: skip
+        # Pinocchio's arrays as they are (its rotations are column-major: the kernel takes them)
+        return closure_residual_of(pose.rotation, pose.translation, self._grasp_rotations,
+                                   self._grasp_positions, M1.rotation, M1.translation,
+                                   M2.rotation, M2.translation)  # fmt: skip
 
     def _check_condition(self, t: float, jacobians: tuple[Array, Array]) -> None:
         """Raise SingularityError if an arm's Jacobian's condition number is beyond the limit."""
         bound = self.options.limits.max_condition_number
         cond = np.empty(2)
-        J1, J2 = (np.ascontiguousarray(J, dtype=float) for J in jacobians)
+        J1, J2 = jacobians
+        if not (_plain(J1) and _plain(J2)):
+            J1, J2 = np.ascontiguousarray(J1, dtype=float), np.ascontiguousarray(J2, dtype=float)
         condition_numbers_into(J1, J2, cond)  # numpy.linalg.cond of each, compiled
-        if not np.all(cond <= bound):
+        if not (cond[0] <= bound and cond[1] <= bound):  # NaN fails too
             arm = int(np.argmax(cond)) + 1
             raise SingularityError(
                 f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
@@ -607,7 +612,7 @@ def run_spatial_sampled(
                 mech, meas, v_cmd, v, dz, signals = loop.sample(t, y, z, recorded=True)
             except (UnreachablePoseError, SingularConfigurationError) as exc:
                 raise _failure(t, exc) from exc
-            loop.store(t, y, z, mech, meas, v_cmd, signals, held)
+            loop.store(t, y, z, mech, meas, v_cmd, signals, held, v)
             if step == n_samples:
                 break
         try:
@@ -654,6 +659,11 @@ def _failure(
         t,
         f"arm {exc.arm} Jacobian",
     )
+
+
+def _plain(a: Array) -> bool:
+    """Whether ``a`` is a C-contiguous float64 array (a compiled kernel's usual argument)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
 
 
 def _largest_magnitude(values: Array) -> float:

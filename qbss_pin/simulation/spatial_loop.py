@@ -48,6 +48,7 @@ from qbss_pin.errors import (
 )
 from qbss_pin.model.spatial_arm import pose_placement
 from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.spatial_plant import SpatialPlant
 from qbss_pin.simulation.kernels.spatial import (
     closure_residual_of,
@@ -260,6 +261,13 @@ class _SpatialLoop:
             for name in ("closure_residual", "end_effector_placements", "grasp_placements")
         )
         self._grasp_rotations = np.array([g.rotation for g in cell.grasps], dtype=float)
+        #: ``plant.saturate``; the drives' own symmetric limit as ``minimum(maximum(v, -V), V)``
+        #: (what ``np.clip`` computes, NaN included, without its Python overhead).
+        self._saturate = plant.saturate
+        limit = getattr(plant, "voltage_limit", None)
+        if limit is not None and getattr(type(plant), "saturate", None) is MotorDrives.saturate:
+            low, high = -float(limit), float(limit)
+            self._saturate = lambda v: np.minimum(np.maximum(v, low), high)
         self._grasp_positions = np.array([g.translation for g in cell.grasps], dtype=float)
 
     # ------------------------------------------------------------------ one evaluation
@@ -269,7 +277,7 @@ class _SpatialLoop:
         meas = self.plant.measure(t, y, mech)
         v_cmd, dz = self.controller.evaluate(t, z, meas)
         v_cmd = self._checked_voltages(v_cmd)
-        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float)
+        return mech, meas, v_cmd, self._saturate(v_cmd), np.asarray(dz, dtype=float)
 
     def _checked_voltages(self, v_cmd: Array) -> Array:
         """The controller's voltages as an array of this plant's joints (n,) [V]."""
@@ -374,7 +382,7 @@ class _SpatialLoop:
         meas = self.plant.measure(t, y, mech)
         v_cmd, dz, signals = self.controller.evaluate_recorded(t, z, meas)
         v_cmd = self._checked_voltages(v_cmd)
-        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float), signals
+        return mech, meas, v_cmd, self._saturate(v_cmd), np.asarray(dz, dtype=float), signals
 
     def store(
         self,
@@ -398,7 +406,7 @@ class _SpatialLoop:
         if held is not None:
             v = held
         else:
-            v = plant.saturate(v_cmd) if v_limited is None else v_limited
+            v = self._saturate(v_cmd) if v_limited is None else v_limited
         v = plant.drive_voltages(v, mech.qd)
         closure = self._closure_residual(mech.q, mech.pose)
         bound = self.options.limits.max_closure_residual

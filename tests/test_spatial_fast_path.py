@@ -275,3 +275,22 @@ def test_the_loops_compiled_checks_are_the_numpy_ones():
         with pytest.raises(qp.SimulationError) as caught:
             loop.check_state(0.5, bad)
         assert caught.value.quantity == quantity and caught.value.time == 0.5
+
+
+class _NotAPose:
+    """A path whose pose has a zero quaternion."""
+
+    def evaluate(self, t):
+        return np.zeros(7), np.zeros(6), np.zeros(6)
+
+
+def test_a_reference_that_is_not_a_pose_is_refused_as_by_the_numpy_path():
+    described, cell, plant = _cell_and_plant("ur5-pair-spatial")
+    regressor = qp.Regressor(qp.QBSSBasis(N=10), time_scale=20.0)
+    t, meas = _random_measurements(described, plant, np.random.default_rng(8), 1)[0]
+    for cls in _LAWS:
+        controller = cls(cell, _NotAPose(), regressor)
+        z = np.zeros(controller.n_states)
+        for call in (controller.evaluate, controller._general_law):
+            with pytest.raises(qp.ParameterError, match="quaternion must not be zero"):
+                call(t, z, meas)

@@ -75,6 +75,7 @@ _COMPILED_METHODS = (
     "_general_law",
     "signals",
     "reference",
+    "errors",
     "regressor_values",
     "internal_wrench_command",
     "_internal_wrench",

@@ -261,6 +261,7 @@ class _SpatialLoop:
             for name in ("closure_residual", "end_effector_placements", "grasp_placements")
         )
         self._grasp_rotations = np.array([g.rotation for g in cell.grasps], dtype=float)
+        self._grasp_positions = np.array([g.translation for g in cell.grasps], dtype=float)
         #: ``plant.saturate``; the drives' own symmetric limit as ``minimum(maximum(v, -V), V)``
         #: (what ``np.clip`` computes, NaN included, without its Python overhead).
         self._saturate = plant.saturate
@@ -268,7 +269,6 @@ class _SpatialLoop:
         if limit is not None and getattr(type(plant), "saturate", None) is MotorDrives.saturate:
             low, high = -float(limit), float(limit)
             self._saturate = lambda v: np.minimum(np.maximum(v, low), high)
-        self._grasp_positions = np.array([g.translation for g in cell.grasps], dtype=float)
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array):
@@ -429,6 +429,9 @@ class _SpatialLoop:
             error = np.empty(6)  # cell.pose_error(mech.pose, pose_placement(x_d)), compiled
             if x_d.shape != (7,) or not pose_error_into(y[:7], x_d, error):
                 pose_placement(x_d)  # not a pose: its ParameterError
+                from qbss_pin.errors import ParameterError
+
+                raise ParameterError(f"the reference pose {x_d.tolist()} is not a pose")
             if k < 6:
                 error = error[self._error_axes]
         pose = y[:7].copy()

@@ -31,10 +31,12 @@ import math
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.internal_force import DigitalInternalWrenchLaw, spectral_radius
+from qbss_pin.control.spatial_kernels import pose_error_into
 from qbss_pin.errors import (
     DivergenceError,
     LoopClosureError,
@@ -45,7 +47,15 @@ from qbss_pin.errors import (
     UnreachablePoseError,
 )
 from qbss_pin.model.spatial_arm import pose_placement
+from qbss_pin.model.spatial_cell import SpatialCell
+from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.spatial_plant import SpatialPlant
+from qbss_pin.simulation.kernels.spatial import (
+    closure_residual_of,
+    condition_numbers_into,
+    spatial_state_within,
+)
+from qbss_pin.simulation.kernels.stepping import all_finite, axpy, euler_state, rk4_combine
 from qbss_pin.simulation.loop import controller_columns
 from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.progress import _Progress
@@ -211,9 +221,54 @@ class _SpatialLoop:
         self.smallest_step = math.inf
         self.n_rhs = 0
         self.n_jac = 0
-        self._rows: dict[str, list[Array]] = {name: [] for name in ("t", *_FIELDS)}
+        k, n = plant.n_task, plant.cell.nq
+        widths = {"t": 1, "x_o": 7, "xd_o": k, "xdd_o": k, "x_d": 7, "xd_d": k, "xdd_d": k,
+                  "F": 2 * k, "F_I": 2 * k, "closure_residual": 1}  # fmt: skip
+        #: Each recorded row, flat: the fields of ``_FIELDS`` after ``t``, at ``_columns``.
+        self._table: list[Array] = []
+        self._columns: dict[str, slice] = {}
+        start = 0
+        for name in ("t", *_FIELDS):
+            width = widths.get(name, n)
+            self._columns[name] = slice(start, start + width)
+            start += width
         self._states: list[Array] = []
         self._signals: dict[str, list[Array]] = {}
+        #: The state's parts, named for the non-finite message (they cover the whole state).
+        self._state_parts = (
+            ("object pose", slice(0, 7)),
+            ("object twist", plant.TWIST),
+            ("self-motion joints", slice(plant.SELF_MOTION.start, plant.CURRENT.start)),
+            ("currents", plant.CURRENT),
+            ("controller state", slice(self.ny, self.n)),
+        )
+        self._twist_axes = np.ascontiguousarray(plant.cell._S.T)  # (6, k): the twist on all axes
+        limits = options.limits
+        self._bounds = np.array(
+            [
+                limits.max_object_speed,
+                limits.max_angular_rate,
+                limits.max_current,
+                limits.max_controller_state,
+            ]
+        )
+        self._error_axes = list(plant.cell.task_axes)
+        cell = plant.cell
+        #: The closure residual from the end effectors' placements, compiled, unless the
+        #: cell's own maps are overridden.
+        self._compiled_closure = isinstance(cell, SpatialCell) and all(
+            getattr(type(cell), name) is getattr(SpatialCell, name)
+            for name in ("closure_residual", "end_effector_placements", "grasp_placements")
+        )
+        self._grasp_rotations = np.array([g.rotation for g in cell.grasps], dtype=float)
+        self._grasp_positions = np.array([g.translation for g in cell.grasps], dtype=float)
+        #: ``plant.saturate``; the drives' own symmetric limit as ``minimum(maximum(v, -V), V)``
+        #: (what ``np.clip`` computes, NaN included, without its Python overhead).
+        self._saturate = plant.saturate
+        limit = getattr(plant, "voltage_limit", None)
+        if limit is not None and getattr(type(plant), "saturate", None) is MotorDrives.saturate:
+            low, high = -float(limit), float(limit)
+            self._saturate = lambda v: np.minimum(np.maximum(v, low), high)
 
     # ------------------------------------------------------------------ one evaluation
     def evaluate(self, t: float, y: Array, z: Array):
@@ -221,6 +276,11 @@ class _SpatialLoop:
         mech = self.plant.mechanics(t, y)
         meas = self.plant.measure(t, y, mech)
         v_cmd, dz = self.controller.evaluate(t, z, meas)
+        v_cmd = self._checked_voltages(v_cmd)
+        return mech, meas, v_cmd, self._saturate(v_cmd), np.asarray(dz, dtype=float)
+
+    def _checked_voltages(self, v_cmd: Array) -> Array:
+        """The controller's voltages as an array of this plant's joints (n,) [V]."""
         v_cmd = np.asarray(v_cmd, dtype=float)
         if v_cmd.shape != (self.n_joints,):
             from qbss_pin.errors import ParameterError
@@ -229,7 +289,7 @@ class _SpatialLoop:
                 f"controller {self.controller.name!r} returned voltages of shape "
                 f"{v_cmd.shape}; this plant has {self.n_joints} joints"
             )
-        return mech, meas, v_cmd, self.plant.saturate(v_cmd), np.asarray(dz, dtype=float)
+        return v_cmd
 
     def _plant_rate(self, y: Array, mech, v: Array) -> Array:
         plant = self.plant
@@ -303,17 +363,52 @@ class _SpatialLoop:
         """Evaluate and store every recorded quantity at (t, Y); check the bounds."""
         self.check_state(t, Y)
         y, z = Y[: self.ny], Y[self.ny :]
-        plant, cell = self.plant, self.plant.cell
         try:
-            mech = plant.mechanics(t, y)
-            meas = plant.measure(t, y, mech)
-            v_cmd, _, signals = self.controller.evaluate_recorded(t, z, meas)
+            mech, meas, v_cmd, v, _, signals = self.sample(t, y, z, recorded=True)
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _failure(t, exc) from exc
-        v_cmd = np.asarray(v_cmd, dtype=float)
-        v = plant.saturate(v_cmd) if held is None else held
+        self.store(t, y, z, mech, meas, v_cmd, signals, held, v)
+
+    def sample(self, t: float, y: Array, z: Array, recorded: bool = False):
+        """:meth:`evaluate` at (t, y, z), with the controller's signals when ``recorded``.
+
+        Returns ``(mech, meas, v_cmd, v, dz, signals)``: the controller evaluated once
+        (``evaluate_recorded`` at a recorded sample, so its voltages and signals come out of
+        one computation; ``signals`` is ``None`` otherwise).
+        """
+        if not recorded:
+            return (*self.evaluate(t, y, z), None)
+        mech = self.plant.mechanics(t, y)
+        meas = self.plant.measure(t, y, mech)
+        v_cmd, dz, signals = self.controller.evaluate_recorded(t, z, meas)
+        v_cmd = self._checked_voltages(v_cmd)
+        return mech, meas, v_cmd, self._saturate(v_cmd), np.asarray(dz, dtype=float), signals
+
+    def store(
+        self,
+        t: float,
+        y: Array,
+        z: Array,
+        mech: Any,
+        meas: Any,
+        v_cmd: Array,
+        signals: dict[str, Array],
+        held: Array | None = None,
+        v_limited: Array | None = None,
+    ) -> None:
+        """Check the closure and the arms' conditioning at (t, y) and store one recorded row.
+
+        From the evaluation of that sample (:meth:`sample` with ``recorded=True``): what
+        :meth:`record` stores, without evaluating the plant and the controller again
+        (``v_limited``: ``plant.saturate(v_cmd)`` when the caller has it).
+        """
+        plant = self.plant
+        if held is not None:
+            v = held
+        else:
+            v = self._saturate(v_cmd) if v_limited is None else v_limited
         v = plant.drive_voltages(v, mech.qd)
-        closure = cell.closure_residual(mech.q, mech.pose)
+        closure = self._closure_residual(mech.q, mech.pose)
         bound = self.options.limits.max_closure_residual
         if not closure <= bound:
             raise LoopClosureError(
@@ -328,41 +423,75 @@ class _SpatialLoop:
             x_d, xd_d, xdd_d = np.full(7, np.nan), np.full(k, np.nan), np.full(k, np.nan)
             error = np.full(k, np.nan)
         else:
-            x_d, xd_d, xdd_d = (np.asarray(r, dtype=float).copy() for r in reference)
-            error = cell.pose_error(mech.pose, pose_placement(x_d))
+            x_d, xd_d, xdd_d = reference
+            if not all(type(r) is np.ndarray for r in reference):
+                x_d, xd_d, xdd_d = (np.asarray(r, dtype=float) for r in reference)
+            error = np.empty(6)  # cell.pose_error(mech.pose, pose_placement(x_d)), compiled
+            if x_d.shape != (7,) or not pose_error_into(y[:7], x_d, error):
+                pose_placement(x_d)  # not a pose: its ParameterError
+                from qbss_pin.errors import ParameterError
+
+                raise ParameterError(f"the reference pose {x_d.tolist()} is not a pose")
+            if k < 6:
+                error = error[self._error_axes]
         pose = y[:7].copy()
-        pose[3:7] /= np.linalg.norm(pose[3:7])
-        values = (
-            t,
-            pose,
-            y[plant.TWIST],
-            mech.twist_dot,
-            x_d,
-            xd_d,
-            xdd_d,
-            mech.q,
-            mech.qd,
-            y[plant.CURRENT],
-            v,
-            v_cmd,
-            mech.tau,
-            mech.tau_d,
-            mech.F,
-            mech.F_I,
-            closure,
-        )
-        for name, value in zip(("t", *_FIELDS), values, strict=True):
-            self._rows[name].append(np.array(value, dtype=float))
+        quat = pose[3:7]
+        quat /= math.sqrt(quat @ quat)  # np.linalg.norm's value
+        self._table.append(
+            np.concatenate(
+                (
+                    (t,),
+                    pose,
+                    y[plant.TWIST],
+                    mech.twist_dot,
+                    x_d,
+                    xd_d,
+                    xdd_d,
+                    mech.q,
+                    mech.qd,
+                    y[plant.CURRENT],
+                    v,
+                    v_cmd,
+                    mech.tau,
+                    mech.tau_d,
+                    mech.F,
+                    mech.F_I,
+                    (closure,),
+                ),
+                dtype=float,
+            )
+        )  # one row, in the order of ("t", *_FIELDS)
         self._states.append(np.array(z, dtype=float))
         signals = {**signals, "pose_error": error}
         for name, value in signals.items():
             self._signals.setdefault(name, []).append(np.array(value, dtype=float))
 
+    def _closure_residual(self, q: Array, pose: pin.SE3) -> float:
+        """``SpatialCell.closure_residual(q, pose)`` [m | rad], the grasp errors compiled.
+
+        Pinocchio's forward kinematics, then
+        :func:`~qbss_pin.simulation.kernels.spatial.closure_residual_of`.
+        """
+        cell = self.plant.cell
+        if not self._compiled_closure:
+            return float(cell.closure_residual(q, pose))
+        pin.framesForwardKinematics(cell.model, cell.data, cell._q(q))
+        f1, f2 = cell.ee_frame_ids
+        M1, M2 = cell.data.oMf[f1], cell.data.oMf[f2]
+        # Pinocchio's arrays as they are (its rotations are column-major: the kernel takes them)
+        return closure_residual_of(pose.rotation, pose.translation, self._grasp_rotations,
+                                   self._grasp_positions, M1.rotation, M1.translation,
+                                   M2.rotation, M2.translation)  # fmt: skip
+
     def _check_condition(self, t: float, jacobians: tuple[Array, Array]) -> None:
         """Raise SingularityError if an arm's Jacobian's condition number is beyond the limit."""
         bound = self.options.limits.max_condition_number
-        cond = np.array([np.linalg.cond(J) for J in jacobians])
-        if not np.all(cond <= bound):
+        cond = np.empty(2)
+        J1, J2 = jacobians
+        if not (_plain(J1) and _plain(J2)):
+            J1, J2 = np.ascontiguousarray(J1, dtype=float), np.ascontiguousarray(J2, dtype=float)
+        condition_numbers_into(J1, J2, cond)  # numpy.linalg.cond of each, compiled
+        if not (cond[0] <= bound and cond[1] <= bound):  # NaN fails too
             arm = int(np.argmax(cond)) + 1
             raise SingularityError(
                 f"arm {arm} is near a singular configuration at t = {t:.6g} s: Jacobian "
@@ -387,40 +516,33 @@ class _SpatialLoop:
             raise _failure(t, exc) from exc
 
     def check_state(self, t: float, Y: Array) -> None:
-        """Raise if the state is non-finite or outside the divergence limits."""
+        """Raise if the state is non-finite or outside the divergence limits.
+
+        Called at every sample: one compiled pass (:func:`~qbss_pin.simulation.kernels.
+        spatial.spatial_state_within`); a state it does not pass is checked here, with the
+        parts named and each value computed as the message gives it.
+        """
         plant, limits = self.plant, self.options.limits
-        names = (
-            ("object pose", slice(0, 7)),
-            ("object twist", plant.TWIST),
-            ("self-motion joints", slice(plant.SELF_MOTION.start, plant.CURRENT.start)),
-            ("currents", plant.CURRENT),
-            ("controller state", slice(self.ny, self.n)),
-        )
-        for name, sl in names:
-            if not np.all(np.isfinite(Y[sl])):
-                raise NonFiniteStateError(f"the {name} became non-finite at t = {t:.6g} s", t, name)
-        twist = plant.cell._S.T @ Y[plant.TWIST]
+        bounds = self._bounds
+        if spatial_state_within(Y, self._twist_axes, plant.TWIST.start, plant.CURRENT.start,
+                                plant.CURRENT.stop, self.ny, bounds):  # fmt: skip
+            return
+        if not np.isfinite(Y).all():
+            for name, sl in self._state_parts:
+                if not np.all(np.isfinite(Y[sl])):
+                    raise NonFiniteStateError(
+                        f"the {name} became non-finite at t = {t:.6g} s", t, name
+                    )
+        twist = self._twist_axes @ Y[plant.TWIST]
+        linear, angular = twist[:3], twist[3:]
+        currents, states = Y[plant.CURRENT], Y[self.ny :]
         checks = (
-            (float(np.linalg.norm(twist[:3])), limits.max_object_speed, "object speed", "m/s"),
-            (
-                float(np.linalg.norm(twist[3:])),
-                limits.max_angular_rate,
-                "object angular rate",
-                "rad/s",
-            ),
-            (
-                float(np.max(np.abs(Y[plant.CURRENT]), initial=0.0)),
-                limits.max_current,
-                "currents",
-                "A",
-            ),
-            (
-                float(np.max(np.abs(Y[self.ny :]), initial=0.0)),
-                limits.max_controller_state,
-                "controller state",
-                "",
-            ),
-        )
+            (math.sqrt(linear @ linear), limits.max_object_speed, "object speed", "m/s"),
+            (math.sqrt(angular @ angular), limits.max_angular_rate, "object angular rate",
+             "rad/s"),
+            (_largest_magnitude(currents), limits.max_current, "currents", "A"),
+            (_largest_magnitude(states), limits.max_controller_state, "controller state", ""),
+        )  # fmt: skip
         for value, bound, name, unit in checks:
             if value > bound:
                 raise DivergenceError(
@@ -446,10 +568,13 @@ class _SpatialLoop:
             "F_I": (2 * k,),
             "closure_residual": (),
         }
+        m = len(self._table)
+        width = sum(sl.stop - sl.start for sl in self._columns.values())
+        table = np.array(self._table, dtype=float).reshape(m, width)
         arrays = {}
-        for name, rows in self._rows.items():
+        for name, columns in self._columns.items():
             shape = shapes.get(name, (n,))
-            arrays[name] = np.array(rows, dtype=float).reshape((len(rows), *shape))
+            arrays[name] = np.ascontiguousarray(table[:, columns]).reshape((m, *shape))
         if len(arrays["t"]):
             arrays["q"] = np.unwrap(arrays["q"], axis=0)
         states = np.array(self._states, dtype=float).reshape(len(self._states), self.nz)
@@ -467,6 +592,13 @@ def run_spatial_sampled(
 
     As :func:`~qbss_pin.simulation.sampled._run_sampled` (the same periods, substeps, output
     decimation and computation delay), through the plant's and the controller's methods.
+    Each sample evaluates the plant's mechanics once for the measurements, the controller
+    and the first RK4 stage of its first substep (the plant's ``derivatives`` at the same
+    state, the same expressions), and at a recorded sample the controller once for the
+    voltages and the recorded signals (``evaluate_recorded``); the recorded quantities (the
+    closure residual, the condition numbers, the reference and the pose error) are computed
+    at recorded samples only. The results are those of evaluating each part on its own, bit
+    for bit: the IK, warm-started from its own solution at the same state, returns it.
     """
     assert options.rate is not None
     plant, ny = loop.plant, loop.ny
@@ -477,20 +609,27 @@ def run_spatial_sampled(
     every = max(1, round(options.rate / options.output_rate))
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
+    f = plant.state_derivative
+    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
         held = queue[0] if queue else None
-        if step % every == 0 or step == n_samples:
-            loop.record(t, Y, held)
-        else:
-            loop.check_state(t, Y)
-        if step == n_samples:
-            break
+        recorded = step % every == 0 or step == n_samples
+        loop.check_state(t, Y)
         y, z = Y[:ny], Y[ny:]
+        if recorded:  # the evaluation of this sample, recorded first (failing "at t")
+            try:
+                mech, meas, v_cmd, v, dz, signals = loop.sample(t, y, z, recorded=True)
+            except (UnreachablePoseError, SingularConfigurationError) as exc:
+                raise _failure(t, exc) from exc
+            loop.store(t, y, z, mech, meas, v_cmd, signals, held, v)
+            if step == n_samples:
+                break
         try:
-            _, _, _, v, dz = loop.evaluate(t, y, z)
-            if not np.all(np.isfinite(v)) or not np.all(np.isfinite(dz)):
+            if not recorded:
+                mech, _, _, v, dz = loop.evaluate(t, y, z)
+            if not all_finite(v, dz):
                 quantity = (
                     "voltages (controller output)"
                     if not np.all(np.isfinite(v))
@@ -500,19 +639,21 @@ def run_spatial_sampled(
                     f"the {quantity} became non-finite at t = {t:.6g} s", t, quantity
                 )
             v_plant = v if held is None else held
-            f = plant.state_derivative
             s = t
-            for _ in range(substeps):  # RK4 of the plant under held voltages
-                k1 = f(s, y, v_plant)
-                k2 = f(s + 0.5 * h, y + 0.5 * h * k1, v_plant)
-                k3 = f(s + 0.5 * h, y + 0.5 * h * k2, v_plant)
-                k4 = f(s + h, y + h * k3, v_plant)
-                y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            for substep in range(substeps):  # RK4 of the plant under held voltages
+                if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
+                    k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
+                else:
+                    k1 = f(s, y, v_plant)
+                k2 = f(s + 0.5 * h, axpy(0.5 * h, k1, y), v_plant)  # y + 0.5 h k1, bitwise
+                k3 = f(s + 0.5 * h, axpy(0.5 * h, k2, y), v_plant)
+                k4 = f(s + h, axpy(h, k3, y), v_plant)
+                y = rk4_combine(y, h, k1, k2, k3, k4)  # y + h / 6 (k1 + 2 k2 + 2 k3 + k4)
                 s += h
             loop.n_rhs += 4 * substeps
         except (UnreachablePoseError, SingularConfigurationError) as exc:
             raise _failure(t, exc, t + period) from exc
-        Y = np.concatenate([y, z + period * dz])
+        Y = euler_state(y, z, period, dz)  # [y, z + period dz], bitwise
         if queue:
             queue = [*queue[1:], np.array(v, dtype=float)]
         progress.update(t + period)
@@ -529,6 +670,18 @@ def _failure(
         t,
         f"arm {exc.arm} Jacobian",
     )
+
+
+def _plain(a: Array) -> bool:
+    """Whether ``a`` is a C-contiguous float64 array (a compiled kernel's usual argument)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+def _largest_magnitude(values: Array) -> float:
+    """``max |values|`` (0 for none): what ``np.max(np.abs(values), initial=0.0)`` gives."""
+    if not len(values):
+        return 0.0
+    return float(max(values.max(), -values.min(), 0.0))
 
 
 def _nonfinite_quantity(v: Array, dz: Array, twist_dot: Array) -> str:

@@ -32,9 +32,11 @@ KERNEL_MODULES = (
     "model/spatial_kernels.py",
     "plant/kernels.py",
     "control/kernels.py",
+    "control/spatial_kernels.py",
     "simulation/kernels/bdf.py",
     "simulation/kernels/loop.py",
     "simulation/kernels/record.py",
+    "simulation/kernels/spatial.py",
     "simulation/kernels/stepping.py",
 )
 

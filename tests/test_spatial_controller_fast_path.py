@@ -209,7 +209,9 @@ def test_the_loops_first_rk4_stage_is_the_plants_derivatives_bit_for_bit():
 
 #: The object pose ``x_o`` [m, quaternion] at t = 0.1 s of ``ur5-pair-spatial`` (sampled
 #: 1 kHz, one sample of delay, the digital law), computed once with the straightforward
-#: code, before the compiled law and the loop's shared evaluations (main at dcbe2ef).
+#: code, before the compiled law and the loop's shared evaluations (main at dcbe2ef), with
+#: the scenario's settings of then (``_SETTINGS_BEFORE``: one gain set on both blocks, the
+#: planar pair's learning rates).
 _POSES_BEFORE = {
     "full": [-0.0795693238817573, -0.001952905783368194, 0.4638521013181378,
              0.007946417261549878, 0.043972196598451044, 0.013206460925698353,
@@ -223,9 +225,16 @@ _POSES_BEFORE = {
 }  # fmt: skip
 
 
+_SETTINGS_BEFORE = [
+    "gains.k_v=15", "gains.mu=30", "gains.l_v=45", "gains.rotation_k_v=none",
+    "gains.rotation_mu=none", "gains.rotation_l_v=none", "adaptation.learning_rate.full=1.6e-6",
+    "adaptation.learning_rate.observer=6.5e-4", "adaptation.learning_rate.full-filtered=6.5e-4",
+]  # fmt: skip
+
+
 @pytest.mark.parametrize("name", sorted(_POSES_BEFORE))
 def test_a_sampled_study_run_ends_where_the_straightforward_code_did(name):
-    scenario = with_horizon(load_scenario("ur5-pair-spatial"), 0.1)
+    scenario = with_horizon(load_scenario("ur5-pair-spatial", _SETTINGS_BEFORE), 0.1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = simulate_scenario(scenario, name, progress=False)

@@ -676,10 +676,14 @@ def _check_consistency(s: Scenario, where: str) -> None:
         )
     given = [g.internal_force_kp, g.internal_force_ki, g.internal_force_kii]
     if any(v is not None for v in given) and not all(v is not None for v in given):
+        names = ("gains.internal_force_kp", "gains.internal_force_ki", "gains.internal_force_kii")
+        missing = [n for n, v in zip(names, given, strict=True) if v is None]
+        set_ = [n for n, v in zip(names, given, strict=True) if v is not None]
         raise ScenarioError(
-            f"{where}: give all three of gains.internal_force_kp, internal_force_ki and "
-            "internal_force_kii, or none of them (then they are designed for the rate and "
-            "delay on the one-sample model)"
+            f"{where}: {', '.join(set_)} given without {', '.join(missing)}: give all three "
+            "of gains.internal_force_kp, gains.internal_force_ki and gains.internal_force_kii, "
+            "or none of them (then they are designed for the rate and delay on the one-sample "
+            "model)"
         )
     a = s.approximator
     if a.basis_input == "time" and a.time_scale is not None and sim.horizon > a.time_scale:

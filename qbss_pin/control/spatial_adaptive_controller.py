@@ -372,6 +372,19 @@ class SpatialAdaptiveController(Controller):
     #: The class whose methods the compiled law reproduces (each shipped law sets its own).
     _compiled_owner: type | None = None
 
+    def evaluate_recorded(
+        self, t: float, z: Array, meas: SpatialMeasurements
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        """``(v, dz, {u, sigma_hat, F_Ic})`` from one evaluation of the law.
+
+        The shipped laws' compiled law gives all three at once; otherwise the general path
+        (:meth:`Controller.evaluate_recorded`, through :meth:`evaluate` and :meth:`signals`).
+        """
+        if not self._runs_compiled():
+            return super().evaluate_recorded(t, z, meas)
+        v, dz, signals, _, _ = self._compiled_law(t, z, meas)
+        return v, dz, {"u": signals[:6], "sigma_hat": signals[6:12], "F_Ic": signals[12:]}
+
     def _runs_compiled(self) -> bool:
         """Whether :meth:`evaluate` takes the compiled law: no override of what it reproduces.
 
@@ -521,15 +534,6 @@ class SpatialWeightStateController(SpatialAdaptiveController):
             return v, dz
         signals = self.law(t, z, meas)
         return signals["v"], signals["W_dot"]
-
-    def evaluate_recorded(
-        self, t: float, z: Array, meas: SpatialMeasurements
-    ) -> tuple[Array, Array, dict[str, Array]]:
-        """``(v, dz, {u, sigma_hat, F_Ic})`` from one evaluation of the law."""
-        if not self._runs_compiled():
-            return super().evaluate_recorded(t, z, meas)
-        v, dz, signals, _, _ = self._compiled_law(t, z, meas)
-        return v, dz, {"u": signals[:6], "sigma_hat": signals[6:12], "F_Ic": signals[12:]}
 
 
 SpatialWeightStateController._compiled_owner = SpatialWeightStateController
@@ -705,15 +709,6 @@ class SpatialObserverController(SpatialAdaptiveController):
             return v, dz
         signals = self.law(t, z, meas)
         return signals["v"], signals["dz"]
-
-    def evaluate_recorded(
-        self, t: float, z: Array, meas: SpatialMeasurements
-    ) -> tuple[Array, Array, dict[str, Array]]:
-        """``(v, dz, {u, sigma_hat, F_Ic})`` from one evaluation of the law."""
-        if not self._runs_compiled():
-            return super().evaluate_recorded(t, z, meas)
-        v, dz, signals, _, _ = self._compiled_law(t, z, meas)
-        return v, dz, {"u": signals[:6], "sigma_hat": signals[6:12], "F_Ic": signals[12:]}
 
 
 SpatialObserverController._compiled_owner = SpatialObserverController

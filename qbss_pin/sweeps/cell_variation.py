@@ -167,20 +167,25 @@ class CellVariation:
             for i, arm in enumerate(description.arms):
                 path = arm.urdf_path
                 if self.link_mass_scale is not None or self.link_length_scale is not None:
-                    path = Path(tmp) / f"arm{i + 1}_{Path(arm.urdf_path).name}"
-                    path.write_text(
-                        scaled_urdf(
-                            Path(arm.urdf_path).read_text(encoding="utf-8"),
-                            mass_scale=self.link_mass_scale or 1.0,
-                            length_scale=self.link_length_scale or 1.0,
-                        ),
-                        encoding="utf-8",
-                    )
+                    path = self._scaled_urdf_file(arm.urdf_path, Path(tmp), i)
                 urdfs.append(path)
             arms = description.build_arms((urdfs[0], urdfs[1]))
             return description.assemble(
                 arms, motors=self.motors(description.motor) if motors else None, rigid_object=obj
             )
+
+    def _scaled_urdf_file(self, urdf: str | Path, folder: Path, index: int) -> Path:
+        """Arm ``index``'s URDF with the link scales applied, written into ``folder``."""
+        path = folder / f"arm{index + 1}_{Path(urdf).name}"
+        path.write_text(
+            scaled_urdf(
+                Path(urdf).read_text(encoding="utf-8"),
+                mass_scale=self.link_mass_scale or 1.0,
+                length_scale=self.link_length_scale or 1.0,
+            ),
+            encoding="utf-8",
+        )
+        return path
 
     def build_spatial(self, description: Any, motors: bool = True) -> Any:
         """The perturbed :class:`~qbss_pin.model.spatial_cell.SpatialCell` of a description.
@@ -223,15 +228,7 @@ class CellVariation:
                             "ee_frame": arm.ee_frame or files.ee_frame,
                             "package_dirs": (*arm.package_dirs, *files.package_dirs),
                         }
-                    path = Path(tmp) / f"arm{i + 1}_{Path(arm.urdf_path).name}"
-                    path.write_text(
-                        scaled_urdf(
-                            Path(arm.urdf_path).read_text(encoding="utf-8"),
-                            mass_scale=self.link_mass_scale or 1.0,
-                            length_scale=self.link_length_scale or 1.0,
-                        ),
-                        encoding="utf-8",
-                    )
+                    path = self._scaled_urdf_file(arm.urdf_path, Path(tmp), i)
                     scaled.append(replace(arm, urdf_path=path, **changes))
                 arms = (scaled[0], scaled[1])
             perturbed = replace(description, arms=arms, rigid_object=obj)

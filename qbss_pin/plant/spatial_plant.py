@@ -42,9 +42,10 @@ from qbss_pin.model.grasp import cross3
 from qbss_pin.model.spatial_arm import placement_pose, pose_placement, se3_placement
 from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.model.spatial_fast_path import SpatialFastPath, spatial_fast_path
-from qbss_pin.plant.disturbance import NoDisturbance
+from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
 from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
+from qbss_pin.plant.spatial_stage import spatial_rk4_stage
 from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
@@ -190,6 +191,20 @@ class SpatialPlant(MotorDrives):
         self._fast_y = np.zeros(self.n_states)  # ... and its state
         self._noise_seen: SensorNoise | None = None
         self._noise_enabled = True
+        #: The fused RK4 stage (:meth:`rk4_stage`) where a subclass keeps the methods it
+        #: reproduces (its disturbance tables are set up for each disturbance it sees).
+        self._fast_stage = (
+            self._fast is not None
+            and self._fast_rate
+            and all(getattr(cls, name) is getattr(SpatialPlant, name) for name in (
+                "derivatives", "state_derivative", "_fast_mechanics", "_reference_mechanics"))
+        )  # fmt: skip
+        self._stage_source: object = None
+        self._stage_pattern = False
+        self._stage_arm_joints = np.array(cell.arm_sizes, dtype=np.int64)
+        self._stage_scales = np.zeros(cell.nq)
+        self._stage_tau_d = np.zeros(cell.nq)
+        self._stage_tau_net = np.zeros(cell.nq)
 
     # ------------------------------------------------------------------ state
     def pose(self, y: Array) -> pin.SE3:
@@ -381,6 +396,68 @@ class SpatialPlant(MotorDrives):
         )
         return dy, mech
 
+    def rk4_stage(
+        self, t: float, y: Array, v: Array, c: float, y0: Array
+    ) -> tuple[Array, Array] | None:
+        """One RK4 stage in one compiled call: ``dy/dt`` at ``(t, y)`` and ``y0 + c dy/dt``.
+
+        What ``state_derivative(t, y, v)`` and ``y0 + c * dy`` give, bit for bit
+        (:func:`~qbss_pin.plant.spatial_stage.spatial_rk4_stage`: the disturbance (84) at
+        ``t``, the mechanics, the pose, quaternion and current rates, the next stage state),
+        without the Python between the kernels. ``None`` where it does not apply: no fast
+        path or a subclass's own methods, drives with current limits, arguments that are not
+        contiguous float64 arrays of the plant's sizes, or a state the kernels leave to the
+        Python path (the caller then takes :meth:`state_derivative`, which answers or raises).
+
+        Args:
+            t: The stage time [s].
+            y: The stage state (n_states,).
+            v: Applied voltages (n,) within the voltage limit [V], held over the step.
+            c: The step to the next stage's state [s] (``h/2`` or ``h``).
+            y0: The step's initial state (n_states,).
+
+        Returns:
+            ``(dy/dt, y0 + c dy/dt)``, or ``None`` for the Python stage.
+        """
+        fast = self._fast
+        if not self._fast_stage or fast is None or self._current_band is not None:
+            return None
+        if not (self._fast_input(y) and self._fast_input(y0) and _plain_joints(v, fast.q)):
+            return None
+        source = self.disturbance
+        if source is not self._stage_source:
+            self._stage_disturbance(source)
+        if not self._stage_pattern:
+            tau_d = self.disturbance_at(t)
+            if tau_d.shape != self._stage_tau_d.shape:
+                return None
+            self._stage_tau_d[:] = tau_d
+        seed = self._q_last
+        self._fast_mech = None  # the kernels' buffers are about to change
+        dy = np.empty(self.n_states)
+        y_next = np.empty(self.n_states)
+        status = spatial_rk4_stage(
+            float(t), y, v, float(c), y0, self._stage_pattern, self._stage_arm_joints,
+            self._stage_scales, self._stage_tau_d, self.torque_per_ampere,
+            fast.homes if seed is None else seed, fast.chain, fast.frames, fast.grasps,
+            fast.limits, fast.inertias, fast.reflected, fast.layout, fast.parameters,
+            self._fast_motors, self.self_motion_indices, fast.q, fast.qd, fast.work,
+            fast.dynamics, self._stage_tau_net, dy, y_next,
+        )  # fmt: skip
+        if status != sk.OK:
+            return None
+        self._q_last = fast.q.copy()
+        return dy, y_next
+
+    def _stage_disturbance(self, source: object) -> None:
+        """How :meth:`rk4_stage` gets the disturbance of ``source``: compiled (84) or asked."""
+        self._stage_source = source
+        self._stage_pattern = False
+        if type(source) is PaperDisturbance and not source._is_paper_cell():
+            if tuple(source.arm_joints) == tuple(self.cell.arm_sizes):
+                self._stage_scales[:] = np.asarray(source.scale, dtype=float)
+                self._stage_pattern = True
+
     def state_derivative(self, t: float, y: Array, v: Array) -> Array:
         """``dy/dt`` for held voltages ``v`` [V] (the sampled-data interface)."""
         return self.derivatives(t, y, v)[0]
@@ -503,3 +580,13 @@ class SpatialPlant(MotorDrives):
             return pin.SE3(pose)
         array = np.asarray(pose, dtype=float)
         return pose_placement(array) if array.shape == (7,) else se3_placement(array)
+
+
+def _plain_joints(v: object, like: Array) -> bool:
+    """Whether ``v`` is a contiguous float64 array of the shape of ``like``."""
+    return (
+        type(v) is np.ndarray
+        and v.dtype == np.float64
+        and v.shape == like.shape
+        and v.flags.c_contiguous
+    )

@@ -609,8 +609,8 @@ def run_spatial_sampled(
     every = max(1, round(options.rate / options.output_rate))
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
-    f = plant.state_derivative
     drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
+    stage = _stage_of(plant)
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
@@ -643,11 +643,12 @@ def run_spatial_sampled(
             for substep in range(substeps):  # RK4 of the plant under held voltages
                 if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
                     k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
+                    y2 = axpy(0.5 * h, k1, y)  # y + 0.5 h k1, bitwise
                 else:
-                    k1 = f(s, y, v_plant)
-                k2 = f(s + 0.5 * h, axpy(0.5 * h, k1, y), v_plant)  # y + 0.5 h k1, bitwise
-                k3 = f(s + 0.5 * h, axpy(0.5 * h, k2, y), v_plant)
-                k4 = f(s + h, axpy(h, k3, y), v_plant)
+                    k1, y2 = stage(s, y, v_plant, 0.5 * h, y)
+                k2, y3 = stage(s + 0.5 * h, y2, v_plant, 0.5 * h, y)
+                k3, y4 = stage(s + 0.5 * h, y3, v_plant, h, y)
+                k4, _ = stage(s + h, y4, v_plant, h, y)
                 y = rk4_combine(y, h, k1, k2, k3, k4)  # y + h / 6 (k1 + 2 k2 + 2 k3 + k4)
                 s += h
             loop.n_rhs += 4 * substeps
@@ -657,6 +658,27 @@ def run_spatial_sampled(
         if queue:
             queue = [*queue[1:], np.array(v, dtype=float)]
         progress.update(t + period)
+
+
+def _stage_of(plant: SpatialPlant):
+    """``(t, y, v, c, y0) -> (dy/dt, y0 + c dy/dt)``: one RK4 stage of ``plant`` (held ``v``).
+
+    The plant's fused compiled stage (:meth:`SpatialPlant.rk4_stage`) where it applies, else
+    ``state_derivative`` and :func:`~qbss_pin.simulation.kernels.stepping.axpy`: the same
+    numbers, bit for bit.
+    """
+    f = plant.state_derivative
+    fused = getattr(plant, "rk4_stage", None)
+
+    def stage(t: float, y: Array, v: Array, c: float, y0: Array) -> tuple[Array, Array]:
+        if fused is not None:
+            out = fused(t, y, v, c, y0)
+            if out is not None:
+                return out
+        dy = f(t, y, v)
+        return dy, axpy(c, dy, y0)
+
+    return stage
 
 
 def _failure(

@@ -31,6 +31,7 @@ KERNEL_MODULES = (
     "model/kernels.py",
     "model/spatial_kernels.py",
     "plant/kernels.py",
+    "plant/spatial_stage.py",
     "control/kernels.py",
     "control/spatial_kernels.py",
     "simulation/kernels/bdf.py",

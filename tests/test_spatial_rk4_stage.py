@@ -7,8 +7,10 @@
 - the compiled (84) pattern against :class:`PaperDisturbance` at random times;
 - where it does not apply (drives with current limits, another disturbance, a subclass, a
   state the kernels leave to the Python path) it declines, and the Python stage answers;
-- a 0.1 s sampled run of each spatial law gives the run without the fused stage's object
-  poses and currents, to 1e-9 m.
+- the first stage from the sample's mechanics (:meth:`SpatialPlant.rate_from`, compiled)
+  against the loop's Python rate;
+- a 0.1 s sampled run of each spatial law gives the run without the fused stages' object
+  poses and currents (the Python stages of before), to 1e-9 m.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 from test_spatial_fast_path import SHIPPED, _random_state
 
+import qbss_pin.simulation.spatial_loop as spatial_loop
 from qbss_pin.model.spatial_cell_description import load_spatial_cell_description
 from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
 from qbss_pin.plant.spatial_plant import SpatialPlant
@@ -109,10 +112,34 @@ def test_where_it_does_not_apply_the_stage_declines_and_python_answers(described
     assert limited.rk4_stage(0.0, y0, v, 1e-3, y0) is None
 
 
+def _python_first_rate(loop):
+    plant = loop.plant
+    return lambda y, v, mech: loop._plant_rate(y, mech, plant.drive_voltages(v, mech.qd))
+
+
+def test_the_first_stage_from_the_samples_mechanics_is_the_python_rate(described):
+    described, cell = described
+    rng = np.random.default_rng(13)
+    plant = SpatialPlant(cell, PaperDisturbance(1.0, arm_joints=cell.arm_sizes),
+                         voltage_limit=48.0)  # fmt: skip
+    loop = spatial_loop._SpatialLoop.__new__(spatial_loop._SpatialLoop)
+    loop.plant = plant  # what _plant_rate reads
+    first = spatial_loop._first_rate_of(loop)
+    python = _python_first_rate(loop)
+    for _ in range(20):
+        y = _random_state(plant, described.nominal_pose, rng)
+        y[3:7] *= rng.uniform(0.99, 1.01)  # a quaternion off unit length: normalised
+        t, v = float(rng.uniform(0.0, 20.0)), rng.uniform(-48.0, 48.0, cell.nq)
+        mech = plant.mechanics(t, y)
+        assert mech is plant._fast_mech  # the compiled rates
+        assert _close(first(y, v, mech), python(y, v, mech))
+
+
 def _run(law: str, fused: bool, monkeypatch) -> tuple[np.ndarray, np.ndarray]:
     with monkeypatch.context() as patch:
-        if not fused:
+        if not fused:  # the Python stages, the first from the loop's own rate (as before)
             patch.setattr(SpatialPlant, "rk4_stage", lambda self, t, y, v, c, y0: None)
+            patch.setattr(spatial_loop, "_first_rate_of", _python_first_rate)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             result = simulate_scenario("ur5-pair-spatial", law, horizon=0.1, progress=False)

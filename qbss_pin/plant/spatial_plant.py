@@ -376,6 +376,15 @@ class SpatialPlant(MotorDrives):
         With current limits the drives apply :meth:`drive_voltages` of ``v``.
         """
         mech = self.mechanics(t, y)
+        return self.rate_from(y, v, mech), mech
+
+    def rate_from(self, y: Array, v: Array, mech: SpatialMechanicalState) -> Array:
+        """``dy/dt`` at ``y`` for voltages ``v`` [V] from ``mech``, the mechanics of ``y``.
+
+        What :meth:`derivatives` gives after its :meth:`mechanics` (the compiled rates when
+        ``mech`` is the kernels' last evaluation, else the Python ones): the sampled loop's
+        first RK4 stage, from the mechanics its controller evaluation took.
+        """
         v = self.drive_voltages(v, mech.qd)
         fast = self._fast
         if self._fast_rate and mech is self._fast_mech and fast is not None:
@@ -384,8 +393,8 @@ class SpatialPlant(MotorDrives):
                 dy = np.empty(self.n_states)
                 sk.spatial_state_rate(y, fast.dynamics, fast.qd, v, self._fast_motors,
                                       self.self_motion_indices, fast.layout, dy)  # fmt: skip
-                return dy, mech
-        dy = np.concatenate(
+                return dy
+        return np.concatenate(
             [
                 self.pose_rate(y),
                 mech.twist_dot,
@@ -394,7 +403,6 @@ class SpatialPlant(MotorDrives):
                 self.current_derivative(y, mech.qd, v),
             ]
         )
-        return dy, mech
 
     def rk4_stage(
         self, t: float, y: Array, v: Array, c: float, y0: Array

@@ -609,8 +609,7 @@ def run_spatial_sampled(
     every = max(1, round(options.rate / options.output_rate))
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
-    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
-    stage = _stage_of(plant)
+    stage, first_rate = _stage_of(plant), _first_rate_of(loop)
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
@@ -642,7 +641,7 @@ def run_spatial_sampled(
             s = t
             for substep in range(substeps):  # RK4 of the plant under held voltages
                 if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
-                    k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
+                    k1 = first_rate(y, v_plant, mech)
                     y2 = axpy(0.5 * h, k1, y)  # y + 0.5 h k1, bitwise
                 else:
                     k1, y2 = stage(s, y, v_plant, 0.5 * h, y)
@@ -679,6 +678,20 @@ def _stage_of(plant: SpatialPlant):
         return dy, axpy(c, dy, y0)
 
     return stage
+
+
+def _first_rate_of(loop: _SpatialLoop):
+    """``(y, v, mech) -> dy/dt``: the plant's derivatives at ``y`` from its mechanics ``mech``.
+
+    :meth:`SpatialPlant.rate_from` (compiled when ``mech`` is the kernels' evaluation; the
+    numbers of ``derivatives``) unless a subclass has its own ``derivatives``; then the
+    loop's :meth:`_SpatialLoop._plant_rate` of the drives' voltages, as before.
+    """
+    plant = loop.plant
+    if type(plant).derivatives is SpatialPlant.derivatives:
+        return plant.rate_from
+    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
+    return lambda y, v, mech: plant_rate(y, mech, drive_voltages(v, mech.qd))
 
 
 def _failure(

@@ -99,8 +99,9 @@ def _scenario_run(controller: str, horizon: float):
     return lambda: simulate_scenario(scenario, controller, progress=False)
 
 
-def _parts_us(plant, law, y0) -> tuple[float, float]:
-    """Best time [us] of the plant's ``derivatives`` and the controller's ``evaluate`` at ``y0``."""
+def _parts_us(plant, law, y0) -> tuple[float, float, float]:
+    """Best time [us] of the plant's ``derivatives``, the controller's ``evaluate`` and the
+    plant's fused RK4 stage (``rk4_stage``, NaN without one) at ``y0``."""
     mech = plant.mechanics(0.0, y0)
     meas = plant.measure(0.0, y0, mech)
     z = np.asarray(law.initial_state(meas), dtype=float)
@@ -114,11 +115,20 @@ def _parts_us(plant, law, y0) -> tuple[float, float]:
     def evaluate():
         law.evaluate(0.0, z, meas)
 
+    def stage():
+        plant._q_last = mech.q  # as for derivatives
+        plant.rk4_stage(0.0, y0, v, 1e-3, y0)
+
+    fused = getattr(plant, "rk4_stage", None) is not None
+    fused = fused and plant.rk4_stage(0.0, y0, v, 1e-3, y0) is not None
     best = []
-    for fn in (derivatives, evaluate):
+    for fn in (derivatives, evaluate, stage):
+        if fn is stage and not fused:
+            best.append(float("nan"))
+            continue
         fn()
         best.append(min(timeit.repeat(fn, number=50, repeat=5)) / 50 * 1e6)
-    return best[0], best[1]
+    return best[0], best[1], best[2]
 
 
 def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, float]:
@@ -143,7 +153,7 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
     floor_calls = wall / horizon / (floor * 1e-6)  # per simulated second
     target_floor_calls = 1.0 / (TARGET_REAL_TIME_FACTOR * REFERENCE_FLOOR_US * 1e-6)
     met = "met" if rtf >= TARGET_REAL_TIME_FACTOR else "NOT met"
-    derivatives_us, evaluate_us = _parts_us(plant, law, y0)
+    derivatives_us, evaluate_us, stage_us = _parts_us(plant, law, y0)
     print(f"spatial sampled-data run ({source}; {controller}, 1 kHz, {horizon:g} s of the "
           f"{STUDY_HORIZON:g} s study, extrapolated; best of {REPEATS})")  # fmt: skip
     print(
@@ -158,7 +168,8 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
         f"evaluations, completed: {result.completed}"
     )
     print(
-        f"  one sample's parts: plant derivatives {derivatives_us:.0f} us (x4 per sample), "
+        f"  one sample's parts: plant derivatives {derivatives_us:.0f} us, fused RK4 stage "
+        f"{stage_us:.0f} us (x3 per sample, the first stage from the sample's mechanics), "
         f"controller evaluate {evaluate_us:.0f} us (x1); "
         f"{rtf * floor / REFERENCE_FLOOR_US:5.2f}x at the {REFERENCE_FLOOR_US:g} us floor"
     )
@@ -169,6 +180,7 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
         "floor_calls_per_simulated_second": floor_calls,
         "derivatives_us": derivatives_us,
         "evaluate_us": evaluate_us,
+        "rk4_stage_us": stage_us,
     }
 
 

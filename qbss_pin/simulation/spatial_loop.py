@@ -5,8 +5,11 @@ The sibling of :class:`~qbss_pin.simulation.loop._Loop` for a
 docs/spatial-cells-design.md). It has the members that the continuous driver
 (:mod:`~qbss_pin.simulation.continuous`) calls (``rhs``, ``jacobian``, ``record``,
 ``check_state``, ``check_reach``) and its own sampled-data driver (:func:`run_spatial_sampled`:
-zero-order hold, RK4 plant, forward-Euler controller, as the planar one). No compiled kernels:
-every evaluation goes through the plant's and the controller's methods.
+zero-order hold, RK4 plant, forward-Euler controller, as the planar one). Every evaluation
+goes through the plant's and the controller's methods; the RK4 stages after the first through
+the plant's fused compiled stage
+(:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where it applies, with the
+same numbers.
 
 State sizes come from the plant (``plant.n_states``, its slices), not from the planar
 constant 12. What is recorded, per sample (the fields of
@@ -597,8 +600,9 @@ def run_spatial_sampled(
     state, the same expressions), and at a recorded sample the controller once for the
     voltages and the recorded signals (``evaluate_recorded``); the recorded quantities (the
     closure residual, the condition numbers, the reference and the pose error) are computed
-    at recorded samples only. The results are those of evaluating each part on its own, bit
-    for bit: the IK, warm-started from its own solution at the same state, returns it.
+    at recorded samples only. The other stages are one compiled call each where the plant
+    has one (:func:`_stage_of`). The results are those of evaluating each part on its own,
+    bit for bit: the IK, warm-started from its own solution at the same state, returns it.
     """
     assert options.rate is not None
     plant, ny = loop.plant, loop.ny
@@ -662,7 +666,8 @@ def run_spatial_sampled(
 def _stage_of(plant: SpatialPlant):
     """``(t, y, v, c, y0) -> (dy/dt, y0 + c dy/dt)``: one RK4 stage of ``plant`` (held ``v``).
 
-    The plant's fused compiled stage (:meth:`SpatialPlant.rk4_stage`) where it applies, else
+    The plant's fused compiled stage
+    (:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where it applies, else
     ``state_derivative`` and :func:`~qbss_pin.simulation.kernels.stepping.axpy`: the same
     numbers, bit for bit.
     """
@@ -683,9 +688,9 @@ def _stage_of(plant: SpatialPlant):
 def _first_rate_of(loop: _SpatialLoop):
     """``(y, v, mech) -> dy/dt``: the plant's derivatives at ``y`` from its mechanics ``mech``.
 
-    :meth:`SpatialPlant.rate_from` (compiled when ``mech`` is the kernels' evaluation; the
-    numbers of ``derivatives``) unless a subclass has its own ``derivatives``; then the
-    loop's :meth:`_SpatialLoop._plant_rate` of the drives' voltages, as before.
+    :meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rate_from` (compiled when ``mech`` is
+    the kernels' evaluation; the numbers of ``derivatives``) unless a subclass has its own
+    ``derivatives``; then the loop's ``_plant_rate`` of the drives' voltages, as before.
     """
     plant = loop.plant
     if type(plant).derivatives is SpatialPlant.derivatives:

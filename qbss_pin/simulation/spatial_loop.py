@@ -5,8 +5,11 @@ The sibling of :class:`~qbss_pin.simulation.loop._Loop` for a
 docs/spatial-cells-design.md). It has the members that the continuous driver
 (:mod:`~qbss_pin.simulation.continuous`) calls (``rhs``, ``jacobian``, ``record``,
 ``check_state``, ``check_reach``) and its own sampled-data driver (:func:`run_spatial_sampled`:
-zero-order hold, RK4 plant, forward-Euler controller, as the planar one). No compiled kernels:
-every evaluation goes through the plant's and the controller's methods.
+zero-order hold, RK4 plant, forward-Euler controller, as the planar one). Every evaluation
+goes through the plant's and the controller's methods; the RK4 stages after the first through
+the plant's fused compiled stage
+(:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where it applies, with the
+same numbers.
 
 State sizes come from the plant (``plant.n_states``, its slices), not from the planar
 constant 12. What is recorded, per sample (the fields of
@@ -597,8 +600,9 @@ def run_spatial_sampled(
     state, the same expressions), and at a recorded sample the controller once for the
     voltages and the recorded signals (``evaluate_recorded``); the recorded quantities (the
     closure residual, the condition numbers, the reference and the pose error) are computed
-    at recorded samples only. The results are those of evaluating each part on its own, bit
-    for bit: the IK, warm-started from its own solution at the same state, returns it.
+    at recorded samples only. The other stages are one compiled call each where the plant
+    has one (:func:`_stage_of`). The results are those of evaluating each part on its own,
+    bit for bit: the IK, warm-started from its own solution at the same state, returns it.
     """
     assert options.rate is not None
     plant, ny = loop.plant, loop.ny
@@ -609,8 +613,7 @@ def run_spatial_sampled(
     every = max(1, round(options.rate / options.output_rate))
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
-    f = plant.state_derivative
-    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
+    stage, first_rate = _stage_of(plant), _first_rate_of(loop)
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
@@ -642,12 +645,13 @@ def run_spatial_sampled(
             s = t
             for substep in range(substeps):  # RK4 of the plant under held voltages
                 if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
-                    k1 = plant_rate(y, mech, drive_voltages(v_plant, mech.qd))
+                    k1 = first_rate(y, v_plant, mech)
+                    y2 = axpy(0.5 * h, k1, y)  # y + 0.5 h k1, bitwise
                 else:
-                    k1 = f(s, y, v_plant)
-                k2 = f(s + 0.5 * h, axpy(0.5 * h, k1, y), v_plant)  # y + 0.5 h k1, bitwise
-                k3 = f(s + 0.5 * h, axpy(0.5 * h, k2, y), v_plant)
-                k4 = f(s + h, axpy(h, k3, y), v_plant)
+                    k1, y2 = stage(s, y, v_plant, 0.5 * h, y)
+                k2, y3 = stage(s + 0.5 * h, y2, v_plant, 0.5 * h, y)
+                k3, y4 = stage(s + 0.5 * h, y3, v_plant, h, y)
+                k4, _ = stage(s + h, y4, v_plant, h, y)
                 y = rk4_combine(y, h, k1, k2, k3, k4)  # y + h / 6 (k1 + 2 k2 + 2 k3 + k4)
                 s += h
             loop.n_rhs += 4 * substeps
@@ -657,6 +661,42 @@ def run_spatial_sampled(
         if queue:
             queue = [*queue[1:], np.array(v, dtype=float)]
         progress.update(t + period)
+
+
+def _stage_of(plant: SpatialPlant):
+    """``(t, y, v, c, y0) -> (dy/dt, y0 + c dy/dt)``: one RK4 stage of ``plant`` (held ``v``).
+
+    The plant's fused compiled stage
+    (:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where it applies, else
+    ``state_derivative`` and :func:`~qbss_pin.simulation.kernels.stepping.axpy`: the same
+    numbers, bit for bit.
+    """
+    f = plant.state_derivative
+    fused = getattr(plant, "rk4_stage", None)
+
+    def stage(t: float, y: Array, v: Array, c: float, y0: Array) -> tuple[Array, Array]:
+        if fused is not None:
+            out = fused(t, y, v, c, y0)
+            if out is not None:
+                return out
+        dy = f(t, y, v)
+        return dy, axpy(c, dy, y0)
+
+    return stage
+
+
+def _first_rate_of(loop: _SpatialLoop):
+    """``(y, v, mech) -> dy/dt``: the plant's derivatives at ``y`` from its mechanics ``mech``.
+
+    :meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rate_from` (compiled when ``mech`` is
+    the kernels' evaluation; the numbers of ``derivatives``) unless a subclass has its own
+    ``derivatives``; then the loop's ``_plant_rate`` of the drives' voltages, as before.
+    """
+    plant = loop.plant
+    if type(plant).derivatives is SpatialPlant.derivatives:
+        return plant.rate_from
+    drive_voltages, plant_rate = plant.drive_voltages, loop._plant_rate
+    return lambda y, v, mech: plant_rate(y, mech, drive_voltages(v, mech.qd))
 
 
 def _failure(

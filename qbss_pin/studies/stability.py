@@ -73,6 +73,7 @@ from qbss_pin.studies.builders import (
     simulation_options,
 )
 from qbss_pin.studies.scenario import CONTROLLERS, Scenario, with_horizon, with_values
+from qbss_pin.studies.study import simulate_scenario
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.atomic_io import atomic_path, write_text_atomic
 
@@ -999,8 +1000,6 @@ def spatial_run_holds(
         horizon: Simulated time [s].
         current_bound: Peak current [A] of a bounded run without a voltage limit.
     """
-    from qbss_pin.studies.study import simulate_scenario  # the study layer's run
-
     _check_name(controller_name)
     if not scenario.spatial or scenario.simulation.mode != "sampled":
         raise StabilityError(

@@ -210,8 +210,8 @@ def test_the_measurements_are_what_the_sensors_give(plant_and_pose):
     assert np.allclose(meas.pose, y[:7], atol=1e-10)  # the FK of the encoders
     assert np.array_equal(meas.F, mech.F) and np.allclose(meas.F_I, cell.internal_wrench(
         plant.pose(y), mech.F))  # fmt: skip
-    J1, J2 = cell.arm_jacobians(mech.q)
-    assert np.array_equal(meas.J[0], J1) and np.array_equal(meas.J[1], J2)
+    J1, J2 = cell.arm_jacobians(mech.q)  # Pinocchio's; the plant's from its kernels' FK
+    assert np.abs(meas.J[0] - J1).max() <= 1e-12 and np.abs(meas.J[1] - J2).max() <= 1e-12
     noisy = SpatialPlant(cell, sensor_noise=SensorNoise(joint_angle_std=1e-3, force_std=0.5))
     m = noisy.measure(0.0, y, mech)
     assert 0 < np.abs(m.q - mech.q).max() < 0.01 and np.abs(m.F - mech.F).max() > 0.01

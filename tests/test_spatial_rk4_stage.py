@@ -139,6 +139,7 @@ def _run(law: str, fused: bool, monkeypatch) -> tuple[np.ndarray, np.ndarray]:
     with monkeypatch.context() as patch:
         if not fused:  # the Python stages, the first from the loop's own rate (as before)
             patch.setattr(SpatialPlant, "rk4_stage", lambda self, t, y, v, c, y0: None)
+            patch.setattr(SpatialPlant, "rk4_step", lambda self, t, y, k1, v, h: None)
             patch.setattr(spatial_loop, "_first_rate_of", _python_first_rate)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qbss_pin.approximation.regressor import Regressor
 from qbss_pin.control.adaptive_controller import INPUT_MATRIX, lyapunov_solution
+from qbss_pin.control.compiled_law import regressor_writer
 from qbss_pin.control.controller import Controller
 from qbss_pin.control.gains import ControlGains
 from qbss_pin.control.internal_force import (
@@ -95,6 +96,11 @@ _CELL_METHODS = (
 )
 _LAW_METHODS = ("command", "hold_if_saturated")
 _NO_DIGITAL_GAINS = np.zeros((6, 3))
+
+
+def _plain_float(a: object) -> bool:
+    """Whether ``a`` is a C-contiguous float64 ndarray (the kernels' input as it is)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
 
 
 @checked_arguments
@@ -227,6 +233,11 @@ class SpatialAdaptiveController(Controller):
         self._grasp_offsets = np.array([g.translation for g in cell.grasps], dtype=float)
         self._compiled_verdict: tuple[tuple[type, type], bool] | None = None
         self._reference_cache: tuple[float, object, tuple[Array, Array, Array]] | None = None
+        #: ``(regressor, basis, (input, time scale), write(t, Z, Z_dot))``: the compiled
+        #: path's regressor of time or phase (``write`` None for any other).
+        self._regressor_writer: tuple[object, object, tuple[object, object], object] | None = None
+        #: ``(values, array)`` of the law kernels' scalars (:meth:`_kernel_constants`).
+        self._scalars: tuple[tuple[float, ...], Array] | None = None
 
     def reference(self, t: float) -> tuple[Array, Array, Array]:
         """Desired pose (7,), twist (6,) and its rate (6,) at ``t`` [s].
@@ -438,14 +449,48 @@ class SpatialAdaptiveController(Controller):
             pose_placement(pose_d)  # the reference is not a pose: its ParameterError
             raise ParameterError(f"the reference pose {pose_d.tolist()} is not a pose")
         regressor = self.regressor
-        first = regressor.evaluate(t, e[:3], rate[:3])
-        second = regressor.evaluate(t, e[3:], rate[3:])
+        write = self._time_regressor_writer(regressor)
+        if write is not None:  # one compiled call; time and phase give both halves the same
+            Z, Z_dot = np.empty(regressor.size), np.empty(regressor.size)
+            write(t, Z, Z_dot)
+            first = second = (Z, Z_dot)
+        else:
+            first = regressor.evaluate(t, e[:3], rate[:3])
+            second = regressor.evaluate(t, e[3:], rate[3:])
         if first[0].shape[0] + second[0].shape[0] != self.n_z:
             raise ParameterError(
                 f"the regressor gives {first[0].shape[0]} + {second[0].shape[0]} entries; "
                 f"this controller's Z has {self.n_z}"
             )
         return Vdot_d, R, e, rate, first, second
+
+    def _time_regressor_writer(self, regressor: object):
+        """``write(t, Z, Z_dot)`` of a shipped regressor of time or phase, else ``None``.
+
+        :func:`~qbss_pin.control.compiled_law.regressor_writer` (the planar compiled laws'):
+        the numbers of ``Regressor.evaluate`` without its Python layers, for a
+        :class:`~qbss_pin.approximation.regressor.Regressor` whose evaluation is its own;
+        the error input and any other regressor take ``evaluate``.
+        """
+        basis = getattr(regressor, "basis", None)
+        settings = (getattr(regressor, "basis_input", None), getattr(regressor, "time_scale", None))
+        cached = self._regressor_writer
+        if (
+            cached is not None
+            and cached[0] is regressor
+            and cached[1] is basis
+            and cached[2] == settings
+        ):
+            return cached[3]
+        write = None
+        if (
+            isinstance(regressor, Regressor)
+            and regressor.basis_input != "error"
+            and uses_definitions_of(regressor, Regressor, ("evaluate", "inputs"))
+        ):
+            write = regressor_writer(regressor)
+        self._regressor_writer = (regressor, basis, settings, write)
+        return write
 
     def _kernel_constants(self, meas: SpatialMeasurements) -> tuple[Array, Array, Array, Array]:
         """``(scalars (5,), K_digital (6, 3), J_1, J_2)`` of the law kernels (module docstring)."""
@@ -455,9 +500,15 @@ class SpatialAdaptiveController(Controller):
         else:
             K = law._K
             limit = -1.0 if law.voltage_limit is None else float(law.voltage_limit)
-        scalars = np.array([self.kappa, 0.0 if law is None else 1.0, limit, self.posture_gain,
-                            self.posture_damping])  # fmt: skip
-        J1, J2 = (np.ascontiguousarray(J, dtype=float) for J in meas.J)
+        values = (self.kappa, 0.0 if law is None else 1.0, limit, self.posture_gain,
+                  self.posture_damping)  # fmt: skip
+        cached = self._scalars
+        if cached is None or cached[0] != values:  # read-only in the kernels: kept while equal
+            cached = self._scalars = (values, np.array(values, dtype=float))
+        scalars = cached[1]
+        J1, J2 = meas.J
+        if not (_plain_float(J1) and _plain_float(J2)):
+            J1, J2 = np.ascontiguousarray(J1, dtype=float), np.ascontiguousarray(J2, dtype=float)
         n1, n2 = self.cell.arm_sizes
         if J1.shape != (6, n1) or J2.shape != (6, n2):
             raise ParameterError(

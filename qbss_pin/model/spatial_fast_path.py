@@ -148,6 +148,17 @@ class SpatialFastPath:
             self.parameters, self.dynamics,
         )  # fmt: skip
 
+    def last_jacobians(self) -> tuple[Array, Array]:
+        """The arms' Jacobians (6 x n_i) of the last state the kernels solved (contiguous copies).
+
+        What :meth:`arm_jacobians` gives at :attr:`q` to rounding (the kernels' forward
+        kinematics, world axes at the end-effector frames), read from :attr:`work` without
+        another Pinocchio pass; valid only while the buffers hold that state.
+        """
+        n1, n2 = self.cell.arm_sizes
+        J = self.work[sk.J_AT : sk.J_AT + 84].reshape(2, 6, 7)
+        return np.ascontiguousarray(J[0, :, :n1]), np.ascontiguousarray(J[1, :, :n2])
+
     def arm_jacobians(self, q: Array) -> tuple[Array, Array]:
         """The arms' Jacobians (6 x n_i) at ``q`` (n,) [rad], by Pinocchio.
 

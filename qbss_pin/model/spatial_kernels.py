@@ -371,7 +371,7 @@ def _quaternion_rotation(y: np.ndarray, work: np.ndarray) -> bool:  # pragma: no
 
 
 @njit(cache=True)
-def spatial_joint_state(
+def _joint_state_into(
     y: np.ndarray,
     seed: np.ndarray,
     chain: np.ndarray,
@@ -383,25 +383,15 @@ def spatial_joint_state(
     q: np.ndarray,
     qd: np.ndarray,
     work: np.ndarray,
+    axes_of: np.ndarray,
+    origins_of: np.ndarray,
+    rotations_of: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """The joint angles and rates of a spatial plant state, warm-started (module docstring).
+    """:func:`spatial_joint_state` (its arguments and status), and each arm's kinematics.
 
-    Args:
-        y: The plant state ``[p, quaternion, V, s, sd, I]``.
-        seed: The IK's warm start (n,) [rad] (the last solution, or the arms' homes).
-        chain: Joint placements and axes (n, 15) (:func:`chain_kinematics`).
-        frames: The two end-effector frames' placements in their last joints (2, 12).
-        grasps: ``object_M_grasp_i`` (2, 12): rotation row-major, translation [m].
-        limits: Lower and upper joint limits (2, n) [rad].
-        layout: Ints (:data:`N1` ...): arm sizes, self-motion joints, offsets in ``y``.
-        parameters: Floats (:data:`TOL` ...).
-        q: Out: joint angles (n,) [rad] that hold the object at the pose.
-        qd: Out: joint rates (n,) [rad/s].
-        work: Out: the joint-state block (:data:`JOINT_STATE_BLOCK`).
-
-    Returns:
-        :data:`OK`, or why the Python path must take this state (:data:`BAD_POSE`,
-        :data:`IK_NOT_FAST`, :data:`SINGULAR`).
+    The extra outputs are :func:`chain_kinematics`'s of the IK's last iteration, at the
+    returned ``q`` (the dynamics of :func:`spatial_mechanics` reuse them): for arm ``i``,
+    ``axes_of[i]`` and ``origins_of[i]`` (7, 3) [1, m] and ``rotations_of[i]`` (7, 3, 3).
     """
     if not _quaternion_rotation(y, work):
         return BAD_POSE
@@ -419,10 +409,7 @@ def spatial_joint_state(
     p_f = np.empty(3)
     R_e = np.empty((3, 3))
     p_e = np.empty(3)
-    axes = np.empty((7, 3))
-    origins = np.empty((7, 3))
     J = np.empty((6, 7))
-    rotations = np.empty((7, 3, 3))
     A = np.empty((6, 6))
     lu = np.empty((6, 6))
     piv = np.empty(6, dtype=np.int64)
@@ -434,6 +421,7 @@ def spatial_joint_state(
         start = 0 if arm == 0 else n1
         n = sizes[arm]
         fixed = fixed_of[arm]
+        axes, origins, rotations = axes_of[arm], origins_of[arm], rotations_of[arm]
         nf = 0
         for j in range(n):
             if j != fixed:
@@ -542,6 +530,44 @@ def spatial_joint_state(
         _classical_drift(qd, start, n, p_f, axes, origins,
                          work[JDQD_AT + 6 * arm : JDQD_AT + 6 * arm + 6])  # fmt: skip
     return OK
+
+
+@njit(cache=True)
+def spatial_joint_state(
+    y: np.ndarray,
+    seed: np.ndarray,
+    chain: np.ndarray,
+    frames: np.ndarray,
+    grasps: np.ndarray,
+    limits: np.ndarray,
+    layout: np.ndarray,
+    parameters: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    work: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The joint angles and rates of a spatial plant state, warm-started (module docstring).
+
+    Args:
+        y: The plant state ``[p, quaternion, V, s, sd, I]``.
+        seed: The IK's warm start (n,) [rad] (the last solution, or the arms' homes).
+        chain: Joint placements and axes (n, 15) (:func:`chain_kinematics`).
+        frames: The two end-effector frames' placements in their last joints (2, 12).
+        grasps: ``object_M_grasp_i`` (2, 12): rotation row-major, translation [m].
+        limits: Lower and upper joint limits (2, n) [rad].
+        layout: Ints (:data:`N1` ...): arm sizes, self-motion joints, offsets in ``y``.
+        parameters: Floats (:data:`TOL` ...).
+        q: Out: joint angles (n,) [rad] that hold the object at the pose.
+        qd: Out: joint rates (n,) [rad/s].
+        work: Out: the joint-state block (:data:`JOINT_STATE_BLOCK`).
+
+    Returns:
+        :data:`OK`, or why the Python path must take this state (:data:`BAD_POSE`,
+        :data:`IK_NOT_FAST`, :data:`SINGULAR`).
+    """
+    return _joint_state_into(y, seed, chain, frames, grasps, limits, layout, parameters, q, qd,
+                             work, np.empty((2, 7, 3)), np.empty((2, 7, 3)),
+                             np.empty((2, 7, 3, 3)))  # fmt: skip
 
 
 @njit(cache=True)
@@ -697,26 +723,22 @@ def spatial_mechanics(
     Returns:
         :data:`OK`, or the first kernel's status for the Python path.
     """
-    status = spatial_joint_state(y, seed, chain, frames, grasps, limits, layout, parameters,
-                                 q, qd, work)  # fmt: skip
+    axes_of, origins_of = np.empty((2, 7, 3)), np.empty((2, 7, 3))
+    rotations_of = np.empty((2, 7, 3, 3))
+    status = _joint_state_into(y, seed, chain, frames, grasps, limits, layout, parameters, q, qd,
+                               work, axes_of, origins_of, rotations_of)  # fmt: skip
     if status != OK:
         return status
     n_total = q.shape[0]
     M = np.zeros((n_total, n_total))
     nle = np.empty(n_total)
-    R_f = np.empty((3, 3))
-    p_f = np.empty(3)
-    axes = np.empty((7, 3))
-    origins = np.empty((7, 3))
-    J = np.empty((6, 7))
-    rotations = np.empty((7, 3, 3))
     n1 = layout[N1]
-    for arm in range(2):
+    for arm in range(2):  # the arms' kinematics at q: the IK's last (chain_kinematics at q)
         start = 0 if arm == 0 else n1
         n = n1 if arm == 0 else layout[N2]
-        chain_kinematics(q, start, n, chain, frames[arm], R_f, p_f, axes, origins, J, rotations)
-        arm_inertia_and_bias(qd, start, n, axes, origins, rotations, inertias,
-                             parameters[GRAVITY], M[start : start + n, start : start + n],
+        arm_inertia_and_bias(qd, start, n, axes_of[arm], origins_of[arm], rotations_of[arm],
+                             inertias, parameters[GRAVITY],
+                             M[start : start + n, start : start + n],
                              nle[start : start + n])  # fmt: skip
     return spatial_chain_dynamics(M, nle, qd, tau_net, y, work, reflected, layout, parameters,
                                   dynamics)  # fmt: skip

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qbss_pin.errors import ParameterError
-from qbss_pin.plant.kernels import paper_disturbance_into
+from qbss_pin.plant.kernels import paper_disturbance_into, paper_pattern_into
 from qbss_pin.utils.arguments import checked_arguments
 
 
@@ -87,6 +87,11 @@ class PaperDisturbance:
             raise ParameterError(
                 f"PaperDisturbance.scale = {self.scale!r}: expected a finite number"
             )
+        # the compiled pattern's tables (write_into): joints per arm, one scale per joint
+        n = sum(self.arm_joints)
+        object.__setattr__(self, "_joint_counts", np.array(self.arm_joints, dtype=np.int64))
+        object.__setattr__(self, "_joint_scales", np.broadcast_to(
+            np.asarray(self.scale, dtype=float), (n,)).copy())  # fmt: skip
 
     def __repr__(self) -> str:
         """``PaperDisturbance(scale=...)``, with ``arm_joints`` unless the paper's ``(3, 3)``."""
@@ -125,6 +130,9 @@ class PaperDisturbance:
         """:meth:`__call__` at ``t`` [s] written into ``out`` (n,) [N m]."""
         if self._is_paper_cell():
             paper_disturbance_into(float(t), float(self.scale), out)  # type: ignore[arg-type]
+        elif type(out) is np.ndarray and out.dtype == np.float64 and out.shape == (self.n_joints,):
+            # _pattern_into compiled, bitwise (signal times scale, one product per joint)
+            paper_pattern_into(float(t), self._joint_counts, self._joint_scales, out)
         else:
             self._pattern_into(float(t), out)
 

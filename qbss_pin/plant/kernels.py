@@ -277,3 +277,28 @@ def paper_disturbance_into(
     d1, d2, d3 = a * 0.4 * c2, a * (0.1 * s + c2), a * 0.2 * s
     out[0], out[1], out[2] = d1, d2, d3
     out[3], out[4], out[5] = d1, d2, d3
+
+
+@njit(cache=True)
+def paper_pattern_into(
+    t: float, arm_joints: np.ndarray, scales: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """(84) repeated along each arm, times the per-joint scales, into ``out`` (n,) [N m].
+
+    ``[0.4 cos 2t, 0.1 sin t + cos 2t, 0.2 sin t]`` on joints ``0, 1, 2, 3, ...`` of each arm
+    (joint ``j`` takes entry ``j mod 3``), each times ``scales[k]``: what
+    ``PaperDisturbance._pattern_into`` computes, bitwise.
+    """
+    s, c2 = math.sin(t), math.cos(2.0 * t)
+    k = 0
+    for arm in range(arm_joints.shape[0]):
+        for j in range(arm_joints[arm]):
+            r = j % 3
+            if r == 0:
+                signal = 0.4 * c2
+            elif r == 1:
+                signal = 0.1 * s + c2
+            else:
+                signal = 0.2 * s
+            out[k] = signal * scales[k]
+            k += 1

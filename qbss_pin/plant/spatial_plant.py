@@ -45,7 +45,7 @@ from qbss_pin.model.spatial_fast_path import SpatialFastPath, spatial_fast_path
 from qbss_pin.plant.disturbance import NoDisturbance, PaperDisturbance
 from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
-from qbss_pin.plant.spatial_stage import spatial_rk4_stage
+from qbss_pin.plant.spatial_stage import spatial_mechanics_at, spatial_rk4_stage, spatial_rk4_step
 from qbss_pin.utils.arguments import checked_arguments
 
 Array = NDArray[np.float64]
@@ -326,10 +326,26 @@ class SpatialPlant(MotorDrives):
         self._fast_mech = None  # the kernels' buffers are about to change
         if not self._fast_input(y):
             return None
-        tau = self.torque_per_ampere * y[self.CURRENT]
-        tau_d = self.disturbance_at(t)
-        tau_net = tau - self.cell._q(tau_d, "tau_d")
-        if fast.mechanics(y, self._q_last, tau_net) != sk.OK:
+        source = self.disturbance
+        if source is not self._stage_source:
+            self._stage_disturbance(source)
+        if self._stage_pattern:  # (84) compiled: the disturbance, torques and mechanics at once
+            n, seed = self.cell.nq, self._q_last
+            tau, tau_d, tau_net = np.empty(n), np.empty(n), np.empty(n)
+            status = spatial_mechanics_at(
+                float(t), y, True, self._stage_arm_joints, self._stage_scales, tau_d,
+                self.torque_per_ampere, fast.homes if seed is None else seed, fast.chain,
+                fast.frames, fast.grasps, fast.limits, fast.inertias, fast.reflected,
+                fast.layout, fast.parameters, fast.q, fast.qd, fast.work, fast.dynamics, tau,
+                tau_net,
+            )  # fmt: skip
+            tau_d.setflags(write=False)  # as disturbance_at's
+        else:
+            tau = self.torque_per_ampere * y[self.CURRENT]
+            tau_d = self.disturbance_at(t)
+            tau_net = tau - self.cell._q(tau_d, "tau_d")
+            status = fast.mechanics(y, self._q_last, tau_net)
+        if status != sk.OK:
             return None
         q = fast.q.copy()
         self._q_last = q
@@ -457,6 +473,50 @@ class SpatialPlant(MotorDrives):
         self._q_last = fast.q.copy()
         return dy, y_next
 
+    def rk4_step(self, t: float, y: Array, k1: Array, v: Array, h: float) -> Array | None:
+        """The rest of one RK4 step in one compiled call: ``y(t + h)`` from ``y`` and its ``k1``.
+
+        What three :meth:`rk4_stage` calls and the loop's ``rk4_combine`` give, bit for bit
+        (:func:`~qbss_pin.plant.spatial_stage.spatial_rk4_step`). ``None`` where it does not
+        apply (where :meth:`rk4_stage` would not, or a disturbance other than the compiled
+        (84)) or a stage the kernels leave to the Python path: the caller then takes the
+        stages one by one, from the same warm start.
+
+        Args:
+            t: The step's start time [s].
+            y: The state at ``t`` (n_states,).
+            k1: ``dy/dt`` at ``(t, y)`` under ``v``.
+            v: Applied voltages (n,) within the voltage limit [V], held over the step.
+            h: The step [s].
+
+        Returns:
+            The state at ``t + h``, or ``None``.
+        """
+        fast = self._fast
+        if not self._fast_stage or fast is None or self._current_band is not None:
+            return None
+        if not (self._fast_input(y) and self._fast_input(k1) and _plain_joints(v, fast.q)):
+            return None
+        source = self.disturbance
+        if source is not self._stage_source:
+            self._stage_disturbance(source)
+        if not self._stage_pattern:
+            return None
+        seed = self._q_last
+        self._fast_mech = None  # the kernels' buffers are about to change
+        y_next = np.empty(self.n_states)
+        status = spatial_rk4_step(
+            float(t), y, k1, v, float(h), self._stage_arm_joints, self._stage_scales,
+            self._stage_tau_d, self.torque_per_ampere, fast.homes if seed is None else seed,
+            fast.chain, fast.frames, fast.grasps, fast.limits, fast.inertias, fast.reflected,
+            fast.layout, fast.parameters, self._fast_motors, self.self_motion_indices, fast.q,
+            fast.qd, fast.work, fast.dynamics, self._stage_tau_net, y_next,
+        )  # fmt: skip
+        if status != sk.OK:
+            return None
+        self._q_last = fast.q.copy()
+        return y_next
+
     def _stage_disturbance(self, source: object) -> None:
         """How :meth:`rk4_stage` gets the disturbance of ``source``: compiled (84) or asked."""
         self._stage_source = source
@@ -501,13 +561,15 @@ class SpatialPlant(MotorDrives):
             self._noise_seen, self._noise_enabled = noise, noise.enabled
         fast = self._fast
         if not self._noise_enabled and fast is not None and mech.q.shape == (cell.nq,):
-            if mech is self._fast_mech:  # its quaternion, normalised, w >= 0
+            if mech is self._fast_mech:  # its quaternion, normalised, w >= 0, and Jacobians
                 pose7 = fast.work[sk.P_AT : sk.QUAT_AT + 4].copy()
+                jacobians = fast.last_jacobians()
             else:
                 pose7 = placement_pose(mech.pose)
+                jacobians = fast.arm_jacobians(mech.q)
             return SpatialMeasurements(
                 t, pose7, np.array(y[self.TWIST]), mech.q, mech.qd, mech.F, mech.F_I,
-                y[self.CURRENT], fast.arm_jacobians(mech.q),
+                y[self.CURRENT], jacobians,
             )  # fmt: skip
         q, twist, F, F_I = mech.q, y[self.TWIST], mech.F, mech.F_I
         pose = mech.pose

@@ -20,37 +20,60 @@ stage gives the numbers of ``state_derivative`` and the loop's ``axpy`` bit for 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from qbss_pin.model.spatial_kernels import I_AT, OK, spatial_mechanics, spatial_state_rate
+from qbss_pin.plant.kernels import paper_pattern_into
+
+__all__ = ["paper_pattern_into", "spatial_mechanics_at", "spatial_rk4_stage"]
 
 
 @njit(cache=True)
-def paper_pattern_into(
-    t: float, arm_joints: np.ndarray, scales: np.ndarray, out: np.ndarray
-) -> None:  # pragma: no cover - compiled
-    """(84) repeated along each arm, times the per-joint scales, into ``out`` (n,) [N m].
+def spatial_mechanics_at(
+    t: float,
+    y: np.ndarray,
+    pattern: bool,
+    arm_joints: np.ndarray,
+    scales: np.ndarray,
+    tau_d: np.ndarray,
+    torque_per_ampere: np.ndarray,
+    seed: np.ndarray,
+    chain: np.ndarray,
+    frames: np.ndarray,
+    grasps: np.ndarray,
+    limits: np.ndarray,
+    inertias: np.ndarray,
+    reflected: np.ndarray,
+    layout: np.ndarray,
+    parameters: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    work: np.ndarray,
+    dynamics: np.ndarray,
+    tau: np.ndarray,
+    tau_net: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The disturbance at ``t`` [s], the motor torques and the mechanics of ``y``: one call.
 
-    ``[0.4 cos 2t, 0.1 sin t + cos 2t, 0.2 sin t]`` on joints ``0, 1, 2, 3, ...`` of each arm
-    (joint ``j`` takes entry ``j mod 3``), each times ``scales[k]``: what
-    ``PaperDisturbance._pattern_into`` computes, bitwise.
+    The first half of :func:`spatial_rk4_stage` (its arguments): ``tau = K_t I`` into ``tau``
+    (n,) [N m], ``tau_net = tau - tau_d`` and
+    :func:`~qbss_pin.model.spatial_kernels.spatial_mechanics`, what the plant's
+    ``_fast_mechanics`` computes with NumPy between its kernels, bitwise. ``tau`` may be
+    ``tau_net`` itself (the stage keeps only ``tau_net``).
+
+    Returns:
+        The mechanics' status (:data:`~qbss_pin.model.spatial_kernels.OK` or why not).
     """
-    s, c2 = math.sin(t), math.cos(2.0 * t)
-    k = 0
-    for arm in range(arm_joints.shape[0]):
-        for j in range(arm_joints[arm]):
-            r = j % 3
-            if r == 0:
-                signal = 0.4 * c2
-            elif r == 1:
-                signal = 0.1 * s + c2
-            else:
-                signal = 0.2 * s
-            out[k] = signal * scales[k]
-            k += 1
+    if pattern:
+        paper_pattern_into(t, arm_joints, scales, tau_d)
+    i_at = layout[I_AT]
+    for k in range(q.shape[0]):
+        torque = torque_per_ampere[k] * y[i_at + k]
+        tau[k] = torque
+        tau_net[k] = torque - tau_d[k]
+    return spatial_mechanics(y, seed, tau_net, chain, frames, grasps, limits, inertias,
+                             reflected, layout, parameters, q, qd, work, dynamics)  # fmt: skip
 
 
 @njit(cache=True)
@@ -122,16 +145,78 @@ def spatial_rk4_stage(
         :data:`~qbss_pin.model.spatial_kernels.OK`, or the mechanics' status for the Python
         path (``dy`` and ``y_next`` are then undefined).
     """
-    if pattern:
-        paper_pattern_into(t, arm_joints, scales, tau_d)
-    i_at = layout[I_AT]
-    for k in range(q.shape[0]):
-        tau_net[k] = torque_per_ampere[k] * y[i_at + k] - tau_d[k]
-    status = spatial_mechanics(y, seed, tau_net, chain, frames, grasps, limits, inertias,
-                               reflected, layout, parameters, q, qd, work, dynamics)  # fmt: skip
+    status = spatial_mechanics_at(
+        t, y, pattern, arm_joints, scales, tau_d, torque_per_ampere, seed, chain, frames, grasps,
+        limits, inertias, reflected, layout, parameters, q, qd, work, dynamics, tau_net, tau_net,
+    )  # fmt: skip
     if status != OK:
         return status
     spatial_state_rate(y, dynamics, qd, v, motors, self_motion, layout, dy)
     for i in range(y.shape[0]):
         y_next[i] = y0[i] + c * dy[i]
+    return OK
+
+
+@njit(cache=True)
+def spatial_rk4_step(
+    t: float,
+    y: np.ndarray,
+    k1: np.ndarray,
+    v: np.ndarray,
+    h: float,
+    arm_joints: np.ndarray,
+    scales: np.ndarray,
+    tau_d: np.ndarray,
+    torque_per_ampere: np.ndarray,
+    seed: np.ndarray,
+    chain: np.ndarray,
+    frames: np.ndarray,
+    grasps: np.ndarray,
+    limits: np.ndarray,
+    inertias: np.ndarray,
+    reflected: np.ndarray,
+    layout: np.ndarray,
+    parameters: np.ndarray,
+    motors: np.ndarray,
+    self_motion: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    work: np.ndarray,
+    dynamics: np.ndarray,
+    tau_net: np.ndarray,
+    y_next: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """One RK4 step of ``h`` [s] from ``(t, y)`` given its first stage ``k1``: three stages.
+
+    What the sampled loop computes stage by stage, bit for bit: ``y2 = y + (h/2) k1``
+    (its ``axpy``), :func:`spatial_rk4_stage` at ``(t + h/2, y2)``, ``(t + h/2, y3)`` and
+    ``(t + h, y4)``, each warm-started from the last one's joint angles (the first from
+    ``seed``), the disturbance (84) at each stage time (:func:`paper_pattern_into` with
+    ``arm_joints`` and ``scales``; ``tau_d`` is its buffer), and ``y_next = y + (h/6) (k1 +
+    2 k2 + 2 k3 + k4)`` (its ``rk4_combine``). The other arguments are
+    :func:`spatial_rk4_stage`'s; ``q`` holds the last stage's joint angles.
+
+    Returns:
+        :data:`~qbss_pin.model.spatial_kernels.OK`, or a stage's status (the caller then
+        takes the stages one by one, from ``seed`` again; ``y_next`` is undefined).
+    """
+    n = y.shape[0]
+    half = 0.5 * h
+    k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n)
+    y2, y3, y4, last = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        y2[i] = y[i] + half * k1[i]
+    stages = ((t + half, y2, half, k2, y3), (t + half, y3, h, k3, y4), (t + h, y4, h, k4, last))
+    for s, y_s, c, k, y_after in stages:
+        status = spatial_rk4_stage(
+            s, y_s, v, c, y, True, arm_joints, scales, tau_d, torque_per_ampere, seed, chain,
+            frames, grasps, limits, inertias, reflected, layout, parameters, motors,
+            self_motion, q, qd, work, dynamics, tau_net, k, y_after,
+        )  # fmt: skip
+        if status != OK:
+            return status
+        seed = q  # the next stage starts from this one's solution (read before it is written)
+    c6 = h / 6.0
+    for i in range(n):
+        y_next[i] = y[i] + c6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return OK

@@ -614,6 +614,7 @@ def run_spatial_sampled(
     delay = options.delay_samples
     queue = [plant.holding_voltages(Y0[:ny])] * delay
     stage, first_rate = _stage_of(plant), _first_rate_of(loop)
+    rest = _step_of(plant)
     Y = Y0
     for step in range(n_samples + 1):
         t = step * period
@@ -646,13 +647,18 @@ def run_spatial_sampled(
             for substep in range(substeps):  # RK4 of the plant under held voltages
                 if substep == 0:  # the plant's derivatives at (t, y): from this sample's mechanics
                     k1 = first_rate(y, v_plant, mech)
-                    y2 = axpy(0.5 * h, k1, y)  # y + 0.5 h k1, bitwise
+                    y2 = None
                 else:
                     k1, y2 = stage(s, y, v_plant, 0.5 * h, y)
-                k2, y3 = stage(s + 0.5 * h, y2, v_plant, 0.5 * h, y)
-                k3, y4 = stage(s + 0.5 * h, y3, v_plant, h, y)
-                k4, _ = stage(s + h, y4, v_plant, h, y)
-                y = rk4_combine(y, h, k1, k2, k3, k4)  # y + h / 6 (k1 + 2 k2 + 2 k3 + k4)
+                y_next = None if rest is None else rest(s, y, k1, v_plant, h)  # one call
+                if y_next is None:  # the stages one by one
+                    if y2 is None:
+                        y2 = axpy(0.5 * h, k1, y)  # y + 0.5 h k1, bitwise
+                    k2, y3 = stage(s + 0.5 * h, y2, v_plant, 0.5 * h, y)
+                    k3, y4 = stage(s + 0.5 * h, y3, v_plant, h, y)
+                    k4, _ = stage(s + h, y4, v_plant, h, y)
+                    y_next = rk4_combine(y, h, k1, k2, k3, k4)  # y + h/6 (k1 + 2 k2 + 2 k3 + k4)
+                y = y_next
                 s += h
             loop.n_rhs += 4 * substeps
         except (UnreachablePoseError, SingularConfigurationError) as exc:
@@ -683,6 +689,21 @@ def _stage_of(plant: SpatialPlant):
         return dy, axpy(c, dy, y0)
 
     return stage
+
+
+def _step_of(plant: SpatialPlant):
+    """``(t, y, k1, v, h) -> y(t + h) | None``: the plant's fused rest of an RK4 step, or None.
+
+    :meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_step` (the three stages of
+    :func:`_stage_of` and ``rk4_combine`` in one compiled call, the same numbers) unless a
+    subclass has its own ``rk4_stage`` or ``rk4_step``; ``None`` from it: the stages one by one.
+    """
+    cls = type(plant)
+    if isinstance(plant, SpatialPlant) and all(
+        getattr(cls, name) is getattr(SpatialPlant, name) for name in ("rk4_stage", "rk4_step")
+    ):
+        return plant.rk4_step
+    return None
 
 
 def _first_rate_of(loop: _SpatialLoop):

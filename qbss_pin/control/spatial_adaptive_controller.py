@@ -433,7 +433,8 @@ class SpatialAdaptiveController(Controller):
             ParameterError: ``z`` or a measurement is not of its shape.
         """
         pose_d, V_d, Vdot_d = self.reference(t)
-        if not all(type(r) is np.ndarray for r in (pose_d, V_d, Vdot_d)):  # a user's path
+        if not (type(pose_d) is np.ndarray and type(V_d) is np.ndarray
+                and type(Vdot_d) is np.ndarray):  # fmt: skip  # a user's path
             pose_d, V_d, Vdot_d = (np.asarray(r, dtype=float) for r in (pose_d, V_d, Vdot_d))
         shapes = (z.shape, meas.pose.shape, meas.twist.shape, meas.F_I.shape, pose_d.shape,
                   V_d.shape, Vdot_d.shape)  # fmt: skip

@@ -44,6 +44,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from qbss_pin.control.kernels import figure_eight_into
+from qbss_pin.model.spatial_kernels import _cholesky, _cholesky_solve
 
 Array = NDArray[np.float64]
 
@@ -262,6 +263,41 @@ def spatial_errors_into(
 
 
 @njit(cache=True)
+def _right_pseudo_inverse(G: Array) -> Array:  # pragma: no cover - compiled
+    """``G^+ = G^T (G G^T)^-1`` (12, 6) of the grasp matrix ``G`` (6, 12), full row rank.
+
+    ``G G^T`` by its Cholesky factor (it is symmetric positive definite: ``G`` holds an
+    identity block per grasp); NaN where it is not (a non-finite ``G``).
+    """
+    A = np.empty((6, 6))
+    for r in range(6):
+        for c in range(r + 1):
+            s = 0.0
+            for k in range(12):
+                s += G[r, k] * G[c, k]
+            A[r, c] = A[c, r] = s
+    G_pinv = np.empty((12, 6))
+    if not _cholesky(A, 6):
+        G_pinv[:] = np.nan
+        return G_pinv
+    inverse = np.empty((6, 6))
+    col = np.empty(6)
+    for c in range(6):
+        for r in range(6):
+            col[r] = 1.0 if r == c else 0.0
+        _cholesky_solve(A, 6, col)
+        for r in range(6):
+            inverse[r, c] = col[r]
+    for k in range(12):
+        for b in range(6):
+            s = 0.0
+            for r in range(6):
+                s += G[r, k] * inverse[r, b]
+            G_pinv[k, b] = s
+    return G_pinv
+
+
+@njit(cache=True)
 def _wrench_and_voltages(
     z: Array, R: Array, F_I: Array, J1: Array, J2: Array, q: Array, qd: Array, u: Array,
     k_internal: Array, scalars: Array, F_Id: Array, K_digital: Array, offsets: Array,
@@ -289,7 +325,7 @@ def _wrench_and_voltages(
         G[3, 6 * i + 1], G[3, 6 * i + 2] = -x2, x1
         G[4, 6 * i + 0], G[4, 6 * i + 2] = x2, -x0
         G[5, 6 * i + 0], G[5, 6 * i + 1] = -x1, x0
-    G_pinv = G.T @ np.linalg.inv(G @ G.T)  # (12, 6)
+    G_pinv = _right_pseudo_inverse(G)  # (12, 6)
     digital = scalars[1] > 0.0
     if digital:
         x = z[z.shape[0] - 12 :]

@@ -3,6 +3,7 @@
 - the SE(3) pieces of :mod:`qbss_pin.control.spatial_kernels` against Pinocchio: ``log3``
   (near the identity, generic, near and at a half turn), the quaternion conversions both ways;
 - the compiled path of ``SpatialLemniscate`` against its NumPy/Pinocchio terms;
+- the law kernels' grasp-matrix pseudo-inverse against ``numpy.linalg.pinv`` (1e-12);
 - each shipped law's compiled ``law``/``evaluate``/``evaluate_recorded`` against the
   straightforward NumPy formulation (``_general_law``, the controller's methods) at random
   states: (18) and the digital law (anti-windup on and off), ``kappa > 0``, the error input of
@@ -30,6 +31,7 @@ from qbss_pin.control.spatial_adaptive_controller import (
     SpatialObserverController,
 )
 from qbss_pin.control.spatial_kernels import (
+    _right_pseudo_inverse,
     log3_into,
     quaternion_rotation_into,
     rotation_quaternion_into,
@@ -76,6 +78,20 @@ def test_log3_and_the_quaternion_maps_are_pinocchios():
         back = np.empty((3, 3))
         quaternion_rotation_into(pose, back)
         assert np.allclose(back, pose_placement(pose).rotation, atol=1e-15)
+
+
+def test_the_grasp_matrix_pseudo_inverse_is_numpys():
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        G = np.zeros((6, 12))
+        for i in range(2):  # [[I, 0], [[rho_i]x, I]] per grasp, as the law kernels build it
+            rho = rng.uniform(-0.5, 0.5, 3)
+            G[:, 6 * i : 6 * i + 6] = np.eye(6)
+            G[3:, 6 * i : 6 * i + 3] = pin.skew(rho)
+        reference = np.linalg.pinv(G)
+        assert np.abs(_right_pseudo_inverse(G) - reference).max() <= 1e-12 * np.abs(reference).max()
+    G[0, 0] = np.nan  # not a grasp matrix: NaN, which the loop reports as non-finite voltages
+    assert np.isnan(_right_pseudo_inverse(G)).all()
 
 
 def test_the_compiled_lemniscate_is_its_numpy_formulation():

@@ -18,7 +18,9 @@ cell's nominal pose), sampled at 1 kHz with one RK4 step of 1 ms per sample, rec
 host's Pinocchio-call floor (:mod:`pinocchio_floor`, the planar cell's nine calls, timed just
 before each run; the unit of ``bench_sampled.py``): the target of 5x at the 5 us reference
 floor is ``1 / (5 x 5 us) = 40 000`` of them. Beside it the benchmark times the parts of one
-sample in a tight loop: the plant's ``derivatives`` and the controller's ``evaluate``.
+sample in a tight loop: the plant's ``derivatives`` (the sample's own mechanics), its fused
+rest of an RK4 step (``rk4_step``: three fused stages, ``rk4_stage``, and the combination)
+and the controller's ``evaluate``.
 
 Run: ``python benchmarks/bench_spatial.py [--controller NAME] [--horizon S]`` (or
 ``make bench``).
@@ -52,7 +54,7 @@ HORIZON = 2.0
 #: The study's horizon [s].
 STUDY_HORIZON = 20.0
 #: Runs; the best (smallest) wall time is reported.
-REPEATS = 2
+REPEATS = 3
 #: Real-time factor target of issue 27 (one controller, this machine).
 TARGET_REAL_TIME_FACTOR = 5.0
 _CONTROLLERS = {
@@ -99,9 +101,10 @@ def _scenario_run(controller: str, horizon: float):
     return lambda: simulate_scenario(scenario, controller, progress=False)
 
 
-def _parts_us(plant, law, y0) -> tuple[float, float, float]:
-    """Best time [us] of the plant's ``derivatives``, the controller's ``evaluate`` and the
-    plant's fused RK4 stage (``rk4_stage``, NaN without one) at ``y0``."""
+def _parts_us(plant, law, y0) -> tuple[float, float, float, float]:
+    """Best time [us] of the plant's ``derivatives``, the controller's ``evaluate``, the
+    plant's fused RK4 stage (``rk4_stage``) and its fused rest of a step (``rk4_step``: three
+    stages and the combination; NaN without them) at ``y0``."""
     mech = plant.mechanics(0.0, y0)
     meas = plant.measure(0.0, y0, mech)
     z = np.asarray(law.initial_state(meas), dtype=float)
@@ -119,16 +122,24 @@ def _parts_us(plant, law, y0) -> tuple[float, float, float]:
         plant._q_last = mech.q  # as for derivatives
         plant.rk4_stage(0.0, y0, v, 1e-3, y0)
 
-    fused = getattr(plant, "rk4_stage", None) is not None
-    fused = fused and plant.rk4_stage(0.0, y0, v, 1e-3, y0) is not None
+    k1 = plant.derivatives(0.0, y0, v)[0]
+
+    def step():
+        plant._q_last = mech.q  # as for derivatives
+        plant.rk4_step(0.0, y0, k1, v, 1e-3)
+
+    fused = {
+        stage: plant.rk4_stage(0.0, y0, v, 1e-3, y0) is not None,
+        step: plant.rk4_step(0.0, y0, k1, v, 1e-3) is not None,
+    }
     best = []
-    for fn in (derivatives, evaluate, stage):
-        if fn is stage and not fused:
+    for fn in (derivatives, evaluate, stage, step):
+        if not fused.get(fn, True):
             best.append(float("nan"))
             continue
         fn()
         best.append(min(timeit.repeat(fn, number=50, repeat=5)) / 50 * 1e6)
-    return best[0], best[1], best[2]
+    return best[0], best[1], best[2], best[3]
 
 
 def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, float]:
@@ -153,7 +164,7 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
     floor_calls = wall / horizon / (floor * 1e-6)  # per simulated second
     target_floor_calls = 1.0 / (TARGET_REAL_TIME_FACTOR * REFERENCE_FLOOR_US * 1e-6)
     met = "met" if rtf >= TARGET_REAL_TIME_FACTOR else "NOT met"
-    derivatives_us, evaluate_us, stage_us = _parts_us(plant, law, y0)
+    derivatives_us, evaluate_us, stage_us, step_us = _parts_us(plant, law, y0)
     print(f"spatial sampled-data run ({source}; {controller}, 1 kHz, {horizon:g} s of the "
           f"{STUDY_HORIZON:g} s study, extrapolated; best of {REPEATS})")  # fmt: skip
     print(
@@ -168,9 +179,10 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
         f"evaluations, completed: {result.completed}"
     )
     print(
-        f"  one sample's parts: plant derivatives {derivatives_us:.0f} us, fused RK4 stage "
-        f"{stage_us:.0f} us (x3 per sample, the first stage from the sample's mechanics), "
-        f"controller evaluate {evaluate_us:.0f} us (x1); "
+        f"  one sample's parts: plant derivatives {derivatives_us:.0f} us (x1, the sample's "
+        f"mechanics), the rest of its RK4 step {step_us:.0f} us (x1: three fused stages of "
+        f"{stage_us:.0f} us and the combination), controller evaluate {evaluate_us:.0f} us "
+        f"(x1); "
         f"{rtf * floor / REFERENCE_FLOOR_US:5.2f}x at the {REFERENCE_FLOOR_US:g} us floor"
     )
     return {
@@ -181,6 +193,7 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
         "derivatives_us": derivatives_us,
         "evaluate_us": evaluate_us,
         "rk4_stage_us": stage_us,
+        "rk4_step_us": step_us,
     }
 
 

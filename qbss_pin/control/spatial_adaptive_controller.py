@@ -566,7 +566,7 @@ class SpatialWeightStateController(SpatialAdaptiveController):
     def _compiled_law(
         self, t: float, z: Array, meas: SpatialMeasurements
     ) -> tuple[Array, Array, Array, Array, Array]:
-        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_dot)``: the law in two compiled calls."""
+        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_dot)``: errors, regressor, law."""
         Vdot_d, R, e, e_dot, first, second = self._compiled_errors(t, z, meas, False)
         scalars, K, J1, J2 = self._kernel_constants(meas)
         c_e, c_ed = self._weights()
@@ -742,7 +742,7 @@ class SpatialObserverController(SpatialAdaptiveController):
     def _compiled_law(
         self, t: float, z: Array, meas: SpatialMeasurements
     ) -> tuple[Array, Array, Array, Array, Array]:
-        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_hat_dot)``: two compiled calls."""
+        """``(v, dz, [u, sigma_hat, F_Ic] (24,), e, e_hat_dot)``: errors, regressor, law."""
         Vdot_d, R, e, e_hat_dot, first, second = self._compiled_errors(t, z, meas, True)
         scalars, K, J1, J2 = self._kernel_constants(meas)
         v, dz, signals = np.empty(self.cell.nq), np.empty(self.n_states), np.empty(N_SIGNALS)

@@ -7,8 +7,10 @@ docs/spatial-cells-design.md). It has the members that the continuous driver
 ``check_state``, ``check_reach``) and its own sampled-data driver (:func:`run_spatial_sampled`:
 zero-order hold, RK4 plant, forward-Euler controller, as the planar one). Every evaluation
 goes through the plant's and the controller's methods; the RK4 stages after the first through
-the plant's fused compiled stage
-(:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where it applies, with the
+the plant's fused compiled step
+(:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_step`: its three stages and the
+combination in one call) or its fused stages
+(:meth:`~qbss_pin.plant.spatial_plant.SpatialPlant.rk4_stage`) where they apply, with the
 same numbers.
 
 State sizes come from the plant (``plant.n_states``, its slices), not from the planar
@@ -600,8 +602,9 @@ def run_spatial_sampled(
     state, the same expressions), and at a recorded sample the controller once for the
     voltages and the recorded signals (``evaluate_recorded``); the recorded quantities (the
     closure residual, the condition numbers, the reference and the pose error) are computed
-    at recorded samples only. The other stages are one compiled call each where the plant
-    has one (:func:`_stage_of`). The results are those of evaluating each part on its own,
+    at recorded samples only. The other three stages and the step's combination are one
+    compiled call where the plant has one (:func:`_step_of`), else one call per stage
+    (:func:`_stage_of`). The results are those of evaluating each part on its own,
     bit for bit: the IK, warm-started from its own solution at the same state, returns it.
     """
     assert options.rate is not None

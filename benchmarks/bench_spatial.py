@@ -165,12 +165,13 @@ def main(controller: str = "observer", horizon: float = HORIZON) -> dict[str, fl
     target_floor_calls = 1.0 / (TARGET_REAL_TIME_FACTOR * REFERENCE_FLOOR_US * 1e-6)
     met = "met" if rtf >= TARGET_REAL_TIME_FACTOR else "NOT met"
     derivatives_us, evaluate_us, stage_us, step_us = _parts_us(plant, law, y0)
+    span = "the whole study" if horizon >= STUDY_HORIZON else "extrapolated"
     print(f"spatial sampled-data run ({source}; {controller}, 1 kHz, {horizon:g} s of the "
-          f"{STUDY_HORIZON:g} s study, extrapolated; best of {REPEATS})")  # fmt: skip
+          f"{STUDY_HORIZON:g} s study, {span}; best of {REPEATS})")  # fmt: skip
     print(
         f"  wall {wall:6.2f} s for {horizon:g} s (runs: {', '.join(f'{w:.2f}' for w in walls)}; "
-        f"the 20 s study: about {wall * STUDY_HORIZON / horizon:.0f} s), real-time factor "
-        f"{rtf:5.2f}x (target >= {TARGET_REAL_TIME_FACTOR:g}x: {met})"
+        f"the {STUDY_HORIZON:g} s study: about {wall * STUDY_HORIZON / horizon:.1f} s), "
+        f"real-time factor {rtf:5.2f}x (target >= {TARGET_REAL_TIME_FACTOR:g}x: {met})"
     )
     print(
         f"  cost {floor_calls:7.0f} floor calls per simulated second (best floor {floor:.2f} us; "

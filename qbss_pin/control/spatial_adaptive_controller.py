@@ -64,6 +64,7 @@ from qbss_pin.model.spatial_cell import SpatialCell
 from qbss_pin.plant.measurements import SpatialMeasurements
 from qbss_pin.utils.arguments import checked_arguments
 from qbss_pin.utils.overrides import uses_definitions_of
+from qbss_pin.utils.plain_arrays import plain_float64
 
 Array = NDArray[np.float64]
 
@@ -96,11 +97,6 @@ _CELL_METHODS = (
 )
 _LAW_METHODS = ("command", "hold_if_saturated")
 _NO_DIGITAL_GAINS = np.zeros((6, 3))
-
-
-def _plain_float(a: object) -> bool:
-    """Whether ``a`` is a C-contiguous float64 ndarray (the kernels' input as it is)."""
-    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
 
 
 @checked_arguments
@@ -508,7 +504,7 @@ class SpatialAdaptiveController(Controller):
             cached = self._scalars = (values, np.array(values, dtype=float))
         scalars = cached[1]
         J1, J2 = meas.J
-        if not (_plain_float(J1) and _plain_float(J2)):
+        if not (plain_float64(J1) and plain_float64(J2)):
             J1, J2 = np.ascontiguousarray(J1, dtype=float), np.ascontiguousarray(J2, dtype=float)
         n1, n2 = self.cell.arm_sizes
         if J1.shape != (6, n1) or J2.shape != (6, n2):

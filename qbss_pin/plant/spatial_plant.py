@@ -47,6 +47,7 @@ from qbss_pin.plant.drives import MotorDrives
 from qbss_pin.plant.measurements import SensorNoise, SpatialMeasurements
 from qbss_pin.plant.spatial_stage import spatial_mechanics_at, spatial_rk4_stage, spatial_rk4_step
 from qbss_pin.utils.arguments import checked_arguments
+from qbss_pin.utils.plain_arrays import plain_float64
 
 Array = NDArray[np.float64]
 #: The pose of the kernels' ``[p, unit quaternion]`` (Eigen's rotation of the quaternion).
@@ -285,12 +286,7 @@ class SpatialPlant(MotorDrives):
 
     def _fast_input(self, y: object) -> bool:
         """Whether ``y`` is a state the kernels take as it is: float64, contiguous, (n_states,)."""
-        return (
-            type(y) is np.ndarray
-            and y.dtype == np.float64
-            and y.shape == (self.n_states,)
-            and y.flags.c_contiguous
-        )
+        return plain_float64(y, (self.n_states,))
 
     def mechanics(self, t: float, y: Array) -> SpatialMechanicalState:
         """Closed-chain mechanics at state ``y``: accelerations, grasp wrenches, joint states.
@@ -326,10 +322,9 @@ class SpatialPlant(MotorDrives):
         self._fast_mech = None  # the kernels' buffers are about to change
         if not self._fast_input(y):
             return None
-        source = self.disturbance
-        if source is not self._stage_source:
-            self._stage_disturbance(source)
-        if self._stage_pattern:  # (84) compiled: the disturbance, torques and mechanics at once
+        if (
+            self._compiled_pattern()
+        ):  # (84) compiled: the disturbance, torques and mechanics at once
             n, seed = self.cell.nq, self._q_last
             tau, tau_d, tau_net = np.empty(n), np.empty(n), np.empty(n)
             status = spatial_mechanics_at(
@@ -446,12 +441,9 @@ class SpatialPlant(MotorDrives):
         fast = self._fast
         if not self._fast_stage or fast is None or self._current_band is not None:
             return None
-        if not (self._fast_input(y) and self._fast_input(y0) and _plain_joints(v, fast.q)):
+        if not (self._fast_input(y) and self._fast_input(y0) and plain_float64(v, fast.q.shape)):
             return None
-        source = self.disturbance
-        if source is not self._stage_source:
-            self._stage_disturbance(source)
-        if not self._stage_pattern:
+        if not self._compiled_pattern():
             tau_d = self.disturbance_at(t)
             if tau_d.shape != self._stage_tau_d.shape:
                 return None
@@ -495,12 +487,9 @@ class SpatialPlant(MotorDrives):
         fast = self._fast
         if not self._fast_stage or fast is None or self._current_band is not None:
             return None
-        if not (self._fast_input(y) and self._fast_input(k1) and _plain_joints(v, fast.q)):
+        if not (self._fast_input(y) and self._fast_input(k1) and plain_float64(v, fast.q.shape)):
             return None
-        source = self.disturbance
-        if source is not self._stage_source:
-            self._stage_disturbance(source)
-        if not self._stage_pattern:
+        if not self._compiled_pattern():
             return None
         seed = self._q_last
         self._fast_mech = None  # the kernels' buffers are about to change
@@ -516,6 +505,17 @@ class SpatialPlant(MotorDrives):
             return None
         self._q_last = fast.q.copy()
         return y_next
+
+    def _compiled_pattern(self) -> bool:
+        """Whether the disturbance is the compiled (84) (its scales in ``_stage_scales``).
+
+        Decided again whenever ``self.disturbance`` is another object
+        (:meth:`_stage_disturbance`).
+        """
+        source = self.disturbance
+        if source is not self._stage_source:
+            self._stage_disturbance(source)
+        return self._stage_pattern
 
     def _stage_disturbance(self, source: object) -> None:
         """How :meth:`rk4_stage` gets the disturbance of ``source``: compiled (84) or asked."""
@@ -650,13 +650,3 @@ class SpatialPlant(MotorDrives):
             return pin.SE3(pose)
         array = np.asarray(pose, dtype=float)
         return pose_placement(array) if array.shape == (7,) else se3_placement(array)
-
-
-def _plain_joints(v: object, like: Array) -> bool:
-    """Whether ``v`` is a contiguous float64 array of the shape of ``like``."""
-    return (
-        type(v) is np.ndarray
-        and v.dtype == np.float64
-        and v.shape == like.shape
-        and v.flags.c_contiguous
-    )

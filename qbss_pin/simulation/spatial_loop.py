@@ -66,6 +66,8 @@ from qbss_pin.simulation.options import SimulationOptions
 from qbss_pin.simulation.progress import _Progress
 from qbss_pin.simulation.result import SimulationResult
 from qbss_pin.simulation.sampled import UNSTABLE_GROWTH_RATE
+from qbss_pin.utils.overrides import uses_definitions_of
+from qbss_pin.utils.plain_arrays import plain_float64
 
 Array = NDArray[np.float64]
 
@@ -493,7 +495,7 @@ class _SpatialLoop:
         bound = self.options.limits.max_condition_number
         cond = np.empty(2)
         J1, J2 = jacobians
-        if not (_plain(J1) and _plain(J2)):
+        if not (plain_float64(J1) and plain_float64(J2)):
             J1, J2 = np.ascontiguousarray(J1, dtype=float), np.ascontiguousarray(J2, dtype=float)
         condition_numbers_into(J1, J2, cond)  # numpy.linalg.cond of each, compiled
         if not (cond[0] <= bound and cond[1] <= bound):  # NaN fails too
@@ -701,10 +703,7 @@ def _step_of(plant: SpatialPlant):
     :func:`_stage_of` and ``rk4_combine`` in one compiled call, the same numbers) unless a
     subclass has its own ``rk4_stage`` or ``rk4_step``; ``None`` from it: the stages one by one.
     """
-    cls = type(plant)
-    if isinstance(plant, SpatialPlant) and all(
-        getattr(cls, name) is getattr(SpatialPlant, name) for name in ("rk4_stage", "rk4_step")
-    ):
+    if uses_definitions_of(plant, SpatialPlant, ("rk4_stage", "rk4_step")):
         return plant.rk4_step
     return None
 
@@ -734,11 +733,6 @@ def _failure(
         t,
         f"arm {exc.arm} Jacobian",
     )
-
-
-def _plain(a: Array) -> bool:
-    """Whether ``a`` is a C-contiguous float64 array (a compiled kernel's usual argument)."""
-    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
 
 
 def _largest_magnitude(values: Array) -> float:
